@@ -1,0 +1,1 @@
+"""watercraft_control."""

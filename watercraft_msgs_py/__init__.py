@@ -1,0 +1,1 @@
+"""watercraft_msgs_py."""

@@ -1,0 +1,102 @@
+"""Process entry points for the nodes: one node per process, or several in one.
+
+Every node's console script is ``main = node_main_for(NodeClass)``.  Shutdown follows
+platform.md: SIGINT and SIGTERM end the spin cleanly (so Fast DDS removes its shared-memory
+files) and ``rclpy.try_shutdown()`` is always called.
+"""
+
+import importlib
+import signal
+import sys
+
+# Node name -> 'module:Class'.  The console scripts of setup.py and `watercraft run` use it.
+NODE_CLASSES = {
+    'psi_node': 'watercraft_vision.nodes.psi_node:PsiNode',
+    'horizon_node': 'watercraft_vision.nodes.horizon_node:HorizonNode',
+    'obstacle_node': 'watercraft_vision.nodes.obstacle_node:ObstacleNode',
+    'overlay_node': 'watercraft_vision.nodes.overlay_node:OverlayNode',
+    'heading_node': 'watercraft_control.nodes.heading_node:HeadingNode',
+    'thrust_node': 'watercraft_control.nodes.thrust_node:ThrustNode',
+    'safety_node': 'watercraft_control.nodes.safety_node:SafetyNode',
+}
+
+VISION_NODES = ('psi_node', 'horizon_node', 'obstacle_node', 'overlay_node')
+CONTROL_NODES = ('heading_node', 'thrust_node', 'safety_node')
+
+
+def load_node_class(name):
+    """Return the node class registered under ``name`` (e.g. ``'psi_node'``)."""
+    try:
+        target = NODE_CLASSES[name]
+    except KeyError:
+        raise ValueError(
+            f'unknown node {name!r}; known nodes: {", ".join(sorted(NODE_CLASSES))}'
+        ) from None
+    module_name, class_name = target.split(':')
+    return getattr(importlib.import_module(module_name), class_name)
+
+
+def _sigterm_as_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def spin_nodes(node_classes, args=None, namespace=None, multithreaded=True):
+    """Create the given node classes in one process and spin them until interrupted.
+
+    Parameters
+    ----------
+    node_classes : sequence of type
+        rclpy Node subclasses whose ``__init__`` accepts ``**kwargs`` for ``Node``.
+    args : list of str, optional
+        Command-line arguments for ``rclpy.init`` (``--ros-args`` and the rest).
+    namespace : str, optional
+        Namespace for every node (default: taken from ``--ros-args -r __ns:=`` or none).
+
+    Returns
+    -------
+    int
+        Process exit status (0 on a clean shutdown).
+    """
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.executors import MultiThreadedExecutor
+    from rclpy.executors import SingleThreadedExecutor
+
+    signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
+    rclpy.init(args=args)
+    nodes = []
+    executor = MultiThreadedExecutor() if multithreaded else SingleThreadedExecutor()
+    try:
+        for cls in node_classes:
+            kwargs = {'namespace': namespace} if namespace else {}
+            node = cls(**kwargs)
+            nodes.append(node)
+            executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        for node in nodes:
+            shutdown_hook = getattr(node, 'on_shutdown', None)
+            if shutdown_hook is not None:
+                try:
+                    shutdown_hook()
+                except Exception as exc:  # noqa: BLE001 - shutdown must go on
+                    print(f'{node.get_name()}: shutdown hook failed: {exc}', file=sys.stderr)
+            executor.remove_node(node)
+            node.destroy_node()
+        executor.shutdown()
+        rclpy.try_shutdown()
+    return 0
+
+
+def node_main_for(node_class_name):
+    """Return a console-script ``main`` that runs the registered node ``node_class_name``."""
+
+    def main(args=None):
+        cls = load_node_class(node_class_name)
+        argv = sys.argv if args is None else args
+        return spin_nodes([cls], args=argv, multithreaded=True)
+
+    main.__doc__ = f'Run {node_class_name} until SIGINT or SIGTERM.'
+    return main

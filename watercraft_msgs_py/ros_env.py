@@ -1,0 +1,46 @@
+"""The environment every test, CI run and demo uses, so DDS stays on this machine.
+
+``isolated_ros_env()`` returns the variables to set (platform.md): discovery limited to
+localhost, a ROS_DOMAIN_ID of the run's own, the Fast DDS profile for large images, a
+temporary ROS_LOG_DIR and AMENT_PREFIX_PATH that includes the running venv.
+"""
+
+import os
+import random
+import sys
+import tempfile
+
+
+def isolated_ros_env(base=None, domain_id=None, log_dir=None):
+    """Return a copy of ``base`` (default ``os.environ``) with the isolation variables set.
+
+    Variables already set by the caller (ROS_DOMAIN_ID, ROS_LOG_DIR, the Fast DDS profile)
+    are kept, except ROS_AUTOMATIC_DISCOVERY_RANGE which is always LOCALHOST.
+    """
+    env = dict(os.environ if base is None else base)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    if domain_id is not None:
+        env['ROS_DOMAIN_ID'] = str(int(domain_id))
+    elif not env.get('ROS_DOMAIN_ID'):
+        env['ROS_DOMAIN_ID'] = str(random.SystemRandom().randint(1, 100))
+    if log_dir is not None:
+        env['ROS_LOG_DIR'] = str(log_dir)
+    elif not env.get('ROS_LOG_DIR'):
+        env['ROS_LOG_DIR'] = tempfile.mkdtemp(prefix='watercraft_roslog_')
+    if not env.get('FASTRTPS_DEFAULT_PROFILES_FILE'):
+        try:
+            from watercraft_msgs_py.paths import default_fastdds_profile
+            env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(default_fastdds_profile())
+        except FileNotFoundError:
+            pass
+    prefixes = [p for p in env.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
+    if sys.prefix not in prefixes:
+        env['AMENT_PREFIX_PATH'] = os.pathsep.join([sys.prefix] + prefixes)
+    return env
+
+
+def apply_isolated_ros_env(**kwargs):
+    """Set the isolation variables in this process (before rclpy is initialised)."""
+    env = isolated_ros_env(**kwargs)
+    os.environ.update(env)
+    return env
