@@ -27,15 +27,15 @@ def isolated_ros_env(base=None, domain_id=None, log_dir=None):
         env['ROS_LOG_DIR'] = str(log_dir)
     elif not env.get('ROS_LOG_DIR'):
         env['ROS_LOG_DIR'] = tempfile.mkdtemp(prefix='watercraft_roslog_')
+    prefixes = [p for p in env.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
+    if sys.prefix not in prefixes:
+        env['AMENT_PREFIX_PATH'] = os.pathsep.join([sys.prefix] + prefixes)
     if not env.get('FASTRTPS_DEFAULT_PROFILES_FILE'):
         try:
             from watercraft_msgs_py.paths import default_fastdds_profile
             env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(default_fastdds_profile())
         except FileNotFoundError:
             pass
-    prefixes = [p for p in env.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
-    if sys.prefix not in prefixes:
-        env['AMENT_PREFIX_PATH'] = os.pathsep.join([sys.prefix] + prefixes)
     return env
 
 

@@ -1,0 +1,20 @@
+"""The ROS 2 linters' settings are the house style: 99 columns, single quotes (ruff)."""
+
+from pathlib import Path
+import subprocess
+import sys
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_ruff_passes_on_the_whole_tree():
+    result = subprocess.run(
+        [sys.executable, '-m', 'ruff', 'check', '--no-cache', str(ROOT)],
+        capture_output=True, text=True, cwd=ROOT)
+    assert result.returncode == 0, f'ruff found style errors:\n{result.stdout}{result.stderr}'
+
+
+def test_ruff_config_is_the_ros_style():
+    config = (ROOT / 'pyproject.toml').read_text()
+    assert 'line-length = 99' in config
+    assert 'inline-quotes = "single"' in config
