@@ -9,6 +9,8 @@ import importlib
 import signal
 import sys
 
+from watercraft_msgs_py.topics import DEFAULT_NAMESPACE
+
 # Node name -> 'module:Class'.  The console scripts of setup.py and `watercraft run` use it.
 NODE_CLASSES = {
     'psi_node': 'watercraft_vision.nodes.psi_node:PsiNode',
@@ -50,7 +52,8 @@ def spin_nodes(node_classes, args=None, namespace=None, multithreaded=True):
     args : list of str, optional
         Command-line arguments for ``rclpy.init`` (``--ros-args`` and the rest).
     namespace : str, optional
-        Namespace for every node (default: taken from ``--ros-args -r __ns:=`` or none).
+        Namespace for every node; default ``/watercraft`` (interfaces.md).  A
+        ``--ros-args -r __ns:=/boat1`` remap in ``args`` overrides it, as ROS does.
 
     Returns
     -------
@@ -68,8 +71,7 @@ def spin_nodes(node_classes, args=None, namespace=None, multithreaded=True):
     executor = MultiThreadedExecutor() if multithreaded else SingleThreadedExecutor()
     try:
         for cls in node_classes:
-            kwargs = {'namespace': namespace} if namespace else {}
-            node = cls(**kwargs)
+            node = cls(namespace=namespace or DEFAULT_NAMESPACE)
             nodes.append(node)
             executor.add_node(node)
         executor.spin()

@@ -1,0 +1,146 @@
+"""The package installs as a robotics engineer expects: pip into a fresh venv, and colcon.
+
+Both run offline (the suite may run in a private network namespace): the fresh venv reaches
+the project venv's already-installed dependencies through a .pth file, and the package
+itself is installed with ``pip install --no-deps --no-build-isolation``.
+"""
+
+import os
+from pathlib import Path
+import shutil
+import signal
+import subprocess
+import sys
+import sysconfig
+import time
+
+import pytest
+
+from watercraft_msgs_py.ros_env import isolated_ros_env
+from watercraft_msgs_py.testing import wait_for
+
+ROOT = Path(__file__).resolve().parent.parent
+NODES = ('psi_node', 'horizon_node', 'obstacle_node', 'heading_node', 'thrust_node',
+         'safety_node')
+
+
+def _copy_tracked_tree(dest):
+    """The repository as git would clone it (tracked and untracked-not-ignored files)."""
+    listed = subprocess.run(
+        ['git', 'ls-files', '--cached', '--others', '--exclude-standard', '-z'],
+        cwd=ROOT, capture_output=True, check=True).stdout.split(b'\0')
+    for rel in filter(None, listed):
+        src = ROOT / rel.decode()
+        if src.is_file():
+            target = dest / rel.decode()
+            target.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, target)
+    return dest
+
+
+@pytest.fixture(scope='module')
+def fresh_venv(tmp_path_factory):
+    base = tmp_path_factory.mktemp('fresh')
+    source = _copy_tracked_tree(base / 'src')
+    venv = base / 'venv'
+    subprocess.run([sys.executable, '-m', 'venv', '--without-pip', str(venv)], check=True)
+    purelib = Path(subprocess.run(
+        [str(venv / 'bin' / 'python'), '-c',
+         'import sysconfig; print(sysconfig.get_paths()["purelib"])'],
+        capture_output=True, text=True, check=True).stdout.strip())
+    project_site = sysconfig.get_paths()['purelib']
+    # addsitedir also runs the .pth files there (the ROS wheels' bootstrapper among them)
+    (purelib / 'project_deps.pth').write_text(f'import site; site.addsitedir({project_site!r})\n')
+    env = dict(os.environ, PIP_NO_INDEX='1', PIP_DISABLE_PIP_VERSION_CHECK='1')
+    env.pop('_ROS_WHEELS_BOOTSTRAP_COMPLETE', None)
+    result = subprocess.run(
+        [str(venv / 'bin' / 'python'), '-m', 'pip', 'install', '--no-deps',
+         '--no-build-isolation', str(source)], capture_output=True, text=True, env=env)
+    assert result.returncode == 0, result.stdout + result.stderr
+    return venv
+
+
+def _env_for(venv):
+    env = isolated_ros_env()
+    env.pop('_ROS_WHEELS_BOOTSTRAP_COMPLETE', None)
+    env.pop('LD_LIBRARY_PATH', None) if '_ROS_WHEELS_BOOTSTRAP_COMPLETE' in os.environ else None
+    env['PATH'] = f'{venv / "bin"}{os.pathsep}{env.get("PATH", "")}'
+    env['AMENT_PREFIX_PATH'] = str(venv)
+    env.pop('FASTRTPS_DEFAULT_PROFILES_FILE', None)
+    return env
+
+
+def test_pip_install_gives_the_command_and_the_share_files(fresh_venv):
+    env = _env_for(fresh_venv)
+    result = subprocess.run([str(fresh_venv / 'bin' / 'watercraft'), '--help'],
+                            capture_output=True, text=True, env=env, timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert 'usage: watercraft' in result.stdout
+    share = fresh_venv / 'share' / 'watercraft'
+    assert (share / 'package.xml').is_file()
+    assert (share / 'config' / 'watercraft.yaml').is_file()
+    assert (share / 'config' / 'fastdds_profile.xml').is_file()
+    assert (fresh_venv / 'share' / 'ament_index' / 'resource_index' / 'packages'
+            / 'watercraft').is_file()
+    for name in NODES:
+        assert (fresh_venv / 'bin' / name).is_file(), name
+    # the one helper finds the installed share dir (ament index first), not the source tree
+    probe = subprocess.run(
+        [str(fresh_venv / 'bin' / 'python'), '-c',
+         'from watercraft_msgs_py.paths import find_share_file; '
+         'print(find_share_file("config", "watercraft.yaml"))'],
+        capture_output=True, text=True, env=env, timeout=60, cwd=fresh_venv)
+    assert probe.returncode == 0, probe.stderr
+    assert Path(probe.stdout.strip()).is_relative_to(fresh_venv), probe.stdout
+
+
+def test_an_installed_node_console_script_starts_and_stops_on_sigint(fresh_venv, tmp_path):
+    env = _env_for(fresh_venv)
+    log = tmp_path / 'safety_node.log'
+    with open(log, 'wb') as err:
+        proc = subprocess.Popen([str(fresh_venv / 'bin' / 'safety_node')], env=env,
+                                stdout=err, stderr=subprocess.STDOUT)
+    try:
+        import rclpy
+        from rclpy.context import Context
+        context = Context()
+        rclpy.init(context=context)
+        try:
+            probe = rclpy.create_node('install_probe', context=context)
+            wait_for(lambda: proc.poll() is not None or 'safety_node' in
+                     probe.get_node_names(), 30, description='safety_node on the graph')
+            assert proc.poll() is None, log.read_text()
+            assert '/watercraft' in dict(
+                (n, ns) for n, ns in probe.get_node_names_and_namespaces()).get(
+                    'safety_node', ''), 'default namespace is /watercraft'
+            probe.destroy_node()
+        finally:
+            rclpy.try_shutdown(context=context)
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+        try:
+            code = proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            proc.terminate()
+            code = proc.wait(timeout=15)
+    assert code == 0, f'exit {code}:\n{log.read_text()}'
+
+
+def test_colcon_build_installs_nodes_into_lib_and_share(tmp_path):
+    colcon = shutil.which('colcon') or str(Path(sys.executable).parent / 'colcon')
+    if not Path(colcon).exists():
+        pytest.fail('colcon is not installed (requirements-test.txt installs it)')
+    workspace = tmp_path / 'ws'
+    _copy_tracked_tree(workspace / 'src' / 'watercraft')
+    start = time.monotonic()
+    result = subprocess.run(
+        [colcon, 'build', '--event-handlers', 'console_direct-'], cwd=workspace,
+        capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stdout + result.stderr
+    install = workspace / 'install' / 'watercraft'
+    for name in NODES + ('watercraft',):
+        assert (install / 'lib' / 'watercraft' / name).is_file(), name
+    for rel in ('package.xml', 'config/watercraft.yaml', 'launch/watercraft.launch.py'):
+        assert (install / 'share' / 'watercraft' / rel).is_file(), rel
+    assert time.monotonic() - start < 300

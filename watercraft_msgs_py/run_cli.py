@@ -1,0 +1,74 @@
+"""``watercraft run``: any set of nodes in one process, without ``ros2 launch``.
+
+    watercraft run                          # the six nodes of the boat (and the overlay)
+    watercraft run psi_node horizon_node    # just these
+    watercraft run --params-file my.yaml --namespace /boat1
+    watercraft run --sim                    # the whole boat on one machine (simulated devices)
+"""
+
+import argparse
+
+from watercraft_msgs_py.node_main import CONTROL_NODES
+from watercraft_msgs_py.node_main import NODE_CLASSES
+from watercraft_msgs_py.node_main import VISION_NODES
+from watercraft_msgs_py.topics import DEFAULT_NAMESPACE
+
+DEFAULT_NODES = VISION_NODES + CONTROL_NODES
+
+
+def register(subparsers):
+    parser = subparsers.add_parser(
+        'run', help='run a set of nodes in one process (MultiThreadedExecutor)',
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('nodes', nargs='*', metavar='NODE',
+                        help=f'nodes to run (default: all). Known: {", ".join(NODE_CLASSES)}')
+    parser.add_argument('--params-file', help='ROS 2 parameters YAML (default: the installed '
+                        'config/watercraft.yaml)')
+    parser.add_argument('--namespace', default=DEFAULT_NAMESPACE,
+                        help='namespace of every node (default: %(default)s)')
+    parser.add_argument('--sim', action='store_true',
+                        help='simulated compass, stepper controllers and shore station on '
+                        'pseudo-terminals, the camera from a bag: the whole boat on one machine')
+    parser.add_argument('--bag', help='with --sim: the camera bag to loop (default: the '
+                        'bundled sample)')
+    parser.add_argument('--rate', type=float, default=1.0, help='with --sim: bag play rate')
+    parser.add_argument('ros_args', nargs=argparse.REMAINDER,
+                        help='after --ros-args: passed to rclpy as is')
+    parser.set_defaults(handler=run_command)
+
+
+def _params_file(path):
+    from watercraft_msgs_py.paths import find_share_file
+    if path:
+        return path
+    try:
+        return str(find_share_file('config', 'watercraft.yaml'))
+    except FileNotFoundError:
+        return None
+
+
+def run_command(args):
+    from watercraft_msgs_py.cli import CommandError
+    from watercraft_msgs_py.node_main import load_node_class
+    from watercraft_msgs_py.node_main import spin_nodes
+
+    names = list(args.nodes) or list(DEFAULT_NODES)
+    try:
+        classes = [load_node_class(name) for name in names]
+    except ValueError as exc:
+        raise CommandError(str(exc)) from None
+    ros_args = ['watercraft']
+    params = _params_file(args.params_file)
+    extra = list(args.ros_args)
+    if extra and extra[0] == '--ros-args':
+        extra = extra[1:]
+    ros_args += ['--ros-args']
+    if params:
+        ros_args += ['--params-file', params]
+    if args.sim:
+        from watercraft_control.sim.world import SimWorld
+        with SimWorld(bag=args.bag, rate=args.rate, namespace=args.namespace) as world:
+            ros_args += ['--params-file', world.params_file]
+            print(world.describe(), flush=True)
+            return spin_nodes(classes, args=ros_args + extra, namespace=args.namespace)
+    return spin_nodes(classes, args=ros_args + extra, namespace=args.namespace)
