@@ -19,7 +19,18 @@
   ros__parameters: {}
 
 /**/heading_node:
-  ros__parameters: {}
+  ros__parameters:
+    # Fluxgate compass, NMEA 0183 HDG/HDM/HDT (interfaces.md "Compass over serial").
+    port: /dev/ttyUSB0            # serial device or pty link (`watercraft sim compass`:
+                                  # /tmp/watercraft/compass); absent at start is fine
+    baud: 4800                    # 8N1; KVH 4800, Honeywell HMR3000 19200
+    timeout_s: 1.5                # s: no heading older than this is published; ERROR after
+    heading_reference: magnetic   # magnetic | true
+    magnetic_variation_deg: 0.0   # deg, east positive; used when the sentence has none
+    heading_stddev_deg: 1.0       # deg, yaw variance of compass/imu
+    frame_id: compass
+    read_timeout_s: 0.1           # s, one serial read (bounds shutdown latency)
+    reconnect_max_s: 1.0          # s, longest wait between attempts to reopen the port
 
 /**/thrust_node:
   ros__parameters: {}

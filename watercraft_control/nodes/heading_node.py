@@ -1,0 +1,265 @@
+"""heading_node: the fluxgate compass over serial (interfaces.md, "Compass over serial")."""
+
+from collections import deque
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.time import Time
+from sensor_msgs.msg import Imu
+from std_msgs.msg import Float64
+
+from watercraft_control import compass
+from watercraft_control import nmea
+from watercraft_control import serial_lines
+from watercraft_msgs_py import topics
+from watercraft_msgs_py.diagnostics import ERROR
+from watercraft_msgs_py.diagnostics import HealthReport
+from watercraft_msgs_py.diagnostics import OK
+from watercraft_msgs_py.diagnostics import to_diagnostic_array
+from watercraft_msgs_py.diagnostics import WARN
+from watercraft_msgs_py.frames import yaw_to_quaternion
+from watercraft_msgs_py.node_main import node_main_for
+from watercraft_msgs_py.qos import SENSOR_QOS
+
+STALE = 'stale'        # a sentence older than timeout_s when its turn came: not published
+
+
+class HeadingNode(Node):
+    """Publishes the heading of an NMEA 0183 compass (HDG, HDM, HDT from any talker).
+
+    A reader thread (``watercraft_control.serial_lines.SerialLineReader``) opens the port,
+    frames and parses the sentences (``watercraft_control.nmea``) and hands each accepted
+    one over through a guard condition, so the executor is never blocked by the serial
+    line.  The node starts whether or not the device is there, attaches when it appears
+    and reattaches, with backoff, after it is lost.
+
+    Publishes
+    ---------
+    compass/heading_deg : std_msgs/Float64, SENSOR_QOS
+        Heading in degrees clockwise from north (magnetic or true, ``heading_reference``),
+        in [0, 360); one message per valid sentence, none older than ``timeout_s``.
+    compass/imu : sensor_msgs/Imu, SENSOR_QOS
+        Orientation = ENU yaw (pi/2 - heading) about z, frame ``frame_id``, stamped with
+        the reception time; orientation covariance: yaw from ``heading_stddev_deg``, roll
+        and pitch huge (not measured); angular velocity and linear acceleration unknown
+        (covariance[0] = -1).
+    /diagnostics : diagnostic_msgs/DiagnosticArray, ~1 Hz
+        Device state (ERROR when absent or lost, naming the fault), sentence rate, age of
+        the last sentence, counts of every kind of rejected input.
+
+    Parameters
+    ----------
+    port : str ('/dev/ttyUSB0'), read only
+    baud : int (4800), read only; 8N1
+    timeout_s : float (1.5)
+        A heading older than this is never published; no valid sentence for this long is
+        an ERROR diagnostic.
+    heading_reference : str ('magnetic')
+        ``magnetic`` or ``true``.
+    magnetic_variation_deg : float (0.0)
+        East positive; used when the sentence carries no variation.
+    heading_stddev_deg : float (1.0)
+    frame_id : str ('compass')
+    read_timeout_s : float (0.1), read only
+    reconnect_max_s : float (1.0), read only: the longest wait between two attempts to open.
+    """
+
+    def __init__(self, **kwargs):
+        super().__init__('heading_node', **kwargs)
+        self._declare('port', '/dev/ttyUSB0', 'serial device of the compass (or a pty link)',
+                      read_only=True)
+        self._declare('baud', 4800, 'baud rate, 8N1 (KVH 4800, HMR3000 19200)',
+                      read_only=True)
+        self._declare('timeout_s', 1.5, 'a heading older than this is stale, in s')
+        self._declare('heading_reference', compass.MAGNETIC, 'magnetic or true')
+        self._declare('magnetic_variation_deg', 0.0,
+                      'variation, east positive, deg; used when the sentence has none')
+        self._declare('heading_stddev_deg', 1.0, 'heading standard deviation, deg')
+        self._declare('frame_id', topics.FRAME_COMPASS, 'frame of compass/imu')
+        self._declare('read_timeout_s', 0.1, 'serial read timeout, s', read_only=True)
+        self._declare('reconnect_max_s', 1.0, 'longest wait between reopen attempts, s',
+                      read_only=True)
+
+        get = self.get_parameter
+        self._port = get('port').value
+        self._baud = int(get('baud').value)
+        self._reference = compass.check_reference(get('heading_reference').value)
+        self._variation = float(get('magnetic_variation_deg').value)
+        self._filter = compass.HeadingFilter(float(get('timeout_s').value))
+        self._stddev = float(get('heading_stddev_deg').value)
+        self._frame_id = get('frame_id').value
+        self.add_on_set_parameters_callback(self._parameters_callback)
+
+        self._heading_pub = self.create_publisher(Float64, topics.HEADING_DEG, SENSOR_QOS)
+        self._imu_pub = self.create_publisher(Imu, topics.COMPASS_IMU, SENSOR_QOS)
+        self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+
+        self._rate = compass.RateMeter(window_s=5.0)
+        self.published = 0
+        self._stale_dropped = 0
+        self._reported_rejects = {}
+        self._state = None
+        self._state_detail = ''
+        self._last_fault = ''
+        self._since_s = self._now_s()
+        self._queue = deque(maxlen=1000)
+        self._guard = self.create_guard_condition(self._drain_callback)
+        self._decoder = nmea.HeadingDecoder(on_reject=self._reject)
+        self._reader = serial_lines.SerialLineReader(
+            serial_lines.serial_opener(self._port, self._baud,
+                                       float(get('read_timeout_s').value)),
+            on_line=self._sentence_received, on_state=self._state_changed,
+            splitter=self._decoder, backoff_s=0.1,
+            max_backoff_s=float(get('reconnect_max_s').value), clock=self._now_s,
+            name='heading-serial')
+        self._diag_timer = self.create_timer(1.0, self._diagnostics_callback)
+        self._reader.start()
+
+    # -- parameters
+    def _declare(self, name, default, description, read_only=False):
+        self.declare_parameter(name, default, ParameterDescriptor(
+            description=description, read_only=read_only))
+
+    def _parameters_callback(self, params):
+        updates = {}
+        for param in params:
+            try:
+                if param.name == 'heading_reference':
+                    updates['_reference'] = compass.check_reference(param.value)
+                elif param.name == 'magnetic_variation_deg':
+                    updates['_variation'] = float(param.value)
+                elif param.name == 'timeout_s':
+                    updates['_filter_timeout'] = compass.HeadingFilter(
+                        float(param.value)).timeout_s
+                elif param.name == 'heading_stddev_deg':
+                    updates['_stddev'] = float(param.value)
+                elif param.name == 'frame_id':
+                    updates['_frame_id'] = str(param.value)
+            except (TypeError, ValueError) as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        timeout = updates.pop('_filter_timeout', None)
+        if timeout is not None:
+            self._filter.timeout_s = timeout
+        for attribute, value in updates.items():
+            setattr(self, attribute, value)
+        return SetParametersResult(successful=True)
+
+    # -- reader thread side (must not block)
+    def _now_s(self):
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _sentence_received(self, sentence, stamp_s):
+        self._queue.append((sentence, stamp_s))
+        self._guard.trigger()
+
+    def _reject(self, kind, message):
+        if self._decoder.counts.get(kind) == 1:
+            self.get_logger().warning(f'rejected input ({kind}): {message}; counting further '
+                                      'ones of this kind silently')
+
+    def _state_changed(self, state, detail):
+        self._state, self._state_detail = state, detail
+        self._since_s = self._now_s()
+        logger = self.get_logger()
+        if state == serial_lines.OPEN:
+            logger.info(f'compass port {self._port} open at {self._baud} baud')
+        elif state == serial_lines.LOST:
+            self._last_fault = detail
+            logger.error(f'compass on {self._port} lost ({detail}); reconnecting')
+        elif state == serial_lines.ABSENT:
+            logger.warning(f'compass port {self._port} not available ({detail}); retrying')
+
+    # -- executor side
+    def _drain_callback(self):
+        now_s = self._now_s()
+        while self._queue:
+            sentence, stamp_s = self._queue.popleft()
+            if not self._filter.is_fresh(stamp_s, now_s):
+                self._stale_dropped += 1
+                continue
+            self._publish(sentence, stamp_s)
+
+    def _publish(self, sentence, stamp_s):
+        heading = compass.corrected_heading_deg(sentence, self._reference, self._variation)
+        stamp = Time(nanoseconds=int(round(stamp_s * 1e9)),
+                     clock_type=self.get_clock().clock_type).to_msg()
+        self._heading_pub.publish(Float64(data=heading))
+        imu = Imu()
+        imu.header.stamp = stamp
+        imu.header.frame_id = self._frame_id
+        x, y, z, w = yaw_to_quaternion(compass.enu_yaw_rad(heading))
+        imu.orientation.x, imu.orientation.y = x, y
+        imu.orientation.z, imu.orientation.w = z, w
+        imu.orientation_covariance = compass.orientation_covariance(self._stddev)
+        imu.angular_velocity_covariance[0] = -1.0
+        imu.linear_acceleration_covariance[0] = -1.0
+        self._imu_pub.publish(imu)
+        self._filter.update(compass.HeadingFix(stamp_s, heading, sentence.sentence_id))
+        self._rate.add(stamp_s)
+        self.published += 1
+
+    def health(self, now_s=None):
+        """The node's HealthReport now (also what /diagnostics carries)."""
+        now_s = self._now_s() if now_s is None else now_s
+        counts = dict(self._decoder.counts)
+        if self._stale_dropped:
+            counts[STALE] = self._stale_dropped
+        age = self._filter.age_s(now_s)
+        report = HealthReport(name='watercraft: heading_node', hardware_id=self._port)
+        report.values.update({
+            'device_state': self._state or 'starting',
+            'port': self._port,
+            'baud': self._baud,
+            'heading_reference': self._reference,
+            'rate_hz': f'{self._rate.rate_hz(now_s):.2f}',
+            'last_sentence_age_s': 'never' if age is None else f'{age:.3f}',
+            'accepted': self._decoder.accepted,
+            'published': self.published,
+            'opens': self._reader.opens,
+            'losses': self._reader.losses,
+            'last_fault': self._last_fault or 'none',
+        })
+        report.values.update({f'errors.{k}': v for k, v in sorted(counts.items())})
+        state, detail = self._state, self._state_detail
+        if state == serial_lines.OPEN:
+            fix = self._filter.current(now_s)
+            if fix is not None:
+                report.message = f'heading {fix.heading_deg:.1f} deg ({self._reference})'
+            elif now_s - self._since_s <= self._filter.timeout_s and age is None:
+                report.escalate(WARN, 'port open, waiting for the first valid sentence')
+            else:
+                silent = now_s - self._since_s if age is None else age
+                report.escalate(ERROR, f'no valid heading for {silent:.1f} s '
+                                       f'(timeout {self._filter.timeout_s:g} s)')
+        elif state == serial_lines.LOST or (self._last_fault and state == serial_lines.ABSENT):
+            report.escalate(ERROR, f'device lost ({self._last_fault}); reconnecting'
+                                   + (f': {detail}' if state == serial_lines.ABSENT else ''))
+        elif state == serial_lines.ABSENT:
+            report.escalate(ERROR, f'device absent ({detail}); retrying')
+        else:
+            report.escalate(WARN, f'device {state or "starting"}')
+        new = {k: v - self._reported_rejects.get(k, 0) for k, v in counts.items()
+               if v > self._reported_rejects.get(k, 0)}
+        if new and report.level == OK:
+            report.escalate(WARN, 'rejected input: ' + ', '.join(
+                f'{k} +{v}' for k, v in sorted(new.items())))
+        return report, counts
+
+    def _diagnostics_callback(self):
+        report, counts = self.health()
+        self._reported_rejects = counts
+        self._diag_pub.publish(to_diagnostic_array([report], self.get_clock().now().to_msg()))
+
+    # -- shutdown
+    def on_shutdown(self):
+        """Stop the reader thread and close the port."""
+        self._reader.stop()
+
+    def destroy_node(self):
+        self._reader.stop()
+        return super().destroy_node()
+
+
+main = node_main_for('heading_node')
