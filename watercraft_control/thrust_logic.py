@@ -1,0 +1,197 @@
+"""The thrust controller: commands, kill state and staleness to the detents to command now.
+
+Pure: no rclpy, no clock (every method takes ``now_s``, monotonic seconds).  thrust_node
+translates messages into these calls and sends :meth:`ThrustController.update`'s detents to
+the stepper drive; the safety tests drive it directly.
+
+Invariants (the safety contract):
+
+- it starts stopped and killed (killed until told otherwise);
+- a kill, a kill state not heard for ``kill_timeout_s``, or a command older than
+  ``cmd_timeout_s`` gives (0, 0) at once, overriding the slew;
+- after a stop for kill (or stale kill state) or a power cycle, motion resumes only when the
+  kill is clear (and positions are known) AND a command newer than that moment arrives;
+- non-finite or out-of-range commands are refused and counted, never used.
+"""
+
+from dataclasses import dataclass
+import math
+
+from watercraft_control.detents import DetentQuantiser
+from watercraft_control.detents import DetentSlew
+from watercraft_control.detents import MAX_DETENT
+from watercraft_control.detents import MIN_DETENT
+from watercraft_control.detents import OFF
+
+SIDES = ('port', 'starboard')
+
+
+@dataclass(frozen=True)
+class ThrustConfig:
+    """Timing and quantisation of the thrust controller (seconds; detent units)."""
+
+    detent_interval_s: float = 0.25
+    reverse_delay_s: float = 1.0
+    cmd_timeout_s: float = 0.5
+    kill_timeout_s: float = 1.0
+    hysteresis: float = 0.2
+    ahead_detents: int = MAX_DETENT
+    astern_detents: int = -MIN_DETENT
+
+    def __post_init__(self):
+        for name in ('detent_interval_s', 'reverse_delay_s', 'cmd_timeout_s', 'kill_timeout_s'):
+            value = getattr(self, name)
+            if not math.isfinite(value) or value < 0:
+                raise ValueError(f'{name} must be a finite number >= 0, got {value!r}')
+        if self.cmd_timeout_s <= 0 or self.kill_timeout_s <= 0:
+            raise ValueError('cmd_timeout_s and kill_timeout_s must be > 0')
+        if not 0 <= self.hysteresis < 0.5:
+            raise ValueError(f'hysteresis must be in [0, 0.5), got {self.hysteresis!r}')
+
+
+class ThrustController:
+    """Command and safety state of both switches (see module docstring for invariants).
+
+    Parameters
+    ----------
+    config : ThrustConfig, optional
+    """
+
+    def __init__(self, config=None):
+        self.config = config or ThrustConfig()
+        c = self.config
+        self._quantisers = {s: DetentQuantiser(c.hysteresis, c.ahead_detents, c.astern_detents)
+                            for s in SIDES}
+        self._slews = {s: DetentSlew(c.detent_interval_s, c.reverse_delay_s) for s in SIDES}
+        self._killed = True
+        self._kill_heard_s = None
+        self._clear_since_s = None      # when the kill last went clear (motion needs newer)
+        self._positions_known = True
+        self._positions_since_s = -math.inf
+        self._command = None            # (time, port, starboard)
+        self.rejected = 0
+        self.rejected_reasons = {}
+        self.stops = 0
+        self._reason = 'starting: killed until told otherwise'
+        self._detents = (OFF, OFF)
+
+    # --- inputs ------------------------------------------------------------------------
+    def on_command(self, now_s, port, starboard):
+        """Take a normalised [port, starboard] thrust command in [-1, 1].
+
+        Returns
+        -------
+        bool
+            False (and counted in ``rejected``) for NaN, infinite or out-of-range values.
+        """
+        try:
+            values = (float(port), float(starboard))
+        except (TypeError, ValueError):
+            return self._reject('not a number')
+        if not all(math.isfinite(v) for v in values):
+            return self._reject('not finite')
+        if not all(-1.0 <= v <= 1.0 for v in values):
+            return self._reject('out of range')
+        self._command = (now_s, values[0], values[1])
+        return True
+
+    def _reject(self, reason):
+        self.rejected += 1
+        self.rejected_reasons[reason] = self.rejected_reasons.get(reason, 0) + 1
+        return False
+
+    def on_kill_state(self, now_s, killed):
+        """The kill state as heard from the safety node (also to refresh its freshness)."""
+        killed = bool(killed)
+        stale = self._kill_stale(now_s)
+        if killed:
+            self._killed = True
+        elif self._killed or stale:
+            # a clear after a kill, or after a silence, starts a new era: old commands die
+            self._killed = False
+            self._clear_since_s = now_s
+        self._kill_heard_s = now_s
+
+    def on_power_restored(self, now_s):
+        """The relay closed again: the controllers lost their positions; stop until known."""
+        self._positions_known = False
+        self._force_stop(now_s, 'power restored: positions must be re-established')
+
+    def on_positions_established(self, now_s):
+        """The drive has defined the positions again (after power or device loss)."""
+        self._positions_known = True
+        self._positions_since_s = now_s
+
+    def on_device_lost(self, now_s):
+        """The stepper controller stopped answering: stop; positions re-established later."""
+        self._positions_known = False
+        self._force_stop(now_s, 'stepper controller lost')
+
+    # --- state -------------------------------------------------------------------------
+    @property
+    def killed(self):
+        return self._killed
+
+    @property
+    def positions_known(self):
+        return self._positions_known
+
+    @property
+    def stopped_reason(self):
+        """Why the switches are held at off now ('' while moving or free to move)."""
+        return self._reason
+
+    @property
+    def detents(self):
+        return self._detents
+
+    def _kill_stale(self, now_s):
+        heard = self._kill_heard_s
+        return heard is None or now_s - heard > self.config.kill_timeout_s
+
+    def _force_stop(self, now_s, reason):
+        if self._detents != (OFF, OFF) or not self._reason:
+            self.stops += 1
+        for side in SIDES:
+            self._slews[side].force(now_s, OFF)
+            self._quantisers[side].reset(OFF)
+        self._detents = (OFF, OFF)
+        self._reason = reason
+
+    def _stop_reason(self, now_s):
+        if self._killed:
+            return 'killed'
+        if self._kill_stale(now_s):
+            return f'kill state not heard for {self.config.kill_timeout_s:g} s'
+        if not self._positions_known:
+            return 'positions not established'
+        if self._command is None:
+            return 'no command yet'
+        stamp = self._command[0]
+        if self._clear_since_s is not None and stamp <= self._clear_since_s:
+            return 'waiting for a command newer than the re-arm'
+        if stamp <= self._positions_since_s:
+            return 'waiting for a command newer than the re-established positions'
+        if now_s - stamp > self.config.cmd_timeout_s:
+            return f'command older than {self.config.cmd_timeout_s:g} s'
+        return ''
+
+    def update(self, now_s):
+        """The (port, starboard) detents to command at ``now_s``, each -2..5."""
+        reason = self._stop_reason(now_s)
+        if reason:
+            if reason.startswith('kill state not heard') and not self._killed:
+                # a silent safety node counts as a kill: fresh clear + fresh command needed
+                self._killed = True
+                reason = f'killed: {reason}'
+            if self._detents != (OFF, OFF) or self._reason != reason:
+                self._force_stop(now_s, reason)
+            return self._detents
+        self._reason = ''
+        _, port, starboard = self._command
+        out = []
+        for side, thrust in zip(SIDES, (port, starboard)):
+            target = self._quantisers[side](thrust)
+            out.append(self._slews[side].step(now_s, target))
+        self._detents = tuple(out)
+        return self._detents
