@@ -1,0 +1,429 @@
+"""safety_node: the latched kill state from the shore relay, the heartbeat and triggers.
+
+Thin ROS glue around ``watercraft_control.safety.SafetyLatch`` (the logic) and
+``watercraft_control.relay`` (the relay sense line).  Run: ``safety_node`` or
+``watercraft run safety_node``.
+"""
+
+import threading
+
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.clock import Clock
+from rclpy.clock import ClockType
+from rclpy.duration import Duration
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from std_msgs.msg import Bool
+from std_msgs.msg import Header
+from std_srvs.srv import Trigger
+
+from watercraft_control.relay import check_pin
+from watercraft_control.relay import open_relay_port
+from watercraft_control.relay import RelayMonitor
+from watercraft_control.relay import RelayTopicInput
+from watercraft_control.safety import SafetyConfig
+from watercraft_control.safety import SafetyLatch
+from watercraft_msgs_py import topics
+from watercraft_msgs_py.diagnostics import ERROR
+from watercraft_msgs_py.diagnostics import ErrorCounter
+from watercraft_msgs_py.diagnostics import HealthReport
+from watercraft_msgs_py.diagnostics import OK
+from watercraft_msgs_py.diagnostics import to_diagnostic_array
+from watercraft_msgs_py.diagnostics import WARN
+from watercraft_msgs_py.node_main import node_main_for
+from watercraft_msgs_py.qos import COMMAND_QOS
+from watercraft_msgs_py.qos import LATCHED_QOS
+
+DEFAULTS = {
+    'heartbeat_timeout_s': 0.5,
+    'heartbeat_qos_deadline': True,
+    'relay_port': '',
+    'relay_pin': 'cts',
+    'relay_invert': False,
+    'relay_poll_period_s': 0.01,
+    'relay_reopen_period_s': 1.0,
+    'relay_input_timeout_s': 0.0,
+    'relay_required': True,
+    'kill_on_thrust_failure': False,
+    'thrust_diagnostic_name': 'thrust_node',
+    'thrust_diagnostic_timeout_s': 3.0,
+    'watchdog_period_s': 0.02,
+    'kill_publish_period_s': 0.1,
+    'diagnostics_period_s': 1.0,
+}
+
+DESCRIPTIONS = {
+    'heartbeat_timeout_s': 'kill when no safety/heartbeat arrived for this long (s)',
+    'heartbeat_qos_deadline': 'request a DDS deadline of heartbeat_timeout_s on the heartbeat '
+                              'subscription (the shore publisher must offer one no longer); '
+                              'false accepts any reliable publisher (the watchdog still runs)',
+    'relay_port': 'serial port whose modem-status pin senses the shore relay; empty = the '
+                  'relay state comes from safety/relay_input',
+    'relay_pin': 'modem-status pin of relay_port: cts, dsr or cd (asserted = relay closed)',
+    'relay_invert': 'true when the sense pin is asserted while the relay is open',
+    'relay_poll_period_s': 'polling period of the relay pin (s), in a thread of its own',
+    'relay_reopen_period_s': 'wait between attempts to reopen a lost relay port (s)',
+    'relay_input_timeout_s': 'a safety/relay_input reading older than this counts as open '
+                             '(s); 0 = the last reading holds (latched topic)',
+    'relay_required': 'a re-arm needs the relay known closed; false for a boat without relay '
+                      'sensing (a reading that says open still kills)',
+    'kill_on_thrust_failure': 'kill when the thrust node reports ERROR (or goes silent) on '
+                              '/diagnostics',
+    'thrust_diagnostic_name': 'substring of the thrust node status name on /diagnostics',
+    'thrust_diagnostic_timeout_s': 'thrust diagnostics older than this count as a failure (s)',
+    'watchdog_period_s': 'period of the heartbeat watchdog timer (s, steady clock)',
+    'kill_publish_period_s': 'the kill state is republished this often (s) so the thrust '
+                             'node can tell a dead safety node (its kill_timeout_s)',
+    'diagnostics_period_s': 'period of the diagnostics on /diagnostics (s)',
+}
+
+
+def heartbeat_qos(deadline_s=None):
+    """QoS of ``safety/heartbeat``: reliable, volatile, depth 1, with an optional deadline.
+
+    A subscriber's requested deadline must be at least the publisher's offered one, so the
+    shore station offers its own period-based deadline, shorter than the boat's timeout.
+    """
+    profile = QoSProfile(depth=1, reliability=COMMAND_QOS.reliability,
+                         durability=COMMAND_QOS.durability, history=COMMAND_QOS.history)
+    if deadline_s:
+        profile.deadline = Duration(nanoseconds=int(round(float(deadline_s) * 1e9)))
+    return profile
+
+
+class SafetyNode(Node):
+    """The boat's kill switch: latched ``safety/kill`` from the relay, heartbeat and triggers.
+
+    Subscribes
+        ``safety/heartbeat`` (std_msgs/Header from the shore station; reliable, depth 1, with a
+        requested deadline of ``heartbeat_timeout_s``, backed by a steady-clock watchdog);
+        ``safety/relay_input`` (std_msgs/Bool, true = closed; LATCHED_QOS) when
+        ``relay_port`` is empty; ``/diagnostics`` when ``kill_on_thrust_failure``.
+    Senses
+        the shore relay on ``relay_port``'s modem-status pin ``relay_pin`` (polled in a thread;
+        a lost port reads as an open relay).
+    Publishes
+        ``safety/kill`` (std_msgs/Bool, true = killed; LATCHED_QOS: reliable, transient local)
+        on every change at once and every ``kill_publish_period_s``;
+        ``safety/relay`` (std_msgs/Bool, true = closed; LATCHED_QOS) on every change of the
+        sensed relay (false -> true tells thrust_node the stepper controllers were
+        power-cycled); ``/diagnostics`` at ~1 Hz (kill state, causes, last heartbeat, relay).
+    Serves
+        ``safety/trigger_kill`` (std_srvs/Trigger: kill now) and ``safety/rearm``
+        (std_srvs/Trigger: clear the kill only when every source is clear; the refusal's
+        message says why).  A re-arm never starts motion: the thrust node waits for a
+        command newer than it.
+    Parameters
+        See ``DEFAULTS`` / ``DESCRIPTIONS`` (all read-only): ``heartbeat_timeout_s`` (0.5),
+        ``heartbeat_qos_deadline``, ``relay_port`` (''), ``relay_pin`` ('cts'),
+        ``relay_invert``, ``relay_poll_period_s``, ``relay_reopen_period_s``,
+        ``relay_input_timeout_s``, ``relay_required``, ``kill_on_thrust_failure``,
+        ``thrust_diagnostic_name``, ``thrust_diagnostic_timeout_s``, ``watchdog_period_s``,
+        ``kill_publish_period_s``, ``diagnostics_period_s``.
+    """
+
+    def __init__(self, **kwargs):
+        super().__init__('safety_node', **kwargs)
+        for name, default in DEFAULTS.items():
+            self.declare_parameter(name, default, ParameterDescriptor(
+                description=DESCRIPTIONS[name], read_only=True))
+        self.errors = ErrorCounter()
+        self._lock = threading.RLock()
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        p = {name: self.get_parameter(name).value for name in DEFAULTS}
+        p = self._validated(p)
+        self.params = p
+
+        self.latch = SafetyLatch(SafetyConfig(
+            heartbeat_timeout_s=p['heartbeat_timeout_s'],
+            relay_required=p['relay_required'],
+            monitor_thrust=p['kill_on_thrust_failure']))
+        self.heartbeats = 0
+        self.last_heartbeat_ros = None      # node-clock time of the last heartbeat (s)
+        self.last_heartbeat_stamp = None    # its header stamp (s), as the shore sent it
+        self.deadline_misses = 0
+        self.relay_input_ignored = 0
+        self.triggers = 0
+        self.rearms_refused = 0
+        self._published_kill = None
+        self._published_relay = None
+        self._thrust_seen_s = None
+
+        self.kill_pub = self.create_publisher(Bool, topics.SAFETY_KILL, LATCHED_QOS)
+        self.relay_pub = self.create_publisher(Bool, topics.SAFETY_RELAY, LATCHED_QOS)
+        from diagnostic_msgs.msg import DiagnosticArray
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+
+        # Each input in a group of its own: under a multi-threaded executor a slow service
+        # call cannot delay the relay or the watchdog (the latch is behind one lock).
+        deadline = p['heartbeat_timeout_s'] if p['heartbeat_qos_deadline'] else None
+        self.create_subscription(
+            Header, topics.SAFETY_HEARTBEAT, self._heartbeat_callback, heartbeat_qos(deadline),
+            callback_group=MutuallyExclusiveCallbackGroup(),
+            event_callbacks=SubscriptionEventCallbacks(
+                deadline=self._deadline_callback,
+                incompatible_qos=self._incompatible_qos_callback))
+        self.create_subscription(
+            Bool, topics.SAFETY_RELAY_INPUT, self._relay_input_callback, LATCHED_QOS,
+            callback_group=MutuallyExclusiveCallbackGroup(),
+            event_callbacks=SubscriptionEventCallbacks(
+                incompatible_qos=self._incompatible_qos_callback))
+        if p['kill_on_thrust_failure']:
+            self.create_subscription(
+                DiagnosticArray, topics.DIAGNOSTICS, self._diagnostics_callback, 10,
+                callback_group=MutuallyExclusiveCallbackGroup())
+        services = MutuallyExclusiveCallbackGroup()
+        self.create_service(Trigger, topics.SAFETY_TRIGGER_KILL, self._trigger_callback,
+                            callback_group=services)
+        self.create_service(Trigger, topics.SAFETY_REARM, self._rearm_callback,
+                            callback_group=services)
+        timers = MutuallyExclusiveCallbackGroup()
+        self.create_timer(p['watchdog_period_s'], self._watchdog_callback,
+                          callback_group=timers, clock=self._steady)
+        self.create_timer(p['kill_publish_period_s'], self._republish_callback,
+                          callback_group=timers, clock=self._steady)
+        self.create_timer(p['diagnostics_period_s'], self._diagnostics_timer_callback,
+                          callback_group=MutuallyExclusiveCallbackGroup(), clock=self._steady)
+
+        self.relay_topic = RelayTopicInput(p['relay_input_timeout_s'])
+        self.relay_monitor = None
+        if p['relay_port']:
+            port_name = p['relay_port']
+            self.relay_monitor = RelayMonitor(
+                lambda: open_relay_port(port_name), p['relay_pin'],
+                on_change=self._relay_pin_changed, poll_period_s=p['relay_poll_period_s'],
+                reopen_period_s=p['relay_reopen_period_s'], invert=p['relay_invert'])
+            self.relay_monitor.start()
+            source = f'{port_name} {p["relay_pin"]}'
+        else:
+            source = topics.SAFETY_RELAY_INPUT
+        self.relay_source = source
+        with self._lock:
+            self._publish_kill(force=True)
+        self.get_logger().info(
+            f'killed at start-up; relay from {source}, heartbeat timeout '
+            f'{p["heartbeat_timeout_s"]:.2f} s; call {topics.SAFETY_REARM} to arm')
+
+    # -- parameters ----------------------------------------------------------------------
+    def _validated(self, p):
+        def positive(name):
+            value = p[name]
+            if not isinstance(value, (int, float)) or not value > 0.0 or value == float('inf'):
+                self.get_logger().error(
+                    f'{name}={value!r} is not a positive number; using {DEFAULTS[name]}')
+                self.errors.add('bad_parameter')
+                p[name] = DEFAULTS[name]
+            p[name] = float(p[name])
+
+        for name in ('heartbeat_timeout_s', 'relay_poll_period_s', 'relay_reopen_period_s',
+                     'thrust_diagnostic_timeout_s', 'watchdog_period_s',
+                     'kill_publish_period_s', 'diagnostics_period_s'):
+            positive(name)
+        try:
+            p['relay_input_timeout_s'] = max(0.0, float(p['relay_input_timeout_s']))
+        except (TypeError, ValueError):
+            p['relay_input_timeout_s'] = 0.0
+        if p['relay_port']:
+            try:
+                p['relay_pin'] = check_pin(p['relay_pin'])
+            except ValueError as exc:
+                # An unreadable pin choice must not arm anything: keep the port but the
+                # relay stays unknown (blocks a re-arm) -- fall back to the topic source
+                # would silently change the safety wiring, so refuse that.
+                self.get_logger().error(f'{exc}; the relay stays unknown (no re-arm)')
+                self.errors.add('bad_parameter')
+                p['relay_port'] = ''
+                p['relay_required'] = True
+                p['_relay_disabled'] = True
+        return p
+
+    # -- time ----------------------------------------------------------------------------
+    def _now(self):
+        # The watchdog runs on the steady clock: a paused simulated clock must not stop it.
+        return self._steady.now().nanoseconds * 1e-9
+
+    # -- inputs --------------------------------------------------------------------------
+    def _heartbeat_callback(self, msg):
+        with self._lock:
+            self.heartbeats += 1
+            self.last_heartbeat_ros = self.get_clock().now().nanoseconds * 1e-9
+            self.last_heartbeat_stamp = msg.stamp.sec + msg.stamp.nanosec * 1e-9
+            self.latch.on_heartbeat(self._now())
+            self._publish_kill()
+
+    def _deadline_callback(self, info):
+        with self._lock:
+            self.deadline_misses += 1
+            self.latch.update(self._now())
+            self._publish_kill()
+
+    def _incompatible_qos_callback(self, info):
+        if self.errors.add('incompatible_qos'):
+            self.get_logger().error(
+                'a publisher with incompatible QoS was not matched (last policy id '
+                f'{info.last_policy_kind}): the heartbeat must be reliable with a deadline of '
+                f'at most {self.params["heartbeat_timeout_s"]:.2f} s (or set '
+                'heartbeat_qos_deadline false); safety/relay_input must be reliable, '
+                'transient local')
+
+    def _relay_input_callback(self, msg):
+        with self._lock:
+            if self.relay_monitor is not None or self.params.get('_relay_disabled'):
+                self.relay_input_ignored += 1
+                return
+            now = self._now()
+            self.relay_topic.on_message(now, msg.data)
+            self._apply_relay(now, self.relay_topic.state(now))
+
+    def _relay_pin_changed(self, closed, reason):
+        # Called from the relay polling thread.
+        with self._lock:
+            if not closed:
+                self.get_logger().warn(f'shore relay open ({reason})')
+            self._apply_relay(self._now(), closed)
+
+    def _apply_relay(self, now, closed):
+        if closed is None:
+            return
+        self.latch.on_relay(now, closed)
+        self._publish_kill()
+        if closed != self._published_relay:
+            self._published_relay = closed
+            self.relay_pub.publish(Bool(data=bool(closed)))
+
+    def _diagnostics_callback(self, msg):
+        name = self.params['thrust_diagnostic_name']
+        for status in msg.status:
+            if name not in status.name:
+                continue
+            level = status.level[0] if isinstance(status.level, (bytes, bytearray)) else int(
+                status.level)
+            with self._lock:
+                self._thrust_seen_s = self._now()
+                failed = level >= ERROR
+                if failed and not self.latch.killed:
+                    self.get_logger().error(f'thrust controller failed: {status.message}')
+                self.latch.on_thrust_failed(self._thrust_seen_s, failed)
+                self._publish_kill()
+
+    # -- services ------------------------------------------------------------------------
+    def _trigger_callback(self, request, response):
+        with self._lock:
+            self.triggers += 1
+            was_killed = self.latch.killed
+            self.latch.on_trigger(self._now(), f'{topics.SAFETY_TRIGGER_KILL} service')
+            self._publish_kill()
+        if not was_killed:
+            self.get_logger().warn(f'killed by {topics.SAFETY_TRIGGER_KILL}')
+        response.success = True
+        response.message = 'killed' + (' (was already killed)' if was_killed else '')
+        return response
+
+    def _rearm_callback(self, request, response):
+        with self._lock:
+            ok, reason = self.latch.rearm(self._now())
+            self._publish_kill()
+            if not ok:
+                self.rearms_refused += 1
+        if ok:
+            self.get_logger().info(reason)
+        else:
+            self.get_logger().warn(reason)
+        response.success = ok
+        response.message = reason
+        return response
+
+    # -- timers --------------------------------------------------------------------------
+    def _watchdog_callback(self):
+        with self._lock:
+            now = self._now()
+            if self.relay_monitor is None and self.relay_topic.stale(now):
+                self._apply_relay(now, False)
+            if self.params['kill_on_thrust_failure'] and (
+                    self._thrust_seen_s is not None
+                    and now - self._thrust_seen_s > self.params['thrust_diagnostic_timeout_s']):
+                self.latch.on_thrust_failed(now, True)
+            was_killed = self.latch.killed
+            self.latch.update(now)
+            self._publish_kill()
+        if not was_killed and self.latch.killed:
+            self.get_logger().warn('killed: ' + '; '.join(self.latch.causes))
+
+    def _republish_callback(self):
+        with self._lock:
+            self._publish_kill(force=True)
+
+    def _publish_kill(self, force=False):
+        killed = self.latch.killed
+        if force or killed != self._published_kill:
+            self._published_kill = killed
+            self.kill_pub.publish(Bool(data=killed))
+
+    def health(self):
+        """This node's HealthReport (kill state, causes, heartbeat, relay)."""
+        with self._lock:
+            now = self._now()
+            age = self.latch.heartbeat_age(now)
+            relay = self.latch.relay_closed
+            report = HealthReport(name=f'watercraft: {self.get_name()}',
+                                  hardware_id=self.relay_source)
+            report.values = {
+                'killed': self.latch.killed,
+                'causes': '; '.join(self.latch.causes) or 'none',
+                'rearm_blockers': '; '.join(self.latch.blockers(now).values()) or 'none',
+                'last_heartbeat_time_s': ('never' if self.last_heartbeat_ros is None
+                                          else f'{self.last_heartbeat_ros:.3f}'),
+                'last_heartbeat_stamp_s': ('never' if self.last_heartbeat_stamp is None
+                                           else f'{self.last_heartbeat_stamp:.3f}'),
+                'heartbeat_age_s': 'never' if age is None else f'{age:.3f}',
+                'heartbeat_timeout_s': self.params['heartbeat_timeout_s'],
+                'heartbeats': self.heartbeats,
+                'deadline_misses': self.deadline_misses,
+                'relay': {True: 'closed', False: 'open', None: 'unknown'}[relay],
+                'relay_source': self.relay_source,
+                'kill_count': self.latch.kill_count,
+                'triggers': self.triggers,
+                'rearms_refused': self.rearms_refused,
+                'relay_input_ignored': self.relay_input_ignored,
+            }
+            if self.relay_monitor is not None:
+                report.values['relay_port_open'] = self.relay_monitor.port_open
+                report.values['relay_reason'] = self.relay_monitor.reason
+                report.values['relay_port_errors'] = self.relay_monitor.errors
+            report.values.update(self.errors.as_values())
+            if self.latch.killed:
+                report.escalate(WARN, 'killed: ' + ('; '.join(self.latch.causes) or '?'))
+            else:
+                report.escalate(OK, 'armed')
+            if self.relay_monitor is not None and not self.relay_monitor.port_open:
+                report.escalate(ERROR, f'relay sense port not open ({self.relay_monitor.reason})')
+            if self.params.get('_relay_disabled'):
+                report.escalate(ERROR, 'relay_pin invalid: relay not sensed')
+            if self.errors.counts.get('incompatible_qos'):
+                report.escalate(ERROR, 'publisher with incompatible QoS')
+            return report
+
+    def _diagnostics_timer_callback(self):
+        report = self.health()
+        self.diag_pub.publish(to_diagnostic_array([report], self.get_clock().now().to_msg()))
+
+    def on_shutdown(self):
+        """Stop the relay thread; tell the graph the boat is killed on a clean exit."""
+        if self.relay_monitor is not None:
+            self.relay_monitor.stop()
+        with self._lock:
+            self.latch.on_trigger(self._now(), 'safety_node shut down')
+            try:
+                self._publish_kill()
+            except Exception:  # noqa: BLE001 - the context may already be shut down
+                pass
+
+    def destroy_node(self):
+        if self.relay_monitor is not None:
+            self.relay_monitor.stop()
+        return super().destroy_node()
+
+
+main = node_main_for('safety_node')
