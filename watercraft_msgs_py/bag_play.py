@@ -1,0 +1,318 @@
+"""Play a rosbag2 bag into the ROS graph: the rclpy glue behind ``watercraft bag play``.
+
+``BagPlayer`` publishes the recorded CDR bytes as they are (rclpy's ``Publisher.publish``
+takes serialised bytes), so no message is deserialised on the way. Three pacings:
+
+- recorded timing (``rate=1.0``), or scaled (``rate=2.0`` plays twice as fast);
+- as fast as subscribers keep up (``as_fast_as_subscribers=True``): reliable publishers,
+  playback starts once every topic has a matched subscriber, and each message waits until
+  the reliable subscribers have acknowledged it before the next one goes out;
+- optionally ``/clock`` (rosgraph_msgs/Clock) carrying the bag time, for nodes that run
+  with ``use_sim_time``.
+
+QoS: like Jazzy's ``ros2 bag play``, each topic is offered again with the QoS its publishers
+offered when recorded (reliable only if they all were, transient local only if they all
+were), so a latched topic such as camera_info still reaches a late subscriber.
+"""
+
+import threading
+import time
+
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy
+from rclpy.qos import HistoryPolicy
+from rclpy.qos import QoSProfile
+from rclpy.qos import ReliabilityPolicy
+
+from watercraft_msgs_py.bag import BagError
+from watercraft_msgs_py.bag import BagReader
+from watercraft_msgs_py.bag import message_class
+
+CLOCK_TOPIC = '/clock'
+# Default publisher QoS when the bag recorded none (rosbag2's default: reliable, depth 10).
+DEFAULT_DEPTH = 10
+
+
+def playback_qos(offered, reliable=False):
+    """QoS to offer again for a topic, from its recorded offered profiles (rosbags ``Qos``).
+
+    Parameters
+    ----------
+    offered : list of rosbags Qos
+        Profiles recorded in the bag's metadata (may be empty).
+    reliable : bool
+        Force reliable (as-fast-as-subscribers pacing).
+    """
+    names = [(q.reliability.name, q.durability.name) for q in offered]
+    all_reliable = not names or all(r == 'RELIABLE' for r, _ in names)
+    all_latched = bool(names) and all(d == 'TRANSIENT_LOCAL' for _, d in names)
+    depth = max([DEFAULT_DEPTH] + [int(q.depth) for q in offered])
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=depth,
+        reliability=(ReliabilityPolicy.RELIABLE if reliable or all_reliable
+                     else ReliabilityPolicy.BEST_EFFORT),
+        durability=(DurabilityPolicy.TRANSIENT_LOCAL if all_latched
+                    else DurabilityPolicy.VOLATILE))
+
+
+class BagPlayer:
+    """Publish a bag's messages on their topics.
+
+    Parameters
+    ----------
+    node_or_context : rclpy Node, rclpy Context, or None
+        A node to publish from (the caller spins it if it needs to), or a context in which
+        the player creates its own node (None: the default context).
+    path : str or Path
+        Bag directory or single ``.mcap`` file.
+    rate : float
+        Playback speed factor for the recorded timing (> 0).
+    topics : iterable of str, optional
+        Only these topics.
+    clock : bool
+        Publish ``/clock`` with the bag time (``clock_hz`` while waiting, and before each
+        message).
+    loop : bool
+        Start again at the end until stopped.
+    as_fast_as_subscribers : bool
+        Ignore timing: reliable publishers, wait for subscribers, wait for each message to be
+        acknowledged before the next.
+    wait_for_subscribers : int
+        Matched subscribers each topic needs before playback starts (default 1 with
+        ``as_fast_as_subscribers``, else 0).
+    subscriber_timeout_s : float
+        How long to wait for those subscribers (BagError after), and for an acknowledgement.
+    remap : dict, optional
+        ``{recorded_topic: topic_to_publish_on}``.
+    start_delay_s : float
+        Wait this long after creating publishers (lets discovery finish) - only used when no
+        subscribers are awaited.
+    on_publish : callable, optional
+        ``on_publish(topic, timestamp_ns, index)`` after each message; may block to pace
+        playback (e.g. until a node under test has answered).
+    """
+
+    def __init__(self, node_or_context, path, rate=1.0, topics=None, clock=False,
+                 clock_hz=40.0, loop=False, as_fast_as_subscribers=False,
+                 wait_for_subscribers=None, subscriber_timeout_s=10.0, remap=None,
+                 start_delay_s=0.0, on_publish=None, node_name='watercraft_bag_player'):
+        if not rate > 0:
+            raise ValueError(f'rate must be > 0, got {rate}')
+        self.path = path
+        self.rate = float(rate)
+        self.clock = bool(clock)
+        self.clock_period_s = 1.0 / clock_hz if clock_hz and clock_hz > 0 else None
+        self.loop = bool(loop)
+        self.fast = bool(as_fast_as_subscribers)
+        self.wait_for_subscribers = (
+            (1 if self.fast else 0) if wait_for_subscribers is None
+            else int(wait_for_subscribers))
+        self.subscriber_timeout_s = float(subscriber_timeout_s)
+        self.remap = dict(remap or {})
+        self.start_delay_s = float(start_delay_s)
+        self.on_publish = on_publish
+        self.published = 0
+        self.skipped_topics = {}
+        self.error = None
+        self._stop = threading.Event()
+        self._thread = None
+        self.done = threading.Event()
+
+        if isinstance(node_or_context, Node):
+            self.node = node_or_context
+            self._own_node = False
+        else:
+            self.node = Node(node_name, context=node_or_context)
+            self._own_node = True
+
+        self._bag = BagReader(path).open()
+        try:
+            self._setup(topics)
+        except BaseException:
+            self.close()
+            raise
+
+    def _setup(self, topics):
+        conns = self._bag.connections
+        known = {c.topic for c in conns}
+        if topics is not None:
+            topics = set(topics)
+            unknown = topics - known
+            if unknown:
+                raise BagError(f'{self.path} has no topic {", ".join(sorted(unknown))}; it has '
+                               f'{", ".join(sorted(known))}')
+        self._publishers = {}
+        offered = {}
+        types = {}
+        for conn in conns:
+            if topics is not None and conn.topic not in topics:
+                continue
+            if self.clock and conn.topic == CLOCK_TOPIC:
+                self.skipped_topics[conn.topic] = 'the player publishes /clock itself'
+                continue
+            offered.setdefault(conn.topic, []).extend(conn.ext.offered_qos_profiles)
+            types.setdefault(conn.topic, conn.msgtype)
+        for topic, msgtype in types.items():
+            try:
+                cls = message_class(msgtype)
+            except BagError as exc:
+                self.skipped_topics[topic] = str(exc)
+                self.node.get_logger().warning(f'not playing {topic}: {exc}')
+                continue
+            qos = playback_qos(offered[topic], reliable=self.fast)
+            self._publishers[topic] = self.node.create_publisher(
+                cls, self.remap.get(topic, topic), qos)
+        if not self._publishers:
+            raise BagError(f'{self.path}: no topic can be played '
+                           f'({"; ".join(self.skipped_topics.values()) or "none selected"})')
+        self._clock_pub = None
+        if self.clock:
+            from rosgraph_msgs.msg import Clock
+
+            # Reliable depth 1 matches both best-effort (rclpy's TimeSource) and reliable
+            # subscribers.
+            self._clock_pub = self.node.create_publisher(
+                Clock, CLOCK_TOPIC, QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
+            self._clock_cls = Clock
+
+    @property
+    def topics(self):
+        """Recorded topic -> published topic, for the topics being played."""
+        return {t: self.remap.get(t, t) for t in self._publishers}
+
+    # ------------------------------------------------------------------------------
+    def _publish_clock(self, t_ns):
+        if self._clock_pub is None:
+            return
+        msg = self._clock_cls()
+        msg.clock.sec, msg.clock.nanosec = divmod(int(t_ns), 1_000_000_000)
+        self._clock_pub.publish(msg)
+
+    def _await_subscribers(self):
+        need = self.wait_for_subscribers
+        if need <= 0:
+            if self.start_delay_s > 0:
+                self._stop.wait(self.start_delay_s)
+            return
+        deadline = time.monotonic() + self.subscriber_timeout_s
+        while True:
+            missing = [self.remap.get(t, t) for t, p in self._publishers.items()
+                       if p.get_subscription_count() < need]
+            if not missing:
+                return
+            if self._stop.is_set():
+                return
+            if time.monotonic() >= deadline:
+                raise BagError(f'no subscriber on {", ".join(sorted(missing))} after '
+                               f'{self.subscriber_timeout_s:.1f} s')
+            self._stop.wait(0.01)
+
+    def _wait_until(self, target_mono, bag_of_mono):
+        """Sleep until ``target_mono``, publishing /clock meanwhile; False if stopped."""
+        while True:
+            now = time.monotonic()
+            remaining = target_mono - now
+            if remaining <= 0:
+                return not self._stop.is_set()
+            if self._clock_pub is not None and self.clock_period_s:
+                self._publish_clock(bag_of_mono(now))
+                step = min(remaining, self.clock_period_s)
+            else:
+                step = remaining
+            if self._stop.wait(step):
+                return False
+
+    def _play_once(self):
+        start_ns = None
+        wall0 = None
+        for index, (topic, _, stamp, data) in enumerate(
+                self._bag.messages(list(self._publishers))):
+            if self._stop.is_set():
+                return False
+            if start_ns is None:
+                start_ns, wall0 = stamp, time.monotonic()
+
+                def bag_of_mono(mono, start_ns=start_ns, wall0=wall0):
+                    return start_ns + int((mono - wall0) * self.rate * 1e9)
+            if not self.fast:
+                target = wall0 + (stamp - start_ns) / self.rate * 1e-9
+                if not self._wait_until(target, bag_of_mono):
+                    return False
+            self._publish_clock(stamp)
+            pub = self._publishers[topic]
+            pub.publish(bytes(data))
+            self.published += 1
+            if self.fast and pub.qos_profile.reliability == ReliabilityPolicy.RELIABLE:
+                if not pub.wait_for_all_acked(Duration(seconds=self.subscriber_timeout_s)):
+                    self.node.get_logger().warning(
+                        f'message {index} on {topic} not acknowledged within '
+                        f'{self.subscriber_timeout_s:.1f} s; going on')
+            if self.on_publish is not None:
+                self.on_publish(topic, stamp, index)
+        return True
+
+    def play(self):
+        """Play the bag in this thread until it ends (or ``stop()``); return messages sent."""
+        try:
+            self._await_subscribers()
+            while not self._stop.is_set():
+                finished = self._play_once()
+                if not (finished and self.loop):
+                    break
+        except BaseException as exc:
+            self.error = exc
+            raise
+        finally:
+            self.done.set()
+        return self.published
+
+    # background use -------------------------------------------------------------------
+    def start(self):
+        """Play in a background thread; see ``wait()``, ``stop()``, ``done``, ``error``."""
+        if self._thread is not None:
+            raise RuntimeError('player already started')
+
+        def run():
+            try:
+                self.play()
+            except BaseException:  # noqa: BLE001 - kept in self.error for the caller
+                pass
+
+        self._thread = threading.Thread(target=run, name='bag_player', daemon=True)
+        self._thread.start()
+        return self
+
+    def wait(self, timeout=None):
+        """Wait for the end of playback; True if it ended. Re-raises a playback error."""
+        finished = self.done.wait(timeout)
+        if finished and self.error is not None:
+            raise self.error
+        return finished
+
+    def stop(self, timeout=5.0):
+        """Stop playback (from any thread) and wait for the player thread."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+
+    def close(self):
+        """Stop, destroy the publishers (and the player's own node), close the bag."""
+        self.stop()
+        for pub in getattr(self, '_publishers', {}).values():
+            self.node.destroy_publisher(pub)
+        self._publishers = {}
+        if getattr(self, '_clock_pub', None) is not None:
+            self.node.destroy_publisher(self._clock_pub)
+            self._clock_pub = None
+        if self._own_node:
+            self.node.destroy_node()
+            self._own_node = False
+        self._bag.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
