@@ -143,6 +143,7 @@ class BagPlayer:
                 raise BagError(f'{self.path} has no topic {", ".join(sorted(unknown))}; it has '
                                f'{", ".join(sorted(known))}')
         self._publishers = {}
+        self._reliable = {}
         offered = {}
         types = {}
         for conn in conns:
@@ -161,6 +162,7 @@ class BagPlayer:
                 self.node.get_logger().warning(f'not playing {topic}: {exc}')
                 continue
             qos = playback_qos(offered[topic], reliable=self.fast)
+            self._reliable[topic] = qos.reliability == ReliabilityPolicy.RELIABLE
             self._publishers[topic] = self.node.create_publisher(
                 cls, self.remap.get(topic, topic), qos)
         if not self._publishers:
@@ -243,7 +245,7 @@ class BagPlayer:
             pub = self._publishers[topic]
             pub.publish(bytes(data))
             self.published += 1
-            if self.fast and pub.qos_profile.reliability == ReliabilityPolicy.RELIABLE:
+            if self.fast and self._reliable[topic]:
                 if not pub.wait_for_all_acked(Duration(seconds=self.subscriber_timeout_s)):
                     self.node.get_logger().warning(
                         f'message {index} on {topic} not acknowledged within '
