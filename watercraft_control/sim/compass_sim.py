@@ -124,10 +124,11 @@ class Faults:
 class Tick:
     """What one tick of the stream sends and what a correct receiver makes of it.
 
-    ``chunks``: bytes in order.  ``valid``: (sentence_id, heading field value) of each
-    sentence that must be accepted.  ``rejects``: the reject kind (``nmea.REJECT_KINDS``)
-    each fault must produce.  ``faults``: the fault kinds injected.  ``disconnect``: True
-    when the device disappears after the chunks (a partial sentence is among them).
+    ``chunks``: bytes in order.  ``valid``: (sentence_id, heading field value, true heading
+    of the profile) of each sentence that must be accepted.  ``rejects``: the reject kind
+    (``nmea.REJECT_KINDS``) each fault must produce.  ``faults``: the fault kinds
+    injected.  ``disconnect``: True when the device disappears after the chunks (a partial
+    sentence is among them).
     ``valid_chunks``: index in ``chunks`` of each entry of ``valid``.
     """
 
@@ -197,7 +198,7 @@ class CompassStream:
 
     # -- sentence text
     def bodies(self, t_s):
-        """[(sentence_id, body, heading field value)] for the profile at ``t_s``."""
+        """[(sentence_id, body, heading field value, true heading)] at ``t_s``."""
         true = self.profile(t_s)
         variation = self.variation_deg or 0.0
         deviation = self.deviation_deg or 0.0
@@ -217,20 +218,20 @@ class CompassStream:
                     dev = '' if self.deviation_deg is None else _east_west(self.deviation_deg)
                     var = '' if self.variation_deg is None else _east_west(self.variation_deg)
                     body = f'{self.talker}HDG,{text},{dev or ","},{var or ","}'
-            out.append((sid, body, float(text)))
+            out.append((sid, body, float(text), true))
         return out
 
     # -- the stream
     def bytes_per_tick(self):
         """Bytes of one fault-free tick (to check that the baud rate can carry the rate)."""
-        return sum(len(nmea.format_sentence(body)) for _, body, _ in self.bodies(0.0))
+        return sum(len(nmea.format_sentence(entry[1])) for entry in self.bodies(0.0))
 
     def tick(self, index):
         """The ``index``-th tick (they must be asked for in order, from 0)."""
         t_s = index / self.rate_hz
         tick = Tick(t_s=t_s)
         disconnect_now = (self._next_disconnect is not None and t_s >= self._next_disconnect)
-        for number, (sid, body, value) in enumerate(self.bodies(t_s)):
+        for number, (sid, body, value, true) in enumerate(self.bodies(t_s)):
             sentence = nmea.format_sentence(body)
             if disconnect_now and number == 0:
                 # Gone in the middle of a sentence: the receiver sees a cut line, then nothing.
@@ -251,7 +252,7 @@ class CompassStream:
                 kind = None            # the sentence after the garbage is good
             if kind is None:
                 self._send(tick, sentence)
-                tick.valid.append((sid, value))
+                tick.valid.append((sid, value, round(true, 6)))
                 tick.valid_chunks.append(len(tick.chunks) - 1)
             else:
                 getattr(self, '_' + kind)(tick, body, sentence)
@@ -327,8 +328,8 @@ def record_stream(stream, ticks, bytes_path, expected_path=None):
     Returns
     -------
     dict
-        The expected outcome: ``valid`` [[sentence_id, heading field]], ``rejects``
-        {kind: count}, ``faults`` {kind: count}.
+        The expected outcome: ``valid`` [[sentence_id, heading field, true heading]],
+        ``rejects`` {kind: count}, ``faults`` {kind: count}.
     """
     valid, rejects, faults = [], {}, {}
     data = bytearray()
@@ -338,7 +339,7 @@ def record_stream(stream, ticks, bytes_path, expected_path=None):
         if tick.t_s < skip_until:
             continue
         data += b''.join(tick.chunks)
-        valid.extend([sid, value] for sid, value in tick.valid)
+        valid.extend(list(entry) for entry in tick.valid)
         for kind in tick.rejects:
             rejects[kind] = rejects.get(kind, 0) + 1
         for kind in tick.faults:
@@ -504,7 +505,7 @@ class CompassSimulator:
             for number, chunk in enumerate(tick.chunks):
                 ok = self._write(chunk)
                 if ok and number in valid:
-                    sid, value = valid[number]
+                    sid, value, _ = valid[number]
                     self.sent.append(SentRecord(time.monotonic(), sid, value))
             for kind in tick.faults:
                 self.faults_sent[kind] = self.faults_sent.get(kind, 0) + 1
