@@ -11,6 +11,7 @@ import math
 MIN_DETENT = -2
 MAX_DETENT = 5
 OFF = 0
+_EPS_S = 1e-9      # float sums of periods must not miss an interval by a rounding error
 
 
 def thrust_to_level(thrust, ahead_detents=MAX_DETENT, astern_detents=-MIN_DETENT):
@@ -139,11 +140,11 @@ class DetentSlew:
         target = int(target)
         if target == self.detent:
             return self.detent
-        if now_s - self._last_change_s < self.detent_interval_s:
+        if now_s - self._last_change_s < self.detent_interval_s - _EPS_S:
             return self.detent
         if self.detent == OFF:
             reversing = self._last_direction != 0 and _sign(target) != self._last_direction
-            if reversing and now_s - self._off_since_s < self.reverse_delay_s:
+            if reversing and now_s - self._off_since_s < self.reverse_delay_s - _EPS_S:
                 return self.detent
             self._set(now_s, _sign(target))
         elif _sign(target) != _sign(self.detent):

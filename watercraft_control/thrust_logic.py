@@ -33,7 +33,7 @@ class ThrustConfig:
     detent_interval_s: float = 0.25
     reverse_delay_s: float = 1.0
     cmd_timeout_s: float = 0.5
-    kill_timeout_s: float = 1.0
+    kill_timeout_s: float = 0.5
     hysteresis: float = 0.2
     ahead_detents: int = MAX_DETENT
     astern_detents: int = -MIN_DETENT
@@ -64,6 +64,7 @@ class ThrustController:
                             for s in SIDES}
         self._slews = {s: DetentSlew(c.detent_interval_s, c.reverse_delay_s) for s in SIDES}
         self._killed = True
+        self._kill_cause = 'killed: no kill state heard yet'
         self._kill_heard_s = None
         self._clear_since_s = None      # when the kill last went clear (motion needs newer)
         self._positions_known = True
@@ -106,6 +107,7 @@ class ThrustController:
         stale = self._kill_stale(now_s)
         if killed:
             self._killed = True
+            self._kill_cause = 'killed'
         elif self._killed or stale:
             # a clear after a kill, or after a silence, starts a new era: old commands die
             self._killed = False
@@ -160,7 +162,7 @@ class ThrustController:
 
     def _stop_reason(self, now_s):
         if self._killed:
-            return 'killed'
+            return self._kill_cause
         if self._kill_stale(now_s):
             return f'kill state not heard for {self.config.kill_timeout_s:g} s'
         if not self._positions_known:
@@ -183,7 +185,7 @@ class ThrustController:
             if reason.startswith('kill state not heard') and not self._killed:
                 # a silent safety node counts as a kill: fresh clear + fresh command needed
                 self._killed = True
-                reason = f'killed: {reason}'
+                self._kill_cause = reason = f'killed: {reason}'
             if self._detents != (OFF, OFF) or self._reason != reason:
                 self._force_stop(now_s, reason)
             return self._detents
