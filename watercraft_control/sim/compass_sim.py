@@ -128,7 +128,7 @@ class Tick:
     of the profile) of each sentence that must be accepted.  ``rejects``: the reject kind
     (``nmea.REJECT_KINDS``) each fault must produce.  ``faults``: the fault kinds
     injected.  ``disconnect``: True when the device disappears after the chunks (a partial
-    sentence is among them).
+    sentence is among them).  ``away``: the device is still gone (nothing is sent).
     ``valid_chunks``: index in ``chunks`` of each entry of ``valid``.
     """
 
@@ -138,6 +138,7 @@ class Tick:
     rejects: list = field(default_factory=list)
     faults: list = field(default_factory=list)
     disconnect: bool = False
+    away: bool = False
     valid_chunks: list = field(default_factory=list)
 
 
@@ -195,6 +196,7 @@ class CompassStream:
         self.rng = random.Random(seed)
         self._partial_open = False     # last bytes sent end inside a sentence
         self._next_disconnect = self.faults.disconnect_every_s or None
+        self._away_until = None
 
     # -- sentence text
     def bodies(self, t_s):
@@ -230,6 +232,11 @@ class CompassStream:
         """The ``index``-th tick (they must be asked for in order, from 0)."""
         t_s = index / self.rate_hz
         tick = Tick(t_s=t_s)
+        if self._away_until is not None:
+            if t_s < self._away_until:
+                tick.away = True
+                return tick
+            self._away_until = None
         disconnect_now = (self._next_disconnect is not None and t_s >= self._next_disconnect)
         for number, (sid, body, value, true) in enumerate(self.bodies(t_s)):
             sentence = nmea.format_sentence(body)
@@ -240,8 +247,8 @@ class CompassStream:
                 tick.faults.append('disconnect')
                 tick.rejects.append(nmea.TRUNCATED)
                 tick.disconnect = True
-                self._next_disconnect = t_s + self.faults.disconnect_every_s
-                self._partial_open = False  # the reconnect starts a fresh line
+                self._away_until = t_s + self.faults.disconnect_for_s
+                self._next_disconnect = self._away_until + self.faults.disconnect_every_s
                 return tick
             kind = self._choose_fault()
             if kind == 'dropout':
@@ -323,7 +330,7 @@ def record_stream(stream, ticks, bytes_path, expected_path=None):
     """Write ``ticks`` ticks of ``stream`` to ``bytes_path`` and the expected outcome as JSON.
 
     A disconnect is recorded as what the receiver sees: a cut sentence, then no bytes for
-    ``disconnect_for_s`` (those ticks are skipped).
+    ``disconnect_for_s``.
 
     Returns
     -------
@@ -333,22 +340,21 @@ def record_stream(stream, ticks, bytes_path, expected_path=None):
     """
     valid, rejects, faults = [], {}, {}
     data = bytearray()
-    skip_until = -1.0
     for index in range(int(ticks)):
         tick = stream.tick(index)
-        if tick.t_s < skip_until:
-            continue
         data += b''.join(tick.chunks)
         valid.extend(list(entry) for entry in tick.valid)
         for kind in tick.rejects:
             rejects[kind] = rejects.get(kind, 0) + 1
         for kind in tick.faults:
             faults[kind] = faults.get(kind, 0) + 1
-        if tick.disconnect:
-            skip_until = tick.t_s + stream.faults.disconnect_for_s
-    # A cut line at the very end is never closed by a '$': it is lost silently.
+    # A cut line at the very end is closed by no '$': it counts as truncated only when the
+    # receiver is told the stream ended (HeadingDecoder.reset(), as after a lost device).
     expected = {'valid': valid, 'rejects': rejects, 'faults': faults,
-                'trailing_partial': stream._partial_open}
+                'trailing_partial': stream._partial_open,
+                'sentences': list(stream.sentences), 'talker': stream.talker,
+                'deviation_deg': stream.deviation_deg, 'variation_deg': stream.variation_deg,
+                'short_hdg': stream.short_hdg, 'rate_hz': stream.rate_hz}
     with open(bytes_path, 'wb') as handle:
         handle.write(bytes(data))
     if expected_path is not None:
@@ -493,6 +499,7 @@ class CompassSimulator:
         self._t0 = time.monotonic()
         period = 1.0 / self.stream.rate_hz
         index = 0
+        scheduled_away = False
         while not self._stop.is_set():
             due = self._t0 + index * period
             delay = due - time.monotonic()
@@ -511,11 +518,10 @@ class CompassSimulator:
                 self.faults_sent[kind] = self.faults_sent.get(kind, 0) + 1
             if tick.disconnect:
                 self.unplug()
-                if self._stop.wait(self.stream.faults.disconnect_for_s):
-                    break
+                scheduled_away = True
+            elif scheduled_away and not tick.away:
                 self.plug()
-                # Skip the ticks the device was away, as a real one would not catch up.
-                index = max(index, int((time.monotonic() - self._t0) * self.stream.rate_hz))
+                scheduled_away = False
 
 
 # ----------------------------------------------------------------------------- command line
