@@ -373,6 +373,11 @@ class SwitchDrive:
     def ready(self):
         return self.state == 'ready'
 
+    def make_driver(self, port, clock=None):
+        """The :class:`KTA290` this drive uses on ``port`` (tests run :meth:`cycle` on it)."""
+        return KTA290(port, self.protocol, clock or self.clock, self.on_wire,
+                      abort=lambda: self._stop_pending or not self._running)
+
     # --- the thread ----------------------------------------------------------------------
     def _set_state(self, state, message):
         self.state, self.message = state, message
@@ -456,8 +461,7 @@ class SwitchDrive:
                         self._cond.wait_for(lambda: not self._running, backoff)
                     backoff = min(backoff * 2.0, self.reconnect_max_s)
                     continue
-                self._driver = KTA290(self._port, self.protocol, self.clock, self.on_wire,
-                                      abort=lambda: self._stop_pending or not self._running)
+                self._driver = self.make_driver(self._port)
                 with self._cond:
                     self._setup_pending = True
                 self.connects += 1

@@ -1,0 +1,242 @@
+"""KTA-290 protocol: exact bytes, reply parsing in one place, timeouts and retries, the drive."""
+
+import time
+
+import pytest
+
+from watercraft_control.calibration import Ramp
+from watercraft_control.kta290 import DeviceError
+from watercraft_control.kta290 import format_command
+from watercraft_control.kta290 import KTA290
+from watercraft_control.kta290 import open_serial
+from watercraft_control.kta290 import parse_reply
+from watercraft_control.kta290 import ProtocolConfig
+from watercraft_control.kta290 import SwitchDrive
+from watercraft_control.sim.stepper_sim import StepperSimulator
+from watercraft_control.thrust_logic import ThrustConfig
+from watercraft_control.thrust_logic import ThrustController
+from watercraft_msgs_py.testing import wait_for
+
+
+class FakeClock:
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self):
+        return self.t
+
+
+class FakePort:
+    """A pyserial-like port answering each written line from ``answer(line) -> bytes``."""
+
+    def __init__(self, answer, clock):
+        self.answer = answer
+        self.clock = clock
+        self.written = []
+        self.pending = b''
+
+    def write(self, data):
+        self.written.append(data)
+        self.pending += self.answer(data) or b''
+
+    def read(self, n):
+        if not self.pending:
+            self.clock.t += 0.01          # a read with nothing to read waits its timeout
+            return b''
+        data, self.pending = self.pending[:n], self.pending[n:]
+        return data
+
+    def reset_input_buffer(self):
+        self.pending = b''
+
+
+@pytest.mark.parametrize('args, expected', [
+    ((1, 'AMOV', 120), b'@1 AMOV 120\r\n'),
+    ((2, 'amov', -94), b'@2 AMOV -94\r\n'),
+    ((1, 'POSN', 0), b'@1 POSN 0\r\n'),
+    ((1, 'PSTT'), b'@1 PSTT\r\n'),
+    ((1, 'STOP'), b'@1 STOP\r\n'),
+    ((4, 'ACCF', 40000), b'@4 ACCF 40000\r\n'),
+])
+def test_format_command_exact_bytes(args, expected):
+    assert format_command(*args) == expected
+
+
+@pytest.mark.parametrize('args', [
+    (0, 'AMOV', 1), (5, 'AMOV', 1), (1, 'JUMP', 1), (1, 'AMOV'), (1, 'PSTT', 3),
+    (1, 'AMOV', 1.5), (True, 'AMOV', 1)])
+def test_format_command_refuses(args):
+    with pytest.raises(ValueError):
+        format_command(*args)
+
+
+def test_parse_reply_default_assumptions():
+    assert parse_reply(b'!\r\n').kind == 'ack'
+    assert parse_reply(b'@1 AMOV 120 !').kind == 'ack'
+    assert parse_reply(b'?').kind == 'error'
+    assert parse_reply(b'').kind == 'unknown'
+    assert parse_reply(b'#$%').kind == 'unknown'
+    reply = parse_reply(b'! 12 -40 0 7', 'PSTT')
+    assert reply.kind == 'ack' and reply.positions == (12, -40, 0, 7)
+    assert parse_reply(b'! 12 -40', 'PSTT').kind == 'unknown'
+
+
+def test_parse_reply_is_configurable():
+    protocol = ProtocolConfig(ack_pattern=r'^OK', error_pattern=r'^NAK',
+                              position_pattern=r'P\d=([-+]?\d+)', axis_count=2)
+    assert parse_reply('OK', protocol=protocol).kind == 'ack'
+    assert parse_reply('!', protocol=protocol).kind == 'unknown'
+    assert parse_reply('NAK 3', protocol=protocol).kind == 'error'
+    assert parse_reply('OK P1=5 P2=-6', 'PSTT', protocol).positions == (5, -6)
+    assert format_command(2, 'STOP', protocol=protocol) == b'@2 STOP\r\n'
+
+
+def test_driver_sends_and_accepts():
+    clock = FakeClock()
+    port = FakePort(lambda line: b'! 1 2 3 4\r\n' if b'PSTT' in line else b'!\r\n', clock)
+    driver = KTA290(port, clock=clock)
+    driver.set_ramp(1, Ramp(accs=100, acci=5, accf=900))
+    driver.define_position(2, -15)
+    driver.move_to(1, 33)
+    assert driver.read_positions() == (1, 2, 3, 4)
+    driver.stop()
+    assert b''.join(port.written) == (b'@1 ACCS 100\r\n@1 ACCI 5\r\n@1 ACCF 900\r\n'
+                                      b'@2 POSN -15\r\n@1 AMOV 33\r\n@1 PSTT\r\n@1 STOP\r\n')
+
+
+def test_driver_never_hangs_on_a_silent_device():
+    clock = FakeClock()
+    port = FakePort(lambda line: b'', clock)
+    driver = KTA290(port, ProtocolConfig(reply_timeout_s=0.1, retries=2), clock=clock)
+    with pytest.raises(DeviceError, match=r'@1 AMOV 5: no reply after 3 attempt'):
+        driver.move_to(1, 5)
+    assert port.written == [b'@1 AMOV 5\r\n'] * 3
+    assert clock.t == pytest.approx(0.3, abs=0.02)
+
+
+def test_driver_retries_after_garbage_and_error_replies():
+    clock = FakeClock()
+    replies = iter([b'\xff\x00zz\r\n', b'?\r\n', b'!\r\n'])
+    port = FakePort(lambda line: next(replies), clock)
+    driver = KTA290(port, clock=clock)
+    driver.move_to(2, 7)
+    assert port.written == [b'@2 AMOV 7\r\n'] * 3
+    assert driver.garbage_lines == 2 and driver.retries_used == 2
+
+
+def test_driver_abandons_retries_when_aborted():
+    clock = FakeClock()
+    port = FakePort(lambda line: b'', clock)
+    driver = KTA290(port, clock=clock, abort=lambda: True)
+    with pytest.raises(DeviceError):
+        driver.read_positions()
+    assert len(port.written) == 1
+
+
+def test_port_failure_is_a_device_error():
+    class Broken:
+        def write(self, data):
+            raise OSError('gone')
+
+        def read(self, n):
+            raise OSError('gone')
+
+    with pytest.raises(DeviceError, match='write failed'):
+        KTA290(Broken()).stop()
+
+
+def _expected_setup(cal):
+    lines = ['@1 STOP']
+    for axis in (1, 2):
+        lines += [f'@{axis} ACCS {cal.ramp.accs}', f'@{axis} ACCI {cal.ramp.acci}',
+                  f'@{axis} ACCF {cal.ramp.accf}']
+    lines += [f'@1 POSN {cal.port.target(0)}', f'@2 POSN {cal.starboard.target(0)}',
+              f'@1 AMOV {cal.port.target(0)}', f'@2 AMOV {cal.starboard.target(0)}']
+    return lines
+
+
+def test_scripted_sequence_gives_the_exact_byte_stream():
+    """ThrustController + drive over the simulator's pty, a fake clock: the exact lines."""
+    clock = FakeClock()
+    with StepperSimulator(seed=3) as sim:
+        cal = sim.truth
+        port = open_serial(sim.port)
+        wire = []
+        drive = SwitchDrive(lambda: port, cal, poll_interval_s=0.5, clock=clock,
+                            on_wire=lambda data, t: wire.append(data))
+        driver = drive.make_driver(port, clock=time.monotonic)   # real reply timeouts
+        controller = ThrustController(ThrustConfig(detent_interval_s=0.1, reverse_delay_s=0.3,
+                                                   cmd_timeout_s=0.5, kill_timeout_s=1.0))
+        script = [  # (time, kill state or None, command or None)
+            (0.0, False, None), (0.1, None, (0.4, 0.2)), (0.2, None, (0.4, 0.2)),
+            (0.3, None, (0.4, 0.2)), (0.4, None, (-1.0, 0.2)), (0.5, None, (-1.0, 0.2)),
+            (0.6, None, (-1.0, 0.2)), (0.8, None, (-1.0, 0.2)), (0.9, None, (-1.0, 0.2)),
+            (1.0, True, (-1.0, 0.2)), (1.1, None, (1.0, 1.0)), (1.2, False, None),
+            (1.3, None, (0.2, 0.2))]
+        seen = []
+        drive.cycle(driver)                          # set-up; poll due at 0.0
+        for t, kill, command in script:
+            clock.t = t
+            if kill is not None:
+                controller.on_kill_state(t, kill)
+            if command is not None:
+                controller.on_command(t, *command)
+            detents = controller.update(t)
+            seen.append(detents)
+            if kill:
+                drive.stop_now()
+            else:
+                drive.command(*detents)
+            drive.cycle(driver)
+        port.close()
+    p, s = cal.port.target, cal.starboard.target
+    assert seen == [(0, 0), (1, 1), (2, 1), (2, 1), (1, 1), (0, 1), (0, 1), (-1, 1), (-2, 1),
+                    (0, 0), (0, 0), (0, 0), (1, 1)]
+    expected = _expected_setup(cal) + [
+        '@1 PSTT',                                              # 0.0: first poll
+        f'@1 AMOV {p(1)}', f'@2 AMOV {s(1)}',                   # 0.1
+        f'@1 AMOV {p(2)}',                                      # 0.2
+        f'@1 AMOV {p(1)}',                                      # 0.4: reversing via 1
+        f'@1 AMOV {p(0)}', '@1 PSTT',                           # 0.5: off; poll due
+        f'@1 AMOV {p(-1)}',                                     # 0.8: reverse delay over
+        f'@1 AMOV {p(-2)}',                                     # 0.9
+        '@1 STOP', f'@1 AMOV {p(0)}', f'@2 AMOV {s(0)}',        # 1.0: kill, overriding
+        '@1 PSTT',                                              #      the slew; poll due
+        f'@1 AMOV {p(1)}', f'@2 AMOV {s(1)}']                   # 1.3: fresh command
+    assert [line.decode().strip() for line in wire] == expected
+    assert sim.received_lines() == expected
+
+
+def test_drive_reports_a_lost_controller_and_recovers():
+    states = []
+    with StepperSimulator(seed=1) as sim:
+        cal = sim.truth
+        drive = SwitchDrive(lambda: open_serial(sim.port), cal, poll_interval_s=0.05,
+                            reconnect_min_s=0.05, reconnect_max_s=0.2,
+                            on_state=lambda state, message: states.append((state, message)),
+                            protocol=ProtocolConfig(reply_timeout_s=0.05, retries=1))
+        drive.start()
+        try:
+            wait_for(lambda: drive.ready, 3.0, description='drive ready')
+            drive.command(3, 2)
+            wait_for(lambda: (sim.engaged_detent('port'), sim.engaged_detent('starboard'))
+                     == (3, 2) and not sim.moving(), 3.0, description='at 3 / 2')
+            sim.set_fault('no_reply')
+            wait_for(lambda: drive.state == 'failed', 3.0, description='failure reported')
+            assert 'no reply' in drive.message
+            sim.set_fault(None)
+            wait_for(lambda: drive.ready and not sim.moving(), 3.0, description='recovered')
+            # safe state after the reconnection: both at off, positions kept
+            assert (sim.engaged_detent('port'), sim.engaged_detent('starboard')) == (0, 0)
+            drive.command(-2, 5)
+            wait_for(lambda: (sim.engaged_detent('port'), sim.engaged_detent('starboard'))
+                     == (-2, 5) and not sim.moving(), 3.0, description='at -2 / 5')
+            sim.unplug()
+            wait_for(lambda: drive.state == 'failed', 3.0, description='unplug reported')
+            sim.plug()
+            wait_for(lambda: drive.ready and not sim.moving(), 5.0, description='replugged')
+            assert (sim.engaged_detent('port'), sim.engaged_detent('starboard')) == (0, 0)
+            assert drive.failures >= 2 and drive.connects >= 2
+        finally:
+            drive.close()
+    assert [s for s, _ in states].count('ready') >= 3
