@@ -14,7 +14,8 @@ COMMAND_MODULES = (
     'watercraft_msgs_py.bag_cli',       # bag info | play | record
     'watercraft_msgs_py.run_cli',       # run
     'watercraft_vision.cli',            # detect, eval
-    'watercraft_vision.replay_cli',     # replay, bench
+    'watercraft_vision.replay',         # replay
+    'watercraft_vision.replay_cli',     # bench
     'watercraft_control.cli',           # sim compass | steppers | shore, calibrate
 )
 
