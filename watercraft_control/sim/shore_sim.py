@@ -376,6 +376,7 @@ def run_interactive(sim, stream=None, out=print):
 
 
 def shore_command(args):
+    from watercraft_msgs_py import topics
     from watercraft_msgs_py.cli import CommandError
 
     steps = None
@@ -398,8 +399,9 @@ def shore_command(args):
                          relay_closed=args.relay == 'closed',
                          deadline_s=args.deadline)
     with sim:
-        print(f'shore station: heartbeat on {args.namespace}/safety/heartbeat at '
-              f'{args.rate:g} Hz, relay on {args.namespace}/safety/relay_input', flush=True)
+        prefix = args.namespace.rstrip('/')
+        print(f'shore station: heartbeat on {prefix}/{topics.SAFETY_HEARTBEAT} at '
+              f'{args.rate:g} Hz, relay on {prefix}/{topics.SAFETY_RELAY_INPUT}', flush=True)
         if args.rearm:
             sim.wait_for_kill_state(True, timeout_s=5.0)
             print(sim.do('rearm'), flush=True)
