@@ -1,0 +1,462 @@
+"""``watercraft replay BAG``: a recorded bag through the real vision node processes.
+
+    watercraft replay bags/turn_crossing                 # -> bags/turn_crossing_replay/
+    watercraft replay my_run.mcap --out /tmp/r --rate 0.5
+
+The nodes run as their own processes (their console scripts), in the isolated ROS
+environment, in the bag's namespace.  Everything they publish is recorded, with the input,
+into a new rosbag2 MCAP bag ``DIR``; then a summary is printed (frames in and out per node,
+latency per stage, detections against the ground-truth sidecar ``<bag>.truth.json`` where
+there is one) and pictures are written to ``DIR/pictures`` (overlay frames, a contact sheet,
+and Otsu-threshold traces across scale).
+"""
+
+import argparse
+import json
+import math
+from pathlib import Path
+import shutil
+import sys
+import time
+
+from watercraft_msgs_py import topics as T
+
+VISION_PROCESSES = ('psi_node', 'horizon_node', 'obstacle_node', 'overlay_node')
+# (output topic, input topic it answers) per stage, for counts and latencies
+STAGES = (
+    ('psi_node', T.PSI, T.CAMERA_IMAGE),
+    ('horizon_node', T.HORIZON, T.PSI),
+    ('obstacle_node', T.OBSTACLES, T.HORIZON),
+    ('obstacle_node', T.OBSTACLE_MASK, T.PSI),
+    ('obstacle_node', T.OBSTACLE_SCAN, T.PSI),
+    ('overlay_node', T.OVERLAY, T.CAMERA_IMAGE),
+)
+SUMMARY_FILE = 'replay_summary.json'
+
+
+def register(subparsers):
+    parser = subparsers.add_parser(
+        'replay', help='play a bag through the vision node processes and record the outputs',
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('bag', help='rosbag2 directory or .mcap file')
+    parser.add_argument('--out', help='output bag directory (default: next to the input, '
+                        'suffixed _replay; a previous replay there is replaced)')
+    parser.add_argument('--rate', type=float, default=1.0, help='playback rate (default 1)')
+    parser.add_argument('--namespace', help="namespace of the nodes (default: the bag's, "
+                        'else /watercraft)')
+    parser.add_argument('--params-file', help='parameters for the nodes')
+    parser.add_argument('--timeout', type=float, default=60.0,
+                        help='seconds to wait for the nodes to start and to answer')
+    parser.add_argument('--max-pictures', type=int, default=24,
+                        help='overlay frames written as PNG at most (evenly spaced)')
+    parser.set_defaults(handler=replay_command)
+
+
+def default_out_dir(bag):
+    path = Path(bag)
+    stem = path.stem if path.suffix == '.mcap' else path.name
+    return path.parent / f'{stem}_replay'
+
+
+def truth_sidecar(bag):
+    """The ground-truth sidecar of a bag (``<bag>.truth.json`` beside it), or None."""
+    path = Path(bag)
+    stem = path.stem if path.suffix == '.mcap' else path.name
+    candidates = [path.parent / f'{stem}.truth.json']
+    if path.suffix == '.mcap':
+        candidates.append(path.parent.parent / f'{path.parent.name}.truth.json')
+    for candidate in candidates:
+        if candidate.is_file():
+            return json.loads(candidate.read_text())
+    return None
+
+
+def _namespace_of(topic_names):
+    for name in topic_names:
+        suffix = '/' + T.CAMERA_IMAGE
+        if name.endswith(suffix):
+            return name[:-len(suffix)] or '/'
+    return None
+
+
+def _prepare_out(out):
+    out = Path(out)
+    if out.exists():
+        if (out / SUMMARY_FILE).is_file() or not any(out.iterdir()):
+            shutil.rmtree(out)  # our own previous replay
+        else:
+            from watercraft_msgs_py.cli import CommandError
+            raise CommandError(f'{out} exists and is not a previous replay; choose --out')
+    return out
+
+
+def replay_command(args):
+    from watercraft_msgs_py.bag import bag_info
+    from watercraft_msgs_py.bag import BagError
+    from watercraft_msgs_py.cli import CommandError
+
+    try:
+        info = bag_info(args.bag)
+    except BagError as exc:
+        raise CommandError(str(exc)) from None
+    if not args.rate > 0:
+        raise CommandError(f'--rate must be > 0, got {args.rate}')
+    names = [t.name for t in info.topics]
+    namespace = args.namespace or _namespace_of(names) or T.DEFAULT_NAMESPACE
+    camera_topic = _join(namespace, T.CAMERA_IMAGE)
+    if camera_topic not in names:
+        raise CommandError(f'{args.bag} has no {camera_topic} topic (topics: '
+                           f'{", ".join(names) or "none"})')
+    out = _prepare_out(args.out or default_out_dir(args.bag))
+    result = run_replay(args.bag, out, namespace=namespace, rate=args.rate,
+                        params_file=args.params_file, timeout_s=args.timeout)
+    summary = summarise(out, namespace, truth_sidecar(args.bag))
+    summary['run'] = result
+    pictures = write_pictures(out, namespace, max_pictures=args.max_pictures)
+    summary['pictures'] = [str(p) for p in pictures]
+    (out / SUMMARY_FILE).write_text(json.dumps(summary, indent=2, default=_json_default))
+    print(format_summary(summary, out))
+    problems = summary.get('problems', [])
+    return 1 if problems else 0
+
+
+def _json_default(value):
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if hasattr(value, 'tolist'):
+        return value.tolist()
+    return str(value)
+
+
+def _join(namespace, name):
+    return '/' + '/'.join(p for p in (namespace.strip('/'), name) if p)
+
+
+def run_replay(bag, out, namespace, rate=1.0, params_file=None, timeout_s=60.0,
+               node_names=VISION_PROCESSES, log=print):
+    """Start the node processes, play ``bag`` into them, record everything into ``out``.
+
+    Returns
+    -------
+    dict
+        ``published`` (messages played), ``recorded`` (per topic), ``wall_s``, ``logs``
+        (stderr log per node) and ``exit_codes``.
+    """
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from tqdm import tqdm
+
+    from watercraft_msgs_py.bag import bag_info
+    from watercraft_msgs_py.bag_play import BagPlayer
+    from watercraft_msgs_py.bag_record import BagRecorder
+    from watercraft_msgs_py.paths import find_share_file
+    from watercraft_msgs_py.procs import NodeProcess
+    from watercraft_msgs_py.procs import wait_for_node
+    from watercraft_msgs_py.procs import wait_for_subscribers
+    from watercraft_msgs_py.ros_env import apply_isolated_ros_env
+    from watercraft_msgs_py.testing import wait_for
+
+    apply_isolated_ros_env()
+    info = bag_info(bag)
+    frames = next(t.count for t in info.topics if t.name == _join(namespace, T.CAMERA_IMAGE))
+    params = params_file or str(find_share_file('config', 'watercraft.yaml'))
+    log_dir = Path(out).parent / f'.{Path(out).name}_logs'
+    shutil.rmtree(log_dir, ignore_errors=True)
+    processes = [NodeProcess([name, '--ros-args', '-r', f'__ns:={namespace}',
+                              '--params-file', params], name=name, log_dir=log_dir)
+                 for name in node_names]
+    context = Context()
+    rclpy.init(context=context)
+    started = time.monotonic()
+    recorder = player = None
+    exit_codes = {}
+    try:
+        node = rclpy.create_node('watercraft_replay', context=context)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        for proc in processes:
+            proc.start()
+        for proc in processes:
+            wait_for_node(node, proc.name, namespace=namespace, timeout_s=timeout_s,
+                          processes=processes)
+        outputs = sorted({_join(namespace, topic) for _, topic, _ in STAGES}
+                         | {_join(namespace, T.OBSTACLES_ENU)})
+        inputs = [t.name for t in info.topics]
+        recorder = BagRecorder(out, topics=inputs + outputs, node_or_context=context)
+        recorder.start()
+        progress = tqdm(total=frames, desc='replay', unit='frame', file=sys.stderr,
+                        disable=None)
+
+        def on_publish(topic, timestamp_ns, index):
+            if topic == _join(namespace, T.CAMERA_IMAGE):
+                progress.update(1)
+
+        player = BagPlayer(context, bag, rate=rate, on_publish=on_publish)
+        # Every played topic must reach the recorder, and the camera the psi and overlay
+        # nodes, before the first message; outputs must be subscribed by the recorder.
+        wait_for(lambda: set(inputs + outputs) <= set(recorder.subscribed), timeout_s,
+                 description='the recorder subscribed to every topic')
+        image_readers = 1 + sum(n in node_names for n in ('psi_node', 'overlay_node'))
+        wait_for_subscribers(node, _join(namespace, T.CAMERA_IMAGE), count=image_readers,
+                             timeout_s=timeout_s, processes=processes)
+        player.play()
+        progress.close()
+        # Wait for the answers to the last frames, then a short quiet drain.
+        answering = [_join(namespace, topic) for _, topic, _ in STAGES]
+        try:
+            wait_for(lambda: all(recorder.counts.get(t, 0) >= frames for t in answering),
+                     timeout_s=max(10.0, 2.0 * frames / max(rate, 1e-3)),
+                     description='answers to every frame')
+        except TimeoutError as exc:
+            log(f'warning: {exc} (some frames were dropped or a node lagged)')
+        recorder.drain(timeout_s=0.5)
+    finally:
+        if recorder is not None:
+            recorder.stop()
+        if player is not None:
+            player.close()
+        for proc in processes:
+            exit_codes[proc.name] = proc.stop() if proc.running else proc.poll()
+        rclpy.try_shutdown(context=context)
+    return {
+        'published': getattr(player, 'published', 0),
+        'recorded': dict(getattr(recorder, 'counts', {})),
+        'wall_s': round(time.monotonic() - started, 2),
+        'logs': {p.name: str(p.stderr_path) for p in processes},
+        'exit_codes': exit_codes,
+    }
+
+
+def _stamp_ns(msg):
+    stamp = msg.header.stamp
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def _percentile(values, q):
+    import numpy as np
+    return float(np.percentile(values, q)) if len(values) else None
+
+
+def summarise(out, namespace, truth=None):
+    """Counts, latencies and detections of a recorded replay bag (pure of the graph)."""
+    from watercraft_msgs_py.bag import read_messages
+
+    received = {}   # topic -> {stamp_ns: receive_ns}
+    messages = {}   # topic -> {stamp_ns: msg} for the ones analysed
+    keep = {_join(namespace, t) for t in (T.HORIZON, T.OBSTACLES, T.OBSTACLES_ENU)}
+    counts = {}
+    for topic, _, t_ns, msg in read_messages(out):
+        counts[topic] = counts.get(topic, 0) + 1
+        if not hasattr(msg, 'header'):
+            continue
+        stamp = _stamp_ns(msg)
+        received.setdefault(topic, {}).setdefault(stamp, t_ns)
+        if topic in keep:
+            messages.setdefault(topic, {})[stamp] = msg
+    frames_in = counts.get(_join(namespace, T.CAMERA_IMAGE), 0)
+    stages = []
+    problems = []
+    for node, output, source in STAGES:
+        out_topic, in_topic = _join(namespace, output), _join(namespace, source)
+        lat = [(t_out - received.get(in_topic, {}).get(stamp, t_out)) / 1e6
+               for stamp, t_out in received.get(out_topic, {}).items()
+               if stamp in received.get(in_topic, {})]
+        end_to_end = [(t_out - received[_join(namespace, T.CAMERA_IMAGE)][stamp]) / 1e6
+                      for stamp, t_out in received.get(out_topic, {}).items()
+                      if stamp in received.get(_join(namespace, T.CAMERA_IMAGE), {})]
+        count = counts.get(out_topic, 0)
+        stages.append({
+            'node': node, 'topic': output, 'after': source, 'frames_out': count,
+            'latency_ms_median': _percentile(lat, 50), 'latency_ms_max': _percentile(lat, 100),
+            'end_to_end_ms_median': _percentile(end_to_end, 50),
+            'end_to_end_ms_max': _percentile(end_to_end, 100),
+        })
+        if count < frames_in:
+            problems.append(f'{node}: {count} of {frames_in} frames on {output}')
+    summary = {'frames_in': frames_in, 'counts': counts, 'stages': stages,
+               'problems': problems}
+    if truth:
+        summary['truth'] = compare_with_truth(
+            truth, messages.get(_join(namespace, T.HORIZON), {}),
+            messages.get(_join(namespace, T.OBSTACLES), {}),
+            messages.get(_join(namespace, T.OBSTACLES_ENU), {}))
+    return summary
+
+
+def _horizon_row_and_angle(polygon_msg, width):
+    import numpy as np
+    pts = np.array([[p.x, p.y] for p in polygon_msg.polygon.points], dtype=float)
+    if len(pts) < 2:
+        return None, None
+    centre = (width - 1) / 2.0
+    row = float(np.interp(centre, pts[:, 0], pts[:, 1]))
+    slope = np.polyfit(pts[:, 0], pts[:, 1], 1)[0]
+    return row, float(math.atan(slope))
+
+
+def _pose_bearings(pose_array_msg):
+    from watercraft_msgs_py.frames import quaternion_to_yaw
+    return [quaternion_to_yaw(p.orientation.x, p.orientation.y, p.orientation.z,
+                              p.orientation.w) for p in pose_array_msg.poses]
+
+
+def compare_with_truth(truth, horizons, obstacles, obstacles_enu,
+                       bearing_tolerance_deg=2.0):
+    """Horizon, obstacle and compass figures of a replay against the bag's sidecar."""
+    import numpy as np
+
+    height, width = truth['height'], truth['width']
+    row_err, angle_err, found, missed, false, matched, bearing_err = [], [], 0, 0, 0, 0, []
+    enu_err = []
+    for frame in truth['frames']:
+        stamp = frame['stamp_ns']
+        horizon = horizons.get(stamp)
+        if horizon is not None:
+            row, angle = _horizon_row_and_angle(horizon, width)
+            if row is not None:
+                found += 1
+                row_err.append(abs(row - frame['horizon_row_center']) / height * 100.0)
+                # the sidecar's angle is the image-line angle: atan(d row / d column)
+                angle_err.append(abs(math.degrees(angle - frame['horizon_angle_rad'])))
+        detected = _pose_bearings(obstacles[stamp]) if stamp in obstacles else []
+        used = set()
+        for obstacle in frame['obstacles']:
+            if obstacle.get('visible_fraction', 1.0) < 0.5:
+                continue
+            errors = [abs(math.degrees(b - obstacle['bearing_rad'])) for b in detected]
+            best = int(np.argmin(errors)) if errors else None
+            if best is not None and errors[best] <= bearing_tolerance_deg and best not in used:
+                used.add(best)
+                matched += 1
+                bearing_err.append(errors[best])
+            else:
+                missed += 1
+        false += len(detected) - len(used)
+        if stamp in obstacles_enu and frame['obstacles']:
+            for yaw in _pose_bearings(obstacles_enu[stamp]):
+                want = [math.radians(90.0 - o['bearing_from_north_deg'])
+                        for o in frame['obstacles']]
+                enu_err.append(min(abs(math.degrees(math.atan2(
+                    math.sin(yaw - w), math.cos(yaw - w)))) for w in want))
+    n = len(truth['frames'])
+    return {
+        'frames': n,
+        'horizon_found': found,
+        'horizon_row_error_pct_median': _percentile(row_err, 50),
+        'horizon_row_error_pct_max': _percentile(row_err, 100),
+        'horizon_angle_error_deg_median': _percentile(angle_err, 50),
+        'horizon_angle_error_deg_max': _percentile(angle_err, 100),
+        'obstacles_matched': matched,
+        'obstacles_missed': missed,
+        'false_obstacles': false,
+        'bearing_error_deg_max': _percentile(bearing_err, 100),
+        'enu_bearing_error_deg_max': _percentile(enu_err, 100),
+    }
+
+
+def write_pictures(out, namespace, max_pictures=24):
+    """Overlay frames (PNG), a contact sheet and Otsu traces from a replay bag."""
+    import cv2
+    import numpy as np
+
+    from watercraft_msgs_py.bag import read_messages
+    from watercraft_msgs_py.image import image_to_array
+
+    pictures_dir = Path(out) / 'pictures'
+    pictures_dir.mkdir(parents=True, exist_ok=True)
+    overlays = [msg for _, _, _, msg in read_messages(out, topics=[_join(namespace, T.OVERLAY)])]
+    written = []
+    if overlays:
+        picks = np.unique(np.linspace(0, len(overlays) - 1, min(max_pictures, len(overlays)))
+                          .round().astype(int))
+        thumbs = []
+        for i in picks:
+            frame = np.ascontiguousarray(image_to_array(overlays[i]))
+            path = pictures_dir / f'overlay_{i:04d}.png'
+            cv2.imwrite(str(path), frame)
+            written.append(path)
+            thumbs.append(cv2.resize(frame, (320, int(320 * frame.shape[0] / frame.shape[1]))))
+        cols = min(4, len(thumbs))
+        rows = [thumbs[r:r + cols] for r in range(0, len(thumbs), cols)]
+        blank = np.zeros_like(thumbs[0])
+        sheet = np.vstack([np.hstack(r + [blank] * (cols - len(r))) for r in rows])
+        cv2.imwrite(str(pictures_dir / 'contact_sheet.png'), sheet)
+        written.append(pictures_dir / 'contact_sheet.png')
+    written += _otsu_trace_pictures(out, namespace, pictures_dir)
+    return written
+
+
+def _otsu_trace_pictures(out, namespace, pictures_dir, how_many=3):
+    """Re-run the obstacle step on a few recorded PSI frames to plot its Otsu trace."""
+    import cv2
+    import numpy as np
+
+    try:
+        from watercraft_vision.horizon import horizon_from_points
+        from watercraft_vision.obstacle_plots import plot_otsu_trace
+        from watercraft_vision.obstacles import ObstacleDetector
+    except ImportError:
+        return []
+    from watercraft_msgs_py.bag import read_messages
+    from watercraft_msgs_py.camera import CameraModel
+    from watercraft_msgs_py.image import image_to_array
+
+    psi, horizons, camera = {}, {}, None
+    wanted = [_join(namespace, t) for t in (T.PSI, T.HORIZON, T.CAMERA_INFO)]
+    for topic, _, _, msg in read_messages(out, topics=wanted):
+        if topic.endswith(T.CAMERA_INFO) and camera is None:
+            camera = CameraModel.from_camera_info(msg)
+        elif topic.endswith(T.PSI):
+            psi[_stamp_ns(msg)] = np.ascontiguousarray(image_to_array(msg))
+        elif topic.endswith(T.HORIZON):
+            horizons[_stamp_ns(msg)] = msg
+    stamps = [s for s in sorted(psi) if s in horizons]
+    written = []
+    for k in np.unique(np.linspace(0, len(stamps) - 1, min(how_many, len(stamps)))
+                       .round().astype(int)) if stamps else []:
+        grey = psi[stamps[k]]
+        h, w = grey.shape
+        cam = camera or CameraModel.from_fov(w, h, 60.0)
+        points = [(p.x, p.y) for p in horizons[stamps[k]].polygon.points]
+        horizon = horizon_from_points(np.array(points, dtype=float).reshape(-1, 2), w, h)
+        result = ObstacleDetector().detect(grey, horizon, cam)
+        path = pictures_dir / f'otsu_trace_{k:04d}.png'
+        cv2.imwrite(str(path), plot_otsu_trace(result))
+        written.append(path)
+    return written
+
+
+def _fmt(value, unit='', digits=1):
+    if value is None:
+        return '-'
+    return f'{value:.{digits}f}{unit}'
+
+
+def format_summary(summary, out):
+    lines = [f'replay: {summary["frames_in"]} camera frames in; outputs in {out}']
+    lines.append(f'  {"node":<14}{"topic":<22}{"frames":>7}{"stage ms (med/max)":>22}'
+                 f'{"end-to-end ms (med/max)":>26}')
+    for s in summary['stages']:
+        lines.append(
+            f'  {s["node"]:<14}{s["topic"]:<22}{s["frames_out"]:>7}'
+            f'{_fmt(s["latency_ms_median"]) + " / " + _fmt(s["latency_ms_max"]):>22}'
+            f'{_fmt(s["end_to_end_ms_median"]) + " / " + _fmt(s["end_to_end_ms_max"]):>26}')
+    truth = summary.get('truth')
+    if truth:
+        lines.append('  against the ground truth:')
+        lines.append(f'    horizon found in {truth["horizon_found"]} of {truth["frames"]} frames;'
+                     f' row error median {_fmt(truth["horizon_row_error_pct_median"], " %", 2)}'
+                     f' (max {_fmt(truth["horizon_row_error_pct_max"], " %", 2)}), angle error'
+                     f' median {_fmt(truth["horizon_angle_error_deg_median"], " deg", 2)}'
+                     f' (max {_fmt(truth["horizon_angle_error_deg_max"], " deg", 2)})')
+        lines.append(f'    obstacles: {truth["obstacles_matched"]} found within 2 deg, '
+                     f'{truth["obstacles_missed"]} missed, {truth["false_obstacles"]} false; '
+                     f'worst bearing error {_fmt(truth["bearing_error_deg_max"], " deg", 2)}; '
+                     f'worst bearing from north error '
+                     f'{_fmt(truth["enu_bearing_error_deg_max"], " deg", 2)}')
+    for problem in summary.get('problems', []):
+        lines.append(f'  problem: {problem}')
+    if summary.get('pictures'):
+        lines.append(f'  pictures: {len(summary["pictures"])} files in {Path(out) / "pictures"}')
+    return '\n'.join(lines)
