@@ -1,0 +1,162 @@
+"""The whole boat on one machine: simulated devices for ``watercraft run --sim``.
+
+``SimWorld`` starts, in this process:
+- a fluxgate compass on a pty (NMEA HDG at 10 Hz, 4800 baud, a slow steady turn),
+- the two stepper controllers and their spring-loaded switches on a pty (57600 baud),
+- the shore station (heartbeat at 10 Hz, relay closed) on its own rclpy context,
+- the camera: the camera topics of a bag, looped, on their own rclpy context,
+and writes a params file that points heading_node and thrust_node at the ptys (and
+thrust_node at the simulator's true calibration, as a measured calibration would be).
+"""
+
+import os
+from pathlib import Path
+import shutil
+import tempfile
+import threading
+
+import yaml
+
+from watercraft_msgs_py import topics as T
+
+
+def default_sample_bag():
+    from watercraft_msgs_py.paths import find_share_file
+    for name in ('turn_crossing', 'calm_obstacles'):
+        try:
+            return str(find_share_file('bags', name))
+        except FileNotFoundError:
+            continue
+    raise FileNotFoundError('no sample bag found (bags/turn_crossing); give --bag')
+
+
+class SimWorld:
+    """Simulated compass, stepper controllers, shore station and camera; a context manager.
+
+    Parameters
+    ----------
+    bag : str, optional
+        Camera bag to loop (default: the bundled sample).  Only its camera topics are played:
+        the heading comes from heading_node reading the simulated compass.
+    rate : float
+        Bag play rate.
+    namespace : str
+        Namespace of the boat's graph.
+    heading_deg, turn_rate_deg_s : float
+        The simulated compass's profile: a steady turn from ``heading_deg``.
+    """
+
+    def __init__(self, bag=None, rate=1.0, namespace=T.DEFAULT_NAMESPACE, heading_deg=40.0,
+                 turn_rate_deg_s=1.0, camera=True):
+        self.bag = bag
+        self.rate = rate
+        self.namespace = namespace
+        self.heading_deg = heading_deg
+        self.turn_rate_deg_s = turn_rate_deg_s
+        self.camera = camera
+        self.dir = Path(tempfile.mkdtemp(prefix='watercraft_sim_'))
+        self.compass = self.steppers = self.shore = None
+        self.params_file = str(self.dir / 'sim_params.yaml')
+        self._player = None
+        self._player_context = None
+        self._player_thread = None
+
+    def __enter__(self):
+        try:
+            self.start()
+        except BaseException:
+            self.stop()
+            raise
+        return self
+
+    def __exit__(self, *exc):
+        self.stop()
+
+    def start(self):
+        from watercraft_control.calibration import dump_calibration
+        from watercraft_control.sim.compass_sim import CompassSimulator
+        from watercraft_control.sim.compass_sim import SteadyTurn
+        from watercraft_control.sim.shore_sim import ShoreSimulator
+        from watercraft_control.sim.stepper_sim import StepperSimulator
+
+        self.compass = CompassSimulator(
+            link=str(self.dir / 'compass'), baud=4800, rate_hz=10.0,
+            profile=SteadyTurn(self.heading_deg, self.turn_rate_deg_s)).start()
+        self.steppers = StepperSimulator(link=str(self.dir / 'steppers'), baud=57600).start()
+        calibration_file = self.dir / 'sim_rotary_switches.yaml'
+        calibration_file.write_text(dump_calibration(
+            self.steppers.truth, header="the stepper simulator's true calibration"))
+        params = {
+            '/**/heading_node': {'ros__parameters': {
+                'port': self.compass.port, 'baud': 4800}},
+            '/**/thrust_node': {'ros__parameters': {
+                'port': self.steppers.port, 'baud': 57600,
+                'calibration_file': str(calibration_file)}},
+        }
+        Path(self.params_file).write_text(yaml.safe_dump(params, sort_keys=False))
+        self.shore = ShoreSimulator(namespace=self.namespace, heartbeat=True,
+                                    relay_closed=True).start()
+        if self.camera:
+            self._start_camera()
+        return self
+
+    def _start_camera(self):
+        import rclpy
+        from rclpy.context import Context
+
+        from watercraft_msgs_py.bag import bag_info
+        from watercraft_msgs_py.bag_play import BagPlayer
+
+        bag = self.bag or default_sample_bag()
+        info = bag_info(bag)
+        wanted = [t.name for t in info.topics
+                  if t.name.endswith('/' + T.CAMERA_IMAGE) or t.name.endswith('/' + T.CAMERA_INFO)]
+        remap = {}
+        for name in wanted:
+            suffix = T.CAMERA_IMAGE if name.endswith(T.CAMERA_IMAGE) else T.CAMERA_INFO
+            remap[name] = '/' + '/'.join(p for p in (self.namespace.strip('/'), suffix) if p)
+        self._player_context = Context()
+        rclpy.init(context=self._player_context)
+        self._player = BagPlayer(self._player_context, bag, rate=self.rate, topics=wanted,
+                                 loop=True, remap=remap, start_delay_s=1.0)
+        self._player_thread = threading.Thread(target=self._play, name='sim-camera',
+                                               daemon=True)
+        self._player_thread.start()
+        self.bag = bag
+
+    def _play(self):
+        try:
+            self._player.play()
+        except Exception as exc:  # noqa: BLE001 - the camera failing must not stop the boat
+            print(f'sim camera stopped: {exc}', flush=True)
+
+    def describe(self):
+        lines = ['watercraft run --sim: the whole boat on this machine',
+                 f'  compass (NMEA HDG, 4800 baud): {self.compass.port}',
+                 f'  stepper controllers (KTA-290, 57600 baud): {self.steppers.port}',
+                 f'  shore station: heartbeat 10 Hz on {self.namespace}/safety/heartbeat, '
+                 'relay closed',
+                 f'  camera: {self.bag or "off"} (looped)',
+                 '  the boat starts KILLED: re-arm with the safety/rearm service, then send '
+                 'cmd_vel (see README, "Drive the simulated boat")']
+        return '\n'.join(lines)
+
+    def stop(self):
+        import rclpy
+
+        if self._player is not None:
+            self._player.stop()
+            self._player.close()
+            self._player = None
+        if self._player_context is not None:
+            rclpy.try_shutdown(context=self._player_context)
+            self._player_context = None
+        for device in (self.shore, self.steppers, self.compass):
+            if device is not None:
+                try:
+                    device.stop()
+                except Exception as exc:  # noqa: BLE001 - stop the rest regardless
+                    print(f'sim: stopping {type(device).__name__} failed: {exc}')
+        self.shore = self.steppers = self.compass = None
+        if self.dir.exists() and os.environ.get('WATERCRAFT_KEEP_SIM') != '1':
+            shutil.rmtree(self.dir, ignore_errors=True)
