@@ -214,7 +214,11 @@ class ObstacleDetector:
         if variant not in VARIANTS:
             raise ValueError(f'variant must be one of {VARIANTS}, got {variant!r}')
         defaults = dict(IMPROVED_DEFAULTS if variant == 'improved' else FAITHFUL_DEFAULTS)
-        defaults.update(value_range=None, hysteresis_factor=2.0, horizontal_fov_deg=60.0)
+        defaults.update(value_range=None, hysteresis_factor=2.0, horizontal_fov_deg=60.0,
+                        tile_px=None, tile_min_fill=0.25, tile_min_rise_rel=0.0,
+                        tile_min_threshold=0.0, tile_contrast=None, water='none', water_block_px=8,
+                        water_max_step=6.0, water_texture_factor=3.0,
+                        water_erode_blocks=1)
         unknown = set(params) - set(defaults)
         if unknown:
             raise ValueError(f'unknown obstacle parameters: {", ".join(sorted(unknown))}')
@@ -278,6 +282,8 @@ class ObstacleDetector:
             rng = (0.0, hi)
         bin_width = (rng[1] - rng[0]) / bins
         min_rise = max(float(p['min_rise_bins']) - 0.5, 0.0) * bin_width
+        if p['tile_px']:
+            return self._tiled(grad, region)
         sweep = ss.fast_sweep(grad, region, scales=p['scales'], bins=bins, value_range=rng,
                               min_rise=min_rise)
         if not sweep.rose:
@@ -287,6 +293,29 @@ class ObstacleDetector:
         if p['hysteresis'] or p['rethreshold']:
             mask = self._clean(mask, values, grad, sweep, region)
         return mask, sweep, values
+
+    def _tiled(self, grad, region):
+        from watercraft_vision import scalespace as ss
+        p = self.params
+        ts = ss.tiled_sweep(grad, region, int(p['tile_px']), p['scales'], int(p['bins']),
+                            float(p['min_rise_bins']), float(p['tile_min_fill']),
+                            float(p['tile_min_rise_rel']), float(p['tile_min_threshold']),
+                            p['tile_contrast'])
+        scales = np.asarray(ts.scales)
+        rising = np.flatnonzero(ts.index >= 0)
+        if rising.size == 0:
+            finite = np.isfinite(ts.thresholds).all(axis=1)
+            trace = np.nanmedian(ts.thresholds[finite], axis=0) if finite.any() else \
+                np.zeros(scales.size)
+            return np.zeros(grad.shape, bool), ss.SweepResult(
+                scales, trace, False, None, None, None, float('nan'), (0.0, 0.0)), None
+        # Report the tile whose inflection is highest in threshold (the strongest edge).
+        best = rising[np.argmax(ts.thresholds[rising, ts.index[rising]])]
+        k = int(ts.index[best])
+        sweep = ss.SweepResult(scales, ts.thresholds[best], True, k, float(scales[k]),
+                               float(ts.thresholds[best, k]), float(ts.bin_width[best]),
+                               (0.0, float(ts.bin_width[best] * int(p['bins']))))
+        return ts.mask & region, sweep, None
 
     def _clean(self, mask, values, grad, sweep, region):
         from watercraft_vision import scalespace as ss
@@ -359,6 +388,10 @@ class ObstacleDetector:
                 raise ValueError(f'water_mask shape {wm.shape} != image shape {region.shape}')
             region &= wm
         small, region_s, f = self._working(grey, region)
+        if p['water'] == 'grow':
+            region_s = water_region(small, region_s, p['water_block_px'], p['water_max_step'],
+                                    p['water_texture_factor'],
+                                    erode_blocks=p['water_erode_blocks'])
         mask, sweep, _ = self.boundary_mask(small, region_s)
         boxes = self._components(mask)
         boxes = self._persistent(mask, boxes)
@@ -433,3 +466,159 @@ class ObstacleDetector:
                 range_m = float(range_on_flat_sea(dep, camera_height_m,
                                                   horizon_distance_m(camera_height_m)))
         return Obstacle(bbox, foot, bearing, range_m, int(round(area * inv * inv)))
+
+
+def water_region(grey, below, block_px=8, max_step=6.0, texture_factor=3.0, seed_blocks=2,
+                 close_blocks=3, erode_blocks=1):
+    """Water by elimination: the smooth, continuous surface that starts under the horizon.
+
+    Parameters
+    ----------
+    grey : (H, W) uint8 ndarray
+        The PSI.
+    below : (H, W) bool ndarray
+        Pixels below the horizon (``water_mask_below``).
+    block_px : int
+        Side of the blocks the surface is followed on (px).
+    max_step : float
+        Largest change of mean grey level between neighbouring water blocks: water's
+        intensity changes gradually, a shoreline, beach or quay wall changes it at once.
+    texture_factor : float
+        A block whose mean gradient exceeds this many times the median of the seed blocks
+        is not water (vegetation, buildings, beach chairs).
+    seed_blocks : int
+        Block rows under the horizon taken as water to start from.
+    close_blocks : int
+        Closing (in blocks) of the grown surface, so that obstacles standing in the water
+        or at its edge (holes and notches in the surface) are inside the region.
+    erode_blocks : int
+        The outer boundary (shoreline, quay) is then moved into the water by this many
+        blocks, so that the water edge itself is not taken for an obstacle.
+
+    Returns
+    -------
+    (H, W) bool ndarray
+        The water region, holes (obstacles) included, within ``below``.
+
+    Notes
+    -----
+    The thesis's scene model: below the horizon there is water and what is not water, and
+    the interface between them is what matters.  Land below the horizon (beaches, quays,
+    grass in the foreground of a shore camera) has interfaces of its own that are not
+    obstacle/water boundaries; growing the water surface from the horizon down keeps them
+    out of the sweep.
+    """
+    h, w = grey.shape
+    b = max(int(block_px), 1)
+    bh, bw = max(h // b, 1), max(w // b, 1)
+    g = grey.astype(np.float32)
+    mean = cv2.resize(g, (bw, bh), interpolation=cv2.INTER_AREA)
+    gx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=3)
+    tex = cv2.resize(cv2.magnitude(gx, gy) * 0.125, (bw, bh), interpolation=cv2.INTER_AREA)
+    inside = cv2.resize(below.astype(np.uint8), (bw, bh), interpolation=cv2.INTER_AREA) > 0
+    full = cv2.resize(below.astype(np.float32), (bw, bh), interpolation=cv2.INTER_AREA) > 0.99
+    if not full.any():
+        return np.zeros((h, w), bool)
+    # Seeds: the first complete block rows under the horizon in each block column.
+    first = np.argmax(full, axis=0)
+    has = full.any(axis=0)
+    seeds = np.zeros_like(full)
+    for c in np.flatnonzero(has):
+        seeds[first[c]:first[c] + seed_blocks, c] = True
+    seeds &= full
+    tex_ref = float(np.median(tex[seeds])) if seeds.any() else float(np.median(tex[full]))
+    ok = full & (tex <= texture_factor * max(tex_ref, 0.25))
+    seeds &= ok
+    surface = np.where(ok, mean, np.float32(-1e4)).astype(np.float32)
+    fill = np.zeros((bh + 2, bw + 2), np.uint8)
+    flags = 4 | cv2.FLOODFILL_MASK_ONLY | (1 << 8)
+    for r, c in zip(*np.nonzero(seeds)):
+        if fill[r + 1, c + 1]:
+            continue
+        cv2.floodFill(surface, fill, (int(c), int(r)), 0, max_step, max_step, flags)
+    water = fill[1:-1, 1:-1] > 0
+    if close_blocks > 0:
+        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * close_blocks + 1,) * 2)
+        water = cv2.morphologyEx(water.astype(np.uint8), cv2.MORPH_CLOSE, k) > 0
+    # Fill holes: obstacles surrounded by water.
+    holes = (~water).astype(np.uint8)
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(holes, connectivity=4)
+    for k in range(1, count):
+        x, y, ww, hh, _ = stats[k]
+        if x > 0 and y > 0 and x + ww < bw and y + hh < bh:
+            water[labels == k] = True
+    water &= inside
+    if erode_blocks > 0:
+        k = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * erode_blocks + 1,) * 2)
+        water = cv2.erode(water.astype(np.uint8), k, borderType=cv2.BORDER_REPLICATE) > 0
+    big = cv2.resize(water.astype(np.uint8), (bw * b, bh * b), interpolation=cv2.INTER_NEAREST)
+    out = np.zeros((h, w), np.uint8)
+    out[:bh * b, :bw * b] = big
+    return (out > 0) & below
+
+
+def scan_angles(camera, n_beams):
+    """Beam angles (rad, REP 103, increasing from right to left) across the field of view.
+
+    Returns ``(angle_min, angle_increment, angles)``: the bearings of the image's right and
+    left edges (undistorted, at the principal point's row) and ``n_beams`` evenly spaced
+    angles between them.
+    """
+    n = max(int(n_beams), 2)
+    right = float(camera.bearing_of_column(camera.width - 0.5))
+    left = float(camera.bearing_of_column(-0.5))
+    increment = (left - right) / (n - 1)
+    return right, increment, right + increment * np.arange(n)
+
+
+def obstacle_scan_ranges(obstacles, camera, n_beams=181, unknown_range_m=np.inf):
+    """Nearest obstacle range per bearing across the field of view (a LaserScan's ranges).
+
+    Parameters
+    ----------
+    obstacles : list of Obstacle
+    camera : CameraModel
+    n_beams : int
+        Beams from the right edge of the image (angle_min) to the left edge (angle_max).
+    unknown_range_m : float
+        Range written for an obstacle whose range is unknown (foot at or above the
+        horizon: as far as the horizon, e.g. ``horizon_distance_m``).
+
+    Returns
+    -------
+    angle_min, angle_increment : float
+        Radians, REP 103 (left positive).
+    ranges : (n_beams,) float32 ndarray
+        Metres; +inf where no obstacle is seen.
+
+    Notes
+    -----
+    A beam is blocked when its bearing lies within the obstacle's box, whose columns map to
+    bearings through the (undistorted) camera model at the foot row.
+    """
+    angle_min, increment, angles = scan_angles(camera, n_beams)
+    ranges = np.full(angles.shape, np.inf, np.float32)
+    half = abs(increment) / 2.0
+    for ob in obstacles:
+        x, _, w, _ = ob.bbox
+        b_left = float(camera.bearing_of_column(x - 0.5, ob.foot_row))
+        b_right = float(camera.bearing_of_column(x + w - 0.5, ob.foot_row))
+        lo, hi = min(b_left, b_right) - half, max(b_left, b_right) + half
+        r = ob.range_m if ob.range_m is not None else unknown_range_m
+        hit = (angles >= lo) & (angles <= hi)
+        ranges[hit] = np.minimum(ranges[hit], np.float32(r))
+    return angle_min, increment, ranges
+
+
+def obstacle_position(obstacle, camera_height_m):
+    """Position (x forward, y left, z up; m) of an obstacle in the camera body frame.
+
+    On the water plane (z = -camera_height_m) at its range along its bearing when the range
+    is known; at unit distance along the bearing (z = 0) otherwise (interfaces.md).
+    """
+    b = obstacle.bearing_rad
+    if obstacle.range_m is None or not np.isfinite(obstacle.range_m):
+        return float(np.cos(b)), float(np.sin(b)), 0.0
+    r = float(obstacle.range_m)
+    return r * float(np.cos(b)), r * float(np.sin(b)), -float(camera_height_m)

@@ -450,3 +450,165 @@ def interface_half_width(t, step_height, bin_width):
     """Half-width delta(t) of the interface class at scale t (eq. 5.36); 0 past the life."""
     arg = 2.0 * math.pi * t * bin_width ** 2 / step_height ** 2
     return math.sqrt(-t * math.log(arg)) if 0 < arg < 1 else 0.0
+
+
+@dataclass
+class TiledSweep:
+    """OT traces of the tiles of a region (``tiled_sweep``).
+
+    Attributes
+    ----------
+    scales : (K,) float ndarray
+    thresholds : (T, K) float ndarray
+        OT trace of each tile (gradient units; NaN where the tile had < 2 occupied bins).
+    index : (T,) int ndarray
+        Upper point of inflection per tile, -1 where the trace never rose.
+    boxes : (T, 4) int ndarray
+        Tile boxes [x, y, w, h].
+    bin_width : (T,) float ndarray
+        Error bound e per tile (its range / bins).
+    mask : (H, W) bool ndarray
+        Union over rising tiles of the pixels above the tile's OT at its inflection scale.
+    """
+
+    scales: np.ndarray
+    thresholds: np.ndarray
+    index: np.ndarray
+    boxes: np.ndarray
+    bin_width: np.ndarray
+    mask: np.ndarray
+
+
+def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BINS,
+                min_rise_bins=1.0, min_fill=0.25, min_rise_rel=0.0, min_threshold=0.0,
+                contrast=None):
+    """Algorithm 3 per tile: one OT trace per tile of the region, one decision per tile.
+
+    Parameters
+    ----------
+    gradient : (H, W) ndarray
+        Gradient magnitude, zero outside ``mask``.
+    mask : (H, W) bool ndarray
+        Region (water below the horizon).
+    tile_px : int
+        Tile side in pixels.  A boundary that is a few percent of a tile is the rare,
+        strong class of Theorems 2 to 4 there, while it would be lost among the shore's
+        edges over the whole water area.
+    scales, bins
+        As in ``reference_sweep``.  Each tile's histogram spans 0 .. its own maximum at
+        scale 0, so its error bound is e = max / bins (Theorem 5 per tile).
+    min_rise_bins : float
+        A tile's trace must rise by at least this many bins above its running minimum.
+    min_fill : float
+        Tiles with less than this share of region pixels are skipped.
+    min_rise_rel : float
+        The rise must also exceed this fraction of the running minimum (a relative rise:
+        texture wiggles by a bin or two, an interface lifts OT to its own level).
+    min_threshold : float
+        The OT at the inflection must be at least this (gradient units): the interface
+        class is strong as well as rare.
+    contrast : float or None
+        None: each tile decides on its own trace (Algorithm 3 per tile).  A number: the
+        tile's trace is divided by the background trace (the median trace of the tiles,
+        i.e. the water texture's, at every scale); a tile holds an interface when that
+        ratio reaches ``contrast`` at some scale, and the scale of the largest ratio is
+        chosen (a scale-normalised trace: texture decays with scale as the background
+        does, an interface stands out from it).
+
+    Returns
+    -------
+    TiledSweep
+
+    Notes
+    -----
+    The blur is shared (incremental, semigroup property); the histograms of all tiles at
+    one scale come from one ``bincount`` over (tile, bin) pairs.
+    """
+    grad, m = _prepare(gradient, mask)
+    h, w = grad.shape
+    scales = np.asarray(scales, dtype=np.float64)
+    ty = np.arange(h) // tile_px
+    tx = np.arange(w) // tile_px
+    ntx = int(tx[-1]) + 1
+    tile_id = ty[:, None] * ntx + tx[None, :]
+    ntiles = int(tile_id.max()) + 1
+    tids = tile_id[m]
+    fill = np.bincount(tids, minlength=ntiles)
+    size = np.bincount(tile_id.ravel(), minlength=ntiles)
+    tile_hi = np.zeros(ntiles)
+    np.maximum.at(tile_hi, tids, grad[m])
+    active = (fill >= min_fill * size) & (tile_hi > 0)
+    keep = active[tids]
+    tids = tids[keep]
+    sel = np.flatnonzero(m.ravel())[keep]
+    inv_w = np.where(active, bins / np.maximum(tile_hi, 1e-12), 0.0)
+    scale_px = inv_w[tids].astype(np.float32)
+    offsets = (tids * bins).astype(np.int64)
+    traces = np.full((ntiles, scales.size), np.nan)
+    qs = []
+    current = grad
+    t_prev = 0.0
+    for j, t in enumerate(scales):
+        current = gaussian_blur(current, t - t_prev) if t > t_prev else current
+        t_prev = float(t)
+        q = np.minimum((current.ravel()[sel] * scale_px).astype(np.int64), bins - 1)
+        hist = np.bincount(offsets + q, minlength=ntiles * bins).reshape(ntiles, bins)
+        k = _otsu_split_rows(hist)
+        traces[:, j] = np.where(k >= 0, (k + 1) / np.maximum(inv_w, 1e-300), np.nan)
+        qs.append(q.astype(np.int16))
+    bin_width = np.where(active, tile_hi / bins, np.nan)
+    index = np.full(ntiles, -1)
+    out = np.zeros(h * w, bool)
+    if contrast is not None:
+        ok = active & np.isfinite(traces).all(axis=1)
+        if ok.sum() >= 1:
+            background = np.median(traces[ok], axis=0)
+            ratio = traces / np.maximum(background, 1e-12)[None, :]
+            ratio[~ok] = 0.0
+            best = np.argmax(ratio, axis=1)
+            hit = ok & (ratio[np.arange(ntiles), best] >= contrast)
+            hit &= traces[np.arange(ntiles), best] >= min_threshold
+            index[hit] = best[hit]
+        active = np.zeros_like(active)
+    for tile in np.flatnonzero(active):
+        tr = traces[tile]
+        if np.isnan(tr).any():
+            continue
+        k = upper_inflection(tr, min_rise=max(min_rise_bins - 0.5, 0.0) * bin_width[tile])
+        if k is None or tr[k] < min_threshold:
+            continue
+        if min_rise_rel > 0 and tr[k] < (1.0 + min_rise_rel) * tr[:k + 1].min():
+            continue
+        index[tile] = k
+    rising = index >= 0
+    if rising.any():
+        pix_tile = tids
+        on = rising[pix_tile]
+        k_of_pix = index[pix_tile[on]]
+        thr_bin = np.round(traces[pix_tile[on], k_of_pix] * inv_w[pix_tile[on]]).astype(int)
+        q_stack = np.stack(qs)[:, on]
+        qk = q_stack[k_of_pix, np.arange(k_of_pix.size)]
+        # Values above the threshold's bin edge: bins >= the threshold's upper-edge index.
+        out[sel[on]] = qk >= thr_bin
+    boxes = np.array([[(i % ntx) * tile_px, (i // ntx) * tile_px,
+                       min(tile_px, w - (i % ntx) * tile_px),
+                       min(tile_px, h - (i // ntx) * tile_px)] for i in range(ntiles)])
+    return TiledSweep(scales, traces, index, boxes, bin_width, out.reshape(h, w))
+
+
+def _otsu_split_rows(hist):
+    """Otsu split index per row of a (T, B) histogram array (-1 where undefined)."""
+    hf = hist.astype(np.float64)
+    total = hf.sum(axis=1, keepdims=True)
+    occupied = np.count_nonzero(hist, axis=1)
+    centres = np.arange(hf.shape[1], dtype=np.float64)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        p = hf / total
+        omega = np.cumsum(p, axis=1)[:, :-1]
+        mu = np.cumsum(p * centres, axis=1)[:, :-1]
+        mu_t = (p * centres).sum(axis=1, keepdims=True)
+        between = (mu_t * omega - mu) ** 2 / (omega * (1.0 - omega))
+    between[~np.isfinite(between)] = -1.0
+    k = np.argmax(between, axis=1)
+    k[(occupied < 2) | (total[:, 0] <= 0)] = -1
+    return k

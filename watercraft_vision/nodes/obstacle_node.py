@@ -1,0 +1,328 @@
+"""obstacle_node: boundary edges of obstacles in water, their bearings and ranges.
+
+Thin ROS glue around ``watercraft_vision.obstacles.ObstacleDetector``.
+"""
+
+from collections import OrderedDict
+import math
+
+from geometry_msgs.msg import Pose
+from geometry_msgs.msg import PoseArray
+from geometry_msgs.msg import PolygonStamped
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy
+from rclpy.qos import HistoryPolicy
+from rclpy.qos import QoSProfile
+from rclpy.qos import ReliabilityPolicy
+from sensor_msgs.msg import CameraInfo
+from sensor_msgs.msg import Image
+from sensor_msgs.msg import LaserScan
+from std_msgs.msg import Float64
+
+from diagnostic_msgs.msg import DiagnosticArray
+from watercraft_msgs_py import frames
+from watercraft_msgs_py import topics
+from watercraft_msgs_py.camera import CameraModel
+from watercraft_msgs_py.camera import horizon_distance_m
+from watercraft_msgs_py.diagnostics import ERROR
+from watercraft_msgs_py.diagnostics import ErrorCounter
+from watercraft_msgs_py.diagnostics import HealthReport
+from watercraft_msgs_py.diagnostics import OK
+from watercraft_msgs_py.diagnostics import STALE
+from watercraft_msgs_py.diagnostics import to_diagnostic_array
+from watercraft_msgs_py.diagnostics import WARN
+from watercraft_msgs_py.image import array_to_image
+from watercraft_msgs_py.image import image_to_array
+from watercraft_msgs_py.image import ImageFormatError
+from watercraft_msgs_py.node_main import node_main_for
+from watercraft_msgs_py.qos import IMAGE_QOS
+
+# Reliable and volatile: matches a latched (transient local) camera_info publisher as well as
+# a plain volatile one (a transient-local subscription would refuse the latter).
+CAMERA_INFO_SUB_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=1,
+    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+# Best effort matches both best-effort and reliable publishers of small messages.
+SMALL_SUB_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=10,
+    reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
+
+OUT_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=5,
+    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+
+def _stamp_key(header):
+    return (int(header.stamp.sec), int(header.stamp.nanosec))
+
+
+class ObstacleNode(Node):
+    """Finds obstacles below the horizon in the PSI; publishes mask, poses and a scan.
+
+    Subscribes
+    ----------
+    vision/psi : sensor_msgs/Image (mono8; IMAGE_QOS, best effort, depth 1)
+    vision/horizon : geometry_msgs/PolygonStamped (best effort, depth 10; matched to the
+        PSI frame by header stamp; it may arrive before or after the frame)
+    camera/camera_info : sensor_msgs/CameraInfo (reliable, volatile: works with latched and
+        volatile publishers)
+    compass/heading_deg : std_msgs/Float64 (best effort, depth 10; optional)
+
+    Publishes
+    ---------
+    vision/obstacle_mask : sensor_msgs/Image (mono8, 255 = boundary edge, header of the PSI)
+    vision/obstacles : geometry_msgs/PoseArray (frame ``camera``; orientation = bearing as
+        yaw; position on the water plane where the range is known, else unit distance)
+    vision/obstacle_scan : sensor_msgs/LaserScan (frame ``camera``; nearest obstacle range
+        per bearing across the field of view, +inf where free)
+    vision/obstacles_enu : geometry_msgs/PoseArray (frame ``boat_enu``; only while a heading
+        is fresh)
+    /diagnostics : diagnostic_msgs/DiagnosticArray (1 Hz)
+    (outputs reliable, depth 5)
+
+    Parameters
+    ----------
+    camera_height_m (1.0), horizontal_fov_deg (60.0, used without CameraInfo), variant
+    ('improved'), scale_min / scale_max / scale_step (variance t, px^2; 0 = the variant's
+    default), bins (255), persistence_k / persistence_n (1 / 1), scan_beams (181),
+    frame_buffer (5 PSI frames waiting for their horizon), heading_timeout_s (2.0).
+    """
+
+    def __init__(self, **kwargs):
+        super().__init__('obstacle_node', **kwargs)
+
+        def declare(name, default, description):
+            return self.declare_parameter(
+                name, default, ParameterDescriptor(description=description)).value
+
+        self._height = float(declare('camera_height_m', 1.0,
+                                     'Camera height above the water (m), for ranges'))
+        self._fov = float(declare('horizontal_fov_deg', 60.0,
+                                  'Horizontal field of view (deg) used without CameraInfo'))
+        variant = str(declare('variant', 'improved', 'Detector variant: improved | faithful'))
+        s_min = float(declare('scale_min', 0.0, 'Smallest scale, variance t (px^2); 0 = default'))
+        s_max = float(declare('scale_max', 0.0, 'Largest scale, variance t (px^2); 0 = default'))
+        s_step = float(declare('scale_step', 0.0, 'Scale step, variance (px^2); 0 = default'))
+        bins = int(declare('bins', 255, 'Histogram bins of the Otsu sweep'))
+        k = int(declare('persistence_k', 1, 'Obstacle kept when seen in k of the last n'))
+        n = int(declare('persistence_n', 1, 'Frames of the persistence window'))
+        self._beams = int(declare('scan_beams', 181, 'Beams of vision/obstacle_scan'))
+        self._buffer = max(int(declare('frame_buffer', 5,
+                                       'PSI frames kept while waiting for their horizon')), 1)
+        self._heading_timeout = float(declare('heading_timeout_s', 2.0,
+                                              'Heading older than this is not used (s)'))
+
+        from watercraft_vision.obstacles import ObstacleDetector
+        params = dict(bins=bins, persistence_k=k, persistence_n=n,
+                      horizontal_fov_deg=self._fov)
+        if s_min > 0 and s_max >= s_min and s_step > 0:
+            count = int(math.floor((s_max - s_min) / s_step + 1e-9)) + 1
+            params['scales'] = tuple(round(s_min + i * s_step, 9) for i in range(count))
+        self._errors = ErrorCounter()
+        try:
+            self._detector = ObstacleDetector(variant, **params)
+        except ValueError as exc:
+            self.get_logger().error(f'bad obstacle parameters ({exc}); using the defaults')
+            self._errors.add('bad_parameters')
+            self._detector = ObstacleDetector('improved')
+
+        self._frames = OrderedDict()     # stamp -> Image waiting for its horizon
+        self._horizons = OrderedDict()   # stamp -> PolygonStamped waiting for its frame
+        self._camera_info = None
+        self._heading = None             # (degrees, receive time in ns)
+        self._processed = 0
+        self._unmatched = 0
+        self._last_obstacles = 0
+        self._last_ms = 0.0
+        self._last_frame_ns = None
+
+        self._pub_mask = self.create_publisher(Image, topics.OBSTACLE_MASK, OUT_QOS)
+        self._pub_poses = self.create_publisher(PoseArray, topics.OBSTACLES, OUT_QOS)
+        self._pub_scan = self.create_publisher(LaserScan, topics.OBSTACLE_SCAN, OUT_QOS)
+        self._pub_enu = self.create_publisher(PoseArray, topics.OBSTACLES_ENU, OUT_QOS)
+        self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self.create_subscription(Image, topics.PSI, self.psi_callback, IMAGE_QOS)
+        self.create_subscription(PolygonStamped, topics.HORIZON, self.horizon_callback,
+                                 SMALL_SUB_QOS)
+        self.create_subscription(CameraInfo, topics.CAMERA_INFO, self.camera_info_callback,
+                                 CAMERA_INFO_SUB_QOS)
+        self.create_subscription(Float64, topics.HEADING_DEG, self.heading_callback,
+                                 SMALL_SUB_QOS)
+        self.create_timer(1.0, self.diagnostics_callback)
+
+    # -- inputs ----------------------------------------------------------------------------
+
+    def _bad(self, kind, message):
+        if self._errors.add(kind):
+            self.get_logger().warning(f'{message} (logged once; counted in diagnostics)')
+
+    def camera_info_callback(self, msg):
+        try:
+            self._camera_info = CameraModel.from_camera_info(msg)
+        except (ValueError, TypeError) as exc:
+            self._bad('bad_camera_info', f'ignoring CameraInfo: {exc}')
+
+    def heading_callback(self, msg):
+        value = float(msg.data)
+        if not math.isfinite(value):
+            self._bad('bad_heading', f'ignoring heading {value}')
+            return
+        self._heading = (frames.wrap_deg_360(value), self.get_clock().now().nanoseconds)
+
+    def psi_callback(self, msg):
+        key = _stamp_key(msg.header)
+        horizon = self._horizons.pop(key, None)
+        if horizon is not None:
+            self._process(msg, horizon)
+            return
+        self._frames[key] = msg
+        while len(self._frames) > self._buffer:
+            self._frames.popitem(last=False)
+            self._unmatched += 1
+
+    def horizon_callback(self, msg):
+        key = _stamp_key(msg.header)
+        frame = self._frames.pop(key, None)
+        if frame is not None:
+            # Frames older than this one will not get their horizon any more.
+            for old in [k for k in self._frames if k < key]:
+                del self._frames[old]
+                self._unmatched += 1
+            self._process(frame, msg)
+            return
+        self._horizons[key] = msg
+        while len(self._horizons) > 4 * self._buffer:
+            self._horizons.popitem(last=False)
+
+    # -- processing ------------------------------------------------------------------------
+
+    def _camera_for(self, width, height):
+        cam = self._camera_info
+        if cam is not None and (cam.width, cam.height) == (width, height):
+            return cam
+        if cam is not None:
+            self._bad('camera_info_size', f'CameraInfo is {cam.width}x{cam.height} but the '
+                      f'image is {width}x{height}; using horizontal_fov_deg')
+        return CameraModel.from_fov(width, height, self._fov)
+
+    def _process(self, image_msg, horizon_msg):
+        from watercraft_vision.horizon import horizon_from_points
+        try:
+            grey = image_to_array(image_msg)
+        except ImageFormatError as exc:
+            self._bad('bad_image', f'dropping PSI frame: {exc}')
+            return
+        if grey.ndim != 2:
+            self._bad('not_mono', f'dropping PSI frame of encoding {image_msg.encoding} '
+                      '(mono8 expected)')
+            return
+        h, w = grey.shape
+        pts = [(float(p.x), float(p.y)) for p in horizon_msg.polygon.points
+               if math.isfinite(p.x) and math.isfinite(p.y)]
+        horizon = horizon_from_points(pts, w, h)
+        camera = self._camera_for(w, h)
+        t0 = self.get_clock().now().nanoseconds
+        try:
+            result = self._detector.detect(grey, horizon, camera, self._height)
+        except (ValueError, FloatingPointError) as exc:
+            self._bad('detect_failed', f'obstacle step failed on a frame: {exc}')
+            return
+        self._last_ms = (self.get_clock().now().nanoseconds - t0) / 1e6
+        self._processed += 1
+        self._last_obstacles = len(result.obstacles)
+        self._last_frame_ns = self.get_clock().now().nanoseconds
+        self._publish(image_msg.header, result, camera)
+
+    def _publish(self, header, result, camera):
+        from watercraft_vision.obstacles import obstacle_position
+        from watercraft_vision.obstacles import obstacle_scan_ranges
+        mask_msg = array_to_image(result.mask, 'mono8', msg=Image(), header=header)
+        self._pub_mask.publish(mask_msg)
+
+        poses = PoseArray()
+        poses.header.stamp = header.stamp
+        poses.header.frame_id = topics.FRAME_CAMERA
+        for ob in result.obstacles:
+            poses.poses.append(self._pose(obstacle_position(ob, self._height), ob.bearing_rad))
+        self._pub_poses.publish(poses)
+
+        max_range = horizon_distance_m(self._height) if self._height > 0 else 1e4
+        angle_min, increment, ranges = obstacle_scan_ranges(
+            result.obstacles, camera, self._beams, unknown_range_m=max_range)
+        scan = LaserScan()
+        scan.header.stamp = header.stamp
+        scan.header.frame_id = topics.FRAME_CAMERA
+        scan.angle_min = float(angle_min)
+        scan.angle_increment = float(increment)
+        scan.angle_max = float(angle_min + increment * (len(ranges) - 1))
+        scan.range_min = 0.0
+        scan.range_max = float(max_range)
+        scan.ranges = [float(r) for r in ranges]
+        self._pub_scan.publish(scan)
+
+        heading = self._fresh_heading()
+        if heading is not None:
+            enu = PoseArray()
+            enu.header.stamp = header.stamp
+            enu.header.frame_id = topics.FRAME_ENU
+            for ob in result.obstacles:
+                yaw = frames.enu_yaw_of_target(heading, ob.bearing_rad)
+                x, y, z = obstacle_position(ob, self._height)
+                dist = math.hypot(x, y)
+                enu.poses.append(self._pose((dist * math.cos(yaw), dist * math.sin(yaw), z),
+                                            yaw))
+            self._pub_enu.publish(enu)
+
+    @staticmethod
+    def _pose(position, yaw):
+        pose = Pose()
+        pose.position.x, pose.position.y, pose.position.z = (float(v) for v in position)
+        qx, qy, qz, qw = frames.yaw_to_quaternion(yaw)
+        pose.orientation.x, pose.orientation.y = qx, qy
+        pose.orientation.z, pose.orientation.w = qz, qw
+        return pose
+
+    def _fresh_heading(self):
+        if self._heading is None:
+            return None
+        value, at_ns = self._heading
+        age = (self.get_clock().now().nanoseconds - at_ns) / 1e9
+        return value if age <= self._heading_timeout else None
+
+    # -- health ----------------------------------------------------------------------------
+
+    def health(self):
+        """This node's HealthReport (pure data, also used by tests)."""
+        report = HealthReport(name='watercraft: obstacle_node', hardware_id='camera')
+        report.values.update({
+            'frames_processed': self._processed,
+            'frames_unmatched': self._unmatched,
+            'obstacles': self._last_obstacles,
+            'ms_last': f'{self._last_ms:.1f}',
+            'camera_info': 'yes' if self._camera_info is not None else 'no (fov)',
+            'heading': 'fresh' if self._fresh_heading() is not None else 'none',
+            'variant': self._detector.variant,
+        })
+        report.values.update(self._errors.as_values())
+        if self._last_frame_ns is None:
+            report.escalate(STALE, 'no frame processed yet')
+        else:
+            age = (self.get_clock().now().nanoseconds - self._last_frame_ns) / 1e9
+            if age > 5.0:
+                report.escalate(STALE, f'no frame for {age:.0f} s')
+        if 'bad_parameters' in self._errors.counts:
+            report.escalate(ERROR, 'bad parameters, running the defaults')
+        elif self._errors.total:
+            report.escalate(WARN, f'{self._errors.total} bad inputs skipped')
+        if report.level == OK:
+            report.message = f'{self._last_obstacles} obstacles'
+        return report
+
+    def diagnostics_callback(self):
+        self._pub_diag.publish(to_diagnostic_array([self.health()],
+                                                   self.get_clock().now().to_msg()))
+
+
+main = node_main_for('obstacle_node')
