@@ -16,7 +16,12 @@
   ros__parameters: {}
 
 /**/overlay_node:
-  ros__parameters: {}
+  ros__parameters:
+    camera_height_m: 1.5        # m above the water: an obstacle's foot row from its range
+    horizontal_fov_deg: 60.0    # deg, used until a CameraInfo of the image's size arrives
+    max_wait_s: 0.3             # s an image waits for its obstacles before it is drawn without
+    heading_timeout_s: 2.0      # s; an older compass heading is not drawn
+    buffer_size: 8              # images held at most while waiting (read only)
 
 /**/heading_node:
   ros__parameters:

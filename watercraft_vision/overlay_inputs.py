@@ -1,0 +1,244 @@
+"""Rebuild a frame analysis from the vision topics, and draw it (pure: numpy and OpenCV).
+
+The overlay node receives the vision graph's outputs as messages: the horizon as points,
+obstacles as poses (bearing as yaw, position on the water where a range is known, else at
+unit distance), the boundary-edge mask, the compass heading and the obstacles in ENU.  This
+module turns those plain values back into the objects that ``draw_overlay`` of
+``watercraft_vision.overlay`` takes (a ``FrameAnalysis``-like namespace with a
+``HorizonResult`` and an ``ObstacleResult``) and holds a small fallback drawer used until
+that module exists (or if it fails).
+
+Image coordinates: x = column, y = row, origin top-left.  Bearings REP 103 (left
+positive); headings and bearings from north in degrees clockwise.
+"""
+
+import math
+from types import SimpleNamespace
+
+import cv2
+import numpy as np
+
+from watercraft_msgs_py.camera import CameraModel
+from watercraft_msgs_py.frames import bearing_from_north_deg
+from watercraft_msgs_py.frames import enu_yaw_to_heading_deg
+from watercraft_vision.horizon import horizon_from_points
+from watercraft_vision.horizon import HorizonResult
+from watercraft_vision.obstacles import Obstacle
+from watercraft_vision.obstacles import ObstacleResult
+
+WATER_EDGE_STEP_PX = 8
+# A pose at exactly unit distance means "range unknown" (interfaces.md).
+UNIT_RANGE_TOLERANCE = 1e-6
+
+HORIZON_BGR = (0, 255, 255)
+WATER_EDGE_BGR = (255, 255, 0)
+BOX_BGR = (0, 0, 255)
+MASK_BGR = (255, 0, 255)
+TEXT_BGR = (255, 255, 255)
+
+
+def boxes_from_mask(mask, merge_px=3, min_area_px=3):
+    """Pixel boxes of the connected groups of boundary-edge pixels in ``mask``.
+
+    Parameters
+    ----------
+    mask : (H, W) uint8 ndarray
+        255 (any non-zero) = boundary edge.
+    merge_px : int
+        Edge pixels closer than this are one group (a dilation before labelling).
+    min_area_px : int
+        Groups with fewer edge pixels are ignored.
+
+    Returns
+    -------
+    list of (x, y, w, h, area)
+        Boxes of the edge pixels themselves (not of the dilation), left to right.
+    """
+    mask = np.asarray(mask)
+    if mask.ndim != 2:
+        raise ValueError(f'mask must be (H, W), got shape {mask.shape}')
+    binary = (mask > 0).astype(np.uint8)
+    if not binary.any():
+        return []
+    grouped = cv2.dilate(binary, np.ones((2 * merge_px + 1,) * 2, np.uint8)) if merge_px \
+        else binary
+    count, labels = cv2.connectedComponents(grouped, connectivity=8)
+    boxes = []
+    for label in range(1, count):
+        ys, xs = np.nonzero((labels == label) & (binary > 0))
+        if len(xs) < min_area_px:
+            continue
+        x0, x1, y0, y1 = xs.min(), xs.max(), ys.min(), ys.max()
+        boxes.append((int(x0), int(y0), int(x1 - x0 + 1), int(y1 - y0 + 1), int(len(xs))))
+    return sorted(boxes)
+
+
+def _distorted_column(camera, column_ideal, row):
+    if len(camera.D) == 0 or not np.any(camera.D):
+        return float(column_ideal)
+    xn = (column_ideal - camera.cx) / camera.fx
+    yn = (row - camera.cy) / camera.fy
+    uv, _ = cv2.projectPoints(np.array([[[xn, yn, 1.0]]]), np.zeros(3), np.zeros(3),
+                              camera.K.astype(np.float64), np.asarray(camera.D, float))
+    return float(uv[0, 0, 0])
+
+
+def obstacles_from_poses(poses, camera, horizon, mask=None, camera_height_m=1.5):
+    """Obstacles (with pixel boxes) from the poses of ``vision/obstacles``.
+
+    Parameters
+    ----------
+    poses : iterable of (x, y, yaw_rad)
+        Camera body frame (x forward, y left); yaw is the bearing (REP 103).  A pose at
+        unit distance has no range (interfaces.md).
+    camera : CameraModel
+    horizon : HorizonResult
+        Where the water starts, to place the foot of an obstacle from its range.
+    mask : (H, W) uint8 ndarray, optional
+        ``vision/obstacle_mask`` of the same frame: the box of the edge group under the
+        obstacle's column is used when there is one.
+    camera_height_m : float
+        Camera height above the water (to turn a range into a foot row).
+
+    Returns
+    -------
+    list of Obstacle
+        ``bbox`` from the mask when a group covers the column, else a small box at the
+        foot; ``foot_row`` = horizon row + fy h / range (flat sea); poses with a non-finite
+        value are skipped.
+    """
+    groups = boxes_from_mask(mask) if mask is not None and np.asarray(mask).size else []
+    out = []
+    for x, y, yaw in poses:
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(yaw)):
+            continue
+        dist = math.hypot(x, y)
+        range_m = None if abs(dist - 1.0) <= UNIT_RANGE_TOLERANCE or dist <= 0 else dist
+        col_ideal = float(camera.column_of_bearing(yaw))
+        h_row = float(horizon.row_at([col_ideal])[0]) if horizon.found else camera.cy
+        col = _distorted_column(camera, col_ideal, h_row)
+        if horizon.found:
+            h_row = float(horizon.row_at([col])[0])
+        foot = h_row + camera.fy * camera_height_m / range_m if range_m else h_row + 4.0
+        candidates = [g for g in groups if g[0] - 3 <= col <= g[0] + g[2] + 2]
+        if candidates:
+            bx, by, bw, bh, area = max(candidates, key=lambda g: g[4])
+            foot_row = float(by + bh - 1) if range_m is None else foot
+        else:
+            size = 12
+            bx, by, bw, bh, area = int(round(col)) - size // 2, int(round(foot)) - size, \
+                size, size, 0
+            foot_row = foot
+        out.append(Obstacle(bbox=(int(bx), int(by), int(bw), int(bh)), foot_row=foot_row,
+                            bearing_rad=float(yaw), range_m=range_m, area_px=int(area)))
+    return out
+
+
+def water_edge(horizon, obstacles, width):
+    """The water edge as the pipeline defines it (every 8 px and the last column).
+
+    The horizon row, lowered (max row) to an obstacle's ``foot_row`` for columns inside its
+    box; [] without a horizon.
+    """
+    if not horizon.found:
+        return []
+    cols = list(range(0, width, WATER_EDGE_STEP_PX))
+    if cols[-1] != width - 1:
+        cols.append(width - 1)
+    rows = horizon.row_at(cols)
+    edge = []
+    for c, r in zip(cols, rows):
+        row = float(r)
+        for ob in obstacles:
+            x, _, w, _ = ob.bbox
+            if x <= c < x + w:
+                row = max(row, ob.foot_row)
+        edge.append([int(c), row])
+    return edge
+
+
+def build_analysis(width, height, horizon_points=None, obstacles=None, mask=None):
+    """A ``FrameAnalysis``-like namespace for ``draw_overlay``.
+
+    Attributes: ``width``, ``height``, ``grey`` (None), ``horizon`` (HorizonResult),
+    ``obstacles`` (ObstacleResult), ``water_edge``, ``ms`` ({}).
+    """
+    if horizon_points is None or len(horizon_points) == 0:
+        horizon = HorizonResult.none(width, height)
+    else:
+        horizon = horizon_from_points(np.asarray(horizon_points, float), width, height)
+    mask = np.zeros((height, width), np.uint8) if mask is None else np.asarray(mask)
+    result = ObstacleResult(obstacles=list(obstacles or []), mask=mask)
+    return SimpleNamespace(width=int(width), height=int(height), grey=None, horizon=horizon,
+                           obstacles=result, water_edge=water_edge(horizon, result.obstacles,
+                                                                   width), ms={})
+
+
+def enu_targets(poses_enu):
+    """Bearings from north and ranges of ``vision/obstacles_enu`` poses (x east, y north).
+
+    Returns
+    -------
+    list of dict
+        ``bearing_from_north_deg`` (from the orientation's yaw, which is the direction to
+        the target), ``east_m``, ``north_m``, ``range_m`` (None at unit distance).
+    """
+    out = []
+    for x, y, yaw in poses_enu:
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(yaw)):
+            continue
+        dist = math.hypot(x, y)
+        out.append({'bearing_from_north_deg': enu_yaw_to_heading_deg(yaw),
+                    'east_m': float(x), 'north_m': float(y),
+                    'range_m': None if abs(dist - 1.0) <= UNIT_RANGE_TOLERANCE else dist})
+    return out
+
+
+def draw_basic(image_bgr, analysis, heading_deg=None, obstacles_enu=None):
+    """Fallback drawer: horizon, water edge, mask, boxes with bearing and range, heading.
+
+    Returns a new bgr uint8 image; the input is not modified.
+    """
+    canvas = np.ascontiguousarray(image_bgr, dtype=np.uint8).copy()
+    mask = analysis.obstacles.mask
+    if mask is not None and mask.shape == canvas.shape[:2] and mask.any():
+        canvas[mask > 0] = MASK_BGR
+    # the water edge first: where it is the horizon, the horizon is drawn over it
+    if analysis.water_edge:
+        pts = np.round(np.asarray(analysis.water_edge, float) * 16).astype(np.int32)
+        cv2.polylines(canvas, [pts], False, WATER_EDGE_BGR, 1, cv2.LINE_8, shift=4)
+    if analysis.horizon.found:
+        pts = np.round(analysis.horizon.points * 16).astype(np.int32)
+        cv2.polylines(canvas, [pts], False, HORIZON_BGR, 2, cv2.LINE_8, shift=4)
+    enu = list(obstacles_enu or [])
+    for i, ob in enumerate(analysis.obstacles.obstacles):
+        x, y, w, h = ob.bbox
+        cv2.rectangle(canvas, (x, y), (x + w - 1, y + h - 1), BOX_BGR, 2)
+        text = f'{math.degrees(ob.bearing_rad):+.1f} deg'
+        text += f' {ob.range_m:.0f} m' if ob.range_m is not None else ' ? m'
+        if i < len(enu):
+            text += f' N{enu[i]["bearing_from_north_deg"]:03.0f}'
+        elif heading_deg is not None:
+            text += f' N{bearing_from_north_deg(heading_deg, ob.bearing_rad):03.0f}'
+        cv2.putText(canvas, text, (max(0, x), max(12, y - 4)), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
+                    TEXT_BGR, 1, cv2.LINE_AA)
+    label = 'HDG ---.-' if heading_deg is None else f'HDG {heading_deg:05.1f}'
+    cv2.putText(canvas, label, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.6, TEXT_BGR, 2,
+                cv2.LINE_AA)
+    return canvas
+
+
+def overlay_drawer():
+    """A's ``watercraft_vision.overlay.draw_overlay`` when it exists, else ``draw_basic``."""
+    try:
+        from watercraft_vision.overlay import draw_overlay
+    except ImportError:
+        return draw_basic
+    return draw_overlay
+
+
+def camera_for(camera, width, height, horizontal_fov_deg):
+    """The CameraInfo model when it fits the image size, else an ideal camera of the fov."""
+    if camera is not None and camera.width == width and camera.height == height:
+        return camera
+    return CameraModel.from_fov(width, height, horizontal_fov_deg)
