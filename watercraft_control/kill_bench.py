@@ -1,0 +1,433 @@
+"""Kill-latency benchmark: from each kill cause to both switches commanded off, on the wire.
+
+The real ``safety_node`` and ``thrust_node`` run as processes (their console scripts) and
+talk over DDS on this machine only (localhost discovery, a domain of the run's own); the
+stepper controller is the simulator on a pty; the shore station is ``ShoreSimulator``.  A
+trial arms the boat, drives both switches ahead (``thrust/differential`` at 20 Hz), waits
+until the simulated controller has received a move of both axes away from off, then causes a
+kill, and measures the time until the controller has received ``AMOV`` to the off target of
+BOTH axes (the bytes on the wire, time-stamped by the simulator as they arrive):
+
+- ``trigger``: the ``safety/trigger_kill`` service is called (t0 = the call);
+- ``relay``: the shore relay opens (t0 = ``safety/relay_input`` false published);
+- ``heartbeat``: the shore heartbeat stops (t0 = the last heartbeat sent).
+
+Targets: <= 100 ms from a trigger or a relay opening; <= heartbeat_timeout_s + 100 ms from
+a lost heartbeat.  ``run_kill_bench()`` returns a dict (for ``watercraft bench``) and
+``format_table()`` prints it; ``python -m watercraft_control.kill_bench --trials 100``.
+
+``KillChain`` is the same set-up as a harness for graph tests (test_kill_chain.py).
+"""
+
+import argparse
+import bisect
+import json
+import os
+import random
+import shutil
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+
+CAUSES = ('trigger', 'relay', 'heartbeat')
+TARGET_MS = 100.0
+COMMAND = (0.6, 0.6)
+COMMAND_RATE_HZ = 20.0
+
+
+def _console_script(name):
+    candidate = os.path.join(os.path.dirname(sys.executable), name)
+    if os.path.exists(candidate):
+        return [candidate]
+    found = shutil.which(name)
+    if found:
+        return [found]
+    # Not installed as a script: run the node module's main.
+    from watercraft_msgs_py.node_main import NODE_CLASSES
+    module = NODE_CLASSES[name].split(':')[0]
+    return [sys.executable, '-c', f'import sys; from {module} import main; sys.exit(main())']
+
+
+class KillChain:
+    """Stepper simulator, shore station, commander and the two node processes.
+
+    Parameters
+    ----------
+    heartbeat_timeout_s : float
+        safety_node's heartbeat timeout.
+    kill_timeout_s : float
+        thrust_node's kill-state timeout.
+    power_cycle : bool
+        Also cut the simulated controller's power while the relay is open (the real relay
+        does); slower, since the drive then reconnects.
+    namespace : str
+        Namespace of the graph.
+    log_dir : str, optional
+        Where the node processes' logs go (default: a temporary folder).
+    """
+
+    def __init__(self, heartbeat_timeout_s=0.5, kill_timeout_s=0.5, power_cycle=False,
+                 namespace='/watercraft', log_dir=None):
+        self.heartbeat_timeout_s = float(heartbeat_timeout_s)
+        self.kill_timeout_s = float(kill_timeout_s)
+        self.power_cycle = power_cycle
+        self.namespace = namespace
+        self.tmp = tempfile.mkdtemp(prefix='watercraft_kill_bench_')
+        self.log_dir = log_dir or self.tmp
+        self.procs = {}
+        self.stepper = None
+        self.shore = None
+        self.context = None
+        self._commanding = threading.Event()
+        self._node = None
+        self._executor = None
+        self._thread = None
+        self.off_targets = None
+        # The wire as the simulated controller received it: (monotonic time, line), appended
+        # from its serial thread through ``on_line``; searched without the simulator's lock
+        # so that watching the wire does not slow the controller down.
+        self._wire_cond = threading.Condition()
+        self._wire_times = []
+        self._wire_lines = []
+
+    # -- set-up --------------------------------------------------------------------------
+    def start(self):
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from std_msgs.msg import Float32MultiArray
+
+        from watercraft_control.calibration import load_calibration
+        from watercraft_control.calibration import SIDES
+        from watercraft_control.sim.shore_sim import ShoreSimulator
+        from watercraft_control.sim.stepper_sim import StepperSimulator
+        from watercraft_msgs_py import topics
+        from watercraft_msgs_py.paths import find_share_file
+        from watercraft_msgs_py.qos import COMMAND_QOS
+        from watercraft_msgs_py.ros_env import isolated_ros_env
+
+        calibration_file = str(find_share_file('config', 'rotary_switches.yaml'))
+        calibration = load_calibration(calibration_file)
+        self.off_targets = {calibration.switch(side).axis: calibration.switch(side).target(0)
+                            for side in SIDES}
+        self.stepper = StepperSimulator(link=os.path.join(self.tmp, 'steppers'))
+        self.stepper.on_line = self._on_wire
+        self.stepper.start()
+
+        domain_id = random.SystemRandom().randint(101, 200)
+        env = isolated_ros_env(domain_id=domain_id)
+        env['ROS_LOG_DIR'] = self.log_dir
+        # This process talks on the same domain, localhost only.
+        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        self.env = env
+        self.domain_id = domain_id
+        ros = ['--ros-args', '-r', f'__ns:={self.namespace}']
+        self._spawn('safety_node', ros + [
+            '-p', f'heartbeat_timeout_s:={self.heartbeat_timeout_s}'])
+        self._spawn('thrust_node', ros + [
+            '-p', f'port:={self.stepper.port}', '-p', f'calibration_file:={calibration_file}',
+            '-p', f'kill_timeout_s:={self.kill_timeout_s}'])
+
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.shore = ShoreSimulator(namespace=self.namespace, context=self.context,
+                                    rate_hz=20.0).start()
+        node = rclpy.create_node('kill_bench', namespace=self.namespace, context=self.context)
+        publisher = node.create_publisher(Float32MultiArray, topics.THRUST_DIFFERENTIAL,
+                                          COMMAND_QOS)
+
+        def command():
+            if self._commanding.is_set():
+                publisher.publish(Float32MultiArray(data=list(COMMAND)))
+
+        node.create_timer(1.0 / COMMAND_RATE_HZ, command)
+        self._node = node
+        self._executor = SingleThreadedExecutor(context=self.context)
+        self._executor.add_node(node)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+        return self
+
+    def _spin(self):
+        try:
+            self._executor.spin()
+        except Exception:  # noqa: BLE001 - shutdown races end the spin
+            pass
+
+    def _spawn(self, name, args):
+        log = open(os.path.join(self.log_dir, f'{name}.log'), 'w')
+        self.procs[name] = (subprocess.Popen(_console_script(name) + args, env=self.env,
+                                             stdout=log, stderr=subprocess.STDOUT), log)
+
+    def stop(self):
+        """Stop everything this harness started (children by PID, SIGINT then SIGTERM)."""
+        self._commanding.clear()
+        for name, (proc, log) in list(self.procs.items()):
+            self.end_process(name)
+        if self.shore is not None:
+            self.shore.stop()
+            self.shore = None
+        if self._executor is not None:
+            self._executor.shutdown(timeout_sec=1.0)
+            self._thread.join(2.0)
+            self._node.destroy_node()
+            self._executor = None
+        if self.context is not None:
+            import rclpy
+            rclpy.try_shutdown(context=self.context)
+            self.context = None
+        if self.stepper is not None:
+            self.stepper.stop()
+            self.stepper = None
+
+    def end_process(self, name, sig=signal.SIGINT):
+        """Stop one node process by its PID (SIGCONT first, in case it was frozen)."""
+        proc, log = self.procs.pop(name)
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGCONT)
+            proc.send_signal(sig)
+            try:
+                proc.wait(10.0)
+            except subprocess.TimeoutExpired:
+                proc.terminate()
+                proc.wait(10.0)
+        log.close()
+        return proc.returncode
+
+    def pid(self, name):
+        return self.procs[name][0].pid
+
+    def log_text(self, name):
+        with open(os.path.join(self.log_dir, f'{name}.log'), encoding='utf-8',
+                  errors='replace') as stream:
+            return stream.read()
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc):
+        self.stop()
+
+    # -- the wire ------------------------------------------------------------------------
+    def _on_wire(self, line, t):
+        with self._wire_cond:
+            self._wire_times.append(t)
+            self._wire_lines.append(line)
+            self._wire_cond.notify_all()
+
+    def first_line_time(self, predicate, since_s):
+        """Time of the first line received at or after ``since_s`` matching ``predicate``."""
+        with self._wire_cond:
+            start = bisect.bisect_left(self._wire_times, since_s)
+            times, lines = self._wire_times[start:], self._wire_lines[start:]
+        for t, line in zip(times, lines):
+            if predicate(line):
+                return t
+        return None
+
+    def _both_axes(self, since_s, matches):
+        times = []
+        for axis, off in self.off_targets.items():
+            prefix = f'@{axis} AMOV '
+
+            def wanted(line, prefix=prefix, off=off):
+                return line.startswith(prefix) and matches(line[len(prefix):], str(off))
+
+            t = self.first_line_time(wanted, since_s)
+            if t is None:
+                return None
+            times.append(t)
+        return max(times)
+
+    def motion_since(self, since_s):
+        """Time both axes had been commanded away from off after ``since_s``, or None."""
+        return self._both_axes(since_s, lambda steps, off: steps != off)
+
+    def off_since(self, since_s):
+        """Time both axes had been commanded to off after ``since_s``, or None."""
+        return self._both_axes(since_s, lambda steps, off: steps == off)
+
+    def wait(self, predicate, timeout_s, what):
+        """Wait for ``predicate()`` to be truthy, woken by each line on the wire."""
+        deadline = time.monotonic() + timeout_s
+        with self._wire_cond:
+            while True:
+                value = predicate()
+                if value:
+                    return value
+                remaining = deadline - time.monotonic()
+                if remaining <= 0.0:
+                    raise TimeoutError(
+                        f'kill chain: {what} not seen within {timeout_s:.1f} s')
+                self._wire_cond.wait(min(remaining, 0.05))
+
+    # -- trials --------------------------------------------------------------------------
+    def arm_and_drive(self, timeout_s=10.0):
+        """Relay closed, heartbeat on, re-armed, commands flowing, motion on the wire.
+
+        Returns the time (monotonic s) the wire showed both axes moving.
+        """
+        shore = self.shore
+        if not shore.relay_closed:
+            shore.close_relay()
+            if self.power_cycle:
+                self.stepper.power_on()
+        if not shore.heartbeat_on:
+            shore.start_heartbeat()
+        deadline = time.monotonic() + timeout_s
+        while True:
+            ok, message = shore.rearm(timeout_s=max(0.1, deadline - time.monotonic()))
+            if ok:
+                break
+            if time.monotonic() > deadline:
+                raise TimeoutError(f'kill chain: rearm refused: {message}')
+            time.sleep(0.02)
+        armed_at = time.monotonic()
+        self._commanding.set()
+        return self.wait(lambda: self.motion_since(armed_at),
+                         max(0.5, deadline - time.monotonic()), 'motion after the re-arm')
+
+    def trial(self, cause, timeout_s=5.0):
+        """One kill from ``cause``; returns ``{'latency_ms', 'stop_ms'}`` (wire times)."""
+        shore = self.shore
+        self.arm_and_drive()
+        if cause == 'trigger':
+            t0 = time.monotonic()
+            shore.trigger_kill_async()
+        elif cause == 'relay':
+            shore.open_relay()
+            t0 = shore.relay_changed_s
+        elif cause == 'heartbeat':
+            shore.stop_heartbeat()
+            t0 = shore.last_heartbeat_sent_s
+        else:
+            raise ValueError(f'unknown kill cause {cause!r}; known: {", ".join(CAUSES)}')
+        t1 = self.wait(lambda: self.off_since(t0), timeout_s, f'both off after {cause}')
+        if cause == 'heartbeat':
+            t0 = shore.last_heartbeat_sent_s     # a beat in flight at the stop counts
+        stop = self.first_line_time(lambda line: line.endswith('STOP'), t0)
+        if cause == 'relay' and self.power_cycle:
+            self.stepper.power_off()
+        self.shore.wait_for_kill_state(True, timeout_s)
+        self._commanding.clear()
+        return {'latency_ms': (t1 - t0) * 1e3,
+                'stop_ms': None if stop is None else (stop - t0) * 1e3}
+
+
+def summarise(latencies_ms, target_ms):
+    """Median, worst and pass/fail of a list of latencies (ms)."""
+    if not latencies_ms:
+        return {'trials': 0, 'median_ms': None, 'worst_ms': None, 'target_ms': target_ms,
+                'meets_target': False}
+    worst = max(latencies_ms)
+    return {'trials': len(latencies_ms), 'median_ms': statistics.median(latencies_ms),
+            'worst_ms': worst, 'target_ms': target_ms, 'meets_target': worst <= target_ms}
+
+
+def run_kill_bench(trials=100, causes=CAUSES, heartbeat_timeout_s=0.5, power_cycle=False,
+                   progress=None):
+    """Run ``trials`` kills per cause through the real nodes; return the figures.
+
+    Parameters
+    ----------
+    trials : int
+        Trials per cause (100 for the documented figures).
+    causes : sequence of str
+        Among ``'trigger'``, ``'relay'``, ``'heartbeat'``.
+    heartbeat_timeout_s : float
+        safety_node's heartbeat timeout (s); the heartbeat target is this + 100 ms.
+    power_cycle : bool
+        Cut the simulated controller's power while the relay is open.
+    progress : callable, optional
+        ``progress(cause, i, result)`` after each trial.
+
+    Returns
+    -------
+    dict
+        ``{'kill_latency': {cause: {'trials', 'median_ms', 'worst_ms', 'target_ms',
+        'meets_target', 'stop_median_ms', 'failures'}}, 'heartbeat_timeout_s': ...,
+        'measured': 'AMOV to off on both axes received by the simulated controller'}``.
+    """
+    results = {}
+    with KillChain(heartbeat_timeout_s=heartbeat_timeout_s, power_cycle=power_cycle) as chain:
+        for cause in causes:
+            latencies, stops, failures = [], [], []
+            target = TARGET_MS + (heartbeat_timeout_s * 1e3 if cause == 'heartbeat' else 0.0)
+            for i in range(int(trials)):
+                try:
+                    result = chain.trial(cause)
+                except TimeoutError as exc:
+                    failures.append(str(exc))
+                    result = None
+                else:
+                    latencies.append(result['latency_ms'])
+                    if result['stop_ms'] is not None:
+                        stops.append(result['stop_ms'])
+                if progress is not None:
+                    progress(cause, i, result)
+            summary = summarise(latencies, target)
+            summary['stop_median_ms'] = statistics.median(stops) if stops else None
+            summary['failures'] = len(failures)
+            summary['failure_messages'] = sorted(set(failures))[:5]
+            if failures:
+                summary['meets_target'] = False
+            results[cause] = summary
+    return {'kill_latency': results, 'heartbeat_timeout_s': heartbeat_timeout_s,
+            'measured': 'AMOV to off on both axes received by the simulated controller'}
+
+
+def format_table(result):
+    """The benchmark figures as a text table."""
+    lines = ['kill latency: cause -> both switches commanded off (on the wire)',
+             f'{"cause":<10} {"trials":>6} {"median ms":>10} {"worst ms":>9} '
+             f'{"STOP ms":>8} {"target ms":>9}  result']
+    for cause, s in result['kill_latency'].items():
+        def fmt(value):
+            return '-' if value is None else f'{value:.1f}'
+        verdict = 'ok' if s['meets_target'] else 'MISSED'
+        if s.get('failures'):
+            verdict += f' ({s["failures"]} failed)'
+        lines.append(f'{cause:<10} {s["trials"]:>6} {fmt(s["median_ms"]):>10} '
+                     f'{fmt(s["worst_ms"]):>9} {fmt(s.get("stop_median_ms")):>8} '
+                     f'{s["target_ms"]:>9.0f}  {verdict}')
+    return '\n'.join(lines)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(
+        prog='python -m watercraft_control.kill_bench',
+        description='Kill latency through the real safety_node and thrust_node processes.')
+    parser.add_argument('--trials', type=int, default=100, help='trials per cause')
+    parser.add_argument('--causes', default=','.join(CAUSES),
+                        help='comma-separated subset of ' + ', '.join(CAUSES))
+    parser.add_argument('--heartbeat-timeout', type=float, default=0.5)
+    parser.add_argument('--power-cycle', action='store_true',
+                        help='cut the simulated controller power while the relay is open')
+    parser.add_argument('--json', help='write the figures to this JSON file')
+    args = parser.parse_args(argv)
+    causes = [c.strip() for c in args.causes.split(',') if c.strip()]
+    unknown = set(causes) - set(CAUSES)
+    if unknown or args.trials < 1:
+        parser.error(f'bad --causes {sorted(unknown)} or --trials {args.trials}')
+    from watercraft_msgs_py.ros_env import apply_isolated_ros_env
+    apply_isolated_ros_env()
+
+    def progress(cause, i, result):
+        if (i + 1) % 10 == 0 or result is None:
+            print(f'  {cause}: {i + 1}/{args.trials}', file=sys.stderr, flush=True)
+
+    result = run_kill_bench(args.trials, causes, args.heartbeat_timeout, args.power_cycle,
+                            progress=progress)
+    print(format_table(result))
+    if args.json:
+        with open(args.json, 'w', encoding='utf-8') as stream:
+            json.dump(result, stream, indent=2)
+    return 0 if all(s['meets_target'] for s in result['kill_latency'].values()) else 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())
