@@ -1,0 +1,225 @@
+"""thrust_node in process against the simulated controller on a pty."""
+
+import math
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Twist
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool
+from std_msgs.msg import Float32MultiArray
+from std_msgs.msg import Int8MultiArray
+import pytest
+
+from watercraft_control.thrust_bench import measure_kill_latency
+from watercraft_control.thrust_bench import ThrustRig
+from watercraft_msgs_py import topics
+from watercraft_msgs_py.qos import COMMAND_QOS
+from watercraft_msgs_py.qos import LATCHED_QOS
+from watercraft_msgs_py.qos import SENSOR_QOS
+
+FAST = {'detent_interval_s': 0.02, 'reverse_delay_s': 0.1, 'cmd_timeout_s': 0.5,
+        'kill_timeout_s': 0.6, 'poll_period_s': 0.05, 'reply_timeout_s': 0.05, 'retries': 1,
+        'diagnostics_period_s': 0.2}
+
+
+class Rig(ThrustRig):
+    def __init__(self, context, executor, **params):
+        super().__init__(context, executor, **{**FAST, **params})
+        self.detents, self.joints, self.diags = [], [], []
+        self.peer.create_subscription(Int8MultiArray, topics.THRUST_DETENTS,
+                                      lambda m: self.detents.append(list(m.data)), COMMAND_QOS)
+        self.peer.create_subscription(JointState, topics.THRUST_JOINT_STATES,
+                                      self.joints.append, SENSOR_QOS)
+        self.peer.create_subscription(DiagnosticArray, topics.DIAGNOSTICS,
+                                      self._diag, 10)
+        self.twist_pub = self.peer.create_publisher(Twist, topics.CMD_VEL, COMMAND_QOS)
+        self.relay_pub = self.peer.create_publisher(Bool, topics.SAFETY_RELAY, LATCHED_QOS)
+
+    def _diag(self, msg):
+        for status in msg.status:
+            if 'thrust_node' in status.name:
+                self.diags.append(status)
+
+    def engaged(self):
+        return (self.sim.engaged_detent('port'), self.sim.engaged_detent('starboard'))
+
+    def arm(self):
+        self.spin_until(lambda: self.node.drive.ready, 5.0, 'drive ready')
+        self.publish_kill(False)
+        self.spin_until(lambda: not self.node.controller.killed, 3.0, 'kill cleared')
+
+    def drive_to(self, port, starboard, expected, timeout_s=5.0):
+        def reached():
+            self.publish_kill(False)
+            self.publish_thrust(port, starboard)
+            return (self.node.controller.detents == expected and not self.sim.moving()
+                    and self.engaged() == expected)
+        self.spin_until(reached, timeout_s, f'switches at {expected}')
+
+    def last_diag_level(self):
+        return self.diags[-1].level[0] if self.diags else None
+
+
+@pytest.fixture
+def rig(ros_context, executor):
+    made = []
+
+    def make(**params):
+        made.append(Rig(ros_context, executor, **params))
+        return made[-1]
+    yield make
+    for r in made:
+        r.close()
+
+
+def test_starts_stopped_and_killed_and_only_goes_to_off(rig):
+    r = rig()
+    r.spin_until(lambda: r.node.drive.ready and r.detents, 5.0, 'ready, detents published')
+    r.publish_thrust(1.0, 1.0)               # no kill state heard yet: killed
+    r.spin_until(lambda: r.diags, 3.0, 'diagnostics')
+    assert r.node.controller.detents == (0, 0)
+    assert all(d == [0, 0] for d in r.detents)
+    moves = [line for line in r.sim.received_lines() if 'AMOV' in line]
+    assert set(moves) == {f'@{a} AMOV {t}' for a, t in r.off_targets.items()}
+    assert r.engaged() == (0, 0)
+
+
+def test_differential_command_moves_both_and_joint_states_follow(rig):
+    r = rig()
+    r.arm()
+    r.drive_to(1.0, -0.5, (5, -1))
+    assert [5, -1] in r.detents
+    cal = r.sim.truth
+    r.spin_until(lambda: r.joints and r.joints[-1].position[0] == pytest.approx(
+        cal.steps_to_rad(cal.port.target(5))), 3.0, 'joint state at the target')
+    msg = r.joints[-1]
+    assert list(msg.name) == ['port_rotary_switch', 'starboard_rotary_switch']
+    assert msg.position[1] == pytest.approx(2 * math.pi * cal.starboard.target(-1) / 400)
+
+
+def test_cmd_vel_left_turn_speeds_up_starboard(rig):
+    r = rig(max_surge_speed=2.0, max_yaw_rate=0.5)
+    r.arm()
+    # throttle 1.0 / 2.0 = 0.5, steering 0.25 / 0.5 = 0.5 to the left: port 0.5 - 0.5 = 0
+    # (off), starboard 0.5 + 0.5 = 1.0 (detent 5); no saturation with asymmetry 2.5
+
+    def turning():
+        r.publish_kill(False)
+        r.twist_pub.publish(Twist(linear=dict_to_vector(1.0), angular=dict_to_vector(z=0.25)))
+        d = r.node.controller.detents
+        return d == (0, 5) and not r.sim.moving() and r.engaged() == d
+    r.spin_until(turning, 5.0, 'left turn detents')
+
+
+def dict_to_vector(x=0.0, z=0.0):
+    from geometry_msgs.msg import Vector3
+    return Vector3(x=float(x), y=0.0, z=float(z))
+
+
+def test_kill_stops_at_once_and_needs_a_fresh_command_after_the_clear(rig):
+    r = rig(cmd_timeout_s=2.0)
+    r.arm()
+    r.drive_to(0.8, 0.8, (4, 4))
+    r.publish_kill(True)
+    r.spin_until(lambda: r.node.controller.detents == (0, 0) and r.engaged() == (0, 0)
+                 and not r.sim.moving(), 3.0, 'stopped by the kill')
+    assert r.off_on_wire_after(0.0) is not None
+    # the clear alone (with the last command still young) must not restart anything
+    r.publish_kill(False)
+    r.spin_until(lambda: not r.node.controller.killed, 3.0, 'cleared')
+    deadline_spins = 20
+    for _ in range(deadline_spins):
+        r.executor.spin_once(timeout_sec=0.02)
+        assert r.node.controller.detents == (0, 0)
+    assert 'newer than the re-arm' in r.node.controller.stopped_reason
+    r.drive_to(0.2, 0.2, (1, 1))
+
+
+def test_stale_command_and_silent_safety_node_stop(rig):
+    r = rig()
+    r.arm()
+    r.drive_to(0.4, 0.4, (2, 2))
+    r.spin_until(lambda: r.node.controller.detents == (0, 0), 2.0, 'command timeout stop')
+    assert 'older than' in r.node.controller.stopped_reason
+    r.drive_to(0.4, 0.4, (2, 2))
+
+    def silent_stop():                       # commands go on; the kill state goes quiet
+        r.publish_thrust(0.4, 0.4)
+        return r.node.controller.detents == (0, 0)
+    r.spin_until(silent_stop, 3.0, 'kill timeout stop')
+    assert 'not heard' in r.node.controller.stopped_reason and r.node.controller.killed
+
+
+def test_bad_commands_are_refused_and_counted(rig):
+    r = rig()
+    r.arm()
+    r.cmd_pub.publish(Float32MultiArray(data=[math.nan, 0.0]))
+    r.cmd_pub.publish(Float32MultiArray(data=[1.5, 0.0]))
+    r.cmd_pub.publish(Float32MultiArray(data=[0.1]))
+    r.twist_pub.publish(Twist(linear=dict_to_vector(math.inf)))
+    r.spin_until(lambda: r.node.controller.rejected >= 4, 3.0, 'four refusals')
+    assert r.node.controller.detents == (0, 0)
+    r.spin_until(lambda: r.diags and r.diags[-1].level[0] == 1, 3.0, 'WARN diagnostic')
+    values = {kv.key: kv.value for kv in r.diags[-1].values}
+    assert values['rejected_commands'] == '4'
+
+
+def test_lost_controller_is_reported_and_the_node_recovers(rig):
+    r = rig()
+    r.arm()
+    r.drive_to(0.6, 0.6, (3, 3))
+    r.sim.set_fault('no_reply')
+    r.spin_until(lambda: r.last_diag_level() == 2, 5.0, 'ERROR diagnostic')
+    assert 'lost' in r.diags[-1].message
+    assert r.node.controller.detents == (0, 0)
+    r.sim.set_fault(None)
+    r.spin_until(lambda: r.node.drive.ready and r.last_diag_level() == 0, 5.0, 'recovered')
+    r.spin_until(lambda: not r.sim.moving(), 3.0, 'settled')
+    assert r.engaged() == (0, 0)             # safe state after the reconnection
+    r.drive_to(0.6, 0.6, (3, 3))
+    r.sim.unplug()
+    r.spin_until(lambda: r.last_diag_level() == 2, 5.0, 'ERROR after unplug')
+    r.sim.plug()
+    r.drive_to(-1.0, 1.0, (-2, 5), timeout_s=8.0)
+
+
+def test_power_restored_re_establishes_positions_before_motion(rig):
+    r = rig(cmd_timeout_s=5.0)
+    r.arm()
+    r.relay_pub.publish(Bool(data=True))
+    r.drive_to(0.6, 0.4, (3, 2))
+    # the shore relay opens: the controller and motors lose power with the switches at 3/2
+    r.relay_pub.publish(Bool(data=False))
+    r.sim.power_off()
+    r.spin_until(lambda: r.last_diag_level() == 2, 5.0, 'controller silent')
+    r.sim.power_on()                         # counts reset to 0 at the shafts' positions
+    r.relay_pub.publish(Bool(data=True))
+    r.spin_until(lambda: r.node.drive.ready and not r.sim.moving(), 5.0, 're-established')
+    assert r.engaged() == (0, 0)             # defined at the last known place, moved to off
+    assert r.sim.counter('port') == r.sim.truth.port.target(0)
+    r.drive_to(-1.0, 1.0, (-2, 5))
+
+
+def test_unusable_calibration_is_an_error_not_a_crash(ros_context, executor, tmp_path):
+    from watercraft_control.nodes.thrust_node import ThrustNode
+
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('steps_per_rev: 400\nport: {axis: 1, detents: {}}\n')
+    node = ThrustNode(context=ros_context, parameter_overrides=[
+        Parameter('calibration_file', value=str(bad)), Parameter('port', value='/nonexistent'),
+        Parameter('diagnostics_period_s', value=0.1)])
+    executor.add_node(node)
+    report = node.health()
+    assert report.level == 2 and 'port: missing detent' in report.message
+    node.controller.on_kill_state(0.0, False)
+    assert node.drive is None
+
+
+@pytest.mark.slow
+def test_kill_latency_benchmark_function_runs(ros_context):
+    result = measure_kill_latency(trials=3, context=ros_context)
+    assert result['trials'] == 3
+    assert all(latency > 0 for latency in result['latencies_ms'])
+    print(f'kill -> off on the wire: median {result["median_ms"]:.1f} ms, '
+          f'max {result["max_ms"]:.1f} ms')
