@@ -26,6 +26,14 @@ from watercraft_msgs_py.qos import SENSOR_QOS
 STALE = 'stale'        # a sentence older than timeout_s when its turn came: not published
 
 
+def _reference_value(value):
+    if value is True:
+        return compass.TRUE
+    if not isinstance(value, str):
+        raise ValueError(f'heading_reference must be magnetic or true, not {value!r}')
+    return compass.check_reference(value.strip().lower())
+
+
 class HeadingNode(Node):
     """Publishes the heading of an NMEA 0183 compass (HDG, HDM, HDT from any talker).
 
@@ -73,7 +81,10 @@ class HeadingNode(Node):
         self._declare('baud', 4800, 'baud rate, 8N1 (KVH 4800, HMR3000 19200)',
                       read_only=True)
         self._declare('timeout_s', 1.5, 'a heading older than this is stale, in s')
-        self._declare('heading_reference', compass.MAGNETIC, 'magnetic or true')
+        # Dynamically typed: `-p heading_reference:=true` and an unquoted `true` in YAML
+        # arrive as a bool, which means 'true' here.
+        self._declare('heading_reference', compass.MAGNETIC, 'magnetic or true',
+                      dynamic_typing=True)
         self._declare('magnetic_variation_deg', 0.0,
                       'variation, east positive, deg; used when the sentence has none')
         self._declare('heading_stddev_deg', 1.0, 'heading standard deviation, deg')
@@ -85,7 +96,7 @@ class HeadingNode(Node):
         get = self.get_parameter
         self._port = get('port').value
         self._baud = int(get('baud').value)
-        self._reference = compass.check_reference(get('heading_reference').value)
+        self._reference = _reference_value(get('heading_reference').value)
         self._variation = float(get('magnetic_variation_deg').value)
         self._filter = compass.HeadingFilter(float(get('timeout_s').value))
         self._stddev = float(get('heading_stddev_deg').value)
@@ -118,16 +129,16 @@ class HeadingNode(Node):
         self._reader.start()
 
     # -- parameters
-    def _declare(self, name, default, description, read_only=False):
+    def _declare(self, name, default, description, read_only=False, dynamic_typing=False):
         self.declare_parameter(name, default, ParameterDescriptor(
-            description=description, read_only=read_only))
+            description=description, read_only=read_only, dynamic_typing=dynamic_typing))
 
     def _parameters_callback(self, params):
         updates = {}
         for param in params:
             try:
                 if param.name == 'heading_reference':
-                    updates['_reference'] = compass.check_reference(param.value)
+                    updates['_reference'] = _reference_value(param.value)
                 elif param.name == 'magnetic_variation_deg':
                     updates['_variation'] = float(param.value)
                 elif param.name == 'timeout_s':
