@@ -38,7 +38,28 @@
     reconnect_max_s: 1.0          # s, longest wait between attempts to reopen the port
 
 /**/thrust_node:
-  ros__parameters: {}
+  ros__parameters:
+    # Two rotary speed switches turned by a KTA-290 style stepper controller
+    # (interfaces.md "Stepper controllers over serial"; port axis 1, starboard axis 2).
+    port: /dev/ttyUSB0            # serial device or pty link (`watercraft sim steppers`:
+                                  # /tmp/watercraft_steppers); absent at start is fine
+    baud: 57600                   # 8N1
+    calibration_file: ''          # '' = the installed config/rotary_switches.yaml
+    max_surge_speed: 1.5          # m/s of cmd_vel linear.x that means full throttle
+    max_yaw_rate: 0.6             # rad/s of cmd_vel angular.z (left +) for full steering
+    steering_throttle_mix: 0.5    # 0..1 priority on saturation (ArduPilot MOT_STR_THR_MIX)
+    thrust_asymmetry: 2.5         # ahead / astern thrust (MOT_THST_ASYM): 5 ahead, 2 astern
+    cmd_timeout_s: 0.5            # s: older commands stop both switches
+    kill_timeout_s: 0.5           # s: a kill state unheard this long stops both (the safety
+                                  # node republishes every 0.1 s)
+    detent_interval_s: 0.25       # s: at most one detent step per switch per interval
+    reverse_delay_s: 1.0          # s at off before reversing (ArduPilot MOT_REV_DELAY)
+    hysteresis: 0.2               # detents: extra band before leaving a detent (0..0.5)
+    update_period_s: 0.05         # s, control update (slew, timeouts), steady clock
+    poll_period_s: 0.2            # s, PSTT position poll; also the liveness check
+    reply_timeout_s: 0.1          # s to wait for one reply line
+    retries: 2                    # retries before the controller counts as lost
+    diagnostics_period_s: 1.0     # s
 
 /**/safety_node:
   ros__parameters: {}

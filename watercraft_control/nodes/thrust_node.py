@@ -117,9 +117,17 @@ class ThrustNode(Node):
     def __init__(self, open_port=None, **kwargs):
         super().__init__('thrust_node', **kwargs)
         for name, default in DEFAULTS.items():
+            # dynamic typing: a params file may write 2 for 2.0; values are cast on use
             self.declare_parameter(name, default, ParameterDescriptor(
-                description=DESCRIPTIONS[name], read_only=True))
+                description=DESCRIPTIONS[name], read_only=True, dynamic_typing=True))
         p = {name: self.get_parameter(name).value for name in DEFAULTS}
+        for name, default in DEFAULTS.items():
+            if isinstance(default, float):
+                p[name] = float(p[name])
+            elif isinstance(default, int):
+                p[name] = int(p[name])
+            else:
+                p[name] = str(p[name])
         self.params = p
         self._lock = threading.Lock()
         self._events = []           # drive events from the serial thread, handled in ticks
