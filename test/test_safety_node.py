@@ -273,6 +273,21 @@ def test_heartbeat_deadline_can_be_turned_off(executor, ros_context, shore):
     spin_until(executor, lambda: node.heartbeats > 0, 5.0, 'heartbeat without deadline')
 
 
+def test_stalled_node_kills_before_publishing_again(executor, ros_context, shore):
+    node = make_safety_node(executor, ros_context, stall_kill_s=0.3)
+    sim = shore()
+    probe = Probe(executor, ros_context)
+    arm(probe, sim)
+    # As if the process had been frozen for a second: the watchdog last ran long ago.
+    with node._lock:
+        node._alive_s = node._now() - 1.0
+    probe.spin_until_killed(True)
+    assert node.stalls == 1
+    assert any('stalled' in cause for cause in node.latch.causes)
+    assert probe.call(topics.SAFETY_REARM)[0]
+    probe.spin_until_killed(False)
+
+
 def test_bad_parameters_fall_back_safely(executor, ros_context):
     node = make_safety_node(executor, ros_context, heartbeat_timeout_s=-1.0,
                             relay_port='loop://', relay_pin='ri')

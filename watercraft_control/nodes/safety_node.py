@@ -50,6 +50,7 @@ DEFAULTS = {
     'thrust_diagnostic_name': 'thrust_node',
     'thrust_diagnostic_timeout_s': 3.0,
     'watchdog_period_s': 0.02,
+    'stall_kill_s': 0.5,
     'kill_publish_period_s': 0.1,
     'diagnostics_period_s': 1.0,
 }
@@ -74,6 +75,9 @@ DESCRIPTIONS = {
     'thrust_diagnostic_name': 'substring of the thrust node status name on /diagnostics',
     'thrust_diagnostic_timeout_s': 'thrust diagnostics older than this count as a failure (s)',
     'watchdog_period_s': 'period of the heartbeat watchdog timer (s, steady clock)',
+    'stall_kill_s': 'kill when this node itself was stalled (its watchdog did not run) for '
+                    'longer than this (s): a hung and resumed safety node must not let the '
+                    'boat move again without a re-arm; keep it <= thrust_node kill_timeout_s',
     'kill_publish_period_s': 'the kill state is republished this often (s) so the thrust '
                              'node can tell a dead safety node (its kill_timeout_s)',
     'diagnostics_period_s': 'period of the diagnostics on /diagnostics (s)',
@@ -121,7 +125,11 @@ class SafetyNode(Node):
         ``relay_invert``, ``relay_poll_period_s``, ``relay_reopen_period_s``,
         ``relay_input_timeout_s``, ``relay_required``, ``kill_on_thrust_failure``,
         ``thrust_diagnostic_name``, ``thrust_diagnostic_timeout_s``, ``watchdog_period_s``,
-        ``kill_publish_period_s``, ``diagnostics_period_s``.
+        ``stall_kill_s``, ``kill_publish_period_s``, ``diagnostics_period_s``.
+
+    A stalled node (frozen process, starved CPU) that comes back after more than
+    ``stall_kill_s`` latches a kill before it publishes anything: the thrust node stopped
+    on its own meanwhile (kill_timeout_s) and must not restart without a re-arm.
     """
 
     def __init__(self, **kwargs):
@@ -150,6 +158,8 @@ class SafetyNode(Node):
         self._published_kill = None
         self._published_relay = None
         self._thrust_seen_s = None
+        self._alive_s = None                # last run of the watchdog (steady s)
+        self.stalls = 0
 
         self.kill_pub = self.create_publisher(Bool, topics.SAFETY_KILL, LATCHED_QOS)
         self.relay_pub = self.create_publisher(Bool, topics.SAFETY_RELAY, LATCHED_QOS)
@@ -218,7 +228,7 @@ class SafetyNode(Node):
             p[name] = float(p[name])
 
         for name in ('heartbeat_timeout_s', 'relay_poll_period_s', 'relay_reopen_period_s',
-                     'thrust_diagnostic_timeout_s', 'watchdog_period_s',
+                     'thrust_diagnostic_timeout_s', 'watchdog_period_s', 'stall_kill_s',
                      'kill_publish_period_s', 'diagnostics_period_s'):
             positive(name)
         try:
@@ -323,6 +333,7 @@ class SafetyNode(Node):
 
     def _rearm_callback(self, request, response):
         with self._lock:
+            self._check_stall(self._now())
             ok, reason = self.latch.rearm(self._now())
             self._publish_kill()
             if not ok:
@@ -348,6 +359,7 @@ class SafetyNode(Node):
             was_killed = self.latch.killed
             self.latch.update(now)
             self._publish_kill()
+            self._alive_s = now
         if not was_killed and self.latch.killed:
             self.get_logger().warn('killed: ' + '; '.join(self.latch.causes))
 
@@ -355,7 +367,18 @@ class SafetyNode(Node):
         with self._lock:
             self._publish_kill(force=True)
 
+    def _check_stall(self, now):
+        # Every publication passes here: after a stall the first thing out is a kill.
+        if self._alive_s is not None and now - self._alive_s > self.params['stall_kill_s']:
+            gap = now - self._alive_s
+            self._alive_s = now
+            self.stalls += 1
+            if self.errors.add('stalled') or not self.latch.killed:
+                self.get_logger().error(f'safety_node was stalled for {gap:.2f} s: killed')
+            self.latch.on_trigger(now, f'safety_node stalled for {gap:.2f} s')
+
     def _publish_kill(self, force=False):
+        self._check_stall(self._now())
         killed = self.latch.killed
         if force or killed != self._published_kill:
             self._published_kill = killed
@@ -385,6 +408,7 @@ class SafetyNode(Node):
                 'relay_source': self.relay_source,
                 'kill_count': self.latch.kill_count,
                 'triggers': self.triggers,
+                'stalls': self.stalls,
                 'rearms_refused': self.rearms_refused,
                 'relay_input_ignored': self.relay_input_ignored,
             }
@@ -410,7 +434,11 @@ class SafetyNode(Node):
         self.diag_pub.publish(to_diagnostic_array([report], self.get_clock().now().to_msg()))
 
     def on_shutdown(self):
-        """Stop the relay thread; tell the graph the boat is killed on a clean exit."""
+        """Stop the relay thread; try to tell the graph the boat is killed.
+
+        Best effort: under a signal, rclpy has usually shut the context down already, and
+        then the thrust node stops on its own after its kill_timeout_s.
+        """
         if self.relay_monitor is not None:
             self.relay_monitor.stop()
         with self._lock:
