@@ -62,4 +62,27 @@
     diagnostics_period_s: 1.0     # s
 
 /**/safety_node:
-  ros__parameters: {}
+  ros__parameters:
+    # The shore kill switch (method.md section 4): the relay in both power circuits, the
+    # shore heartbeat, software triggers.  Starts killed; `safety/rearm` clears the kill only
+    # when every source is clear.
+    heartbeat_timeout_s: 0.5      # s without safety/heartbeat -> kill
+    heartbeat_qos_deadline: true  # request a DDS deadline of heartbeat_timeout_s (the shore
+                                  # publisher must offer <= it; `watercraft sim shore` does)
+    relay_port: ''                # serial port sensing the relay on a modem-status pin;
+                                  # '' = relay state from safety/relay_input
+    relay_pin: cts                # cts | dsr | cd: asserted = relay closed (loop from DTR/RTS)
+    relay_invert: false           # true if the sense pin is asserted while the relay is open
+    relay_poll_period_s: 0.01     # s, relay pin polling (own thread)
+    relay_reopen_period_s: 1.0    # s between attempts to reopen a lost relay port
+    relay_input_timeout_s: 0.0    # s; a safety/relay_input reading older counts as open
+                                  # (0 = last reading holds)
+    relay_required: true          # re-arm needs the relay known closed
+    kill_on_thrust_failure: false # kill when thrust_node reports ERROR on /diagnostics
+    thrust_diagnostic_name: thrust_node   # substring of its status name
+    thrust_diagnostic_timeout_s: 3.0      # s; silent thrust diagnostics count as a failure
+    watchdog_period_s: 0.02       # s, heartbeat watchdog (steady clock)
+    stall_kill_s: 0.5             # s; a stall of this node itself longer than this kills
+                                  # (keep <= thrust_node kill_timeout_s)
+    kill_publish_period_s: 0.1    # s, kill state republished (thrust_node kill_timeout_s)
+    diagnostics_period_s: 1.0     # s

@@ -295,3 +295,23 @@ def test_bad_parameters_fall_back_safely(executor, ros_context):
     assert node.relay_monitor is None
     assert node.errors.counts['bad_parameter'] == 2
     assert 'relay_pin' in node.health().message
+
+
+def test_params_file_section_matches_the_declared_defaults():
+    import yaml
+
+    from watercraft_control.nodes.safety_node import DEFAULTS
+    from watercraft_control.nodes.safety_node import DESCRIPTIONS
+    from watercraft_msgs_py.paths import find_share_file
+
+    section = yaml.safe_load(find_share_file('config', 'watercraft.yaml').read_text())
+    assert section['/**/safety_node']['ros__parameters'] == DEFAULTS
+    assert set(DESCRIPTIONS) == set(DEFAULTS)
+
+
+def test_integer_in_a_params_file_is_accepted_for_a_float(executor, ros_context):
+    node = make_safety_node(executor, ros_context, heartbeat_timeout_s=1,
+                            relay_required='yes')
+    assert node.latch.config.heartbeat_timeout_s == 1.0
+    assert node.latch.config.relay_required is True     # bad value -> the safe default
+    assert node.errors.counts['bad_parameter'] == 1

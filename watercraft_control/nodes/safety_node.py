@@ -135,13 +135,13 @@ class SafetyNode(Node):
     def __init__(self, **kwargs):
         super().__init__('safety_node', **kwargs)
         for name, default in DEFAULTS.items():
+            # dynamic typing: a params file may write 1 for 1.0; values are cast below
             self.declare_parameter(name, default, ParameterDescriptor(
-                description=DESCRIPTIONS[name], read_only=True))
+                description=DESCRIPTIONS[name], read_only=True, dynamic_typing=True))
         self.errors = ErrorCounter()
         self._lock = threading.RLock()
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        p = {name: self.get_parameter(name).value for name in DEFAULTS}
-        p = self._validated(p)
+        p = self._validated({name: self.get_parameter(name).value for name in DEFAULTS})
         self.params = p
 
         self.latch = SafetyLatch(SafetyConfig(
@@ -218,6 +218,22 @@ class SafetyNode(Node):
 
     # -- parameters ----------------------------------------------------------------------
     def _validated(self, p):
+        for name, default in DEFAULTS.items():
+            value = p[name]
+            try:
+                if isinstance(default, bool):
+                    if not isinstance(value, bool):
+                        raise TypeError('not a boolean')
+                elif isinstance(default, float):
+                    value = float(value)
+                else:
+                    value = str(value)
+            except (TypeError, ValueError) as exc:
+                self.get_logger().error(f'{name}={value!r}: {exc}; using {default!r}')
+                self.errors.add('bad_parameter')
+                value = default
+            p[name] = value
+
         def positive(name):
             value = p[name]
             if not isinstance(value, (int, float)) or not value > 0.0 or value == float('inf'):
@@ -239,9 +255,8 @@ class SafetyNode(Node):
             try:
                 p['relay_pin'] = check_pin(p['relay_pin'])
             except ValueError as exc:
-                # An unreadable pin choice must not arm anything: keep the port but the
-                # relay stays unknown (blocks a re-arm) -- fall back to the topic source
-                # would silently change the safety wiring, so refuse that.
+                # A bad pin name must not arm anything, and falling back to the topic would
+                # silently change the safety wiring: the relay stays unknown (no re-arm).
                 self.get_logger().error(f'{exc}; the relay stays unknown (no re-arm)')
                 self.errors.add('bad_parameter')
                 p['relay_port'] = ''
