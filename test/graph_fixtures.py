@@ -20,6 +20,7 @@ conditions with deadlines (``watercraft_msgs_py.procs``); nothing sleeps for a f
 
 import itertools
 import threading
+import time
 
 import pytest
 
@@ -132,6 +133,7 @@ class TopicCollector:
 
         self.topic = topic
         self.messages = []
+        self.times = []  # time.monotonic() at each callback
         self._cond = threading.Condition()
         self.node = Node(f'collector_{next(_collector_ids)}', context=context)
         self.subscription = self.node.create_subscription(msg_class, topic, self._callback, qos)
@@ -147,6 +149,7 @@ class TopicCollector:
 
     def _callback(self, msg):
         with self._cond:
+            self.times.append(time.monotonic())
             self.messages.append(msg)
             self._cond.notify_all()
 

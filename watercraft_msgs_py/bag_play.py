@@ -4,9 +4,11 @@
 takes serialised bytes), so no message is deserialised on the way. Three pacings:
 
 - recorded timing (``rate=1.0``), or scaled (``rate=2.0`` plays twice as fast);
-- as fast as subscribers keep up (``as_fast_as_subscribers=True``): reliable publishers,
-  playback starts once every topic has a matched subscriber, and each message waits until
-  the reliable subscribers have acknowledged it before the next one goes out;
+- as fast as subscribers keep up (``as_fast_as_subscribers=True``): reliable KEEP_ALL
+  publishers, playback starts once every topic has a matched subscriber, the middleware's
+  reliable flow control holds a message back while earlier ones are unacknowledged, and
+  playback ends only when everything is acknowledged (a best-effort subscriber or one with
+  a short queue can still drop; ``on_publish`` can pace on an application signal);
 - optionally ``/clock`` (rosgraph_msgs/Clock) carrying the bag time, for nodes that run
   with ``use_sim_time``.
 
@@ -49,7 +51,8 @@ def playback_qos(offered, reliable=False):
     all_latched = bool(names) and all(d == 'TRANSIENT_LOCAL' for _, d in names)
     depth = max([DEFAULT_DEPTH] + [int(q.depth) for q in offered])
     return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=depth,
+        # KEEP_ALL when reliable delivery is the point: nothing is overwritten unacknowledged.
+        history=HistoryPolicy.KEEP_ALL if reliable else HistoryPolicy.KEEP_LAST, depth=depth,
         reliability=(ReliabilityPolicy.RELIABLE if reliable or all_reliable
                      else ReliabilityPolicy.BEST_EFFORT),
         durability=(DurabilityPolicy.TRANSIENT_LOCAL if all_latched
@@ -76,8 +79,8 @@ class BagPlayer:
     loop : bool
         Start again at the end until stopped.
     as_fast_as_subscribers : bool
-        Ignore timing: reliable publishers, wait for subscribers, wait for each message to be
-        acknowledged before the next.
+        Ignore timing: reliable KEEP_ALL publishers, wait for subscribers, end when every
+        message is acknowledged.
     wait_for_subscribers : int
         Matched subscribers each topic needs before playback starts (default 1 with
         ``as_fast_as_subscribers``, else 0).
@@ -243,16 +246,37 @@ class BagPlayer:
                     return False
             self._publish_clock(stamp)
             pub = self._publishers[topic]
-            pub.publish(bytes(data))
+            if self.fast:
+                self._publish_reliably(pub, topic, bytes(data))
+            else:
+                pub.publish(bytes(data))
             self.published += 1
-            if self.fast and self._reliable[topic]:
-                if not pub.wait_for_all_acked(Duration(seconds=self.subscriber_timeout_s)):
-                    self.node.get_logger().warning(
-                        f'message {index} on {topic} not acknowledged within '
-                        f'{self.subscriber_timeout_s:.1f} s; going on')
             if self.on_publish is not None:
                 self.on_publish(topic, stamp, index)
         return True
+
+    def _publish_reliably(self, pub, topic, data):
+        # A KEEP_ALL reliable writer refuses a sample while its history is full of
+        # unacknowledged ones: retry until the subscribers have caught up (or time out).
+        deadline = time.monotonic() + self.subscriber_timeout_s
+        while True:
+            try:
+                pub.publish(data)
+                return
+            except Exception as exc:  # noqa: BLE001 - rclpy raises RCLError, not exported
+                if time.monotonic() >= deadline:
+                    raise BagError(f'subscribers on {topic} did not keep up for '
+                                   f'{self.subscriber_timeout_s:.1f} s: {exc}') from None
+                if self._stop.wait(0.005):
+                    return
+
+    def _flush(self):
+        """Wait until reliable subscribers have acknowledged everything sent."""
+        for topic, pub in self._publishers.items():
+            if self._reliable.get(topic) and pub.get_subscription_count() > 0:
+                if not pub.wait_for_all_acked(Duration(seconds=self.subscriber_timeout_s)):
+                    self.node.get_logger().warning(
+                        f'not every message on {topic} was acknowledged')
 
     def play(self):
         """Play the bag in this thread until it ends (or ``stop()``); return messages sent."""
@@ -262,6 +286,10 @@ class BagPlayer:
                 finished = self._play_once()
                 if not (finished and self.loop):
                     break
+            # Before returning (and perhaps exiting the process), let reliable subscribers
+            # receive what is still in flight. Waiting for acknowledgements between
+            # messages instead stalls delivery across processes with Fast DDS 2.14.
+            self._flush()
         except BaseException as exc:
             self.error = exc
             raise
