@@ -272,3 +272,36 @@ def test_console_script_process_publishes_and_stops_on_sigint(executor, tmp_path
         _, err = proc.communicate(timeout=15)
     assert proc.returncode == 0, err
     assert 'open at 19200 baud' in err
+
+
+@pytest.mark.slow
+def test_benchmark_latency_and_recovery(executor, tmp_path, sims):
+    """Prints end-to-end latency (line end on the pty -> heading received) and reattach time."""
+    sim = CompassSimulator(link=str(tmp_path / 'compass'), baud=19200, rate_hz=20.0,
+                           profile=SteadyTurn(0.0, 10.0), sentences=('HDT',))
+    sims(sim)
+    node = make_node(executor, sim.port, baud=19200)
+    received = []
+    probe = Probe(executor, executor.context)
+    probe.node.create_subscription(Float64, topics.HEADING_DEG,
+                                   lambda m: received.append(time.monotonic()), SENSOR_QOS)
+    spin_until(executor, lambda: _state(node) == serial_lines.OPEN, 5.0, 'open')
+    sim.start()
+    spin_until(executor, lambda: len(sim.sent) >= 60, 10.0, '60 sent')
+    sent = list(sim.sent)
+    spin_until(executor, lambda: len(received) >= len(sent), 5.0, 'received')
+    latencies = sorted(r - s.time_s for r, s in zip(received, sent))
+    recoveries = []
+    for _ in range(3):
+        sim.unplug()
+        spin_until(executor, lambda: _state(node) == serial_lines.ABSENT, 3.0, 'absent')
+        count = len(received)
+        sim.plug()
+        returned = time.monotonic()
+        spin_until(executor, lambda: len(received) > count, 5.0, 'back')
+        recoveries.append(received[count] - returned)
+    print(f'\nheading_node: latency median {1e3 * latencies[len(latencies) // 2]:.1f} ms, '
+          f'max {1e3 * latencies[-1]:.1f} ms over {len(latencies)} sentences at 20 Hz; '
+          f'first heading after the device returned: '
+          f'{", ".join(f"{r:.2f}" for r in recoveries)} s')
+    assert len(latencies) == len(sent)

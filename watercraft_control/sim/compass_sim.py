@@ -368,7 +368,7 @@ def record_stream(stream, ticks, bytes_path, expected_path=None):
 
 @dataclass
 class SentRecord:
-    """A valid sentence that reached the pty: when (monotonic s), which, what heading."""
+    """A valid sentence written to the pty: when (monotonic s), which, what heading."""
 
     time_s: float
     sentence_id: str
@@ -483,17 +483,21 @@ class CompassSimulator:
             pass
 
     def _write(self, data):
-        """Write under the lock, then wait as the line would take to carry the bytes."""
+        """Write under the lock, then wait as the line would take to carry the bytes.
+
+        Returns the monotonic time the bytes were handed to the pty, or None if they were not.
+        """
         start = time.monotonic()
         with self._lock:
             if self._paused or not self.device.plugged:
-                return False
+                return None
             self._flush_unread()
             ok = self.device.write(data)
+            written = time.monotonic()
         remaining = len(data) * 10.0 / self.baud - (time.monotonic() - start)
         if remaining > 0:
             self._stop.wait(remaining)
-        return ok
+        return written if ok else None
 
     def _run(self):
         self._t0 = time.monotonic()
@@ -510,10 +514,10 @@ class CompassSimulator:
             self.ticks = index
             valid = dict(zip(tick.valid_chunks, tick.valid))
             for number, chunk in enumerate(tick.chunks):
-                ok = self._write(chunk)
-                if ok and number in valid:
+                written = self._write(chunk)
+                if written is not None and number in valid:
                     sid, value, _ = valid[number]
-                    self.sent.append(SentRecord(time.monotonic(), sid, value))
+                    self.sent.append(SentRecord(written, sid, value))
             for kind in tick.faults:
                 self.faults_sent[kind] = self.faults_sent.get(kind, 0) + 1
             if tick.disconnect:
