@@ -250,3 +250,38 @@ def test_player_into_recorder_in_process(tmp_path, bag_player, topic_recorder): 
                for t in meta['topics_with_message_count']}
     assert offered['/wc_ip/image']['reliability'] == 'reliable'
     assert offered['/wc_ip/info']['durability'] == 'transient_local'
+
+
+def test_player_loop_and_remap(tmp_path, bag_player, topic_collector):  # noqa: F811
+    from std_msgs.msg import String
+
+    path = write_chatter_bag(tmp_path / 'b', n=3, period_ns=10_000_000, topic='/wc_loop/a')
+    collector = topic_collector('/wc_loop/renamed', String)
+    player = bag_player(path, loop=True, rate=4.0, wait_for_subscribers=1,
+                        remap={'/wc_loop/a': '/wc_loop/renamed'})
+    assert player.topics == {'/wc_loop/a': '/wc_loop/renamed'}
+    msgs = collector.wait_for_count(7, timeout_s=30)  # more than one pass through the bag
+    assert [m.data for m in msgs[:7]] == ['msg 0', 'msg 1', 'msg 2'] * 2 + ['msg 0']
+    assert not player.done.is_set()
+    player.stop()
+    assert player.wait(10)
+
+
+def test_recorder_all_topics_with_exclude(tmp_path, graph_node, topic_recorder):  # noqa: F811
+    from std_msgs.msg import Bool
+    from std_msgs.msg import String
+
+    keep = graph_node.create_publisher(String, '/wc_all/keep', 10)
+    drop = graph_node.create_publisher(Bool, '/wc_all/drop', 10)
+    hidden = graph_node.create_publisher(Bool, '/wc_all/_hidden', 10)
+    recorder = topic_recorder(tmp_path / 'all', all_topics=True,
+                              exclude=r'^/(rosout|parameter_events)$|/drop$')
+    wait_for_matched(keep, 1, timeout_s=30)
+    keep.publish(String(data='kept'))
+    drop.publish(Bool(data=True))
+    hidden.publish(Bool(data=True))
+    wait_for(lambda: recorder.count >= 1, 30, description='a message recorded')
+    assert recorder.stop() == 1
+    assert drop.get_subscription_count() == 0 and hidden.get_subscription_count() == 0
+    assert [(t, m.data) for t, _, _, m in read_messages(tmp_path / 'all')] == \
+        [('/wc_all/keep', 'kept')]

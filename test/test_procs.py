@@ -4,9 +4,11 @@ import os
 import sys
 import textwrap
 
+from graph_fixtures import bag_player  # noqa: F401 - fixture
 from graph_fixtures import graph_node  # noqa: F401 - fixture
 from graph_fixtures import node_processes  # noqa: F401 - fixture
 from graph_fixtures import topic_collector  # noqa: F401 - fixture
+from graph_fixtures import topic_recorder  # noqa: F401 - fixture
 import pytest
 
 from watercraft_msgs_py.procs import NodeProcess
@@ -148,3 +150,58 @@ def test_unknown_command():
     with pytest.raises(NodeProcessError, match='not found'):
         resolve_command(['no_such_watercraft_node_xyz'])
     assert resolve_command(['watercraft', '--help'])[0].endswith('watercraft')
+
+
+# A relay node as a separate process: /wc_graph/in -> '<data> seen' on /wc_graph/out.
+RELAY = textwrap.dedent("""
+    import sys
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import String
+
+    rclpy.init(args=sys.argv)
+    node = rclpy.create_node('relay')
+    qos = QoSProfile(depth=100, history=HistoryPolicy.KEEP_ALL,
+                     reliability=ReliabilityPolicy.RELIABLE)
+    pub = node.create_publisher(String, '/wc_graph/out', qos)
+    node.create_subscription(String, '/wc_graph/in',
+                             lambda m: pub.publish(String(data=m.data + ' seen')), qos)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+""")
+
+
+def test_graph_harness_play_into_node_and_record(tmp_path, node_processes,  # noqa: F811
+                                                 graph_node, bag_player,  # noqa: F811
+                                                 topic_recorder):  # noqa: F811
+    """The pattern of the graph tests: node process, bag in, recorded output, stop by PID."""
+    from std_msgs.msg import String
+
+    from watercraft_msgs_py.bag import BagWriter
+    from watercraft_msgs_py.bag import read_messages
+
+    src = tmp_path / 'in'
+    with BagWriter(src) as bag:
+        bag.add_topic('/wc_graph/in', 'std_msgs/msg/String')
+        for i in range(30):
+            bag.write('/wc_graph/in', 1_700_000_000_000_000_000 + i * 1_000_000,
+                      String(data=f'frame {i}'))
+    relay = node_processes([sys.executable, '-c', RELAY], name='relay')
+    wait_for_topic(graph_node, '/wc_graph/out', timeout_s=30, processes=[relay])
+    recorder = topic_recorder(tmp_path / 'out', ['/wc_graph/out'])
+    wait_for(lambda: recorder.subscribed == ['/wc_graph/out'], 30,
+             description='recorder subscribed')
+    wait_for_subscribers(graph_node, '/wc_graph/out', timeout_s=30, processes=[relay])
+    player = bag_player(src, as_fast_as_subscribers=True, subscriber_timeout_s=30)
+    assert player.wait(60) and player.published == 30
+    wait_for(lambda: recorder.count == 30, 30, description='30 relayed messages recorded')
+    assert recorder.stop() == 30
+    assert relay.stop(timeout=15) == 0
+    out = [m.data for _, _, _, m in read_messages(tmp_path / 'out')]
+    assert out == [f'frame {i} seen' for i in range(30)]
