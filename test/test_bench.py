@@ -1,0 +1,92 @@
+"""watercraft bench: runs in a quick mode and reports every field (no timing asserts)."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from watercraft_vision import bench
+
+STAGES = ('psi', 'horizon', 'horizon_hough', 'obstacles', 'obstacles_plain_otsu',
+          'sweep_fast', 'sweep_reference')
+RATIOS = {'horizon_vs_hough': ('horizon', 'horizon_hough'),
+          'obstacles_vs_plain_otsu': ('obstacles', 'obstacles_plain_otsu'),
+          'sweep_fast_vs_reference': ('sweep_fast', 'sweep_reference')}
+
+
+def test_stage_timings_report_every_stage_and_ratios():
+    result = bench.stage_timings(sizes=[(320, 240)], n_scenes=1, repeats=1,
+                                 include_faithful=False)
+    part = result['320x240']
+    for name in STAGES:
+        assert part['stages'][name]['ms'] > 0, name
+        assert part['stages'][name]['n'] == 1
+    for label, (ours, base) in RATIOS.items():
+        r = part['ratios'][label]
+        assert (r['ours'], r['baseline']) == (ours, base)
+        assert r['ratio'] == pytest.approx(part['stages'][base]['ms'] /
+                                           part['stages'][ours]['ms'])
+    # the horizon is judged against the scene's truth beside its time
+    assert part['accuracy']['horizon_max_error_px'] >= 0
+    assert part['accuracy']['obstacles_found'].endswith('/2')
+    table = bench.format_table({'stages': result})
+    assert 'stages at 320x240' in table
+    for label in RATIOS:
+        assert label in table
+    assert f'{part["stages"]["psi"]["ms"]:.2f}' in table
+
+
+def test_cpu_seconds_and_peak_rss_of_this_process():
+    pid = os.getpid()
+    assert bench.peak_rss_mb(pid) > 10.0
+    assert bench._proc_stat_cpu_s(pid) > 0.0
+    assert bench.peak_rss_mb(2 ** 22 + 12345) is None      # no such process
+
+
+def test_missing_graph_and_kill_parts_are_reported_not_hidden():
+    table = bench.format_table({
+        'graph': {'available': False, 'reason': 'node module(s) missing: psi_node'},
+        'kill': {'available': False, 'reason': 'watercraft_control.kill_bench not present'}})
+    assert 'graph over DDS: not run (node module(s) missing: psi_node)' in table
+    assert 'kill latency: not run' in table
+
+
+def test_bad_sizes_are_a_user_error():
+    from watercraft_msgs_py.cli import main
+
+    assert main(['bench', '--sizes', '640by480', '--no-graph', '--no-kill']) == 2
+
+
+@pytest.mark.slow
+@pytest.mark.graph
+def test_bench_command_quick_prints_and_writes_json(tmp_path):
+    out = tmp_path / 'bench.json'
+    cmd = [sys.executable, '-m', 'watercraft_msgs_py.cli', 'bench', '--quick', '--sizes',
+           '320x240', '--frames', '30', '--json', str(out)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=280)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    data = json.loads(out.read_text())
+    assert data['quick'] is True
+    assert set(STAGES) <= set(data['stages']['320x240']['stages'])
+    assert 'stages at 320x240' in proc.stdout
+    graph = data['graph']
+    if graph['available']:
+        assert graph['frames_sent'] == 30
+        assert set(graph['topics']) >= {'vision/psi', 'vision/horizon', 'vision/obstacles'}
+        assert set(graph['drops']) == {'psi_node', 'horizon_node', 'obstacle_node'}
+        for name, node in graph['nodes'].items():
+            assert node['peak_rss_mb'] > 10.0, name
+            assert node['cpu_percent'] is not None
+        assert graph['end_to_end_ms']['median'] is not None
+        assert 'end to end (image stamp -> vision/obstacles)' in proc.stdout
+    else:
+        # only a node that is not written yet may keep the graph part from running
+        assert graph['reason'].startswith('node module(s) missing'), graph['reason']
+        assert 'graph over DDS: not run' in proc.stdout
+    kill = data['kill']
+    assert kill['available'], kill.get('reason')
+    assert set(kill['kill_latency']) == {'trigger', 'relay', 'heartbeat'}
+    assert all(v['trials'] == 3 for v in kill['kill_latency'].values())
+    assert 'kill latency' in proc.stdout
