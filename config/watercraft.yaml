@@ -34,6 +34,7 @@
     magnetic_variation_deg: 0.0   # deg, east positive; used when the sentence has none
     heading_stddev_deg: 1.0       # deg, yaw variance of compass/imu
     frame_id: compass
+    sentences: HDG,HDM,HDT        # types to publish; pick one if the device sends several
     read_timeout_s: 0.1           # s, one serial read (bounds shutdown latency)
     reconnect_max_s: 1.0          # s, longest wait between attempts to reopen the port
 

@@ -200,6 +200,21 @@ def test_faulty_stream_publishes_exactly_the_valid_sentences_and_counts_errors(
                'diagnostics about rejected input or the device gone')
 
 
+def test_sentences_parameter_keeps_one_heading_per_cycle(executor, tmp_path, sims):
+    sim = CompassSimulator(link=str(tmp_path / 'compass'), baud=19200, rate_hz=20.0,
+                           profile=ConstantHeading(200.0), sentences=('HDG', 'HDT'),
+                           variation_deg=4.0)
+    sims(sim)
+    node = make_node(executor, sim.port, baud=19200, sentences='HDT',
+                     heading_reference='magnetic', magnetic_variation_deg=4.0)
+    probe = Probe(executor, executor.context)
+    sim.start()
+    spin_until(executor, lambda: len(probe.headings) >= 10, 5.0, 'headings')
+    assert probe.headings == pytest.approx([196.0] * len(probe.headings))  # HDT 200 true
+    spin_until(executor, lambda: node._ignored >= 10, 2.0, 'HDG ignored')
+    assert node.health()[0].values['ignored'] >= 10
+
+
 def test_silent_device_goes_stale_and_old_sentences_are_not_published(executor, tmp_path,
                                                                       sims):
     sim = CompassSimulator(link=str(tmp_path / 'compass'), baud=19200, rate_hz=20.0,
@@ -242,6 +257,9 @@ def test_parameters_are_validated_and_applied(executor, tmp_path):
     for name in ('port', 'baud', 'timeout_s', 'heading_reference', 'magnetic_variation_deg'):
         assert node.describe_parameter(name).description
     assert node.get_parameter('baud').value == 4800
+    assert not node.set_parameters([Parameter('sentences', value='HDT,RMC')])[0].successful
+    assert node.set_parameters([Parameter('sentences', value='hdt')])[0].successful
+    assert node._sentences == {'HDT'}
     with pytest.raises(ValueError, match='magnetic or true'):
         HeadingNode(context=executor.context,
                     parameter_overrides=[Parameter('heading_reference', value='grid'),

@@ -292,6 +292,13 @@ def test_fuzz_a_corrupted_sentence_never_gets_through(case):
     assert len(accepted) <= 1
 
 
+def test_xor_checksum_cannot_see_two_swapped_characters():
+    # The limit of the NMEA checksum, pinned so nobody claims more: every single-byte error
+    # is caught (the fuzz test above), a transposition is not.
+    swapped = nmea.format_sentence('HCHDT,86.2,T').replace(b'86.2', b'68.2')
+    assert nmea.parse_sentence(swapped.decode()).heading_deg == pytest.approx(68.2)
+
+
 @settings(max_examples=300, deadline=None)
 @given(st.binary(max_size=200), heading_bodies(), heading_bodies())
 def test_fuzz_junk_never_costs_the_next_good_sentence(junk, first, second):

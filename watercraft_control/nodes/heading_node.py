@@ -34,6 +34,15 @@ def _reference_value(value):
     return compass.check_reference(value.strip().lower())
 
 
+def _sentence_set(text):
+    chosen = {part.strip().upper() for part in str(text).split(',') if part.strip()}
+    unknown = chosen - set(nmea.SENTENCE_FIELDS)
+    if unknown or not chosen:
+        raise ValueError(f'sentences must be a comma-separated subset of '
+                         f'{",".join(sorted(nmea.SENTENCE_FIELDS))}, not {text!r}')
+    return frozenset(chosen)
+
+
 class HeadingNode(Node):
     """Publishes the heading of an NMEA 0183 compass (HDG, HDM, HDT from any talker).
 
@@ -70,6 +79,9 @@ class HeadingNode(Node):
         East positive; used when the sentence carries no variation.
     heading_stddev_deg : float (1.0)
     frame_id : str ('compass')
+    sentences : str ('HDG,HDM,HDT')
+        Sentence types to publish; others are counted as ignored (a device that sends both
+        HDG and HDT each cycle would otherwise publish twice per cycle).
     read_timeout_s : float (0.1), read only
     reconnect_max_s : float (1.0), read only: the longest wait between two attempts to open.
     """
@@ -89,6 +101,8 @@ class HeadingNode(Node):
                       'variation, east positive, deg; used when the sentence has none')
         self._declare('heading_stddev_deg', 1.0, 'heading standard deviation, deg')
         self._declare('frame_id', topics.FRAME_COMPASS, 'frame of compass/imu')
+        self._declare('sentences', 'HDG,HDM,HDT',
+                      'comma-separated sentence types to publish (others ignored)')
         self._declare('read_timeout_s', 0.1, 'serial read timeout, s', read_only=True)
         self._declare('reconnect_max_s', 1.0, 'longest wait between reopen attempts, s',
                       read_only=True)
@@ -101,6 +115,7 @@ class HeadingNode(Node):
         self._filter = compass.HeadingFilter(float(get('timeout_s').value))
         self._stddev = float(get('heading_stddev_deg').value)
         self._frame_id = get('frame_id').value
+        self._sentences = _sentence_set(get('sentences').value)
         self.add_on_set_parameters_callback(self._parameters_callback)
 
         self._heading_pub = self.create_publisher(Float64, topics.HEADING_DEG, SENSOR_QOS)
@@ -110,6 +125,7 @@ class HeadingNode(Node):
         self._rate = compass.RateMeter(window_s=5.0)
         self.published = 0
         self._stale_dropped = 0
+        self._ignored = 0
         self._reported_rejects = {}
         self._state = None
         self._state_detail = ''
@@ -148,6 +164,8 @@ class HeadingNode(Node):
                     updates['_stddev'] = float(param.value)
                 elif param.name == 'frame_id':
                     updates['_frame_id'] = str(param.value)
+                elif param.name == 'sentences':
+                    updates['_sentences'] = _sentence_set(param.value)
             except (TypeError, ValueError) as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
         timeout = updates.pop('_filter_timeout', None)
@@ -187,6 +205,9 @@ class HeadingNode(Node):
         now_s = self._now_s()
         while self._queue:
             sentence, stamp_s = self._queue.popleft()
+            if sentence.sentence_id not in self._sentences:
+                self._ignored += 1
+                continue
             if not self._filter.is_fresh(stamp_s, now_s):
                 self._stale_dropped += 1
                 continue
@@ -228,6 +249,7 @@ class HeadingNode(Node):
             'last_sentence_age_s': 'never' if age is None else f'{age:.3f}',
             'accepted': self._decoder.accepted,
             'published': self.published,
+            'ignored': self._ignored,
             'opens': self._reader.opens,
             'losses': self._reader.losses,
             'last_fault': self._last_fault or 'none',
