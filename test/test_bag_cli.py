@@ -16,6 +16,9 @@ from watercraft_msgs_py.cli import main as watercraft_main
 from watercraft_msgs_py.procs import wait_for_matched
 from watercraft_msgs_py.testing import wait_for
 
+# Most of these start processes and talk over DDS.
+pytestmark = pytest.mark.graph
+
 T0 = 1_700_000_000_000_000_000
 # The console script users run (``python -m watercraft_msgs_py.cli`` would work as well).
 WATERCRAFT = ['watercraft']
