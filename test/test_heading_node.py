@@ -14,6 +14,7 @@ import rclpy
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64
+import yaml
 
 from watercraft_control import serial_lines
 from watercraft_control.nodes.heading_node import HeadingNode
@@ -28,6 +29,7 @@ from watercraft_msgs_py.diagnostics import WARN
 from watercraft_msgs_py.frames import heading_deg_to_enu_yaw
 from watercraft_msgs_py.frames import quaternion_to_yaw
 from watercraft_msgs_py.frames import wrap_pi
+from watercraft_msgs_py.paths import find_share_file
 from watercraft_msgs_py.qos import SENSOR_QOS
 from watercraft_msgs_py.testing import spin_until
 
@@ -277,8 +279,14 @@ def test_console_script_process_publishes_and_stops_on_sigint(executor, tmp_path
     assert exe, 'the heading_node console script is not installed in this environment'
     # The console script runs in the default namespace, as `ros2 run` would.
     probe = Probe(executor, executor.context, namespace=topics.DEFAULT_NAMESPACE)
-    proc = subprocess.Popen([exe, '--ros-args', '-p', f'port:={sim.port}', '-p',
-                             'baud:=19200', '-p', 'heading_reference:=true'],
+    # The shipped defaults, then the boat's own file: a node-specific section beats `-p`
+    # (a `/**` override), so a port is set in a later params file, as on the boat.
+    shipped = find_share_file('config', 'watercraft.yaml')
+    boat = tmp_path / 'boat.yaml'
+    boat.write_text(yaml.safe_dump({'/**/heading_node': {'ros__parameters': {
+        'port': sim.port, 'baud': 19200, 'heading_reference': 'true'}}}))
+    proc = subprocess.Popen([exe, '--ros-args', '--params-file', str(shipped),
+                             '--params-file', str(boat)],
                             stderr=subprocess.PIPE, text=True)
     try:
         spin_until(executor, lambda: len(probe.headings) >= 10 or proc.poll() is not None,
