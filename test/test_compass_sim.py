@@ -275,3 +275,19 @@ def test_cli_compass_on_a_pty_until_sigint(tmp_path):
     assert proc.returncode == 0, err
     assert 'valid sentences' in err
     assert not os.path.lexists(link)
+
+
+def test_fixture_is_what_the_simulator_makes_today(tmp_path):
+    """The command in test/data/compass/README.md remakes faults.nmea byte for byte."""
+    from watercraft_msgs_py.cli import main
+
+    out, exp = tmp_path / 'f.nmea', tmp_path / 'f.json'
+    assert main(['sim', 'compass', '--record', str(out), '--expected', str(exp),
+                 '--sentences', 'HDG,HDT,HDM', '--profile', str(DATA / 'turn_profile.txt'),
+                 '--rate', '10', '--duration', '10', '--seed', '7', '--bad-checksum', '0.05',
+                 '--truncated', '0.06', '--garbage', '0.05', '--binary', '0.05',
+                 '--overlong', '0.05', '--dropout', '0.05', '--disconnect-every', '3.5',
+                 '--disconnect-for', '0.5', '--variation', '-12.2',
+                 '--deviation', '1.5']) == 0
+    assert out.read_bytes() == (DATA / 'faults.nmea').read_bytes()
+    assert json.loads(exp.read_text()) == json.loads((DATA / 'faults_expected.json').read_text())

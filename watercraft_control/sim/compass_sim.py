@@ -593,7 +593,8 @@ def register(subparsers):
     parser.add_argument('--link', default=DEFAULT_LINK,
                         help=f'stable port name, a symlink to the pty (default {DEFAULT_LINK})')
     parser.add_argument('--baud', type=int, default=4800, help='pacing baud rate (4800)')
-    parser.add_argument('--rate', type=float, default=10.0, help='sentences per second (10)')
+    parser.add_argument('--rate', type=float, default=10.0,
+                        help='ticks per second, each sends one of each type (10)')
     parser.add_argument('--sentences', default='HDG',
                         help='comma-separated types to send each tick: HDG,HDT,HDM (HDG)')
     parser.add_argument('--talker', default='HC', help='talker id (HC)')
@@ -603,14 +604,16 @@ def register(subparsers):
                         help='steady turn in deg/s, clockwise positive')
     parser.add_argument('--profile', help='file of "time_s heading_deg" rows to play (loops)')
     parser.add_argument('--deviation', type=float, default=None,
-                        help='HDG deviation field in degrees, east positive (default empty)')
+                        help='deviation in degrees, east positive: shapes HDG and fills its '
+                             'deviation field (default 0, field empty)')
     parser.add_argument('--variation', type=float, default=None,
-                        help='HDG variation field in degrees, east positive (default empty)')
+                        help='variation in degrees, east positive: shapes HDG and HDM and '
+                             'fills the HDG variation field (default 0, field empty)')
     parser.add_argument('--short-hdg', action='store_true',
                         help="KVH's short form $HCHDG,x.x,*hh")
     for kind in FAULT_KINDS:
         parser.add_argument(f'--{kind.replace("_", "-")}', type=float, default=0.0,
-                            metavar='P', help=f'probability of a {kind} fault per sentence')
+                            metavar='P', help=f'probability per sentence of the {kind} fault')
     parser.add_argument('--disconnect-every', type=float, default=0.0, metavar='S',
                         help='the device disappears every S seconds (0 = never)')
     parser.add_argument('--disconnect-for', type=float, default=2.0, metavar='S',
