@@ -449,3 +449,61 @@ def test_benchmark_image_write_read(tmp_path):
     assert count == n
     print(f'\nbag bench: {n} images 640x480 rgb8: write {n / write_s:.0f}/s, '
           f'read+deserialise {n / read_s:.0f}/s')
+
+
+# -- recovery of a bag whose recorder never closed it -------------------------------------
+
+
+def test_recover_truncated_bag_keeps_complete_prefix(tmp_path):
+    from sensor_msgs.msg import Image
+    from std_msgs.msg import String
+
+    from watercraft_msgs_py.bag import recover_bag
+    from watercraft_msgs_py.qos import IMAGE_QOS
+
+    src = tmp_path / 'src'
+    frames = [Image(width=640, height=480, step=1920, encoding='rgb8',
+                    data=bytes([i]) * (640 * 480 * 3)) for i in range(8)]
+    with BagWriter(src) as bag:
+        bag.add_topic('/img', 'sensor_msgs/msg/Image', qos=IMAGE_QOS)
+        bag.add_topic('/note', 'std_msgs/msg/String')
+        for i, frame in enumerate(frames):
+            bag.write('/img', T0 + i * 100_000_000, frame)
+            bag.write('/note', T0 + i * 100_000_000 + 1, String(data=f'frame {i}'))
+    mcap_file = next(src.glob('*.mcap'))
+    data = mcap_file.read_bytes()
+    mcap_file.write_bytes(data[: len(data) // 2])  # as a power cut mid-recording leaves it
+    with pytest.raises(BagError, match='truncated'):
+        bag_info(src)
+    result = recover_bag(src, tmp_path / 'fixed')
+    assert result.stopped_by is not None
+    got = list(read_messages(tmp_path / 'fixed'))
+    assert 0 < len(got) < 16 and len(got) == result.message_count
+    expected = []
+    for i, frame in enumerate(frames):
+        expected += [('/img', T0 + i * 100_000_000, frame),
+                     ('/note', T0 + i * 100_000_000 + 1, String(data=f'frame {i}'))]
+    assert [(t, s, m) for t, _, s, m in got] == expected[:len(got)]
+    meta = read_metadata(tmp_path / 'fixed')
+    assert meta['version'] == 9
+    qos = {t['topic_metadata']['name']: t['topic_metadata']['offered_qos_profiles']
+           for t in meta['topics_with_message_count']}
+    assert qos['/img'][0]['reliability'] == 'best_effort'
+    assert set(qos) == {'/img', '/note'}
+
+
+def test_recover_complete_bag_copies_everything(sample_bag, tmp_path):
+    from watercraft_msgs_py.bag import recover_bag
+
+    path, msgs = sample_bag
+    result = recover_bag(path, tmp_path / 'copy')
+    assert result.stopped_by is None and result.message_count == len(msgs)
+    assert [m for _, _, _, m in read_messages(tmp_path / 'copy')] == [m for _, _, m in msgs]
+
+
+def test_recover_refuses_non_mcap(tmp_path):
+    from watercraft_msgs_py.bag import recover_bag
+
+    (tmp_path / 'x.mcap').write_bytes(b'nope' * 10)
+    with pytest.raises(BagError, match='not an MCAP file'):
+        recover_bag(tmp_path / 'x.mcap', tmp_path / 'out')

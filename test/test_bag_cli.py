@@ -288,3 +288,14 @@ def test_recorder_all_topics_with_exclude(tmp_path, graph_node, topic_recorder):
     assert drop.get_subscription_count() == 0 and hidden.get_subscription_count() == 0
     assert [(t, m.data) for t, _, _, m in read_messages(tmp_path / 'all')] == \
         [('/wc_all/keep', 'kept')]
+
+
+def test_recover_command(tmp_path, capsys):
+    path = write_chatter_bag(tmp_path / 'b', n=5)
+    mcap = next(path.glob('*.mcap'))
+    mcap.write_bytes(mcap.read_bytes()[:-30])  # footer gone
+    assert watercraft_main(['bag', 'recover', str(path), str(tmp_path / 'fixed')]) == 0
+    out = capsys.readouterr().out
+    assert 'recovered 5 messages' in out and 'damaged record' in out
+    assert [m.data for _, _, _, m in read_messages(tmp_path / 'fixed')] == \
+        [f'msg {i}' for i in range(5)]

@@ -422,7 +422,8 @@ def _explain(path, exc):
             or 'could not read' in lowered and 'bytes' in lowered \
             or 'summary offset' in lowered or 'invalid message record' in lowered:
         return BagError(f'{path} is truncated or damaged ({text}); the recorder was probably '
-                        'stopped before it could close the file')
+                        'stopped before it could close the file (`watercraft bag recover` '
+                        'copies its complete messages into a new bag)')
     if 'profile is not ros2' in lowered:
         return BagError(f'{path} is an MCAP file but not a ROS 2 bag (its profile is not '
                         '"ros2")')
@@ -723,3 +724,121 @@ def _metadata_storage(path):
         return read_metadata(path.parent).get('storage_identifier')
     except BagError:
         return None
+
+
+# --------------------------------------------------------------------------------------
+# Recovery
+
+
+@dataclass
+class RecoveryResult:
+    """What ``recover_bag`` copied: message count per topic, and why reading stopped."""
+
+    path: Path
+    message_count: int
+    counts: dict
+    stopped_by: str | None
+    skipped_topics: dict
+
+
+def _mcap_file_of(path):
+    path = Path(path)
+    if not path.exists():
+        raise BagError(f'no bag at {path}: no such file or directory')
+    if path.is_dir():
+        mcaps = sorted(path.glob('*.mcap'))
+        if len(mcaps) != 1:
+            raise BagError(f'{path} must hold exactly one .mcap file to recover, '
+                           f'it holds {len(mcaps)}')
+        return mcaps[0]
+    with open(path, 'rb') as f:
+        if f.read(8) != MCAP_MAGIC:
+            raise BagError(f'{path} is not an MCAP file: only MCAP bags can be recovered')
+    return path
+
+
+def recover_bag(src, out, typestore=None):
+    """Copy every complete message of a damaged or truncated MCAP bag into a new bag.
+
+    A recorder killed without closing (power loss, SIGKILL) leaves an MCAP file without its
+    summary and footer, which readers refuse. This reads the file front to back and keeps
+    what is complete: schemas, channels with their offered QoS, and messages, up to the
+    first damaged record.
+
+    Parameters
+    ----------
+    src : str or Path
+        The damaged bag directory (one .mcap inside) or .mcap file.
+    out : str or Path
+        New bag directory to write (must not exist).
+
+    Returns
+    -------
+    RecoveryResult
+
+    Raises
+    ------
+    BagError
+        ``src`` is missing or not MCAP, or nothing could be recovered.
+    """
+    import yaml
+    from mcap.exceptions import McapError
+    from mcap.records import Channel
+    from mcap.records import Message
+    from mcap.records import Schema
+    from mcap.stream_reader import StreamReader
+    from rosbags.rosbag2.metadata import parse_qos
+
+    mcap_file = _mcap_file_of(src)
+    schemas = {}
+    channels = {}
+    topics = {}  # channel id -> topic added to the writer, or None when skipped
+    skipped = {}
+    stopped_by = None
+    with open(mcap_file, 'rb') as f, BagWriter(out, typestore=typestore) as writer:
+        try:
+            for record in StreamReader(f).records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Channel):
+                    channels[record.id] = record
+                    if record.id not in topics:  # keep topics that have no messages left
+                        topics[record.id] = _recover_topic(
+                            writer, channels, schemas, record.id, skipped, parse_qos, yaml)
+                elif isinstance(record, Message):
+                    if record.channel_id not in topics:
+                        topics[record.channel_id] = _recover_topic(
+                            writer, channels, schemas, record.channel_id, skipped,
+                            parse_qos, yaml)
+                    topic = topics[record.channel_id]
+                    if topic is not None:
+                        writer.write(topic, record.log_time, record.data)
+        except BagError:
+            raise
+        except (McapError, Exception) as exc:  # noqa: BLE001 - any damage ends the good part
+            stopped_by = f'{type(exc).__name__}: {exc}' if str(exc) else type(exc).__name__
+        counts = dict(writer.counts)
+    total = sum(counts.values())
+    return RecoveryResult(Path(out), total, counts, stopped_by, skipped)
+
+
+def _recover_topic(writer, channels, schemas, channel_id, skipped, parse_qos, yaml):
+    channel = channels.get(channel_id)
+    if channel is None:
+        skipped[f'channel {channel_id}'] = 'no channel record before its messages'
+        return None
+    schema = schemas.get(channel.schema_id)
+    if schema is None or channel.message_encoding != 'cdr':
+        skipped[channel.topic] = f'not a CDR ROS 2 channel ({channel.message_encoding})'
+        return None
+    try:
+        offered = yaml.safe_load(channel.metadata.get('offered_qos_profiles', '') or '[]')
+        qos = parse_qos(offered or [])
+    except Exception:  # noqa: BLE001 - damaged QoS text: keep the messages anyway
+        qos = None
+    try:
+        writer.add_topic(channel.topic, schema.name, qos=qos)
+    except BagError as exc:
+        skipped[channel.topic] = str(exc)
+        return None
+    return channel.topic

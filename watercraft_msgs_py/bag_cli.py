@@ -69,6 +69,15 @@ def register(subparsers):
                         help='stop after N messages')
     record.set_defaults(handler=record_command)
 
+    recover = sub.add_parser(
+        'recover', help='copy the complete messages of a truncated bag into a new bag',
+        description='A recorder killed without closing (power loss, SIGKILL) leaves an MCAP '
+                    'file without its index; this copies every complete message into a new, '
+                    'properly closed bag.')
+    recover.add_argument('bag', metavar='BAG', help='damaged bag directory or .mcap file')
+    recover.add_argument('out', metavar='OUT', help='bag directory to create')
+    recover.set_defaults(handler=recover_command)
+
 
 def info_command(args):
     from watercraft_msgs_py.bag import bag_info
@@ -87,6 +96,24 @@ def info_command(args):
                         'rate_hz': t.rate_hz} for t in info.topics]}, indent=2))
     else:
         print(info.format())
+    return 0
+
+
+def recover_command(args):
+    from watercraft_msgs_py.bag import BagError
+    from watercraft_msgs_py.bag import recover_bag
+
+    try:
+        result = recover_bag(args.bag, args.out)
+    except BagError as exc:
+        raise CommandError(str(exc)) from None
+    for topic, n in result.counts.items():
+        print(f'  {topic}: {n}')
+    for topic, why in result.skipped_topics.items():
+        print(f'  skipped {topic}: {why}', file=sys.stderr)
+    end = f'stopped at a damaged record ({result.stopped_by})' if result.stopped_by \
+        else 'the file was complete'
+    print(f'recovered {result.message_count} messages into {result.path}; {end}')
     return 0
 
 
