@@ -1,0 +1,102 @@
+"""Pictures of what the pipeline saw: horizon, chosen edge and ellipse, water edge, obstacles.
+
+Pure OpenCV drawing on a copy of the camera image (bgr8); used by ``watercraft detect
+--overlay`` and the overlay node.
+"""
+
+import math
+
+import cv2
+import numpy as np
+
+HORIZON_BGR = (0, 255, 255)      # yellow
+EDGE_BGR = (255, 0, 255)         # magenta: the edge points the line was fitted to
+ELLIPSE_BGR = (255, 255, 0)      # cyan
+WATER_EDGE_BGR = (0, 200, 0)     # green
+BOX_BGR = (0, 0, 255)            # red
+TEXT_BGR = (255, 255, 255)
+
+
+def _draw_obstacles_fallback(canvas, result, heading_deg=None, obstacles_enu=None):
+    enu = list(obstacles_enu or [])
+    for i, ob in enumerate(result.obstacles):
+        x, y, w, h = (int(v) for v in ob.bbox)
+        cv2.rectangle(canvas, (x, y), (x + w - 1, y + h - 1), BOX_BGR, 2)
+        text = f'{math.degrees(ob.bearing_rad):+.1f} deg'
+        text += f' {ob.range_m:.0f} m' if ob.range_m is not None else ' ? m'
+        if i < len(enu) and isinstance(enu[i], dict) and 'bearing_from_north_deg' in enu[i]:
+            text += f' N{enu[i]["bearing_from_north_deg"]:03.0f}'
+        elif heading_deg is not None:
+            north = (heading_deg - math.degrees(ob.bearing_rad)) % 360.0
+            text += f' N{north:03.0f}'
+        cv2.putText(canvas, text, (max(0, x), max(12, y - 4)), cv2.FONT_HERSHEY_SIMPLEX,
+                    0.4, TEXT_BGR, 1, cv2.LINE_AA)
+
+
+def draw_overlay(image_bgr, analysis, heading_deg=None, obstacles_enu=None):
+    """Draw the analysis of a frame on a copy of its image.
+
+    Parameters
+    ----------
+    image_bgr : (H, W, 3) uint8 or (H, W) uint8 ndarray
+        The camera image (BGR; grey is converted).
+    analysis : FrameAnalysis or a namespace with ``horizon``, ``water_edge``,
+        ``obstacles`` (ObstacleResult or None)
+    heading_deg : float, optional
+        Compass heading, degrees clockwise from north (printed; obstacle bearings from north
+        are then shown as N###).
+    obstacles_enu : list of dict, optional
+        Per obstacle ``bearing_from_north_deg`` (from the ENU topic) for the labels.
+
+    Returns
+    -------
+    (H, W, 3) uint8 ndarray
+        The picture (BGR).  Horizon yellow, its fitted edge points magenta and the moment
+        ellipse cyan, the water edge green, obstacle boxes red with bearing (degrees, left
+        positive) and range.
+    """
+    canvas = np.asarray(image_bgr)
+    if canvas.ndim == 2:
+        canvas = cv2.cvtColor(canvas, cv2.COLOR_GRAY2BGR)
+    canvas = np.ascontiguousarray(canvas[:, :, :3], dtype=np.uint8).copy()
+    result = getattr(analysis, 'obstacles', None)
+    mask = getattr(result, 'mask', None) if result is not None else None
+    if mask is not None and mask.shape == canvas.shape[:2] and mask.any():
+        canvas[mask > 0] = (0, 128, 255)
+    edge = getattr(analysis, 'water_edge', None)
+    if edge:
+        pts = np.round(np.asarray(edge, float) * 16).astype(np.int32)
+        cv2.polylines(canvas, [pts], False, WATER_EDGE_BGR, 1, cv2.LINE_AA, shift=4)
+    horizon = analysis.horizon
+    if horizon.found:
+        for x, y in np.asarray(horizon.edge_points)[::2]:
+            cv2.circle(canvas, (int(round(x)), int(round(y))), 1, EDGE_BGR, -1)
+        if horizon.ellipse is not None:
+            cx, cy, a, b, theta = horizon.ellipse
+            if all(math.isfinite(v) for v in (cx, cy, a, b, theta)):
+                # b follows the line and a its thickness (the thesis's swapped moment axes).
+                axes = (max(1, int(round(b))), max(1, int(round(a))))
+                cv2.ellipse(canvas, (int(round(cx)), int(round(cy))), axes,
+                            math.degrees(theta), 0, 360, ELLIPSE_BGR, 1, cv2.LINE_AA)
+        pts = np.round(np.asarray(horizon.points) * 16).astype(np.int32)
+        cv2.polylines(canvas, [pts], False, HORIZON_BGR, 2, cv2.LINE_AA, shift=4)
+        cv2.putText(canvas, f'roll {-math.degrees(horizon.angle_rad):+.2f} deg  conf '
+                    f'{horizon.confidence:.2f}', (8, canvas.shape[0] - 10),
+                    cv2.FONT_HERSHEY_SIMPLEX, 0.5, TEXT_BGR, 1, cv2.LINE_AA)
+    else:
+        cv2.putText(canvas, 'no horizon', (8, canvas.shape[0] - 10),
+                    cv2.FONT_HERSHEY_SIMPLEX, 0.5, TEXT_BGR, 1, cv2.LINE_AA)
+    if result is not None:
+        try:
+            from watercraft_vision.obstacle_plots import draw_obstacles
+        except ImportError:
+            draw_obstacles = None
+        if draw_obstacles is not None:
+            drawn = draw_obstacles(canvas, result)
+            canvas = drawn if drawn is not None else canvas
+        else:
+            _draw_obstacles_fallback(canvas, result, heading_deg, obstacles_enu)
+    label = 'HDG ---.-' if heading_deg is None else f'HDG {heading_deg:05.1f}'
+    cv2.putText(canvas, label, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.6, TEXT_BGR, 2,
+                cv2.LINE_AA)
+    return canvas

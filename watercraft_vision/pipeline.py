@@ -1,0 +1,215 @@
+"""The vision pipeline without ROS: PSI, horizon, obstacles, water edge for one frame.
+
+``watercraft detect`` and tests use it; the nodes run the same stages one per process.
+Pure (numpy/OpenCV); the only clock read is ``time.perf_counter`` for the per-stage ``ms``
+figures, which are reported, never used in a decision.
+"""
+
+from dataclasses import dataclass
+from dataclasses import field
+import math
+import time
+
+import numpy as np
+
+from watercraft_msgs_py.camera import CameraModel
+from watercraft_vision.horizon import HorizonDetector
+from watercraft_vision.horizon import HorizonResult
+from watercraft_vision.psi import DEFAULT_WAVELENGTH_NM
+from watercraft_vision.psi import grey_for_vision
+
+WATER_EDGE_STEP_PX = 8
+
+DEFAULT_CONFIG = {
+    'wavelength_nm': DEFAULT_WAVELENGTH_NM,
+    'horizon': {'variant': 'improved', 'blur_sigma': 1.0, 'candidates': 10},
+    'obstacles': {'variant': 'improved'},
+    'camera_height_m': 1.0,
+    'horizontal_fov_deg': 60.0,
+    'detect_obstacles': True,
+}
+
+
+@dataclass
+class FrameAnalysis:
+    """Everything the pipeline found in one frame.
+
+    Attributes
+    ----------
+    width, height : int
+        Image size.
+    grey : (H, W) uint8 ndarray
+        The mono8 PSI all stages used.
+    horizon : HorizonResult
+    obstacles : ObstacleResult or None
+        None when the obstacle stage is off or not installed.
+    water_edge : list of [int, float]
+        [column, row] every 8 px and at the last column: the horizon row, lowered to an
+        obstacle's foot row inside its box ([] when there is no horizon).
+    ms : dict
+        Milliseconds per stage: ``psi``, ``horizon``, ``obstacles``.
+    """
+
+    width: int
+    height: int
+    grey: np.ndarray
+    horizon: HorizonResult
+    obstacles: object = None
+    water_edge: list = field(default_factory=list)
+    ms: dict = field(default_factory=dict)
+
+
+def water_edge_columns(width, step=WATER_EDGE_STEP_PX):
+    """Columns 0, step, 2 step, ... and the last column."""
+    cols = list(range(0, int(width), step))
+    if cols[-1] != width - 1:
+        cols.append(int(width) - 1)
+    return cols
+
+
+def water_edge(horizon, obstacles, width, step=WATER_EDGE_STEP_PX):
+    """The water edge: the horizon row per sampled column, lowered to obstacle feet.
+
+    Parameters
+    ----------
+    horizon : HorizonResult
+    obstacles : list of Obstacle or None
+        Each with ``bbox`` (x, y, w, h) and ``foot_row``.
+    width : int
+        Image width.
+
+    Returns
+    -------
+    list of [int, float]
+        [] when no horizon was found.
+    """
+    if not horizon.found:
+        return []
+    cols = water_edge_columns(width, step)
+    rows = horizon.row_at(np.asarray(cols, float))
+    edge = []
+    for c, r in zip(cols, rows):
+        row = float(r)
+        for ob in obstacles or []:
+            x, _, w, _ = ob.bbox
+            if x <= c < x + w:
+                row = max(row, float(ob.foot_row))
+        edge.append([int(c), row])
+    return edge
+
+
+def _merged(config):
+    merged = {k: (dict(v) if isinstance(v, dict) else v) for k, v in DEFAULT_CONFIG.items()}
+    for key, value in (config or {}).items():
+        if isinstance(value, dict) and isinstance(merged.get(key), dict):
+            merged[key].update(value)
+        else:
+            merged[key] = value
+    return merged
+
+
+class Pipeline:
+    """PSI -> horizon -> obstacles -> water edge, with the stages' temporal state.
+
+    Parameters
+    ----------
+    config : dict or None
+        Overrides of ``DEFAULT_CONFIG``: ``wavelength_nm``, ``horizon`` (kwargs of
+        HorizonDetector), ``obstacles`` (kwargs of ObstacleDetector), ``camera_height_m``,
+        ``horizontal_fov_deg`` (camera used when none is given), ``detect_obstacles``.
+    """
+
+    def __init__(self, config=None):
+        self.config = _merged(config)
+        self.horizon_detector = HorizonDetector(**self.config['horizon'])
+        self.obstacle_detector = None
+        if self.config['detect_obstacles']:
+            try:
+                from watercraft_vision.obstacles import ObstacleDetector
+            except ImportError:
+                ObstacleDetector = None
+            if ObstacleDetector is not None:
+                self.obstacle_detector = ObstacleDetector(**self.config['obstacles'])
+
+    def reset(self):
+        """Forget temporal state (a new sequence)."""
+        self.horizon_detector.reset()
+        if self.obstacle_detector is not None and hasattr(self.obstacle_detector, 'reset'):
+            self.obstacle_detector.reset()
+
+    def process(self, image, encoding, camera=None):
+        """Analyse one frame.
+
+        Parameters
+        ----------
+        image : ndarray
+            The camera image in ``encoding`` (rgb8, bgr8, rgba8, bgra8 or mono8).
+        encoding : str
+        camera : CameraModel, optional
+            Intrinsics; default an ideal camera of ``horizontal_fov_deg``.
+
+        Returns
+        -------
+        FrameAnalysis
+        """
+        ms = {}
+        t0 = time.perf_counter()
+        grey = grey_for_vision(image, encoding, self.config['wavelength_nm'])
+        t1 = time.perf_counter()
+        horizon = self.horizon_detector.detect(grey)
+        t2 = time.perf_counter()
+        ms['psi'] = (t1 - t0) * 1e3
+        ms['horizon'] = (t2 - t1) * 1e3
+        height, width = grey.shape
+        obstacles = None
+        if self.obstacle_detector is not None:
+            if camera is None:
+                camera = CameraModel.from_fov(width, height,
+                                              self.config['horizontal_fov_deg'])
+            # Obstacle stage (engineer B's).
+            obstacles = self.obstacle_detector.detect(
+                grey, horizon, camera, self.config['camera_height_m'])
+            ms['obstacles'] = (time.perf_counter() - t2) * 1e3
+        edge = water_edge(horizon, obstacles.obstacles if obstacles is not None else [],
+                          width)
+        return FrameAnalysis(width, height, grey, horizon, obstacles, edge, ms)
+
+
+def _num(value, digits=3):
+    if value is None:
+        return None
+    value = float(value)
+    return round(value, digits) if math.isfinite(value) else None
+
+
+def analysis_to_record(image_name, analysis):
+    """The JSON line of ``watercraft detect`` (interfaces.md) for one analysed frame.
+
+    Returns
+    -------
+    dict
+        ``image, width, height, horizon, water_edge, obstacles [{bbox, bearing_rad,
+        range_m}], scale, threshold, ms``; numbers rounded to 3 decimals (ms to 2),
+        non-finite values as null.
+    """
+    horizon = analysis.horizon
+    obstacles = []
+    scale = threshold = None
+    result = analysis.obstacles
+    if result is not None:
+        for ob in result.obstacles:
+            obstacles.append({'bbox': [int(v) for v in ob.bbox],
+                              'bearing_rad': _num(ob.bearing_rad, 4),
+                              'range_m': _num(ob.range_m, 2)})
+        scale, threshold = _num(result.scale), _num(result.threshold)
+    return {
+        'image': str(image_name),
+        'width': int(analysis.width),
+        'height': int(analysis.height),
+        'horizon': [[_num(x), _num(y)] for x, y in horizon.points] if horizon.found else [],
+        'water_edge': [[int(c), _num(r)] for c, r in analysis.water_edge],
+        'obstacles': obstacles,
+        'scale': scale,
+        'threshold': threshold,
+        'ms': {k: round(float(v), 2) for k, v in analysis.ms.items()},
+    }
