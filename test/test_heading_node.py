@@ -217,6 +217,21 @@ def test_sentences_parameter_keeps_one_heading_per_cycle(executor, tmp_path, sim
     assert node.health()[0].values['ignored'] >= 10
 
 
+def test_only_rejected_input_is_an_error_that_says_what_arrives(executor, tmp_path, sims):
+    sim = CompassSimulator(link=str(tmp_path / 'compass'), baud=19200, rate_hz=20.0,
+                           faults=Faults(binary=1.0), seed=3)
+    sims(sim)
+    make_node(executor, sim.port, baud=19200, timeout_s=0.5)
+    probe = Probe(executor, executor.context)
+    sim.start()
+    spin_until(executor, lambda: any(level == ERROR and 'no valid heading' in message
+                                     and 'binary +' in message
+                                     for level, message, _ in probe.diagnostics), 5.0,
+               'ERROR naming the rejected input')
+    assert probe.headings == []
+    assert int(probe.diagnostics[-1][2]['errors.binary']) > 0
+
+
 def test_silent_device_goes_stale_and_old_sentences_are_not_published(executor, tmp_path,
                                                                       sims):
     sim = CompassSimulator(link=str(tmp_path / 'compass'), baud=19200, rate_hz=20.0,

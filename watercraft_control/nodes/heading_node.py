@@ -275,9 +275,14 @@ class HeadingNode(Node):
             report.escalate(WARN, f'device {state or "starting"}')
         new = {k: v - self._reported_rejects.get(k, 0) for k, v in counts.items()
                if v > self._reported_rejects.get(k, 0)}
-        if new and report.level == OK:
-            report.escalate(WARN, 'rejected input: ' + ', '.join(
-                f'{k} +{v}' for k, v in sorted(new.items())))
+        if new:
+            text = 'rejected input: ' + ', '.join(f'{k} +{v}' for k, v in sorted(new.items()))
+            if report.level == OK:
+                report.escalate(WARN, text)
+            else:
+                # Open but nothing valid while input is rejected: say what arrives (binary
+                # and garbage at every sentence usually mean a wrong baud rate).
+                report.message = f'{report.message}; {text}'
         return report, counts
 
     def _diagnostics_callback(self):
