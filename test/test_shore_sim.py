@@ -63,8 +63,10 @@ def test_run_script_waits_until_each_time():
 
 def test_interactive_keys_from_a_stream():
     sim = RecordingSim()
-    run_interactive(sim, stream=io.StringIO('o\nh\nx\nk r\nq\nc\n'), out=lambda line: None)
+    assert run_interactive(sim, stream=io.StringIO('o\nh\nx\nk r\nq\nc\n'),
+                           out=lambda line: None) == 'quit'
     assert sim.actions == ['open', 'toggle', 'kill', 'rearm', 'quit']
+    assert run_interactive(sim, stream=io.StringIO('c'), out=lambda line: None) == 'eof'
 
 
 def make_listener(executor, context):

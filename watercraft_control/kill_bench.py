@@ -280,7 +280,9 @@ class KillChain:
             shore.start_heartbeat()
         deadline = time.monotonic() + timeout_s
         while True:
-            ok, message = shore.rearm(timeout_s=max(0.1, deadline - time.monotonic()))
+            # Short waits: a reply lost just after discovery (a known DDS race) is retried;
+            # a re-arm is idempotent.
+            ok, message = shore.rearm(timeout_s=min(1.0, max(0.1, deadline - time.monotonic())))
             if ok:
                 break
             if time.monotonic() > deadline:
@@ -314,18 +316,42 @@ class KillChain:
             self.stepper.power_off()
         self.shore.wait_for_kill_state(True, timeout_s)
         self._commanding.clear()
+        seen = self.shore.killed_seen_s
         return {'latency_ms': (t1 - t0) * 1e3,
-                'stop_ms': None if stop is None else (stop - t0) * 1e3}
+                'stop_ms': None if stop is None else (stop - t0) * 1e3,
+                # safety/kill true as the shore heard it: splits safety_node from thrust_node
+                'kill_msg_ms': None if seen is None or seen < t0 else (seen - t0) * 1e3}
+
+
+def percentile(values, q):
+    """The ``q`` quantile (0..1) of ``values`` by linear interpolation; None when empty."""
+    if not values:
+        return None
+    ordered = sorted(values)
+    position = q * (len(ordered) - 1)
+    low = int(position)
+    high = min(low + 1, len(ordered) - 1)
+    return ordered[low] + (ordered[high] - ordered[low]) * (position - low)
+
+
+def _load_average():
+    try:
+        return tuple(round(value, 2) for value in os.getloadavg())
+    except OSError:
+        return None
 
 
 def summarise(latencies_ms, target_ms):
-    """Median, worst and pass/fail of a list of latencies (ms)."""
+    """Median, 95th percentile, worst and pass/fail of a list of latencies (ms)."""
     if not latencies_ms:
-        return {'trials': 0, 'median_ms': None, 'worst_ms': None, 'target_ms': target_ms,
-                'meets_target': False}
+        return {'trials': 0, 'median_ms': None, 'p95_ms': None, 'worst_ms': None,
+                'target_ms': target_ms, 'over_target': 0, 'meets_target': False}
     worst = max(latencies_ms)
     return {'trials': len(latencies_ms), 'median_ms': statistics.median(latencies_ms),
-            'worst_ms': worst, 'target_ms': target_ms, 'meets_target': worst <= target_ms}
+            'p95_ms': percentile(latencies_ms, 0.95), 'worst_ms': worst,
+            'target_ms': target_ms,
+            'over_target': sum(1 for value in latencies_ms if value > target_ms),
+            'meets_target': worst <= target_ms}
 
 
 def run_kill_bench(trials=100, causes=CAUSES, heartbeat_timeout_s=0.5, power_cycle=False,
@@ -348,14 +374,20 @@ def run_kill_bench(trials=100, causes=CAUSES, heartbeat_timeout_s=0.5, power_cyc
     Returns
     -------
     dict
-        ``{'kill_latency': {cause: {'trials', 'median_ms', 'worst_ms', 'target_ms',
-        'meets_target', 'stop_median_ms', 'failures'}}, 'heartbeat_timeout_s': ...,
+        ``{'kill_latency': {cause: {'trials', 'median_ms', 'p95_ms', 'worst_ms',
+        'target_ms', 'over_target', 'meets_target', 'stop_median_ms', 'kill_msg_median_ms',
+        'kill_msg_worst_ms', 'failures', 'failure_messages', 'latencies_ms'}},
+        'heartbeat_timeout_s': ..., 'load_average': (1, 5, 15 min),
         'measured': 'AMOV to off on both axes received by the simulated controller'}``.
+        The load average is there because the tail depends on what else runs.
     """
     results = {}
     with KillChain(heartbeat_timeout_s=heartbeat_timeout_s, power_cycle=power_cycle) as chain:
+        # Warm-up, not measured: process start-up, DDS discovery, the drive's first set-up.
+        chain.arm_and_drive(timeout_s=60.0)
+        chain.trial('trigger', timeout_s=10.0)
         for cause in causes:
-            latencies, stops, failures = [], [], []
+            latencies, stops, messages, failures = [], [], [], []
             target = TARGET_MS + (heartbeat_timeout_s * 1e3 if cause == 'heartbeat' else 0.0)
             for i in range(int(trials)):
                 try:
@@ -367,33 +399,48 @@ def run_kill_bench(trials=100, causes=CAUSES, heartbeat_timeout_s=0.5, power_cyc
                     latencies.append(result['latency_ms'])
                     if result['stop_ms'] is not None:
                         stops.append(result['stop_ms'])
+                    if result['kill_msg_ms'] is not None:
+                        messages.append(result['kill_msg_ms'])
                 if progress is not None:
                     progress(cause, i, result)
             summary = summarise(latencies, target)
             summary['stop_median_ms'] = statistics.median(stops) if stops else None
+            summary['kill_msg_median_ms'] = statistics.median(messages) if messages else None
+            summary['kill_msg_worst_ms'] = max(messages) if messages else None
+            summary['latencies_ms'] = [round(value, 3) for value in latencies]
             summary['failures'] = len(failures)
             summary['failure_messages'] = sorted(set(failures))[:5]
             if failures:
                 summary['meets_target'] = False
             results[cause] = summary
     return {'kill_latency': results, 'heartbeat_timeout_s': heartbeat_timeout_s,
+            'load_average': _load_average(),
             'measured': 'AMOV to off on both axes received by the simulated controller'}
 
 
 def format_table(result):
     """The benchmark figures as a text table."""
-    lines = ['kill latency: cause -> both switches commanded off (on the wire)',
-             f'{"cause":<10} {"trials":>6} {"median ms":>10} {"worst ms":>9} '
-             f'{"STOP ms":>8} {"target ms":>9}  result']
+    lines = ['kill latency: cause -> both switches commanded off (on the wire); '
+             'kill msg = safety/kill heard by the shore',
+             f'{"cause":<10} {"trials":>6} {"median ms":>10} {"p95 ms":>7} {"worst ms":>9} '
+             f'{"STOP ms":>8} {"kill msg ms":>12} {"target ms":>9}  result']
     for cause, s in result['kill_latency'].items():
         def fmt(value):
             return '-' if value is None else f'{value:.1f}'
-        verdict = 'ok' if s['meets_target'] else 'MISSED'
+        verdict = 'ok' if s['meets_target'] else f'MISSED ({s["over_target"]} over)'
         if s.get('failures'):
             verdict += f' ({s["failures"]} failed)'
+        kill_msg = f'{fmt(s.get("kill_msg_median_ms"))}/{fmt(s.get("kill_msg_worst_ms"))}'
         lines.append(f'{cause:<10} {s["trials"]:>6} {fmt(s["median_ms"]):>10} '
-                     f'{fmt(s["worst_ms"]):>9} {fmt(s.get("stop_median_ms")):>8} '
+                     f'{fmt(s["p95_ms"]):>7} {fmt(s["worst_ms"]):>9} '
+                     f'{fmt(s.get("stop_median_ms")):>8} {kill_msg:>12} '
                      f'{s["target_ms"]:>9.0f}  {verdict}')
+    for cause, s in result['kill_latency'].items():
+        for message in s.get('failure_messages', []):
+            lines.append(f'{cause} failure: {message}')
+    if result.get('load_average'):
+        lines.append(f'(load average during the run: {result["load_average"]}, '
+                     f'{os.cpu_count()} CPUs)')
     return '\n'.join(lines)
 
 

@@ -118,6 +118,7 @@ class ShoreSimulator:
         self._lock = threading.Lock()
         self._kill_event = threading.Condition(self._lock)
         self.killed = None                 # last safety/kill seen (None = none yet)
+        self.killed_seen_s = None          # when safety/kill last turned true (monotonic)
         self.relay_state = None            # last safety/relay seen
         self.heartbeats_sent = 0
         self.last_heartbeat_sent_s = None
@@ -274,8 +275,12 @@ class ShoreSimulator:
 
     # -- what the boat says --------------------------------------------------------------
     def _kill_callback(self, msg):
+        now = time.monotonic()
         with self._kill_event:
-            self.killed = bool(msg.data)
+            killed = bool(msg.data)
+            if killed and self.killed is not True:
+                self.killed_seen_s = now
+            self.killed = killed
             self._kill_event.notify_all()
 
     def _relay_callback(self, msg):
@@ -340,7 +345,10 @@ def run_script(sim, steps, out=print, clock=time.monotonic, sleep=time.sleep):
 
 
 def run_interactive(sim, stream=None, out=print):
-    """Read keys from ``stream`` (stdin: single keys on a terminal, else lines) until q."""
+    """Read keys from ``stream`` (stdin: single keys on a terminal, else lines) until q.
+
+    Returns ``'quit'`` after the q key, ``'eof'`` when the stream ends.
+    """
     stream = stream or sys.stdin
     out(HELP)
     out(sim.status_line())
@@ -356,7 +364,7 @@ def run_interactive(sim, stream=None, out=print):
         while True:
             key = stream.read(1)
             if not key:
-                return
+                return 'eof'
             key = key.strip().lower()
             if not key:
                 continue
@@ -366,7 +374,7 @@ def run_interactive(sim, stream=None, out=print):
                 continue
             result = sim.do(action)
             if action == 'quit':
-                return
+                return 'quit'
             out(result)
             out(sim.status_line())
     finally:
@@ -408,8 +416,10 @@ def shore_command(args):
         try:
             if steps is not None:
                 run_script(sim, steps, out=lambda line: print(line, flush=True))
-            else:
-                run_interactive(sim, out=lambda line: print(line, flush=True))
+            elif run_interactive(sim, out=lambda line: print(line, flush=True)) == 'eof':
+                # No keyboard (stdin closed or redirected): keep beating until Ctrl-C/SIGTERM.
+                print('stdin closed: heartbeat runs until interrupted', flush=True)
+                threading.Event().wait()
         except KeyboardInterrupt:
             pass
     return 0
