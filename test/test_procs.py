@@ -205,3 +205,59 @@ def test_graph_harness_play_into_node_and_record(tmp_path, node_processes,  # no
     assert relay.stop(timeout=15) == 0
     out = [m.data for _, _, _, m in read_messages(tmp_path / 'out')]
     assert out == [f'frame {i} seen' for i in range(30)]
+
+
+# A slow best-effort depth-1 node, like the vision nodes: drops what arrives while busy.
+SLOW_RELAY = textwrap.dedent("""
+    import sys, time
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import String
+
+    rclpy.init(args=sys.argv)
+    node = rclpy.create_node('slow_relay')
+    pub = node.create_publisher(String, '/wc_pace/out', 10)
+    def work(msg):
+        time.sleep(0.02)  # stands for 20 ms of image processing
+        pub.publish(String(data=msg.data + ' done'))
+    node.create_subscription(String, '/wc_pace/in', work,
+                             QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+""")
+
+
+def test_output_pacer_feeds_a_slow_best_effort_node_without_loss(
+        tmp_path, ros_context, node_processes, graph_node, bag_player,  # noqa: F811
+        topic_collector):  # noqa: F811
+    from std_msgs.msg import String
+
+    from watercraft_msgs_py.bag import BagWriter
+    from watercraft_msgs_py.bag_play import OutputPacer
+
+    src = tmp_path / 'in'
+    with BagWriter(src) as bag:
+        bag.add_topic('/wc_pace/in', 'std_msgs/msg/String')
+        for i in range(25):
+            bag.write('/wc_pace/in', 1_700_000_000_000_000_000 + i, String(data=f'f{i}'))
+    relay = node_processes([sys.executable, '-c', SLOW_RELAY], name='slow_relay')
+    wait_for_topic(graph_node, '/wc_pace/out', timeout_s=30, processes=[relay])
+    collector = topic_collector('/wc_pace/out', String)
+    pacer = OutputPacer(ros_context, '/wc_pace/in', '/wc_pace/out', 'std_msgs/msg/String')
+    try:
+        pacer.wait_for_publisher(30)
+        collector.wait_for_publisher(30)
+        player = bag_player(src, as_fast_as_subscribers=True, on_publish=pacer,
+                            subscriber_timeout_s=30)
+        assert player.wait(120)
+        msgs = collector.wait_for_count(25, timeout_s=30)
+    finally:
+        pacer.close()
+    assert [m.data for m in msgs] == [f'f{i} done' for i in range(25)]
+    assert pacer.timeouts == 0 and pacer.received == 25

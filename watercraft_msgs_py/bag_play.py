@@ -346,3 +346,81 @@ class BagPlayer:
     def __exit__(self, *exc):
         self.close()
         return False
+
+
+class OutputPacer:
+    """Pace playback on a node's answers: ``BagPlayer(..., on_publish=OutputPacer(...))``.
+
+    After each message on ``input_topic`` the player waits until one more message has
+    arrived on ``output_topic`` (the node under test has answered), or ``timeout_s`` has
+    passed (then counted in ``timeouts`` and the counts are resynchronised). This is "as
+    fast as the node keeps up" even for best-effort, depth-1 subscribers such as the vision
+    nodes', which drop frames that arrive while they are busy.
+
+    Parameters
+    ----------
+    context : rclpy Context
+        The pacer spins its own node on this context in a background thread.
+    input_topic : str
+        Recorded topic whose messages are paced.
+    output_topic : str
+        Topic on which the node answers each input once.
+    msg_type : str or type
+        Output type (``'pkg/msg/Name'`` or class); messages are received raw.
+    qos : QoSProfile or int
+        Subscription QoS for the output (default reliable depth 10; use best effort for a
+        best-effort publisher).
+    """
+
+    def __init__(self, context, input_topic, output_topic, msg_type, qos=10, timeout_s=5.0):
+        from rclpy.executors import SingleThreadedExecutor
+
+        cls = message_class(msg_type) if isinstance(msg_type, str) else msg_type
+        self.input_topic = input_topic
+        self.output_topic = output_topic
+        self.timeout_s = float(timeout_s)
+        self.sent = 0
+        self.received = 0
+        self.timeouts = 0
+        self._cond = threading.Condition()
+        self.node = Node(f'watercraft_pacer_{id(self) % 1000000}', context=context)
+        self.subscription = self.node.create_subscription(
+            cls, output_topic, self._callback, qos, raw=True)
+        self._executor = SingleThreadedExecutor(context=context)
+        self._executor.add_node(self.node)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, name='output_pacer', daemon=True)
+        self._thread.start()
+
+    def _spin(self):
+        while not self._stop.is_set():
+            self._executor.spin_once(timeout_sec=0.05)
+
+    def _callback(self, data):
+        with self._cond:
+            self.received += 1
+            self._cond.notify_all()
+
+    def wait_for_publisher(self, timeout_s=10.0):
+        """Wait until the output topic's publisher is matched (before playing)."""
+        deadline = time.monotonic() + timeout_s
+        while self.subscription.get_publisher_count() < 1:
+            if time.monotonic() >= deadline:
+                raise BagError(f'no publisher on {self.output_topic} after {timeout_s:.1f} s')
+            self._stop.wait(0.01)
+
+    def __call__(self, topic, timestamp_ns, index):
+        if topic != self.input_topic:
+            return
+        with self._cond:
+            self.sent += 1
+            if not self._cond.wait_for(lambda: self.received >= self.sent, self.timeout_s):
+                self.timeouts += 1
+                self.sent = self.received  # the answer was lost: do not wait for it later
+
+    def close(self):
+        self._stop.set()
+        self._thread.join(5.0)
+        self._executor.remove_node(self.node)
+        self._executor.shutdown()
+        self.node.destroy_node()
