@@ -7,10 +7,18 @@
   ros__parameters: {}
 
 /**/psi_node:
-  ros__parameters: {}
+  ros__parameters:
+    wavelength_nm: 415.0        # nm, PSI wavelength (400..695 in 5 nm steps); 0 = automatic
+    auto_interval_s: 10.0       # s, automatic wavelength chosen again after this long
+    stale_after_s: 2.0          # s without a camera frame: WARN in diagnostics
 
 /**/horizon_node:
-  ros__parameters: {}
+  ros__parameters:
+    blur_sigma: 1.0             # px, Gaussian standard deviation before the gradient
+    candidates: 10              # candidates scored per frame
+    variant: improved           # improved | faithful (Algorithm 2 as written)
+    temporal: true              # previous horizon as a prior (improved variant)
+    stale_after_s: 2.0          # s without a PSI frame: WARN in diagnostics
 
 /**/obstacle_node:
   ros__parameters: {}

@@ -173,27 +173,6 @@ def bag_frames(path, topic=None):
 # --- detect -----------------------------------------------------------------------------
 
 
-def _auto_wavelength(image, encoding):
-    """Automatic PSI wavelength for a colour frame: the horizon at 415 nm splits sky/water."""
-    import numpy as np
-
-    from watercraft_vision.horizon import detect_horizon
-    from watercraft_vision.psi import grey_for_vision
-    from watercraft_vision.psi import masks_from_horizon_rows
-    from watercraft_vision.psi import select_wavelength
-
-    grey = grey_for_vision(image, encoding, 415.0)
-    horizon = detect_horizon(grey)
-    if not horizon.found:
-        return 415.0
-    rows = horizon.row_at(np.arange(grey.shape[1]))
-    sky, water = masks_from_horizon_rows(rows, grey.shape[0])
-    try:
-        return select_wavelength(image, encoding, sky, water)
-    except ValueError:
-        return 415.0
-
-
 def run_detect(args):
     """Handler of ``watercraft detect``."""
     from watercraft_msgs_py.image import ImageFormatError
@@ -235,7 +214,8 @@ def run_detect(args):
                 frames = bag_frames(path, args.topic)
             for name, image, encoding, camera in frames:
                 if auto and encoding != 'mono8' and written == 0:
-                    pipeline.config['wavelength_nm'] = _auto_wavelength(image, encoding)
+                    from watercraft_vision.psi import auto_wavelength
+                    pipeline.config['wavelength_nm'] = auto_wavelength(image, encoding)
                 try:
                     analysis = pipeline.process(image, encoding, camera)
                 except (ValueError, ImageFormatError) as exc:

@@ -428,7 +428,7 @@ def _column_sums(img):
     return s1, s2
 
 
-def _tukey_line(xs, ys, weights=None, c=4.685, iterations=6, scale_floor=0.5):
+def _tukey_line(xs, ys, weights=None, c=4.685, iterations=5, scale_floor=0.5):
     """Robust line y = a + b x by iteratively reweighted least squares (Tukey biweight)."""
     xs = np.asarray(xs, float)
     ys = np.asarray(ys, float)
@@ -506,17 +506,15 @@ def refine_edge(gy, intercept, slope, sign, band_px, column_step=4, min_strength
 
 
 def _gather(s, rows):
-    """s[rows[k, x], x] for every line k and column x (flat indexing, faster than 2-D)."""
-    h1, w = s.shape
-    r = np.clip(rows, 0, h1 - 1)
-    return np.take(s.ravel(), r * w + np.arange(w)[None, :]).sum(axis=1)
+    """Sum over columns x of s[rows[k, x], x] for every line k (rows already in range)."""
+    w = s.shape[1]
+    return np.take(s.ravel(), rows * w + np.arange(w)[None, :]).sum(axis=1)
 
 
 def _mean_var(n, t1, t2):
-    with np.errstate(invalid='ignore', divide='ignore'):
-        m = t1 / n
-        v = np.maximum(t2 / n - m * m, 0.0)
-    return np.nan_to_num(m), np.nan_to_num(v)
+    n = np.maximum(n, 1.0)     # empty bands are scored 0 by the caller
+    m = t1 / n
+    return m, np.maximum(t2 / n - m * m, 0.0)
 
 
 def interface_score(s1, s2, rows, band_px, global_weight=0.0):
@@ -725,9 +723,15 @@ def detect_improved(grey, blur_sigma=1.0, candidates=10, max_tilt_deg=20.0,
     full_slope = slope * sy / sx
     intercept = centre_row - full_slope * (W - 1) / 2.0
     # Step 3: sub-pixel edge and robust line.
-    gy = cv2.Sobel(blurred.astype(np.float32), cv2.CV_32F, 0, 1, ksize=3)
     sign = 1.0 if step > 0 else -1.0
     band_px = refine_band * H + 2.0
+    # The vertical gradient only in the rows the band can reach (the band only shrinks).
+    ends = intercept + full_slope * np.array([0.0, W - 1.0])
+    top = int(max(0, math.floor(ends.min() - band_px) - 3))
+    bottom = int(min(H, math.ceil(ends.max() + band_px) + 4))
+    gy = np.zeros((H, W), np.float32)
+    gy[top:bottom] = cv2.Sobel(blurred[top:bottom].astype(np.float32), cv2.CV_32F, 0, 1,
+                               ksize=3)
     xs = ys = np.zeros(0)
     inliers_share = 0.0
     for _ in range(2):

@@ -393,3 +393,32 @@ def masks_from_horizon_rows(rows, height, margin_px=3):
     rr = np.arange(height)[:, None]
     rows = np.asarray(rows, float)[None, :]
     return rr < rows - margin_px, rr > rows + margin_px
+
+
+def auto_wavelength(image, encoding, fallback_nm=DEFAULT_WAVELENGTH_NM):
+    """Automatic wavelength for a colour frame (wavelength_nm = 0).
+
+    The horizon found in the PSI at ``fallback_nm`` splits the frame into sky and water
+    (``masks_from_horizon_rows``); the basis wavelength maximising ``wavelength_scores`` is
+    returned.  Grey frames, frames without a horizon or with too small a sky or water
+    give ``fallback_nm``.
+
+    Returns
+    -------
+    float
+        Wavelength in nm.
+    """
+    if encoding in GREY_ENCODINGS:
+        return float(fallback_nm)
+    from watercraft_vision.horizon import detect_horizon
+
+    grey = grey_for_vision(image, encoding, fallback_nm)
+    horizon = detect_horizon(grey)
+    if not horizon.found:
+        return float(fallback_nm)
+    sky, water = masks_from_horizon_rows(horizon.row_at(np.arange(grey.shape[1])),
+                                         grey.shape[0])
+    try:
+        return select_wavelength(image, encoding, sky, water)
+    except ValueError:
+        return float(fallback_nm)

@@ -1,0 +1,183 @@
+"""horizon_node: the horizon in every PSI frame (thin ROS glue over horizon.py)."""
+
+import math
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Point32
+from geometry_msgs.msg import PolygonStamped
+from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy
+from rclpy.qos import HistoryPolicy
+from rclpy.qos import QoSProfile
+from rclpy.qos import ReliabilityPolicy
+from sensor_msgs.msg import Image
+
+from watercraft_msgs_py import topics
+from watercraft_msgs_py.diagnostics import ErrorCounter
+from watercraft_msgs_py.diagnostics import HealthReport
+from watercraft_msgs_py.diagnostics import OK
+from watercraft_msgs_py.diagnostics import to_diagnostic_array
+from watercraft_msgs_py.diagnostics import WARN
+from watercraft_msgs_py.image import image_to_array
+from watercraft_msgs_py.image import ImageFormatError
+from watercraft_msgs_py.node_main import node_main_for
+from watercraft_msgs_py.qos import IMAGE_QOS
+from watercraft_vision.horizon import HorizonDetector
+from watercraft_vision.horizon import VARIANTS
+
+# Reliable, a few deep: matches best-effort and reliable subscribers; small messages.
+HORIZON_PUB_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=5,
+    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+
+def horizon_to_polygon(result, header):
+    """A PolygonStamped of the horizon's points (x = column, y = row, z = 0); empty if none."""
+    msg = PolygonStamped()
+    msg.header = header
+    if result.found:
+        msg.polygon.points = [Point32(x=float(x), y=float(y), z=0.0)
+                              for x, y in result.points]
+    return msg
+
+
+class HorizonNode(Node):
+    """Publishes the horizon found in the PSI as image points.
+
+    Topics
+    ------
+    vision/psi : sensor_msgs/Image, subscribed (mono8; IMAGE_QOS: best effort, depth 1).
+    vision/horizon : geometry_msgs/PolygonStamped, published (header of the PSI frame; the
+        horizon left to right across the image width, x = column, y = row, z = 0; an empty
+        polygon when none is found; reliable, depth 5).
+    /diagnostics : diagnostic_msgs/DiagnosticArray, ~1 Hz (found share, confidence, roll).
+
+    Parameters
+    ----------
+    blur_sigma : float (1.0)
+        Gaussian standard deviation before the gradient, px.
+    candidates : int (10)
+        Candidates scored per frame.
+    variant : str ('improved')
+        'improved' or 'faithful' (Algorithm 2 as written).
+    temporal : bool (true)
+        Use the previous frame's horizon as a prior (improved variant).
+    stale_after_s : float (2.0)
+        No PSI frame for this long: WARN.
+
+    Changing a parameter rebuilds the detector (its temporal state starts afresh).  Bad
+    frames (not mono8, too small) are logged once per kind, counted and skipped.
+    """
+
+    def __init__(self, **kwargs):
+        super().__init__('horizon_node', **kwargs)
+        self._declare('blur_sigma', 1.0, 'Gaussian standard deviation before Sobel, px')
+        self._declare('candidates', 10, 'candidates scored per frame')
+        self._declare('variant', 'improved', 'improved or faithful (Algorithm 2 as written)')
+        self._declare('temporal', True, 'use the previous horizon as a prior (improved)')
+        self._declare('stale_after_s', 2.0, 'no PSI frame for this long: WARN, s')
+        get = self.get_parameter
+        self._settings = {name: get(name).value
+                          for name in ('blur_sigma', 'candidates', 'variant', 'temporal')}
+        self._stale_after_s = float(get('stale_after_s').value)
+        self.detector = self._make_detector(self._settings)
+        self.add_on_set_parameters_callback(self._parameters_callback)
+
+        self.frames = 0
+        self.found = 0
+        self.errors = ErrorCounter()
+        self._last = None
+        self._last_frame_s = None
+        self._start_s = self._now_s()
+
+        self._pub = self.create_publisher(PolygonStamped, topics.HORIZON, HORIZON_PUB_QOS)
+        self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self.create_subscription(Image, topics.PSI, self.psi_callback, IMAGE_QOS)
+        self.create_timer(1.0, self._diagnostics_callback)
+
+    def _declare(self, name, default, description):
+        self.declare_parameter(name, default, ParameterDescriptor(description=description))
+
+    @staticmethod
+    def _make_detector(settings):
+        variant = str(settings['variant'])
+        if variant not in VARIANTS:
+            raise ValueError(f'variant must be one of {", ".join(VARIANTS)}, got {variant!r}')
+        return HorizonDetector(variant=variant, blur_sigma=float(settings['blur_sigma']),
+                               candidates=int(settings['candidates']),
+                               temporal=bool(settings['temporal']))
+
+    def _parameters_callback(self, params):
+        settings = dict(self._settings)
+        stale = self._stale_after_s
+        for param in params:
+            if param.name in settings:
+                settings[param.name] = param.value
+            elif param.name == 'stale_after_s':
+                stale = float(param.value)
+        try:
+            detector = self._make_detector(settings)
+        except (TypeError, ValueError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self._settings, self.detector, self._stale_after_s = settings, detector, stale
+        return SetParametersResult(successful=True)
+
+    def _now_s(self):
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _bad(self, kind, message):
+        if self.errors.add(kind):
+            self.get_logger().warning(f'{message}; counting further ones of this kind '
+                                      'silently')
+
+    def psi_callback(self, msg):
+        """Detect and publish the horizon of one PSI frame."""
+        self.frames += 1
+        self._last_frame_s = self._now_s()
+        if msg.encoding not in ('mono8', '8UC1'):
+            self._bad('bad_encoding', f'dropping PSI frame: encoding {msg.encoding!r} is not '
+                                      'mono8')
+            return
+        try:
+            grey = image_to_array(msg)
+            result = self.detector.detect(grey)
+        except ImageFormatError as exc:
+            self._bad('bad_image', f'dropping PSI frame: {exc}')
+            return
+        except ValueError as exc:
+            self._bad('unusable_image', f'dropping PSI frame: {exc}')
+            return
+        self.found += bool(result.found)
+        self._last = result
+        self._pub.publish(horizon_to_polygon(result, msg.header))
+
+    def health(self, now_s=None):
+        """The node's HealthReport (pure values, also used by tests)."""
+        now_s = self._now_s() if now_s is None else now_s
+        report = HealthReport(name='watercraft: horizon_node', hardware_id='vision')
+        report.values.update({'frames': self.frames, 'found': self.found,
+                              'variant': self._settings['variant'],
+                              'errors': self.errors.total})
+        if self._last is not None and self._last.found:
+            report.values['confidence'] = f'{self._last.confidence:.2f}'
+            report.values['roll_deg'] = f'{-math.degrees(self._last.angle_rad):.2f}'
+        report.values.update(self.errors.as_values())
+        last = self._last_frame_s if self._last_frame_s is not None else self._start_s
+        if now_s - last > self._stale_after_s:
+            report.escalate(WARN, f'no PSI frame for {now_s - last:.1f} s')
+        if self._last is not None and not self._last.found:
+            report.escalate(WARN, 'no horizon in the last frame')
+        if self.errors.total:
+            report.escalate(WARN, f'{self.errors.total} bad frame(s) skipped')
+        if report.level == OK:
+            report.message = 'tracking the horizon'
+        return report
+
+    def _diagnostics_callback(self):
+        self._diag_pub.publish(to_diagnostic_array([self.health()],
+                                                   self.get_clock().now().to_msg()))
+
+
+main = node_main_for('horizon_node')

@@ -1,0 +1,174 @@
+"""psi_node: the pseudo spectra image of every camera frame (thin ROS glue over psi.py)."""
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy
+from rclpy.qos import HistoryPolicy
+from rclpy.qos import QoSProfile
+from rclpy.qos import ReliabilityPolicy
+from sensor_msgs.msg import Image
+
+from watercraft_msgs_py import topics
+from watercraft_msgs_py.diagnostics import ErrorCounter
+from watercraft_msgs_py.diagnostics import HealthReport
+from watercraft_msgs_py.diagnostics import OK
+from watercraft_msgs_py.diagnostics import to_diagnostic_array
+from watercraft_msgs_py.diagnostics import WARN
+from watercraft_msgs_py.image import array_to_image
+from watercraft_msgs_py.image import image_to_array
+from watercraft_msgs_py.image import ImageFormatError
+from watercraft_msgs_py.node_main import node_main_for
+from watercraft_msgs_py.qos import IMAGE_QOS
+from watercraft_vision import psi
+
+# Reliable, depth 1: matches best-effort subscribers (the vision nodes) and reliable ones
+# (recorders) alike, and never queues stale frames.
+PSI_PUB_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=1,
+    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+
+def _wavelength_value(value):
+    """Validate a wavelength parameter: 0 (automatic) or a basis wavelength."""
+    value = float(value)
+    if value != 0.0:
+        psi.psi_vector(value)      # raises ValueError for a non-basis wavelength
+    return value
+
+
+class PsiNode(Node):
+    """Publishes the mono8 pseudo spectra image (PSI) of the camera image.
+
+    Topics
+    ------
+    camera/image_raw : sensor_msgs/Image, subscribed (IMAGE_QOS: best effort, depth 1);
+        rgb8, bgr8, rgba8, bgra8 or mono8 (mono8 passes through unchanged).
+    vision/psi : sensor_msgs/Image, published (mono8, same header; reliable, depth 1).
+    /diagnostics : diagnostic_msgs/DiagnosticArray, ~1 Hz.
+
+    Parameters
+    ----------
+    wavelength_nm : float (415.0)
+        PSI wavelength, a basis wavelength 400 to 695 nm in 5 nm steps; 0 = automatic
+        (chosen from a colour frame by ``psi.auto_wavelength`` at start and every
+        ``auto_interval_s``).
+    auto_interval_s : float (10.0)
+        How often the automatic wavelength is chosen again, s.
+    stale_after_s : float (2.0)
+        No frame for this long: WARN in diagnostics.
+
+    Bad images (unknown encoding, wrong size) are logged once per kind, counted in the
+    diagnostics and skipped.
+    """
+
+    def __init__(self, **kwargs):
+        super().__init__('psi_node', **kwargs)
+        self._declare('wavelength_nm', psi.DEFAULT_WAVELENGTH_NM,
+                      'PSI wavelength in nm (400..695 in 5 nm steps); 0 = automatic')
+        self._declare('auto_interval_s', 10.0,
+                      'automatic wavelength: choose again after this many seconds')
+        self._declare('stale_after_s', 2.0, 'no camera frame for this long: WARN, s')
+        get = self.get_parameter
+        self._wavelength = _wavelength_value(get('wavelength_nm').value)
+        self._auto_interval_s = float(get('auto_interval_s').value)
+        self._stale_after_s = float(get('stale_after_s').value)
+        self.add_on_set_parameters_callback(self._parameters_callback)
+
+        self._auto_nm = psi.DEFAULT_WAVELENGTH_NM
+        self._auto_at_s = None
+        self.frames_in = 0
+        self.frames_out = 0
+        self.errors = ErrorCounter()
+        self._last_frame_s = None
+        self._start_s = self._now_s()
+
+        self._pub = self.create_publisher(Image, topics.PSI, PSI_PUB_QOS)
+        self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self.create_subscription(Image, topics.CAMERA_IMAGE, self.image_callback, IMAGE_QOS)
+        self.create_timer(1.0, self._diagnostics_callback)
+
+    def _declare(self, name, default, description):
+        self.declare_parameter(name, default, ParameterDescriptor(description=description))
+
+    def _parameters_callback(self, params):
+        for param in params:
+            try:
+                if param.name == 'wavelength_nm':
+                    value = _wavelength_value(param.value)
+                    self._wavelength = value
+                    self._auto_at_s = None
+                elif param.name == 'auto_interval_s':
+                    self._auto_interval_s = float(param.value)
+                elif param.name == 'stale_after_s':
+                    self._stale_after_s = float(param.value)
+            except (TypeError, ValueError) as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _now_s(self):
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _bad(self, kind, message):
+        if self.errors.add(kind):
+            self.get_logger().warning(f'{message}; counting further ones of this kind '
+                                      'silently')
+
+    def _current_wavelength(self, array, encoding, now_s):
+        if self._wavelength != 0.0:
+            return self._wavelength
+        if encoding not in psi.GREY_ENCODINGS and (
+                self._auto_at_s is None or now_s - self._auto_at_s >= self._auto_interval_s):
+            chosen = psi.auto_wavelength(array, encoding)
+            if chosen != self._auto_nm or self._auto_at_s is None:
+                self.get_logger().info(f'automatic PSI wavelength: {chosen:.0f} nm')
+            self._auto_nm, self._auto_at_s = chosen, now_s
+        return self._auto_nm
+
+    def image_callback(self, msg):
+        """Convert one camera frame; bad frames are counted and skipped."""
+        self.frames_in += 1
+        now_s = self._now_s()
+        self._last_frame_s = now_s
+        try:
+            array = image_to_array(msg)
+            grey = psi.grey_for_vision(array, msg.encoding,
+                                       self._current_wavelength(array, msg.encoding, now_s)
+                                       or psi.DEFAULT_WAVELENGTH_NM)
+            out = array_to_image(grey, 'mono8', header=msg.header)
+        except ImageFormatError as exc:
+            self._bad('bad_image', f'dropping camera frame: {exc}')
+            return
+        except ValueError as exc:
+            self._bad('unsupported_image', f'dropping camera frame: {exc}')
+            return
+        self._pub.publish(out)
+        self.frames_out += 1
+
+    def health(self, now_s=None):
+        """The node's HealthReport (pure values, also used by tests)."""
+        now_s = self._now_s() if now_s is None else now_s
+        report = HealthReport(name='watercraft: psi_node', hardware_id='camera')
+        wavelength = self._wavelength or self._auto_nm
+        report.values.update({
+            'frames_in': self.frames_in, 'frames_out': self.frames_out,
+            'wavelength_nm': f'{wavelength:.0f}',
+            'automatic': str(self._wavelength == 0.0).lower(),
+            'errors': self.errors.total})
+        report.values.update(self.errors.as_values())
+        last = self._last_frame_s if self._last_frame_s is not None else self._start_s
+        if now_s - last > self._stale_after_s:
+            report.escalate(WARN, f'no camera frame for {now_s - last:.1f} s')
+        if self.errors.total:
+            report.escalate(WARN, f'{self.errors.total} bad frame(s) skipped')
+        if report.level == OK:
+            report.message = 'converting'
+        return report
+
+    def _diagnostics_callback(self):
+        self._diag_pub.publish(to_diagnostic_array([self.health()],
+                                                   self.get_clock().now().to_msg()))
+
+
+main = node_main_for('psi_node')
