@@ -32,6 +32,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import textwrap
 import threading
 import time
 
@@ -600,7 +601,8 @@ def format_table(result):
                          f'{_fmt(r["ratio"]):>7}')
         acc = ', '.join(f'{k} {_fmt(v) if isinstance(v, float) else v}'
                         for k, v in part['accuracy'].items())
-        lines.append(f'  accuracy: {acc}')
+        lines.extend(textwrap.wrap(f'accuracy against the scene truth: {acc}', 96,
+                                   initial_indent='  ', subsequent_indent='    '))
     graph = result.get('graph')
     if graph is not None:
         if not graph.get('available'):
