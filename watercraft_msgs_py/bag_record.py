@@ -203,16 +203,27 @@ class BagRecorder:
                 break
 
     def drain(self, timeout_s=1.0):
-        """Take the messages the middleware already holds (before closing)."""
+        """Take the messages the middleware already holds (before closing).
+
+        Returns once no message has come in for a few spin cycles, or after ``timeout_s``.
+        Safe while the background thread of ``start()`` runs (it then waits for that
+        thread to go quiet instead of spinning the node from a second thread).
+        """
+        deadline = time.monotonic() + timeout_s
+        if self._thread is not None and self._thread.is_alive():
+            last, quiet_since = self.count, time.monotonic()
+            while time.monotonic() < deadline:
+                self._stop.wait(0.02)
+                if self.count != last:
+                    last, quiet_since = self.count, time.monotonic()
+                elif time.monotonic() - quiet_since >= 0.15:
+                    return
+            return
         executor = self._executor
         if executor is None:
             executor = SingleThreadedExecutor(context=self.node.context)
             executor.add_node(self.node)
             self._executor = executor
-        if self._timer is not None:
-            self.node.destroy_timer(self._timer)
-            self._timer = None
-        deadline = time.monotonic() + timeout_s
         idle = 0
         while idle < 3 and time.monotonic() < deadline:
             before = self.count
@@ -230,6 +241,9 @@ class BagRecorder:
         if self._thread is not None:
             self._thread.join(5.0)
             self._thread = None
+        if self._timer is not None:
+            self.node.destroy_timer(self._timer)  # no new subscriptions while closing
+            self._timer = None
         try:
             if self._own_node and self.node.context.ok():
                 self.drain()
