@@ -6,6 +6,7 @@ top-left.  Bearings are REP 103 (camera body frame, left of the optical axis pos
 
 from dataclasses import dataclass
 from dataclasses import field
+import math
 
 import cv2
 import numpy as np
@@ -72,19 +73,32 @@ VARIANTS = ('improved', 'faithful')
 
 # Defaults of the improved variant (chosen on ../shared/data, see the issue note).
 IMPROVED_DEFAULTS = dict(
-    scales=tuple(np.round(np.arange(0.5, 8.01, 0.5), 6)),
-    bins=255,
+    scales=(1.0, 2.0, 4.0, 6.0, 8.0),
+    bins=128,
     max_width=1280,
     horizon_margin_px=3.0,
     normalise='row',
     row_band_px=16,
     min_rise_bins=1.0,
-    min_area_px=6,
-    merge_px=3,
+    min_area_px=40,
+    merge_px=8,
     persistence_k=1,
     persistence_n=1,
-    rethreshold=True,
-    hysteresis=True,
+    rethreshold=False,
+    hysteresis=False,
+    tile_px=32,
+    tile_contrast=3.0,
+    tile_grow_contrast=1.5,
+)
+
+# Parameters both variants accept; the variants' own defaults override them.
+COMMON_DEFAULTS = dict(
+    value_range=None, hysteresis_factor=2.0, horizontal_fov_deg=60.0,
+    tile_px=None, tile_min_fill=0.25, tile_min_rise_rel=0.0, tile_min_threshold=0.0,
+    tile_contrast=None, tile_background_rows=1, tile_decision_min_scale=0.0,
+    tile_contrast_large=None, tile_grow_contrast=None,
+    water='none', water_block_px=8, water_max_step=6.0, water_texture_factor=3.0,
+    water_erode_blocks=1, water_like_seed=False,
 )
 
 FAITHFUL_DEFAULTS = dict(
@@ -213,12 +227,8 @@ class ObstacleDetector:
     def __init__(self, variant='improved', **params):
         if variant not in VARIANTS:
             raise ValueError(f'variant must be one of {VARIANTS}, got {variant!r}')
-        defaults = dict(IMPROVED_DEFAULTS if variant == 'improved' else FAITHFUL_DEFAULTS)
-        defaults.update(value_range=None, hysteresis_factor=2.0, horizontal_fov_deg=60.0,
-                        tile_px=None, tile_min_fill=0.25, tile_min_rise_rel=0.0,
-                        tile_min_threshold=0.0, tile_contrast=None, water='none', water_block_px=8,
-                        water_max_step=6.0, water_texture_factor=3.0,
-                        water_erode_blocks=1)
+        defaults = dict(COMMON_DEFAULTS)
+        defaults.update(IMPROVED_DEFAULTS if variant == 'improved' else FAITHFUL_DEFAULTS)
         unknown = set(params) - set(defaults)
         if unknown:
             raise ValueError(f'unknown obstacle parameters: {", ".join(sorted(unknown))}')
@@ -300,7 +310,9 @@ class ObstacleDetector:
         ts = ss.tiled_sweep(grad, region, int(p['tile_px']), p['scales'], int(p['bins']),
                             float(p['min_rise_bins']), float(p['tile_min_fill']),
                             float(p['tile_min_rise_rel']), float(p['tile_min_threshold']),
-                            p['tile_contrast'])
+                            p['tile_contrast'], int(p['tile_background_rows']),
+                            float(p['tile_decision_min_scale']), p['tile_contrast_large'],
+                            p['tile_grow_contrast'])
         scales = np.asarray(ts.scales)
         rising = np.flatnonzero(ts.index >= 0)
         if rising.size == 0:
@@ -391,7 +403,8 @@ class ObstacleDetector:
         if p['water'] == 'grow':
             region_s = water_region(small, region_s, p['water_block_px'], p['water_max_step'],
                                     p['water_texture_factor'],
-                                    erode_blocks=p['water_erode_blocks'])
+                                    erode_blocks=p['water_erode_blocks'],
+                                    like_seed=p['water_like_seed'])
         mask, sweep, _ = self.boundary_mask(small, region_s)
         boxes = self._components(mask)
         boxes = self._persistent(mask, boxes)
@@ -447,29 +460,59 @@ class ObstacleDetector:
         return kept
 
     def _locate(self, box, f, horizon, camera, camera_height_m, width, height):
-        from watercraft_msgs_py.camera import horizon_distance_m
-        from watercraft_msgs_py.camera import range_on_flat_sea
         x, y, bw, bh, area = box
         inv = 1.0 / f
         fx0, fy0 = int(round(x * inv)), int(round(y * inv))
         fx1 = min(int(round((x + bw) * inv)), width)
         fy1 = min(int(round((y + bh) * inv)), height)
         bbox = (fx0, fy0, max(fx1 - fx0, 1), max(fy1 - fy0, 1))
-        foot = float(fy1 - 1)
-        u = fx0 + bbox[2] / 2.0
-        bearing = float(camera.bearing_of_column(u, foot))
-        range_m = None
-        if horizon is not None and getattr(horizon, 'found', False) and camera_height_m > 0:
-            v_h = float(np.asarray(horizon.row_at(np.array([u])))[0])
-            dep = float(camera.depression_rad(foot, v_h))
-            if dep > 0:
-                range_m = float(range_on_flat_sea(dep, camera_height_m,
-                                                  horizon_distance_m(camera_height_m)))
+        bearing, range_m, foot = locate_box(bbox, horizon, camera, camera_height_m)
         return Obstacle(bbox, foot, bearing, range_m, int(round(area * inv * inv)))
 
 
+def locate_box(bbox, horizon, camera, camera_height_m):
+    """Bearing, range and foot row of an obstacle's pixel box.
+
+    Parameters
+    ----------
+    bbox : (x, y, w, h)
+        Pixel box, origin top-left.
+    horizon : HorizonResult or None
+    camera : CameraModel
+    camera_height_m : float
+        Height of the camera above the water (m).
+
+    Returns
+    -------
+    bearing_rad : float
+        Of the box's centre column at its foot row: undistorted, REP 103 (left positive),
+        ``-atan((u - cx) / fx)`` (interfaces.md).
+    range_m : float or None
+        On a flat sea: ``h / tan(depression)`` with the depression ``atan((v - v_h) / fy)``
+        of the foot row v below the horizon row v_h at that column, capped at the distance
+        of the horizon for that height, ``sqrt(2 R h + h^2)``.  None without a horizon, at or
+        above it, or for a height <= 0.
+    foot_row : float
+        The box's bottom row (where it meets the water).
+    """
+    from watercraft_msgs_py.camera import horizon_distance_m
+    from watercraft_msgs_py.camera import range_on_flat_sea
+    x, y, w, h = (float(v) for v in bbox)
+    foot = y + h - 1.0
+    u = x + w / 2.0
+    bearing = float(camera.bearing_of_column(u, foot))
+    range_m = None
+    if horizon is not None and getattr(horizon, 'found', False) and camera_height_m > 0:
+        v_h = float(np.asarray(horizon.row_at(np.array([u])))[0])
+        dep = float(camera.depression_rad(foot, v_h))
+        if dep > 0 and math.isfinite(dep):
+            range_m = float(range_on_flat_sea(dep, camera_height_m,
+                                              horizon_distance_m(camera_height_m)))
+    return bearing, range_m, foot
+
+
 def water_region(grey, below, block_px=8, max_step=6.0, texture_factor=3.0, seed_blocks=2,
-                 close_blocks=3, erode_blocks=1):
+                 close_blocks=3, erode_blocks=1, like_seed=False, min_blocks=40):
     """Water by elimination: the smooth, continuous surface that starts under the horizon.
 
     Parameters
@@ -491,6 +534,12 @@ def water_region(grey, below, block_px=8, max_step=6.0, texture_factor=3.0, seed
     close_blocks : int
         Closing (in blocks) of the grown surface, so that obstacles standing in the water
         or at its edge (holes and notches in the surface) are inside the region.
+    like_seed : bool
+        Also take as water the large smooth areas (at least ``min_blocks`` blocks) whose
+        mean intensity lies within the seed water's range, even when the growth from the
+        horizon does not reach them (a harbour basin behind a dike).
+    min_blocks : int
+        See ``like_seed``.
     erode_blocks : int
         The outer boundary (shoreline, quay) is then moved into the water by this many
         blocks, so that the water edge itself is not taken for an obstacle.
@@ -538,6 +587,16 @@ def water_region(grey, below, block_px=8, max_step=6.0, texture_factor=3.0, seed
             continue
         cv2.floodFill(surface, fill, (int(c), int(r)), 0, max_step, max_step, flags)
     water = fill[1:-1, 1:-1] > 0
+    if like_seed:
+        # Water cut off from the horizon by a dike, pier or breakwater (a harbour basin):
+        # large smooth areas whose intensity lies within the seed water's.
+        lo, hi = np.percentile(mean[seeds], [2, 98]) if seeds.any() else (0.0, -1.0)
+        alike = ok & (mean >= lo - max_step) & (mean <= hi + max_step) & ~water
+        count, labels, stats, _ = cv2.connectedComponentsWithStats(alike.astype(np.uint8),
+                                                                   connectivity=4)
+        for k in range(1, count):
+            if stats[k, cv2.CC_STAT_AREA] >= min_blocks:
+                water |= labels == k
     if close_blocks > 0:
         k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * close_blocks + 1,) * 2)
         water = cv2.morphologyEx(water.astype(np.uint8), cv2.MORPH_CLOSE, k) > 0

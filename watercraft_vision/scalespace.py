@@ -481,7 +481,8 @@ class TiledSweep:
 
 def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BINS,
                 min_rise_bins=1.0, min_fill=0.25, min_rise_rel=0.0, min_threshold=0.0,
-                contrast=None):
+                contrast=None, background_rows=1, decision_min_scale=0.0,
+                contrast_large=None, grow_contrast=None):
     """Algorithm 3 per tile: one OT trace per tile of the region, one decision per tile.
 
     Parameters
@@ -514,6 +515,21 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
         ratio reaches ``contrast`` at some scale, and the scale of the largest ratio is
         chosen (a scale-normalised trace: texture decays with scale as the background
         does, an interface stands out from it).
+    background_rows : int
+        With ``contrast``: the background of a tile is the median trace of the tiles within
+        this many tile rows of it.
+    decision_min_scale : float
+        With ``contrast``: only scales from this one up take part in the decision (the
+        thesis's "somewhat larger scale": texture and glints have a short scale life,
+        a strong boundary a long one, Theorem 5).
+    contrast_large : float or None
+        With ``contrast``: hysteresis across scales, the ratio must also be at least this at
+        the largest scale (a glint's contrast fades with scale, an obstacle's persists).
+    grow_contrast : float or None
+        With ``contrast``: hysteresis in space.  From the pixels of the deciding tiles, the
+        mask grows through connected pixels above ``grow_contrast`` times their own tile
+        row's background OT at the smallest chosen scale, so that an obstacle larger than a
+        tile (whose tiles are not all "rare") is found whole.
 
     Returns
     -------
@@ -527,81 +543,139 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
     grad, m = _prepare(gradient, mask)
     h, w = grad.shape
     scales = np.asarray(scales, dtype=np.float64)
-    ty = np.arange(h) // tile_px
+    tile_px = max(int(tile_px), 2)
+    ntx, nty = -(-w // tile_px), -(-h // tile_px)
+    ntiles = ntx * nty
+    ids = np.arange(ntiles)
+    bx, by = (ids % ntx) * tile_px, (ids // ntx) * tile_px
+    boxes = np.stack([bx, by, np.minimum(tile_px, w - bx), np.minimum(tile_px, h - by)], 1)
+    empty = TiledSweep(scales, np.full((ntiles, scales.size), np.nan), np.full(ntiles, -1),
+                       boxes, np.full(ntiles, np.nan), np.zeros((h, w), bool))
+    if not m.any() or scales.size == 0:
+        return empty
+    # Work on the tile rows that hold the region (plus a margin for the blur).
+    rows = np.flatnonzero(m.any(axis=1))
+    tr0, tr1 = rows[0] // tile_px, rows[-1] // tile_px + 1
+    pad = int(math.ceil(4.0 * math.sqrt(scales[-1]))) + 2
+    r0, r1 = max(tr0 * tile_px - pad, 0), min(tr1 * tile_px + pad, h)
+    crop = np.ascontiguousarray(grad[r0:r1])
+    cm = m[r0:r1]
+    ch = r1 - r0
+    ty = (np.arange(ch) + r0) // tile_px
     tx = np.arange(w) // tile_px
-    ntx = int(tx[-1]) + 1
     tile_id = ty[:, None] * ntx + tx[None, :]
-    ntiles = int(tile_id.max()) + 1
-    tids = tile_id[m]
-    fill = np.bincount(tids, minlength=ntiles)
-    size = np.bincount(tile_id.ravel(), minlength=ntiles)
+    # Per-tile pixel counts and maxima by reshaping a tile-aligned copy (no scatter).
+    a0 = (r0 // tile_px) * tile_px
+    a1 = -(-r1 // tile_px) * tile_px
+    aligned = np.zeros((a1 - a0, ntx * tile_px), np.float32)
+    inside = np.zeros(aligned.shape, np.float32)
+    aligned[r0 - a0:r1 - a0, :w] = np.where(cm, crop, 0.0)
+    inside[r0 - a0:r1 - a0, :w] = cm
+    shape4 = (aligned.shape[0] // tile_px, tile_px, ntx, tile_px)
+    first_tile = (a0 // tile_px) * ntx
+    fill = np.zeros(ntiles)
     tile_hi = np.zeros(ntiles)
-    np.maximum.at(tile_hi, tids, grad[m])
+    count_rows = inside.reshape(shape4).sum(axis=(1, 3)).ravel()
+    fill[first_tile:first_tile + count_rows.size] = count_rows
+    hi_rows = aligned.reshape(shape4).max(axis=(1, 3)).ravel()
+    tile_hi[first_tile:first_tile + hi_rows.size] = hi_rows
+    size = boxes[:, 2] * boxes[:, 3]
     active = (fill >= min_fill * size) & (tile_hi > 0)
-    keep = active[tids]
-    tids = tids[keep]
-    sel = np.flatnonzero(m.ravel())[keep]
+    if not active.any():
+        return empty
     inv_w = np.where(active, bins / np.maximum(tile_hi, 1e-12), 0.0)
-    scale_px = inv_w[tids].astype(np.float32)
-    offsets = (tids * bins).astype(np.int64)
+    # Pixel sets for the histograms: every pixel at small scales, every other row and
+    # column once sigma >= 1 (t >= 1), every fourth from sigma 2.8 (t >= 8): the blurred
+    # image then has no detail at that stride, and its histogram hardly changes.
+    samples = {}
+    for stride in (1, 2, 4):
+        strided = np.zeros_like(cm)
+        strided[::stride, ::stride] = True
+        on = cm & strided & active[tile_id]
+        idx = np.flatnonzero(on.ravel())
+        t_of = tile_id.ravel()[idx]
+        samples[stride] = (idx, (t_of * bins).astype(np.int64),
+                           inv_w[t_of].astype(np.float32))
     traces = np.full((ntiles, scales.size), np.nan)
-    qs = []
-    current = grad
+    active_ids = np.flatnonzero(active)
+    blurred = []
+    current = crop
     t_prev = 0.0
     for j, t in enumerate(scales):
         current = gaussian_blur(current, t - t_prev) if t > t_prev else current
         t_prev = float(t)
-        q = np.minimum((current.ravel()[sel] * scale_px).astype(np.int64), bins - 1)
+        blurred.append(current)
+        idx, offsets, scale_px = samples[4 if t >= 8.0 else 2 if t >= 1.0 else 1]
+        q = np.minimum((current.ravel()[idx] * scale_px).astype(np.int64), bins - 1)
         hist = np.bincount(offsets + q, minlength=ntiles * bins).reshape(ntiles, bins)
-        k = _otsu_split_rows(hist)
+        k = np.full(ntiles, -1)
+        k[active_ids] = _otsu_split_rows(hist[active_ids])
         traces[:, j] = np.where(k >= 0, (k + 1) / np.maximum(inv_w, 1e-300), np.nan)
-        qs.append(q.astype(np.int16))
     bin_width = np.where(active, tile_hi / bins, np.nan)
     index = np.full(ntiles, -1)
-    out = np.zeros(h * w, bool)
     if contrast is not None:
         ok = active & np.isfinite(traces).all(axis=1)
         if ok.sum() >= 1:
-            background = np.median(traces[ok], axis=0)
-            ratio = traces / np.maximum(background, 1e-12)[None, :]
+            # The background trace of each tile: the median trace of the tiles in its row
+            # band (perspective changes the texture with the row, not with the column).
+            background = np.empty_like(traces)
+            tile_rows = np.arange(ntiles) // ntx
+            overall = np.median(traces[ok], axis=0)
+            for row in np.unique(tile_rows):
+                near = ok & (np.abs(tile_rows - row) <= background_rows)
+                background[tile_rows == row] = (np.median(traces[near], axis=0)
+                                                if near.sum() >= 3 else overall)
+            ratio = traces / np.maximum(background, 1e-12)
             ratio[~ok] = 0.0
+            persists = ratio[:, -1] >= (contrast_large if contrast_large else 0.0)
+            ratio[:, scales < decision_min_scale] = 0.0
             best = np.argmax(ratio, axis=1)
-            hit = ok & (ratio[np.arange(ntiles), best] >= contrast)
+            hit = ok & persists & (ratio[np.arange(ntiles), best] >= contrast)
             hit &= traces[np.arange(ntiles), best] >= min_threshold
             index[hit] = best[hit]
-        active = np.zeros_like(active)
-    for tile in np.flatnonzero(active):
-        tr = traces[tile]
-        if np.isnan(tr).any():
-            continue
-        k = upper_inflection(tr, min_rise=max(min_rise_bins - 0.5, 0.0) * bin_width[tile])
-        if k is None or tr[k] < min_threshold:
-            continue
-        if min_rise_rel > 0 and tr[k] < (1.0 + min_rise_rel) * tr[:k + 1].min():
-            continue
-        index[tile] = k
+    else:
+        for tile in np.flatnonzero(active):
+            tr = traces[tile]
+            if np.isnan(tr).any():
+                continue
+            k = upper_inflection(tr, min_rise=max(min_rise_bins - 0.5, 0.0) * bin_width[tile])
+            if k is None or tr[k] < min_threshold:
+                continue
+            if min_rise_rel > 0 and tr[k] < (1.0 + min_rise_rel) * tr[:k + 1].min():
+                continue
+            index[tile] = k
+    out = np.zeros((h, w), bool)
     rising = index >= 0
     if rising.any():
-        pix_tile = tids
-        on = rising[pix_tile]
-        k_of_pix = index[pix_tile[on]]
-        thr_bin = np.round(traces[pix_tile[on], k_of_pix] * inv_w[pix_tile[on]]).astype(int)
-        q_stack = np.stack(qs)[:, on]
-        qk = q_stack[k_of_pix, np.arange(k_of_pix.size)]
-        # Values above the threshold's bin edge: bins >= the threshold's upper-edge index.
-        out[sel[on]] = qk >= thr_bin
-    boxes = np.array([[(i % ntx) * tile_px, (i // ntx) * tile_px,
-                       min(tile_px, w - (i % ntx) * tile_px),
-                       min(tile_px, h - (i // ntx) * tile_px)] for i in range(ntiles)])
-    return TiledSweep(scales, traces, index, boxes, bin_width, out.reshape(h, w))
+        thr = np.where(rising, traces[np.arange(ntiles), np.maximum(index, 0)], np.inf)
+        thr_img = thr[tile_id]
+        k_img = index[tile_id]
+        sub = np.zeros((ch, w), bool)
+        for k in np.unique(index[rising]):
+            sel = (k_img == k) & cm
+            sub[sel] = blurred[k][sel] > thr_img[sel]
+        if contrast is not None and grow_contrast is not None:
+            # Hysteresis in space: the boundary goes on, in the neighbouring tiles, where
+            # the blurred gradient stays above grow_contrast times their background OT.
+            k0 = int(index[rising].min())
+            low_thr = (grow_contrast * background[:, k0])[tile_id]
+            low = (blurred[k0] > low_thr) & cm & active[tile_id]
+            count, labels = cv2.connectedComponents(low.astype(np.uint8), connectivity=8)
+            if count > 1:
+                touched = np.zeros(count, bool)
+                touched[np.unique(labels[sub & low])] = True
+                touched[0] = False
+                sub |= touched[labels]
+        out[r0:r1] = sub
+    return TiledSweep(scales, traces, index, boxes, bin_width, out)
 
 
 def _otsu_split_rows(hist):
     """Otsu split index per row of a (T, B) histogram array (-1 where undefined)."""
-    hf = hist.astype(np.float64)
+    hf = hist.astype(np.float32)
     total = hf.sum(axis=1, keepdims=True)
     occupied = np.count_nonzero(hist, axis=1)
-    centres = np.arange(hf.shape[1], dtype=np.float64)
+    centres = np.arange(hf.shape[1], dtype=np.float32)
     with np.errstate(divide='ignore', invalid='ignore'):
         p = hf / total
         omega = np.cumsum(p, axis=1)[:, :-1]

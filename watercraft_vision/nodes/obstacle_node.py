@@ -86,7 +86,8 @@ class ObstacleNode(Node):
     ----------
     camera_height_m (1.0), horizontal_fov_deg (60.0, used without CameraInfo), variant
     ('improved'), scale_min / scale_max / scale_step (variance t, px^2; 0 = the variant's
-    default), bins (255), persistence_k / persistence_n (1 / 1), scan_beams (181),
+    default), bins (0 = the variant's), persistence_k / persistence_n (2 / 3),
+    scan_beams (181),
     frame_buffer (5 PSI frames waiting for their horizon), heading_timeout_s (2.0).
     """
 
@@ -105,9 +106,9 @@ class ObstacleNode(Node):
         s_min = float(declare('scale_min', 0.0, 'Smallest scale, variance t (px^2); 0 = default'))
         s_max = float(declare('scale_max', 0.0, 'Largest scale, variance t (px^2); 0 = default'))
         s_step = float(declare('scale_step', 0.0, 'Scale step, variance (px^2); 0 = default'))
-        bins = int(declare('bins', 255, 'Histogram bins of the Otsu sweep'))
-        k = int(declare('persistence_k', 1, 'Obstacle kept when seen in k of the last n'))
-        n = int(declare('persistence_n', 1, 'Frames of the persistence window'))
+        bins = int(declare('bins', 0, "Histogram bins of the Otsu sweep; 0 = the variant's"))
+        k = int(declare('persistence_k', 2, 'Obstacle kept when seen in k of the last n'))
+        n = int(declare('persistence_n', 3, 'Frames of the persistence window'))
         self._beams = int(declare('scan_beams', 181, 'Beams of vision/obstacle_scan'))
         self._buffer = max(int(declare('frame_buffer', 5,
                                        'PSI frames kept while waiting for their horizon')), 1)
@@ -115,8 +116,9 @@ class ObstacleNode(Node):
                                               'Heading older than this is not used (s)'))
 
         from watercraft_vision.obstacles import ObstacleDetector
-        params = dict(bins=bins, persistence_k=k, persistence_n=n,
-                      horizontal_fov_deg=self._fov)
+        params = dict(persistence_k=k, persistence_n=n, horizontal_fov_deg=self._fov)
+        if bins > 0:
+            params['bins'] = bins
         if s_min > 0 and s_max >= s_min and s_step > 0:
             count = int(math.floor((s_max - s_min) / s_step + 1e-9)) + 1
             params['scales'] = tuple(round(s_min + i * s_step, 9) for i in range(count))

@@ -1,0 +1,245 @@
+"""ObstacleDetector: presence/absence on synthetic scenes, geometry, persistence, bad input."""
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from watercraft_msgs_py.camera import CameraModel
+from watercraft_msgs_py.camera import horizon_distance_m
+from watercraft_vision.horizon import horizon_from_points
+from watercraft_vision.obstacles import locate_box
+from watercraft_vision.obstacles import Obstacle
+from watercraft_vision.obstacles import obstacle_position
+from watercraft_vision.obstacles import obstacle_scan_ranges
+from watercraft_vision.obstacles import ObstacleDetector
+from watercraft_vision.obstacles import water_mask_below
+
+W, H, HORIZON_ROW = 640, 480, 200.0
+
+
+def flat_horizon(row=HORIZON_ROW, width=W, height=H):
+    return horizon_from_points([[0, row], [width - 1, row]], width, height)
+
+
+def sea(seed, width=W, height=H, horizon_row=int(HORIZON_ROW), clouds=False):
+    """Smooth sky over a continuous water texture whose grain shrinks towards the horizon."""
+    rng = np.random.default_rng(seed)
+    img = np.zeros((height, width), np.float32)
+    img[:horizon_row] = np.linspace(215, 190, horizon_row)[:, None]
+    noise = rng.normal(0, 1, (height - horizon_row, width)).astype(np.float32)
+    fine = cv2.GaussianBlur(noise, (0, 0), 1.0)
+    coarse = cv2.GaussianBlur(noise, (0, 0), 2.5)
+    depth = np.linspace(0, 1, height - horizon_row)[:, None]
+    tex = (1 - depth) * fine / fine.std() + depth * coarse / coarse.std()
+    img[horizon_row:] = 95 + 7 * tex
+    if clouds:
+        for _ in range(6):
+            cx, cy = rng.integers(40, width - 40), rng.integers(20, horizon_row - 40)
+            cv2.ellipse(img, (int(cx), int(cy)), (int(rng.integers(30, 70)), 18), 0, 0, 360,
+                        255, -1)
+    return img
+
+
+def with_boat(img, x, y, w, h, value=25.0):
+    out = img.copy()
+    out[y:y + h, x:x + w] = value
+    return out
+
+
+def as_u8(img):
+    return np.clip(np.round(img), 0, 255).astype(np.uint8)
+
+
+def iou(a, b):
+    ax, ay, aw, ah = a
+    bx, by, bw, bh = b
+    iw = max(0, min(ax + aw, bx + bw) - max(ax, bx))
+    ih = max(0, min(ay + ah, by + bh) - max(ay, by))
+    inter = iw * ih
+    return inter / (aw * ah + bw * bh - inter)
+
+
+CAMERA = CameraModel.from_fov(W, H, 60.0)
+
+
+# --- presence and absence ---------------------------------------------------------------------
+
+
+@pytest.mark.parametrize('seed', [0, 1, 2])
+def test_water_texture_alone_has_no_obstacle(seed):
+    grey = as_u8(sea(seed))
+    result = ObstacleDetector().detect(grey, flat_horizon(), CAMERA, 1.5)
+    assert result.obstacles == []
+    assert result.mask.shape == (H, W) and result.mask.dtype == np.uint8
+    assert not result.mask.any()
+
+
+@pytest.mark.parametrize('seed', [0, 1, 2])
+def test_one_percent_foreground_is_found(seed):
+    # 1 % of the water area: 640 x 280 px of water, a 50 x 36 px boat.
+    box = (150 + 60 * seed, 300, 50, 36)
+    grey = as_u8(with_boat(sea(seed), *box))
+    result = ObstacleDetector().detect(grey, flat_horizon(), CAMERA, 1.5)
+    assert len(result.obstacles) == 1
+    assert iou(result.obstacles[0].bbox, box) > 0.4
+    assert result.scale is not None and result.threshold is not None
+    assert len(result.trace_scales) == len(result.trace_thresholds) > 0
+
+
+def test_small_boat_far_away_is_found():
+    box = (400, 215, 14, 8)
+    grey = as_u8(with_boat(sea(3), *box))
+    result = ObstacleDetector().detect(grey, flat_horizon(), CAMERA, 1.5)
+    assert any(iou(o.bbox, box) > 0.2 for o in result.obstacles)
+    assert len(result.obstacles) == 1
+
+
+def test_faithful_variant_finds_the_foreground_and_not_the_texture():
+    det = ObstacleDetector('faithful')
+    plain = det.detect(as_u8(sea(4)), flat_horizon(), CAMERA)
+    assert plain.scale is None and plain.obstacles == []
+    # Algorithm 3's own case: a 1 % foreground outside the texture's range.  (Darker or
+    # only slightly brighter boats are split off at the first scale already, so the trace
+    # only falls: the faithful variant misses them, as it misses real boats.)
+    grey = as_u8(with_boat(sea(4), 200, 300, 50, 36, value=200.0))
+    result = det.detect(grey, flat_horizon(), CAMERA)
+    assert result.scale is not None
+    assert len(result.trace_scales) <= 120
+    assert any(iou(o.bbox, (200, 300, 50, 36)) > 0.3 for o in result.obstacles)
+
+
+def test_clouds_above_the_horizon_are_not_obstacles():
+    grey = as_u8(sea(5, clouds=True))
+    assert ObstacleDetector().detect(grey, flat_horizon(), CAMERA).obstacles == []
+    # Without the horizon the sky is searched too, and the clouds' edges are found:
+    # the horizon is what bounds the search.
+    assert ObstacleDetector().detect(grey, None, CAMERA).obstacles != []
+
+
+def test_intensity_inside_the_background_range_is_missed_as_predicted():
+    # The method's own limit (Syn18): a foreground at the water's own grey level has no
+    # boundary stronger than the texture; far outside the range it is found.
+    box = (250, 320, 50, 36)
+    inside = as_u8(with_boat(sea(6), *box, value=95.0))
+    outside = as_u8(with_boat(sea(6), *box, value=20.0))
+    det = ObstacleDetector()
+    assert det.detect(inside, flat_horizon(), CAMERA).obstacles == []
+    assert len(det.detect(outside, flat_horizon(), CAMERA).obstacles) == 1
+
+
+# --- where they are -----------------------------------------------------------------------
+
+
+def test_bearing_and_range_on_a_synthetic_camera():
+    height_m = 2.0
+    box = (120, 260, 40, 30)   # left of centre, foot at row 289
+    grey = as_u8(with_boat(sea(7), *box))
+    result = ObstacleDetector().detect(grey, flat_horizon(), CAMERA, height_m)
+    assert len(result.obstacles) == 1
+    ob = result.obstacles[0]
+    u = ob.bbox[0] + ob.bbox[2] / 2.0
+    assert ob.bearing_rad > 0                            # left is positive (REP 103)
+    assert ob.bearing_rad == pytest.approx(-math.atan((u - CAMERA.cx) / CAMERA.fx), abs=1e-9)
+    assert ob.bearing_rad == pytest.approx(-math.atan((140 - CAMERA.cx) / CAMERA.fx),
+                                           abs=0.01)
+    assert ob.foot_row == pytest.approx(289, abs=3)
+    expected = height_m / math.tan(math.atan((ob.foot_row - HORIZON_ROW) / CAMERA.fy))
+    assert ob.range_m == pytest.approx(expected, rel=1e-6)
+    assert ob.range_m == pytest.approx(height_m * CAMERA.fy / 89.0, rel=0.05)
+
+
+def test_locate_box_geometry_and_horizon_cap():
+    cam = CameraModel.from_fov(W, H, 1.0)          # a telephoto: 1 px = 36 km at 1 m
+    bearing, rng, foot = locate_box((300, 200, 40, 2), flat_horizon(), cam, 1.0)
+    assert foot == 201.0
+    assert rng == pytest.approx(horizon_distance_m(1.0))
+    # At or above the horizon: no range; without a horizon: no range; bearing still known.
+    assert locate_box((300, 150, 40, 50), flat_horizon(), CAMERA, 1.0)[1] is None
+    bearing, rng, _ = locate_box((600, 300, 20, 20), None, CAMERA, 1.0)
+    assert rng is None and bearing < 0                  # right of centre
+
+
+def test_bearing_undistorts_with_the_camera_model():
+    k = np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])
+    cam = CameraModel(W, H, k, np.array([-0.3, 0.1, 0, 0, 0]), 'plumb_bob')
+    bearing, _, _ = locate_box((600, 300, 20, 20), None, cam, 1.0)
+    ideal = cam.undistort_points([[610.0, 319.0]])[0, 0]
+    assert bearing == pytest.approx(-math.atan((ideal - 320) / 500.0), abs=1e-6)
+    assert abs(bearing) > abs(math.atan((610 - 320) / 500.0))   # barrel: pushed outwards
+
+
+def test_scan_ranges_and_positions():
+    left = Obstacle((100, 250, 40, 20), 269.0, 0.4, 25.0, 100)
+    right = Obstacle((500, 260, 30, 20), 279.0, -0.3, None, 80)
+    angle_min, inc, ranges = obstacle_scan_ranges([left, right], CAMERA, 181,
+                                                  unknown_range_m=1000.0)
+    angles = angle_min + inc * np.arange(181)
+    assert angle_min == pytest.approx(-CAMERA.horizontal_fov_rad / 2, abs=0.01)
+    assert angles[-1] == pytest.approx(CAMERA.horizontal_fov_rad / 2, abs=0.01)
+    b_left = [CAMERA.bearing_of_column(c) for c in (100, 140)]
+    in_left = (angles > min(b_left) + inc) & (angles < max(b_left) - inc)
+    assert in_left.any() and np.all(ranges[in_left] == 25.0)
+    b_right = [CAMERA.bearing_of_column(c) for c in (500, 530)]
+    in_right = (angles > min(b_right) + inc) & (angles < max(b_right) - inc)
+    assert in_right.any() and np.all(ranges[in_right] == 1000.0)
+    free = (angles > 0.05) & (angles < 0.2)
+    assert np.all(np.isinf(ranges[free]))
+    assert obstacle_position(left, 2.0) == pytest.approx(
+        (25 * math.cos(0.4), 25 * math.sin(0.4), -2.0))
+    assert obstacle_position(right, 2.0) == pytest.approx((math.cos(-0.3), math.sin(-0.3), 0))
+
+
+# --- persistence ----------------------------------------------------------------------------
+
+
+def test_persistence_k_of_n_rejects_a_one_frame_glint():
+    det = ObstacleDetector(persistence_k=2, persistence_n=3)
+    box = (300, 320, 50, 36)
+    boat = as_u8(with_boat(sea(8), *box))
+    water = as_u8(sea(8))
+    assert det.detect(boat, flat_horizon(), CAMERA).obstacles == []      # seen 1 of 3
+    assert len(det.detect(boat, flat_horizon(), CAMERA).obstacles) == 1  # seen 2 of 3
+    det.reset()
+    glint = as_u8(with_boat(sea(9), 100, 400, 50, 36, value=250.0))
+    assert det.detect(glint, flat_horizon(), CAMERA).obstacles == []
+    assert det.detect(water, flat_horizon(), CAMERA).obstacles == []
+    assert det.detect(water, flat_horizon(), CAMERA).obstacles == []
+
+
+# --- bad inputs -----------------------------------------------------------------------------
+
+
+def test_bad_inputs():
+    det = ObstacleDetector()
+    with pytest.raises(ValueError):
+        det.detect(np.zeros((10, 10, 3), np.uint8), None)
+    for shape in ((1, 1), (4, 7), (7, 200)):
+        r = det.detect(np.zeros(shape, np.uint8), None)
+        assert r.obstacles == [] and r.mask.shape == shape
+    flat = det.detect(np.full((H, W), 90, np.uint8), flat_horizon(), CAMERA)
+    assert flat.obstacles == [] and flat.scale is None
+    noisy = sea(10)
+    noisy[300:310, 300:310] = np.nan
+    noisy[0, 0] = np.inf
+    r = det.detect(noisy, flat_horizon(), CAMERA)
+    assert r.mask.shape == (H, W)
+    # Horizon at the bottom: no water, nothing to find.
+    assert det.detect(as_u8(sea(1)), flat_horizon(H - 1.0), CAMERA).obstacles == []
+    with pytest.raises(ValueError):
+        ObstacleDetector('clever')
+    with pytest.raises(ValueError):
+        ObstacleDetector(no_such_parameter=1)
+    with pytest.raises(ValueError):
+        ObstacleDetector(persistence_k=3, persistence_n=2)
+    with pytest.raises(ValueError):
+        det.detect(as_u8(sea(1)), None, water_mask=np.ones((5, 5), bool))
+
+
+def test_water_mask_below_follows_a_tilted_horizon():
+    hz = horizon_from_points([[0, 100], [W - 1, 200]], W, H)
+    m = water_mask_below(hz, W, H, margin_px=2)
+    assert not m[102, 0] and m[103, 0]
+    assert not m[202, W - 1] and m[203, W - 1]
+    assert water_mask_below(None, W, H).all()
