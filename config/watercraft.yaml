@@ -30,6 +30,7 @@
     max_wait_s: 0.3             # s an image waits for its obstacles before it is drawn without
     heading_timeout_s: 2.0      # s; an older compass heading is not drawn
     buffer_size: 8              # images held at most while waiting (read only)
+    max_rate_hz: 10.0           # most overlays per second of image time (0 = every image)
 
 /**/heading_node:
   ros__parameters:

@@ -256,3 +256,18 @@ def test_node_survives_bad_images_and_goes_on(executor, ros_context, scene):
     report = rig.node.health()
     assert report.values['errors.bad_image'] >= 1
     assert report.level >= 1 and 'bad input' in report.message
+
+
+def test_node_skips_images_above_max_rate(executor, ros_context, scene):
+    from builtin_interfaces.msg import Time
+
+    rig = _Rig(executor, ros_context, max_wait_s=0.05, max_rate_hz=10.0)
+    image, *_ = _messages(scene, stamp_s=20)
+    for offset_ns in (0, 50_000_000, 100_000_000):     # 20 Hz apart, then 10 Hz
+        image.header.stamp = Time(sec=20, nanosec=offset_ns)
+        rig.pub_image.publish(image)
+        rig.wait(lambda: rig.node.images_in + rig.node.skipped_for_rate >= 1 +
+                 offset_ns // 50_000_000, 'image taken or skipped')
+    rig.wait(lambda: len(rig.received) == 2, 'two overlays')
+    assert rig.node.skipped_for_rate == 1
+    assert [m.header.stamp.nanosec for m in rig.received] == [0, 100_000_000]

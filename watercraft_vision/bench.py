@@ -408,7 +408,8 @@ def graph_benchmark(n_frames=300, rate_hz=30.0, width=640, height=480, nodes=GRA
     outputs = [topics.PSI, topics.HORIZON, topics.OBSTACLES]
     if 'overlay_node' in available:
         outputs.append(topics.OVERLAY)
-    absolute = {t: f'{NAMESPACE}/{t}' for t in outputs}
+    # the driver node lives in NAMESPACE too, so relative names resolve as the nodes' do
+    absolute = {t: t for t in outputs}
     if progress:
         progress('graph: rendering input frames')
     frames = [make_scene(2000 + i, width, height, obstacles=1 + i % 2,
@@ -425,13 +426,14 @@ def graph_benchmark(n_frames=300, rate_hz=30.0, width=640, height=480, nodes=GRA
     context = Context()
     rclpy.init(context=context)
     executor = SingleThreadedExecutor(context=context)
-    driver = _GraphDriver(context, [absolute[t] for t in outputs], width, height, frames)
-    executor.add_node(driver.node)
+    driver = None
     spinner = threading.Thread(target=executor.spin, daemon=True)
-    spinner.start()
     result = {'available': True, 'nodes_missing': missing, 'width': width, 'height': height,
               'rate_hz': rate_hz}
     try:
+        driver = _GraphDriver(context, [absolute[t] for t in outputs], width, height, frames)
+        executor.add_node(driver.node)
+        spinner.start()
         for proc in procs:
             proc.start()
         if progress:
@@ -519,9 +521,11 @@ def graph_benchmark(n_frames=300, rate_hz=30.0, width=640, height=480, nodes=GRA
             except Exception as exc:  # noqa: BLE001 - report, go on stopping the others
                 stop_errors.append(f'{proc.name}: {exc}')
         executor.shutdown()
-        driver.node.destroy_node()
+        if driver is not None:
+            driver.node.destroy_node()
         rclpy.try_shutdown(context=context)
-        spinner.join(timeout=2.0)
+        if spinner.is_alive():
+            spinner.join(timeout=2.0)
         if stop_errors:
             result['stop_errors'] = stop_errors
     result['log_dir'] = str(log_dir)

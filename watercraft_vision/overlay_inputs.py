@@ -62,14 +62,21 @@ def boxes_from_mask(mask, merge_px=3, min_area_px=3):
         return []
     grouped = cv2.dilate(binary, np.ones((2 * merge_px + 1,) * 2, np.uint8)) if merge_px \
         else binary
-    count, labels = cv2.connectedComponents(grouped, connectivity=8)
-    boxes = []
-    for label in range(1, count):
-        ys, xs = np.nonzero((labels == label) & (binary > 0))
-        if len(xs) < min_area_px:
-            continue
-        x0, x1, y0, y1 = xs.min(), xs.max(), ys.min(), ys.max()
-        boxes.append((int(x0), int(y0), int(x1 - x0 + 1), int(y1 - y0 + 1), int(len(xs))))
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(grouped, connectivity=8)
+    ys, xs = np.nonzero(binary)
+    owner = labels[ys, xs]
+    # one pass over the edge pixels: per group count and extremes of the edge pixels
+    area = np.bincount(owner, minlength=count)
+    x0 = np.full(count, np.iinfo(np.int64).max)
+    y0 = np.full(count, np.iinfo(np.int64).max)
+    x1 = np.full(count, -1)
+    y1 = np.full(count, -1)
+    np.minimum.at(x0, owner, xs)
+    np.minimum.at(y0, owner, ys)
+    np.maximum.at(x1, owner, xs)
+    np.maximum.at(y1, owner, ys)
+    boxes = [(int(x0[k]), int(y0[k]), int(x1[k] - x0[k] + 1), int(y1[k] - y0[k] + 1),
+              int(area[k])) for k in range(1, count) if area[k] >= min_area_px]
     return sorted(boxes)
 
 

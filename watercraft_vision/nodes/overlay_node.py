@@ -97,6 +97,9 @@ class OverlayNode(Node):
         A heading older than this is not drawn, s.
     buffer_size : int (8)
         Images held at most while waiting (the oldest is drawn when it overflows).
+    max_rate_hz : float (10.0)
+        Images closer in header time than 1 / max_rate_hz to the last one drawn are skipped
+        at once (a viewer needs no more, and the CPU is the vision graph's); 0 = every one.
     """
 
     def __init__(self, **kwargs):
@@ -108,6 +111,8 @@ class OverlayNode(Node):
                       'longest wait of an image for its obstacles before drawing it, s')
         self._declare('heading_timeout_s', 2.0, 'a heading older than this is not drawn, s')
         self._declare('buffer_size', 8, 'images held at most while waiting', read_only=True)
+        self._declare('max_rate_hz', 10.0,
+                      'most overlays per second of header time (0 = every image)')
         get = self.get_parameter
         limit = max(1, int(get('buffer_size').value))
 
@@ -123,6 +128,8 @@ class OverlayNode(Node):
         self.images_in = 0
         self.overlays_out = 0
         self.drawn_without_obstacles = 0
+        self.skipped_for_rate = 0
+        self._last_accepted_stamp = None
         self._last_image_s = None
 
         self._pub = self.create_publisher(Image, topics.OVERLAY, IMAGE_RELIABLE_QOS)
@@ -155,6 +162,13 @@ class OverlayNode(Node):
 
     # -- inputs
     def _image_callback(self, msg):
+        stamp = _stamp_ns(msg.header)
+        rate = float(self.get_parameter('max_rate_hz').value)
+        last = self._last_accepted_stamp
+        # 2 % slack so that a camera at exactly max_rate_hz is not halved by jitter
+        if rate > 0 and last is not None and 0 <= stamp - last < 0.98e9 / rate:
+            self.skipped_for_rate += 1
+            return
         try:
             array = image_to_array(msg)
         except ImageFormatError as exc:
@@ -168,7 +182,7 @@ class OverlayNode(Node):
             bgr = array[:, :, None].repeat(3, axis=2)
         else:
             bgr = rgb[:, :, ::-1]
-        stamp = _stamp_ns(msg.header)
+        self._last_accepted_stamp = stamp
         self.images_in += 1
         self._last_image_s = self._now_s()
         if len(self._images) == self._images.limit and stamp not in self._images:
@@ -283,6 +297,7 @@ class OverlayNode(Node):
         report.values.update({
             'images_in': self.images_in, 'overlays_out': self.overlays_out,
             'drawn_without_obstacles': self.drawn_without_obstacles,
+            'skipped_for_rate': self.skipped_for_rate,
             'waiting': len(self._images),
             'drawer': getattr(self._draw, '__module__', '?') + '.' +
             getattr(self._draw, '__name__', '?'),
