@@ -13,6 +13,7 @@ SIM_MODULES = (
 )
 TOOL_MODULES = (
     'watercraft_control.calibrate',          # calibrate
+    'watercraft_control.teleop',             # teleop
 )
 
 

@@ -1,0 +1,106 @@
+"""`watercraft run --sim`: the boat on one machine, driven, killed and re-armed over DDS."""
+
+import time
+
+import pytest
+
+from watercraft_control.teleop import parse_script
+from watercraft_control.teleop import TeleopState
+from watercraft_msgs_py.procs import NodeProcess
+from watercraft_msgs_py.procs import wait_for_node
+from watercraft_msgs_py.testing import spin_until
+
+NS = '/watercraft'
+
+
+def test_teleop_state_steps_clamps_and_stops():
+    state = TeleopState(max_surge_speed=0.5, max_yaw_rate=0.2, surge_step=0.2, yaw_step=0.15)
+    for _ in range(5):
+        state.apply('faster')
+    assert state.surge == pytest.approx(0.5)
+    state.apply('left').apply('left')
+    assert state.yaw_rate == pytest.approx(0.2)  # REP 103: left is positive
+    state.apply('right').apply('right').apply('right')
+    assert state.yaw_rate == pytest.approx(-0.2)
+    state.apply('stop')
+    assert (state.surge, state.yaw_rate) == (0.0, 0.0)
+    with pytest.raises(ValueError):
+        state.apply('warp')
+
+
+def test_teleop_script_parsing():
+    assert parse_script('2 left; 0 faster\n4 stop') == [(0.0, 'faster'), (2.0, 'left'),
+                                                        (4.0, 'stop')]
+    with pytest.raises(ValueError, match='bad script step'):
+        parse_script('soon faster')
+    with pytest.raises(ValueError, match='unknown action'):
+        parse_script('1 jump')
+
+
+@pytest.mark.graph
+def test_run_sim_drives_kills_and_rearms_the_boat(ros_context, executor, tmp_path):
+    import rclpy
+    from geometry_msgs.msg import Twist
+    from std_msgs.msg import Bool
+    from std_msgs.msg import Float64
+    from std_msgs.msg import Int8MultiArray
+    from std_srvs.srv import Trigger
+
+    from watercraft_msgs_py.qos import LATCHED_QOS
+
+    proc = NodeProcess(['watercraft', 'run', '--sim', 'heading_node', 'thrust_node',
+                        'safety_node'], name='run_sim', log_dir=tmp_path).start()
+    try:
+        node = rclpy.create_node('sim_probe', namespace=NS, context=ros_context)
+        executor.add_node(node)
+        seen = {'detents': [], 'heading': [], 'kill': []}
+        node.create_subscription(Int8MultiArray, 'thrust/detents',
+                                 lambda m: seen['detents'].append(list(m.data)), 10)
+        node.create_subscription(Float64, 'compass/heading_deg',
+                                 lambda m: seen['heading'].append(m.data), 10)
+        node.create_subscription(Bool, 'safety/kill',
+                                 lambda m: seen['kill'].append(m.data), LATCHED_QOS)
+        cmd = node.create_publisher(Twist, 'cmd_vel', 10)
+        rearm = node.create_client(Trigger, 'safety/rearm')
+        trigger = node.create_client(Trigger, 'safety/trigger_kill')
+        for name in ('heading_node', 'thrust_node', 'safety_node'):
+            wait_for_node(node, name, namespace=NS, timeout_s=30, processes=[proc])
+
+        # starts killed, the simulated compass is read
+        spin_until(executor, lambda: seen['kill'] and seen['heading'], 20,
+                   'kill state and heading')
+        assert seen['kill'][-1] is True
+        assert 0.0 <= seen['heading'][-1] < 360.0
+
+        def call(client):
+            assert client.wait_for_service(timeout_sec=10)
+            future = client.call_async(Trigger.Request())
+            spin_until(executor, future.done, 10, 'service answer')
+            return future.result()
+
+        def drive_until(predicate, what, timeout_s=10.0):
+            deadline = time.monotonic() + timeout_s
+            while not predicate():
+                assert time.monotonic() < deadline, f'{what}: last detents {seen["detents"][-3:]}'
+                msg = Twist()
+                msg.linear.x = 0.8
+                cmd.publish(msg)
+                executor.spin_once(timeout_sec=0.05)
+
+        # commands while killed do nothing
+        seen['detents'].clear()
+        drive_until(lambda: len(seen['detents']) >= 5, 'detents published while killed')
+        assert all(d == [0, 0] for d in seen['detents'])
+
+        assert call(rearm).success
+        drive_until(lambda: seen['detents'] and min(seen['detents'][-1]) > 0, 'moving ahead')
+
+        assert call(trigger).success
+        spin_until(executor, lambda: seen['detents'][-1] == [0, 0], 2.0, 'stopped by the kill')
+        # and it stays stopped although commands keep coming
+        seen['detents'].clear()
+        drive_until(lambda: len(seen['detents']) >= 5, 'detents after the kill')
+        assert all(d == [0, 0] for d in seen['detents'])
+    finally:
+        code = proc.stop()
+    assert code == 0, proc.tail()

@@ -1,0 +1,182 @@
+"""``watercraft teleop``: drive the boat from a keyboard (or a script) by ``cmd_vel``.
+
+Keys: w / s surge faster / slower (astern below zero), a / d turn left / right, space or x
+all stop, q quit.  The command is republished at 10 Hz, as thrust_node drops commands older
+than ``cmd_timeout_s``; quitting (or losing this program) therefore stops the boat within
+that timeout.  Kill and re-arm are the shore station's (``watercraft sim shore`` keys k / r,
+or the ``safety/trigger_kill`` and ``safety/rearm`` services).
+"""
+
+import argparse
+from dataclasses import dataclass
+import sys
+import threading
+import time
+
+from watercraft_msgs_py import topics as T
+
+KEYS = {'w': 'faster', 's': 'slower', 'a': 'left', 'd': 'right', ' ': 'stop', 'x': 'stop',
+        'q': 'quit'}
+
+
+@dataclass
+class TeleopState:
+    """The operator's command; pure, so its steps and limits are tested alone.
+
+    Surge in m/s and yaw rate in rad/s (REP 103: positive yaw turns left), clamped to the
+    limits, moved by one step per key.
+    """
+
+    max_surge_speed: float = 1.0
+    max_yaw_rate: float = 0.5
+    surge_step: float = 0.2
+    yaw_step: float = 0.1
+    surge: float = 0.0
+    yaw_rate: float = 0.0
+
+    def apply(self, action):
+        if action == 'faster':
+            self.surge = min(self.max_surge_speed, round(self.surge + self.surge_step, 6))
+        elif action == 'slower':
+            self.surge = max(-self.max_surge_speed, round(self.surge - self.surge_step, 6))
+        elif action == 'left':
+            self.yaw_rate = min(self.max_yaw_rate, round(self.yaw_rate + self.yaw_step, 6))
+        elif action == 'right':
+            self.yaw_rate = max(-self.max_yaw_rate, round(self.yaw_rate - self.yaw_step, 6))
+        elif action == 'stop':
+            self.surge = self.yaw_rate = 0.0
+        elif action != 'quit':
+            raise ValueError(f'unknown teleop action {action!r}')
+        return self
+
+    def describe(self):
+        return f'cmd_vel: surge {self.surge:+.2f} m/s, yaw rate {self.yaw_rate:+.2f} rad/s'
+
+
+def parse_script(text):
+    """``"0 faster; 1.5 left; 4 stop; 5 quit"`` -> [(0.0, 'faster'), ...] sorted by time."""
+    steps = []
+    for part in filter(None, (p.strip() for p in text.replace('\n', ';').split(';'))):
+        try:
+            when, action = part.split()
+            steps.append((float(when), action))
+        except ValueError:
+            raise ValueError(f'bad script step {part!r} (want "<seconds> <action>")') from None
+        if action not in KEYS.values():
+            raise ValueError(f'unknown action {action!r} in {part!r}')
+    return sorted(steps)
+
+
+class TeleopPublisher:
+    """Publishes a TeleopState as geometry_msgs/Twist on ``cmd_vel`` at ``rate_hz``."""
+
+    def __init__(self, state, namespace=T.DEFAULT_NAMESPACE, rate_hz=10.0, context=None):
+        import rclpy
+        from geometry_msgs.msg import Twist
+        from rclpy.executors import SingleThreadedExecutor
+
+        from watercraft_msgs_py.qos import COMMAND_QOS
+
+        self.state = state
+        self._own_context = context is None
+        if context is None:
+            from rclpy.context import Context
+            context = Context()
+            rclpy.init(context=context)
+        self.context = context
+        self.node = rclpy.create_node('teleop', namespace=namespace, context=context)
+        self._twist = Twist
+        self.publisher = self.node.create_publisher(Twist, T.CMD_VEL, COMMAND_QOS)
+        self.sent = 0
+        self.node.create_timer(1.0 / rate_hz, self._publish)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, daemon=True, name='teleop')
+        self._thread.start()
+
+    def _spin(self):
+        try:
+            self.executor.spin()
+        except Exception:  # noqa: BLE001 - shutting down
+            pass
+
+    def _publish(self):
+        msg = self._twist()
+        msg.linear.x = float(self.state.surge)
+        msg.angular.z = float(self.state.yaw_rate)
+        self.publisher.publish(msg)
+        self.sent += 1
+
+    def close(self):
+        import rclpy
+        self.state.apply('stop')
+        self._publish()  # a last explicit stop rather than waiting for the timeout
+        self.executor.shutdown()
+        self.node.destroy_node()
+        if self._own_context:
+            rclpy.try_shutdown(context=self.context)
+
+
+def _read_keys(stream):
+    if hasattr(stream, 'isatty') and stream.isatty():
+        import termios
+        import tty
+        fd = stream.fileno()
+        saved = termios.tcgetattr(fd)
+        tty.setcbreak(fd)
+        try:
+            while True:
+                yield stream.read(1)
+        finally:
+            termios.tcsetattr(fd, termios.TCSADRAIN, saved)
+    else:
+        for char in iter(lambda: stream.read(1), ''):
+            yield char
+
+
+def teleop_command(args):
+    from watercraft_msgs_py.cli import CommandError
+
+    # Like any ROS tool, teleop uses the environment's ROS_DOMAIN_ID and discovery range
+    # (`./bootstrap shell` sets both for this machine; on the shore laptop, the LAN's).
+    state = TeleopState(max_surge_speed=args.max_surge_speed, max_yaw_rate=args.max_yaw_rate)
+    try:
+        steps = parse_script(args.script) if args.script else None
+    except ValueError as exc:
+        raise CommandError(str(exc)) from None
+    publisher = TeleopPublisher(state, namespace=args.namespace)
+    try:
+        if steps is not None:
+            start = time.monotonic()
+            for when, action in steps:
+                time.sleep(max(0.0, start + when - time.monotonic()))
+                state.apply(action)
+                print(f'{time.monotonic() - start:6.2f} s {action:7s} {state.describe()}',
+                      flush=True)
+                if action == 'quit':
+                    break
+        else:
+            print(__doc__.split('\n\n')[1], flush=True)
+            for key in _read_keys(sys.stdin):
+                action = KEYS.get(key.lower())
+                if action is None:
+                    continue
+                state.apply(action)
+                if action == 'quit':
+                    break
+                print(state.describe(), flush=True)
+    finally:
+        publisher.close()
+    return 0
+
+
+def register(subparsers):
+    parser = subparsers.add_parser(
+        'teleop', help='drive the boat by cmd_vel from the keyboard or a script',
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('--namespace', default=T.DEFAULT_NAMESPACE)
+    parser.add_argument('--max-surge-speed', type=float, default=1.0, help='m/s')
+    parser.add_argument('--max-yaw-rate', type=float, default=0.5, help='rad/s')
+    parser.add_argument('--script', help='timed actions instead of keys, e.g. '
+                        '"0 faster; 2 left; 4 stop; 5 quit"')
+    parser.set_defaults(handler=teleop_command)
