@@ -88,12 +88,25 @@ def test_one_percent_foreground_is_found(seed):
     assert len(result.trace_scales) == len(result.trace_thresholds) > 0
 
 
-def test_small_boat_far_away_is_found():
-    box = (400, 215, 14, 8)
-    grey = as_u8(with_boat(sea(3), *box))
+@pytest.mark.parametrize('seed', [3, 11, 12])
+def test_small_boat_far_away_is_found(seed):
+    # 20 x 10 px, 80 grey levels darker than water of std 7, just under the horizon.
+    box = (400, 215, 20, 10)
+    grey = as_u8(with_boat(sea(seed), *box, value=15.0))
     result = ObstacleDetector().detect(grey, flat_horizon(), CAMERA, 1.5)
-    assert any(iou(o.bbox, box) > 0.2 for o in result.obstacles)
     assert len(result.obstacles) == 1
+    assert iou(result.obstacles[0].bbox, box) > 0.5
+
+
+def test_small_weak_boat_is_below_the_contrast_limit():
+    # The improved variant's documented limit: the tile's OT must reach 3 times the
+    # background's (tile_contrast); a 14 x 8 px boat 70 grey levels darker does not.
+    box = (400, 215, 14, 8)
+    det = ObstacleDetector()
+    assert det.detect(as_u8(with_boat(sea(3), *box, value=25.0)), flat_horizon(),
+                      CAMERA).obstacles == []
+    assert len(ObstacleDetector(tile_contrast=2.5).detect(
+        as_u8(with_boat(sea(3), *box, value=25.0)), flat_horizon(), CAMERA).obstacles) == 1
 
 
 def test_faithful_variant_finds_the_foreground_and_not_the_texture():

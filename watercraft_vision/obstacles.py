@@ -88,7 +88,7 @@ IMPROVED_DEFAULTS = dict(
     hysteresis=False,
     tile_px=32,
     tile_contrast=3.0,
-    tile_grow_contrast=1.5,
+    tile_grow_contrast=2.5,
 )
 
 # Parameters both variants accept; the variants' own defaults override them.
