@@ -249,7 +249,8 @@ def test_output_pacer_feeds_a_slow_best_effort_node_without_loss(
     relay = node_processes([sys.executable, '-c', SLOW_RELAY], name='slow_relay')
     wait_for_topic(graph_node, '/wc_pace/out', timeout_s=30, processes=[relay])
     collector = topic_collector('/wc_pace/out', String)
-    pacer = OutputPacer(ros_context, '/wc_pace/in', '/wc_pace/out', 'std_msgs/msg/String')
+    pacer = OutputPacer(ros_context, '/wc_pace/in', '/wc_pace/out', 'std_msgs/msg/String',
+                        timeout_s=2.0)
     try:
         pacer.wait_for_publisher(30)
         collector.wait_for_publisher(30)
@@ -260,4 +261,5 @@ def test_output_pacer_feeds_a_slow_best_effort_node_without_loss(
     finally:
         pacer.close()
     assert [m.data for m in msgs] == [f'f{i} done' for i in range(25)]
-    assert pacer.timeouts == 0 and pacer.received == 25
+    assert pacer.received == 25
+    assert player.published == 25 + pacer.resent

@@ -93,7 +93,8 @@ class BagPlayer:
         subscribers are awaited.
     on_publish : callable, optional
         ``on_publish(topic, timestamp_ns, index)`` after each message; may block to pace
-        playback (e.g. until a node under test has answered).
+        playback (e.g. until a node under test has answered, see ``OutputPacer``); if it
+        returns False the same message is published again (``published`` counts each).
     """
 
     def __init__(self, node_or_context, path, rate=1.0, topics=None, clock=False,
@@ -246,13 +247,18 @@ class BagPlayer:
                     return False
             self._publish_clock(stamp)
             pub = self._publishers[topic]
-            if self.fast:
-                self._publish_reliably(pub, topic, bytes(data))
-            else:
-                pub.publish(bytes(data))
-            self.published += 1
-            if self.on_publish is not None:
-                self.on_publish(topic, stamp, index)
+            while True:
+                if self.fast:
+                    self._publish_reliably(pub, topic, bytes(data))
+                else:
+                    pub.publish(bytes(data))
+                self.published += 1
+                if self.on_publish is None:
+                    break
+                # on_publish returning False asks for the same message again (a paced
+                # node that never answered it, e.g. lost before discovery settled).
+                if self.on_publish(topic, stamp, index) is not False or self._stop.is_set():
+                    break
         return True
 
     def _publish_reliably(self, pub, topic, data):
@@ -353,7 +359,9 @@ class OutputPacer:
 
     After each message on ``input_topic`` the player waits until one more message has
     arrived on ``output_topic`` (the node under test has answered), or ``timeout_s`` has
-    passed (then counted in ``timeouts`` and the counts are resynchronised). This is "as
+    passed (then counted in ``timeouts``, the counts resynchronised, and the message
+    published again up to ``retries`` times: a best-effort sample sent just after matching
+    can be lost while the subscriber side of discovery settles). This is "as
     fast as the node keeps up" even for best-effort, depth-1 subscribers such as the vision
     nodes', which drop frames that arrive while they are busy.
 
@@ -372,7 +380,8 @@ class OutputPacer:
         best-effort publisher).
     """
 
-    def __init__(self, context, input_topic, output_topic, msg_type, qos=10, timeout_s=5.0):
+    def __init__(self, context, input_topic, output_topic, msg_type, qos=10, timeout_s=5.0,
+                 retries=2):
         from rclpy.executors import SingleThreadedExecutor
 
         cls = message_class(msg_type) if isinstance(msg_type, str) else msg_type
@@ -382,6 +391,9 @@ class OutputPacer:
         self.sent = 0
         self.received = 0
         self.timeouts = 0
+        self.retries = int(retries)
+        self.resent = 0
+        self._attempts = 0
         self._cond = threading.Condition()
         self.node = Node(f'watercraft_pacer_{id(self) % 1000000}', context=context)
         self.subscription = self.node.create_subscription(
@@ -411,12 +423,20 @@ class OutputPacer:
 
     def __call__(self, topic, timestamp_ns, index):
         if topic != self.input_topic:
-            return
+            return None
         with self._cond:
             self.sent += 1
-            if not self._cond.wait_for(lambda: self.received >= self.sent, self.timeout_s):
-                self.timeouts += 1
-                self.sent = self.received  # the answer was lost: do not wait for it later
+            if self._cond.wait_for(lambda: self.received >= self.sent, self.timeout_s):
+                self._attempts = 0
+                return None
+            self.timeouts += 1
+            self.sent = self.received  # no answer: do not wait for it later
+            if self._attempts < self.retries:
+                self._attempts += 1
+                self.resent += 1
+                return False  # the player publishes this message again
+            self._attempts = 0
+            return None
 
     def close(self):
         self._stop.set()
