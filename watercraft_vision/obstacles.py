@@ -140,30 +140,6 @@ def water_mask_below(horizon, width, height, margin_px=2.0):
     return np.arange(height, dtype=float)[:, None] > rows[None, :] + margin_px
 
 
-def _otsu_rows(hist):
-    """Otsu split index per row of a (T, B) histogram array (-1 where undefined)."""
-    h = hist.astype(np.float64)
-    total = h.sum(axis=1, keepdims=True)
-    occupied = np.count_nonzero(h, axis=1)
-    with np.errstate(divide='ignore', invalid='ignore'):
-        p = h / total
-        centres = np.arange(h.shape[1], dtype=np.float64)
-        omega = np.cumsum(p, axis=1)[:, :-1]
-        mu = np.cumsum(p * centres, axis=1)[:, :-1]
-        mu_t = (p * centres).sum(axis=1, keepdims=True)
-        between = (mu_t * omega - mu) ** 2 / (omega * (1.0 - omega))
-    between[~np.isfinite(between)] = -1.0
-    k = np.argmax(between, axis=1)
-    k[(occupied < 2) | (total[:, 0] <= 0)] = -1
-    return k
-
-
-def _unused_inflections(traces, min_rise):
-    """upper_inflection for every row of a (T, K) trace array."""
-    from watercraft_vision.scalespace import upper_inflection
-    return [upper_inflection(row, min_rise=min_rise) for row in traces]
-
-
 def row_normalised(gradient, region, band_px=16, floor=1e-3):
     """Gradient divided by the mean water-texture gradient of its row band.
 
