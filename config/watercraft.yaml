@@ -21,7 +21,19 @@
     stale_after_s: 2.0          # s without a PSI frame: WARN in diagnostics
 
 /**/obstacle_node:
-  ros__parameters: {}
+  ros__parameters:
+    camera_height_m: 1.5        # m above the water, for ranges on a flat sea
+    horizontal_fov_deg: 60.0    # deg, used until a CameraInfo of the image's size arrives
+    variant: improved           # improved | faithful (Algorithm 3 as written)
+    scale_min: 0.0              # px^2, smallest scale (variance t); 0 = the variant's
+    scale_max: 0.0              # px^2, largest scale; 0 = the variant's (improved 1..8,
+    scale_step: 0.0             #   faithful 0.1..12 step 0.1)
+    bins: 0                     # histogram bins; 0 = the variant's (improved 128, faithful 255)
+    persistence_k: 2            # an obstacle is published when seen in k ...
+    persistence_n: 3            # ... of the last n frames (rejects wave glints)
+    scan_beams: 181             # beams of vision/obstacle_scan across the field of view
+    frame_buffer: 5             # PSI frames waiting for their horizon (matched by stamp)
+    heading_timeout_s: 2.0      # s; an older compass heading gives no vision/obstacles_enu
 
 /**/overlay_node:
   ros__parameters:

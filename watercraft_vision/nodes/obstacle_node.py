@@ -84,7 +84,7 @@ class ObstacleNode(Node):
 
     Parameters
     ----------
-    camera_height_m (1.0), horizontal_fov_deg (60.0, used without CameraInfo), variant
+    camera_height_m (1.5), horizontal_fov_deg (60.0, used without CameraInfo), variant
     ('improved'), scale_min / scale_max / scale_step (variance t, px^2; 0 = the variant's
     default), bins (0 = the variant's), persistence_k / persistence_n (2 / 3),
     scan_beams (181),
@@ -98,7 +98,7 @@ class ObstacleNode(Node):
             return self.declare_parameter(
                 name, default, ParameterDescriptor(description=description)).value
 
-        self._height = float(declare('camera_height_m', 1.0,
+        self._height = float(declare('camera_height_m', 1.5,
                                      'Camera height above the water (m), for ranges'))
         self._fov = float(declare('horizontal_fov_deg', 60.0,
                                   'Horizontal field of view (deg) used without CameraInfo'))
