@@ -114,7 +114,9 @@ class KillChain:
         calibration = load_calibration(calibration_file)
         self.off_targets = {calibration.switch(side).axis: calibration.switch(side).target(0)
                             for side in SIDES}
-        self.stepper = StepperSimulator(link=os.path.join(self.tmp, 'steppers'))
+        # A coarse motion tick: the bench needs the bytes, not fine shaft motion, and a 2 ms
+        # Python loop in this process would compete with the wire time-stamping.
+        self.stepper = StepperSimulator(link=os.path.join(self.tmp, 'steppers'), tick_s=0.01)
         self.stepper.on_line = self._on_wire
         self.stepper.start()
 
@@ -266,7 +268,7 @@ class KillChain:
                 self._wire_cond.wait(min(remaining, 0.05))
 
     # -- trials --------------------------------------------------------------------------
-    def arm_and_drive(self, timeout_s=10.0):
+    def arm_and_drive(self, timeout_s=20.0):
         """Relay closed, heartbeat on, re-armed, commands flowing, motion on the wire.
 
         Returns the time (monotonic s) the wire showed both axes moving.
