@@ -428,7 +428,7 @@ def _column_sums(img):
     return s1, s2
 
 
-def _tukey_line(xs, ys, weights=None, c=4.685, iterations=5, scale_floor=0.5):
+def _tukey_line(xs, ys, weights=None, c=4.685, iterations=4, scale_floor=0.5):
     """Robust line y = a + b x by iteratively reweighted least squares (Tukey biweight)."""
     xs = np.asarray(xs, float)
     ys = np.asarray(ys, float)
@@ -582,15 +582,19 @@ def _grid(rows, slopes):
     return rr.ravel(), ss.ravel()
 
 
-def _nms_rows(scores, rows, window):
-    """Indices of row-local maxima of ``scores`` (best first), at least ``window`` apart."""
+def _nms_rows(scores, rows, window, limit):
+    """Indices of up to ``limit`` row-local maxima of ``scores`` (best first), ``window``
+    apart."""
     order = np.argsort(-scores, kind='stable')
+    order = order[scores[order] > 0]
     kept = []
+    free = np.ones(len(rows), bool)
     for i in order:
-        if scores[i] <= 0:
-            break
-        if all(abs(rows[i] - rows[j]) >= window for j in kept):
-            kept.append(i)
+        if free[i]:
+            kept.append(int(i))
+            if len(kept) >= limit:
+                break
+            free &= np.abs(rows - rows[i]) >= window
     return kept
 
 
@@ -661,10 +665,13 @@ def detect_improved(grey, blur_sigma=1.0, candidates=10, max_tilt_deg=20.0,
     grey = _check_grey(grey)
     H, W = grey.shape
     none = HorizonResult.none(W, H, 'improved')
-    blurred = cv2.GaussianBlur(grey, (0, 0), blur_sigma) if blur_sigma > 0 else grey
     f = max(1, int(W // region_width))
-    small = blurred if f == 1 else cv2.resize(blurred, (W // f, H // f),
-                                              interpolation=cv2.INTER_AREA)
+    # Area averaging over f x f pixels low-passes the small image already; the Gaussian of
+    # step 2 is needed only where the edge is refined (below), and only there it is paid.
+    if f == 1:
+        small = cv2.GaussianBlur(grey, (0, 0), blur_sigma) if blur_sigma > 0 else grey
+    else:
+        small = cv2.resize(grey, (W // f, H // f), interpolation=cv2.INTER_AREA)
     hs, ws = small.shape
     if hs < 8 or float(small.std()) < 0.5:
         return (none, []) if return_candidates else none
@@ -686,7 +693,7 @@ def detect_improved(grey, blur_sigma=1.0, candidates=10, max_tilt_deg=20.0,
     score = score.reshape(len(rows), len(slopes))
     best_slope = score.argmax(axis=1)
     row_score = score[np.arange(len(rows)), best_slope]
-    keep = _nms_rows(row_score, rows, max(1.0, window * hc))[:max(1, int(candidates))]
+    keep = _nms_rows(row_score, rows, max(1.0, window * hc), max(1, int(candidates)))
     if not keep:
         return (none, []) if return_candidates else none
     # Candidates in the fine image's rows (slopes are rows per column, the same at any scale
@@ -729,9 +736,13 @@ def detect_improved(grey, blur_sigma=1.0, candidates=10, max_tilt_deg=20.0,
     ends = intercept + full_slope * np.array([0.0, W - 1.0])
     top = int(max(0, math.floor(ends.min() - band_px) - 3))
     bottom = int(min(H, math.ceil(ends.max() + band_px) + 4))
+    pad = int(math.ceil(3 * blur_sigma)) + 1
+    top_p, bottom_p = max(0, top - pad), min(H, bottom + pad)
+    crop = grey[top_p:bottom_p].astype(np.float32)
+    if blur_sigma > 0:
+        crop = cv2.GaussianBlur(crop, (0, 0), blur_sigma)
     gy = np.zeros((H, W), np.float32)
-    gy[top:bottom] = cv2.Sobel(blurred[top:bottom].astype(np.float32), cv2.CV_32F, 0, 1,
-                               ksize=3)
+    gy[top:bottom] = cv2.Sobel(crop, cv2.CV_32F, 0, 1, ksize=3)[top - top_p:bottom - top_p]
     xs = ys = np.zeros(0)
     inliers_share = 0.0
     for _ in range(2):
