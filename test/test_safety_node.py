@@ -154,6 +154,8 @@ def test_lost_heartbeat_kills(executor, ros_context, shore):
     sim.stop_heartbeat()
     probe.spin_until_killed(True)
     assert any(c.startswith('heartbeat') for c in node.latch.causes)
+    # The requested DDS deadline is in force: its event fires as well as the watchdog.
+    spin_until(executor, lambda: node.deadline_misses > 0, 5.0, 'deadline missed event')
     ok, message = probe.call(topics.SAFETY_REARM)
     assert not ok and 'heartbeat lost' in message
     sim.start_heartbeat()
