@@ -57,4 +57,7 @@ def main(argv=None):
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    # Under `python -m` this file runs as __main__, a second copy of the module: use the
+    # importable one so subcommands' CommandError is the class caught in main().
+    from watercraft_msgs_py.cli import main as _main
+    sys.exit(_main())

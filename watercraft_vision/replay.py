@@ -47,6 +47,9 @@ def register(subparsers):
     parser.add_argument('--params-file', help='parameters for the nodes')
     parser.add_argument('--timeout', type=float, default=60.0,
                         help='seconds to wait for the nodes to start and to answer')
+    parser.add_argument('--no-pace', action='store_true',
+                        help='play at the recorded timing even when the nodes lag (frames '
+                        'they drop are then reported); default: wait for each answer')
     parser.add_argument('--max-pictures', type=int, default=24,
                         help='overlay frames written as PNG at most (evenly spaced)')
     parser.set_defaults(handler=replay_command)
@@ -108,9 +111,11 @@ def replay_command(args):
         raise CommandError(f'{args.bag} has no {camera_topic} topic (topics: '
                            f'{", ".join(names) or "none"})')
     out = _prepare_out(args.out or default_out_dir(args.bag))
+    truth = truth_sidecar(args.bag)
     result = run_replay(args.bag, out, namespace=namespace, rate=args.rate,
-                        params_file=args.params_file, timeout_s=args.timeout)
-    summary = summarise(out, namespace, truth_sidecar(args.bag))
+                        params_file=args.params_file, timeout_s=args.timeout,
+                        extra_params=params_from_truth(truth), pace=not args.no_pace)
+    summary = summarise(out, namespace, truth)
     summary['run'] = result
     pictures = write_pictures(out, namespace, max_pictures=args.max_pictures)
     summary['pictures'] = [str(p) for p in pictures]
@@ -118,6 +123,13 @@ def replay_command(args):
     print(format_summary(summary, out))
     problems = summary.get('problems', [])
     return 1 if problems else 0
+
+
+def params_from_truth(truth):
+    """Node parameters a bag's sidecar knows (the camera height, for ranges), or {}."""
+    if truth and truth.get('camera_height_m'):
+        return {'obstacle_node': {'camera_height_m': float(truth['camera_height_m'])}}
+    return {}
 
 
 def _json_default(value):
@@ -133,8 +145,12 @@ def _join(namespace, name):
 
 
 def run_replay(bag, out, namespace, rate=1.0, params_file=None, timeout_s=60.0,
-               node_names=VISION_PROCESSES, log=print):
+               node_names=VISION_PROCESSES, log=print, extra_params=None, pace=True):
     """Start the node processes, play ``bag`` into them, record everything into ``out``.
+
+    ``extra_params`` (``{node_name: {param: value}}``) go into a second params file after
+    ``params_file``, so they win over it.  With ``pace`` each frame waits (at most 10 s)
+    for the obstacle node's answer before the next is played, on top of the recorded timing.
 
     Returns
     -------
@@ -149,6 +165,7 @@ def run_replay(bag, out, namespace, rate=1.0, params_file=None, timeout_s=60.0,
 
     from watercraft_msgs_py.bag import bag_info
     from watercraft_msgs_py.bag_play import BagPlayer
+    from watercraft_msgs_py.bag_play import OutputPacer
     from watercraft_msgs_py.bag_record import BagRecorder
     from watercraft_msgs_py.paths import find_share_file
     from watercraft_msgs_py.procs import NodeProcess
@@ -163,14 +180,24 @@ def run_replay(bag, out, namespace, rate=1.0, params_file=None, timeout_s=60.0,
     params = params_file or str(find_share_file('config', 'watercraft.yaml'))
     log_dir = Path(out).parent / f'.{Path(out).name}_logs'
     shutil.rmtree(log_dir, ignore_errors=True)
-    processes = [NodeProcess([name, '--ros-args', '-r', f'__ns:={namespace}',
-                              '--params-file', params], name=name, log_dir=log_dir)
+    params_args = ['--params-file', params]
+    if extra_params:
+        import yaml
+        log_dir.mkdir(parents=True, exist_ok=True)
+        extra = log_dir / 'replay_params.yaml'
+        extra.write_text(yaml.safe_dump(
+            {f'/**/{node}': {'ros__parameters': values}
+             for node, values in extra_params.items()}))
+        params_args += ['--params-file', str(extra)]
+    processes = [NodeProcess([name, '--ros-args', '-r', f'__ns:={namespace}'] + params_args,
+                             name=name, log_dir=log_dir)
                  for name in node_names]
     context = Context()
     rclpy.init(context=context)
     started = time.monotonic()
     recorder = player = None
     exit_codes = {}
+    paced = None
     try:
         node = rclpy.create_node('watercraft_replay', context=context)
         executor = SingleThreadedExecutor(context=context)
@@ -188,9 +215,19 @@ def run_replay(bag, out, namespace, rate=1.0, params_file=None, timeout_s=60.0,
         progress = tqdm(total=frames, desc='replay', unit='frame', file=sys.stderr,
                         disable=None)
 
+        pacer = None
+        if pace and 'obstacle_node' in node_names:
+            # Wait for the last stage's answer to each frame (retrying a frame lost in
+            # discovery), so a slow machine slows the replay down instead of dropping frames.
+            pacer = OutputPacer(context, _join(namespace, T.CAMERA_IMAGE),
+                                _join(namespace, T.OBSTACLES), 'geometry_msgs/msg/PoseArray',
+                                timeout_s=min(timeout_s, 10.0))
+
         def on_publish(topic, timestamp_ns, index):
-            if topic == _join(namespace, T.CAMERA_IMAGE):
+            answer = pacer(topic, timestamp_ns, index) if pacer is not None else None
+            if topic == _join(namespace, T.CAMERA_IMAGE) and answer is not False:
                 progress.update(1)
+            return answer
 
         player = BagPlayer(context, bag, rate=rate, on_publish=on_publish)
         # Every played topic must reach the recorder, and the camera the psi and overlay
@@ -200,8 +237,13 @@ def run_replay(bag, out, namespace, rate=1.0, params_file=None, timeout_s=60.0,
         image_readers = 1 + sum(n in node_names for n in ('psi_node', 'overlay_node'))
         wait_for_subscribers(node, _join(namespace, T.CAMERA_IMAGE), count=image_readers,
                              timeout_s=timeout_s, processes=processes)
+        if pacer is not None:
+            pacer.wait_for_publisher(timeout_s)
         player.play()
         progress.close()
+        if pacer is not None:
+            pacer.close()
+            paced = {'resent': pacer.resent, 'timeouts': pacer.timeouts}
         # Wait for the answers to the last frames, then a short quiet drain.
         answering = [_join(namespace, topic) for _, topic, _ in STAGES]
         try:
@@ -225,6 +267,7 @@ def run_replay(bag, out, namespace, rate=1.0, params_file=None, timeout_s=60.0,
         'wall_s': round(time.monotonic() - started, 2),
         'logs': {p.name: str(p.stderr_path) for p in processes},
         'exit_codes': exit_codes,
+        'paced': paced,
     }
 
 
@@ -295,6 +338,11 @@ def _horizon_row_and_angle(polygon_msg, width):
     return row, float(math.atan(slope))
 
 
+def _pose_ranges(pose_array_msg):
+    """Distance on the water plane of each pose (unit distance = no range estimate)."""
+    return [math.hypot(p.position.x, p.position.y) for p in pose_array_msg.poses]
+
+
 def _pose_bearings(pose_array_msg):
     from watercraft_msgs_py.frames import quaternion_to_yaw
     return [quaternion_to_yaw(p.orientation.x, p.orientation.y, p.orientation.z,
@@ -308,7 +356,7 @@ def compare_with_truth(truth, horizons, obstacles, obstacles_enu,
 
     height, width = truth['height'], truth['width']
     row_err, angle_err, found, missed, false, matched, bearing_err = [], [], 0, 0, 0, 0, []
-    enu_err = []
+    enu_err, range_err, missed_frames, false_frames = [], [], [], []
     for frame in truth['frames']:
         stamp = frame['stamp_ns']
         horizon = horizons.get(stamp)
@@ -320,6 +368,7 @@ def compare_with_truth(truth, horizons, obstacles, obstacles_enu,
                 # the sidecar's angle is the image-line angle: atan(d row / d column)
                 angle_err.append(abs(math.degrees(angle - frame['horizon_angle_rad'])))
         detected = _pose_bearings(obstacles[stamp]) if stamp in obstacles else []
+        ranges = _pose_ranges(obstacles[stamp]) if stamp in obstacles else []
         used = set()
         for obstacle in frame['obstacles']:
             if obstacle.get('visible_fraction', 1.0) < 0.5:
@@ -330,9 +379,15 @@ def compare_with_truth(truth, horizons, obstacles, obstacles_enu,
                 used.add(best)
                 matched += 1
                 bearing_err.append(errors[best])
+                if obstacle.get('range_m') and ranges[best] != 1.0:
+                    range_err.append(abs(ranges[best] - obstacle['range_m'])
+                                     / obstacle['range_m'] * 100.0)
             else:
                 missed += 1
+                missed_frames.append(frame['index'])
         false += len(detected) - len(used)
+        if len(detected) > len(used):
+            false_frames.append(frame['index'])
         if stamp in obstacles_enu and frame['obstacles']:
             for yaw in _pose_bearings(obstacles_enu[stamp]):
                 want = [math.radians(90.0 - o['bearing_from_north_deg'])
@@ -349,8 +404,12 @@ def compare_with_truth(truth, horizons, obstacles, obstacles_enu,
         'horizon_angle_error_deg_max': _percentile(angle_err, 100),
         'obstacles_matched': matched,
         'obstacles_missed': missed,
+        'missed_frames': sorted(set(missed_frames)),
+        'false_frames': false_frames,
         'false_obstacles': false,
         'bearing_error_deg_max': _percentile(bearing_err, 100),
+        'range_error_pct_median': _percentile(range_err, 50),
+        'range_error_pct_max': _percentile(range_err, 100),
         'enu_bearing_error_deg_max': _percentile(enu_err, 100),
     }
 
@@ -453,6 +512,8 @@ def format_summary(summary, out):
         lines.append(f'    obstacles: {truth["obstacles_matched"]} found within 2 deg, '
                      f'{truth["obstacles_missed"]} missed, {truth["false_obstacles"]} false; '
                      f'worst bearing error {_fmt(truth["bearing_error_deg_max"], " deg", 2)}; '
+                     f'range error median {_fmt(truth["range_error_pct_median"], " %")} '
+                     f'(max {_fmt(truth["range_error_pct_max"], " %")}); '
                      f'worst bearing from north error '
                      f'{_fmt(truth["enu_bearing_error_deg_max"], " deg", 2)}')
     for problem in summary.get('problems', []):
