@@ -1,0 +1,95 @@
+"""Pipeline: stages, the detect JSON record, the water edge."""
+
+import json
+import types
+
+import numpy as np
+import pytest
+
+from watercraft_vision.horizon import horizon_from_points
+from watercraft_vision.horizon import HorizonResult
+from watercraft_vision.pipeline import analysis_to_record
+from watercraft_vision.pipeline import FrameAnalysis
+from watercraft_vision.pipeline import Pipeline
+from watercraft_vision.pipeline import water_edge
+from watercraft_vision.pipeline import water_edge_columns
+
+RECORD_KEYS = {'image', 'width', 'height', 'horizon', 'water_edge', 'obstacles', 'scale',
+               'threshold', 'ms'}
+
+
+def sky_sea_rgb(width=320, height=240, row=100):
+    rgb = np.zeros((height, width, 3), np.uint8)
+    rgb[:row] = (120, 170, 230)
+    rgb[row:] = (30, 60, 90)
+    noise = np.random.default_rng(0).integers(0, 3, rgb.shape, dtype=np.uint8)
+    return rgb + noise
+
+
+def test_water_edge_columns():
+    assert water_edge_columns(17) == [0, 8, 16]
+    assert water_edge_columns(20) == [0, 8, 16, 19]
+
+
+def test_water_edge_is_lowered_to_obstacle_feet():
+    horizon = horizon_from_points([[0, 50.0], [99, 50.0]], 100, 80)
+    ob = types.SimpleNamespace(bbox=(20, 40, 10, 20), foot_row=60.0)
+    above = types.SimpleNamespace(bbox=(60, 30, 10, 10), foot_row=40.0)  # foot above horizon
+    edge = water_edge(horizon, [ob, above], 100)
+    rows = dict((c, r) for c, r in edge)
+    assert rows[16] == 50.0 and rows[24] == 60.0 and rows[32] == 50.0
+    assert rows[64] == 50.0          # max(horizon, foot): an obstacle never raises it
+    assert [c for c, _ in edge][-1] == 99
+    assert water_edge(HorizonResult.none(100, 80), [ob], 100) == []
+
+
+@pytest.mark.parametrize('encoding', ['rgb8', 'bgr8', 'mono8'])
+def test_pipeline_on_a_synthetic_frame(encoding):
+    rgb = sky_sea_rgb()
+    image = {'rgb8': rgb, 'bgr8': rgb[:, :, ::-1], 'mono8': rgb[:, :, 2]}[encoding]
+    pipeline = Pipeline({'detect_obstacles': False})
+    analysis = pipeline.process(image, encoding)
+    assert isinstance(analysis, FrameAnalysis)
+    assert (analysis.width, analysis.height) == (320, 240)
+    assert analysis.grey.dtype == np.uint8 and analysis.grey.shape == (240, 320)
+    assert analysis.horizon.found
+    assert abs(analysis.horizon.row_at(160.0) - 100.0) < 1.0
+    assert set(analysis.ms) == {'psi', 'horizon'}
+    assert analysis.water_edge[0][0] == 0 and analysis.water_edge[-1][0] == 319
+    record = analysis_to_record('frame.png', analysis)
+    assert set(record) == RECORD_KEYS
+    json.dumps(record)      # serialisable as is
+    assert record['obstacles'] == [] and record['scale'] is None
+    assert record['horizon'][0][0] == 0.0 and record['horizon'][-1][0] == 319.0
+
+
+def test_pipeline_with_the_obstacle_stage():
+    pytest.importorskip('watercraft_vision.obstacles')
+    from watercraft_vision.obstacles import ObstacleDetector  # noqa: F401 - must exist
+
+    analysis = Pipeline().process(sky_sea_rgb(), 'rgb8')
+    assert 'obstacles' in analysis.ms and analysis.obstacles is not None
+    record = analysis_to_record('x', analysis)
+    assert set(record) == RECORD_KEYS
+    for ob in record['obstacles']:
+        assert set(ob) == {'bbox', 'bearing_rad', 'range_m'} and len(ob['bbox']) == 4
+
+
+def test_pipeline_keeps_temporal_state_and_resets():
+    pipeline = Pipeline({'detect_obstacles': False})
+    pipeline.process(sky_sea_rgb(), 'rgb8')
+    assert pipeline.horizon_detector._last is not None
+    pipeline.reset()
+    assert pipeline.horizon_detector._last is None
+
+
+def test_record_without_horizon():
+    grey = np.full((48, 64), 128, np.uint8)
+    analysis = Pipeline({'detect_obstacles': False}).process(grey, 'mono8')
+    record = analysis_to_record('flat.png', analysis)
+    assert record['horizon'] == [] and record['water_edge'] == []
+
+
+def test_bad_input_raises():
+    with pytest.raises(ValueError):
+        Pipeline({'detect_obstacles': False}).process(np.zeros((10, 10, 3), np.uint8), 'yuv')
