@@ -491,21 +491,29 @@ def graph_benchmark(n_frames=300, rate_hz=30.0, width=640, height=480, nodes=GRA
                 'median': _median(lat), 'p95': _percentile(lat, 95),
                 'max': max(lat) if lat else None}}
         result['topics'] = per_topic
-        chain = [('camera', None), ('psi_node', topics.PSI), ('horizon_node', topics.HORIZON),
+        chain = [('psi_node', topics.PSI), ('horizon_node', topics.HORIZON),
                  ('obstacle_node', topics.OBSTACLES)]
-        drops = {}
-        stage = {}
-        prev_set = set(sent)
-        prev_topic = None
-        for name, t in chain[1:]:
-            got = set(received[absolute[t]]) & set(sent)
-            drops[name] = len(prev_set - got)
+        sent_set = set(sent)
+        # A frame reached a node's output if that output or any later one carries its
+        # stamp: a message the bench's own (best-effort) listener missed is not a drop.
+        reached = {}
+        downstream = set()
+        for name, t in reversed(chain):
+            downstream |= set(received[absolute[t]]) & sent_set
+            reached[name] = set(downstream)
+        drops, stage, missed = {}, {}, {}
+        prev_set, prev_topic = sent_set, None
+        for name, t in chain:
+            drops[name] = len(prev_set - reached[name])
+            missed[t] = len(reached[name] - set(received[absolute[t]]))
             if prev_topic is None:
                 stage[name] = per_topic[t]['latency_ms']['median']
             else:
                 a, b = received[absolute[prev_topic]], received[absolute[t]]
-                stage[name] = _median([(b[s] - a[s]) / 1e6 for s in got if s in a])
-            prev_set, prev_topic = got, t
+                stage[name] = _median([(b[s] - a[s]) / 1e6 for s in b if s in a
+                                       and s in sent_set])
+            prev_set, prev_topic = reached[name], t
+        result['listener_missed'] = missed
         result['drops'] = drops
         result['frames_dropped_total'] = len(sent) - per_topic[topics.OBSTACLES]['received']
         result['stage_latency_ms'] = stage
@@ -621,8 +629,11 @@ def format_table(result):
                 lat = s['latency_ms']
                 lines.append(f'  {t:<18} {s["received"]:>9} {_fmt(lat["median"]):>10} '
                              f'{_fmt(lat["p95"]):>8} {_fmt(lat["max"]):>8}')
-            lines.append('  dropped before each node: ' + ', '.join(
+            lines.append('  frames into but not out of each node: ' + ', '.join(
                 f'{k} {v}' for k, v in graph['drops'].items()))
+            lines.append('  (outputs the bench listener missed though later stages had them: '
+                         + ', '.join(f'{k} {v}' for k, v in graph.get('listener_missed',
+                                                                       {}).items()) + ')')
             lines.append('  stage latency (median ms): ' + ', '.join(
                 f'{k} {_fmt(v)}' for k, v in graph['stage_latency_ms'].items()))
             e2e = graph['end_to_end_ms']

@@ -146,7 +146,7 @@ class OverlayNode(Node):
         self.create_subscription(Image, topics.OBSTACLE_MASK, self._mask_callback, VISION_QOS)
         self.create_subscription(Float64, topics.HEADING_DEG, self._heading_callback,
                                  VISION_QOS)
-        self.create_timer(0.02, self._flush_callback)
+        self.create_timer(0.05, self._flush_callback)
         self.create_timer(1.0, self._diagnostics_callback)
 
     def _declare(self, name, default, description, read_only=False):
@@ -188,7 +188,8 @@ class OverlayNode(Node):
         if len(self._images) == self._images.limit and stamp not in self._images:
             oldest = next(iter(self._images))
             self._render(oldest)
-        self._images.put(stamp, (msg.header, bgr.copy(), self._now_s()))
+        # a read-only view into the message's own buffer (the drawers copy before drawing)
+        self._images.put(stamp, (msg.header, bgr, self._now_s()))
         self._try_render(stamp)
 
     def _camera_info_callback(self, msg):
@@ -210,7 +211,7 @@ class OverlayNode(Node):
         if mask.ndim != 2:
             self._bad_input('bad_mask', f'mask must be mono8, got {msg.encoding}')
             return
-        self._masks.put(_stamp_ns(msg.header), mask.copy())
+        self._masks.put(_stamp_ns(msg.header), mask)
 
     def _obstacles_callback(self, msg):
         stamp = _stamp_ns(msg.header)
