@@ -388,7 +388,9 @@ def compare_with_truth(truth, horizons, obstacles, obstacles_enu,
         false += len(detected) - len(used)
         if len(detected) > len(used):
             false_frames.append(frame['index'])
-        if stamp in obstacles_enu and frame['obstacles']:
+        # bearing from north: only where every detection is a true obstacle, so the
+        # figure measures the compass/camera fusion, not false alarms
+        if stamp in obstacles_enu and frame['obstacles'] and len(detected) == len(used):
             for yaw in _pose_bearings(obstacles_enu[stamp]):
                 want = [math.radians(90.0 - o['bearing_from_north_deg'])
                         for o in frame['obstacles']]
