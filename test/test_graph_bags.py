@@ -71,8 +71,10 @@ def test_obstacles_found_with_bearing_within_two_degrees_and_none_on_clear_water
 def test_bearing_from_north_combines_compass_and_camera(replayed):
     name, truth, _, summary = replayed
     figures = summary['truth']
-    if not truth['has_obstacles'] or figures['enu_bearing_error_deg_max'] is None:
-        pytest.skip(f'{name}: no frame with only true detections to check')
+    if not truth['has_obstacles']:
+        assert figures['enu_bearing_error_deg_max'] is None  # nothing published to compare
+        return
+    assert figures['enu_bearing_error_deg_max'] is not None, 'no vision/obstacles_enu poses'
     # the node pairs each frame with the latest 10 Hz heading: during the turn that heading
     # can be up to one compass period old (about 1 degree at the bag's turn rate)
     assert figures['enu_bearing_error_deg_max'] <= 2.5, figures
