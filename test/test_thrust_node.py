@@ -247,3 +247,63 @@ def test_integer_in_a_params_file_is_accepted_for_a_float(ros_context, executor)
     executor.add_node(node)
     assert node.params['max_surge_speed'] == 2.0
     assert node.health().level == 2
+
+
+@pytest.mark.slow
+@pytest.mark.graph
+def test_console_script_moves_and_leaves_the_switches_off_on_sigint(executor, tmp_path):
+    import os
+    import shutil
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import yaml
+
+    from watercraft_control.calibration import dump_calibration
+    from watercraft_control.sim.stepper_sim import StepperSimulator
+    from watercraft_msgs_py.paths import find_share_file
+    from watercraft_msgs_py.testing import spin_until
+
+    exe = shutil.which('thrust_node', path=os.path.dirname(sys.executable))
+    assert exe, 'the thrust_node console script is not installed in this environment'
+    sim = StepperSimulator(link=str(tmp_path / 'steppers'), seed=2).start()
+    calibration = tmp_path / 'rotary_switches.yaml'
+    calibration.write_text(dump_calibration(sim.truth))
+    boat = tmp_path / 'boat.yaml'
+    boat.write_text(yaml.safe_dump({'/**/thrust_node': {'ros__parameters': {
+        'port': sim.port, 'calibration_file': str(calibration), 'detent_interval_s': 0.05}}}))
+    import rclpy
+    peer = rclpy.create_node('thrust_probe', namespace=topics.DEFAULT_NAMESPACE,
+                             context=executor.context)
+    executor.add_node(peer)
+    kill = peer.create_publisher(Bool, topics.SAFETY_KILL, LATCHED_QOS)
+    cmd = peer.create_publisher(Float32MultiArray, topics.THRUST_DIFFERENTIAL, COMMAND_QOS)
+    proc = subprocess.Popen([exe, '--ros-args', '--params-file',
+                             str(find_share_file('config', 'watercraft.yaml')),
+                             '--params-file', str(boat)], stderr=subprocess.PIPE, text=True)
+
+    def engaged():
+        return sim.engaged_detent('port'), sim.engaged_detent('starboard')
+
+    try:
+        def moving():
+            kill.publish(Bool(data=False))
+            cmd.publish(Float32MultiArray(data=[0.6, 0.6]))
+            return (engaged() == (3, 3) and not sim.moving()) or proc.poll() is not None
+        spin_until(executor, moving, 30.0, 'switches at 3 from the process')
+        assert proc.poll() is None, proc.stderr.read()
+        t0 = time.monotonic()
+    finally:
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=15)
+    try:
+        assert proc.returncode == 0, err
+        assert 'stepper controller ready' in err
+        off = {sim.truth.switch(s).axis: sim.truth.switch(s).target(0)
+               for s in ('port', 'starboard')}
+        assert sim.time_both_commanded(off, t0) is not None     # shutdown leaves them off
+        spin_until(executor, lambda: engaged() == (0, 0) and not sim.moving(), 5.0, 'off')
+    finally:
+        sim.stop()

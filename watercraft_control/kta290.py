@@ -455,8 +455,7 @@ class SwitchDrive:
                 try:
                     self._port = self.open_port()
                 except Exception as exc:  # noqa: BLE001 - any failure to open is retried
-                    self._set_state('failed' if self.connects else 'connecting',
-                                    f'cannot open port: {exc}')
+                    self._set_state('failed', f'cannot open port: {exc}')
                     with self._cond:
                         self._cond.wait_for(lambda: not self._running, backoff)
                     backoff = min(backoff * 2.0, self.reconnect_max_s)

@@ -24,6 +24,7 @@ Model:
 
 import random
 import re
+import signal
 import sys
 import threading
 import time
@@ -349,6 +350,9 @@ def _run(args):
           'starboard axis 2.  Keys + Enter: n no-reply, g garbage, o ok, u unplug, '
           'l plug, p power off, P power on, q quit', flush=True)
     stop = threading.Event()
+    # SIGINT and SIGTERM end it cleanly (a background job may inherit SIGINT ignored)
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
 
     def keys():
         for line in sys.stdin:
