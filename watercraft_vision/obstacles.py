@@ -96,7 +96,7 @@ COMMON_DEFAULTS = dict(
     value_range=None, hysteresis_factor=2.0, horizontal_fov_deg=60.0,
     tile_px=None, tile_min_fill=0.25, tile_min_rise_rel=0.0, tile_min_threshold=0.0,
     tile_contrast=None, tile_background_rows=1, tile_decision_min_scale=0.0,
-    tile_contrast_large=None, tile_grow_contrast=None,
+    tile_contrast_large=None, tile_grow_contrast=None, tile_background_quantile=0.5,
     water='none', water_block_px=8, water_max_step=6.0, water_texture_factor=3.0,
     water_erode_blocks=1, water_like_seed=False,
 )
@@ -288,7 +288,7 @@ class ObstacleDetector:
                             float(p['tile_min_rise_rel']), float(p['tile_min_threshold']),
                             p['tile_contrast'], int(p['tile_background_rows']),
                             float(p['tile_decision_min_scale']), p['tile_contrast_large'],
-                            p['tile_grow_contrast'])
+                            p['tile_grow_contrast'], float(p['tile_background_quantile']))
         scales = np.asarray(ts.scales)
         rising = np.flatnonzero(ts.index >= 0)
         if rising.size == 0:

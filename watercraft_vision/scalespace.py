@@ -482,7 +482,7 @@ class TiledSweep:
 def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BINS,
                 min_rise_bins=1.0, min_fill=0.25, min_rise_rel=0.0, min_threshold=0.0,
                 contrast=None, background_rows=1, decision_min_scale=0.0,
-                contrast_large=None, grow_contrast=None):
+                contrast_large=None, grow_contrast=None, background_quantile=0.5):
     """Algorithm 3 per tile: one OT trace per tile of the region, one decision per tile.
 
     Parameters
@@ -517,7 +517,10 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
         does, an interface stands out from it).
     background_rows : int
         With ``contrast``: the background of a tile is the median trace of the tiles within
-        this many tile rows of it.
+        this many tile rows of it (negative or None: of all tiles).
+    background_quantile : float
+        With ``contrast``: the quantile of those tiles' traces taken as the background
+        (0.5 = median; lower keeps a dense row of obstacles from raising it).
     decision_min_scale : float
         With ``contrast``: only scales from this one up take part in the decision (the
         thesis's "somewhat larger scale": texture and glints have a short scale life,
@@ -620,11 +623,15 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
             # band (perspective changes the texture with the row, not with the column).
             background = np.empty_like(traces)
             tile_rows = np.arange(ntiles) // ntx
-            overall = np.median(traces[ok], axis=0)
-            for row in np.unique(tile_rows):
-                near = ok & (np.abs(tile_rows - row) <= background_rows)
-                background[tile_rows == row] = (np.median(traces[near], axis=0)
-                                                if near.sum() >= 3 else overall)
+            overall = np.quantile(traces[ok], background_quantile, axis=0)
+            if background_rows is None or background_rows < 0:
+                background[:] = overall
+            else:
+                for row in np.unique(tile_rows):
+                    near = ok & (np.abs(tile_rows - row) <= background_rows)
+                    background[tile_rows == row] = (
+                        np.quantile(traces[near], background_quantile, axis=0)
+                        if near.sum() >= 3 else overall)
             ratio = traces / np.maximum(background, 1e-12)
             ratio[~ok] = 0.0
             persists = ratio[:, -1] >= (contrast_large if contrast_large else 0.0)
