@@ -119,6 +119,8 @@ def run_wizard(driver, side, axis, ask, say, settings=None):
     s = settings or WizardSettings()
     if s.increment <= 0 or s.sweep_from >= s.sweep_to:
         raise ValueError('need increment > 0 and sweep_from < sweep_to')
+    say(f'{side}: the wizard turns the switch through every speed, ahead and astern; with '
+        'the relay closed the propeller WILL turn: moor the boat, keep people clear')
     answer = ask(f'Set the {side} switch at OFF by hand (stepper axis {axis}), then press '
                  'Enter (q to quit): ').strip().lower()
     if answer == 'q':
