@@ -79,3 +79,17 @@ def test_kill_bench_few_trials_every_cause():
         assert summary['median_ms'] > 0.0
     # A lost heartbeat cannot kill before its timeout has run out.
     assert figures['heartbeat']['median_ms'] >= 1e3 * result['heartbeat_timeout_s']
+
+
+def test_relay_closing_again_reestablishes_positions_before_motion():
+    # The relay cuts the controller's power too: closing it again must make the thrust node
+    # define the positions again (POSN on the wire) before any move away from off.
+    with KillChain(power_cycle=True) as harness:
+        result = harness.trial('relay', timeout_s=10.0)
+        print(f'relay opening: both off after {result["latency_ms"]:.1f} ms')
+        harness.wait(lambda: harness.shore.relay_state is False, 5.0, 'safety/relay false')
+        closing = time.monotonic()
+        moving_at = harness.arm_and_drive(timeout_s=30.0)
+        harness.wait(lambda: harness.shore.relay_state is True, 5.0, 'safety/relay true')
+        posn_at = harness.first_line_time(lambda line: ' POSN ' in line, closing)
+        assert posn_at is not None and posn_at < moving_at
