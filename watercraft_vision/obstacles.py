@@ -2,6 +2,7 @@
 
 Pure core (numpy and OpenCV, no rclpy).  Image coordinates: x = column, y = row, origin
 top-left.  Bearings are REP 103 (camera body frame, left of the optical axis positive).
+The scale-space sweeps themselves (Theorems 1 to 5, Algorithm 3) are in ``scalespace``.
 """
 
 from dataclasses import dataclass
@@ -99,6 +100,7 @@ COMMON_DEFAULTS = dict(
     tile_contrast_large=None, tile_grow_contrast=None, tile_background_quantile=0.5,
     water='none', water_block_px=8, water_max_step=6.0, water_texture_factor=3.0,
     water_erode_blocks=1, water_like_seed=False,
+    foot_on_water=False, foot_px=6, foot_tolerance=2.0,
 )
 
 FAITHFUL_DEFAULTS = dict(
@@ -183,21 +185,32 @@ class ObstacleDetector:
     Parameters
     ----------
     variant : {'improved', 'faithful'}
-        ``'faithful'``: Algorithm 3 as written (raw Sobel magnitude, t = 0.1 .. 12 step 0.1,
-        255 bins over 0 .. max, any rise counts, the mask is every pixel over the OT at the
-        upper inflection).  ``'improved'``: the changes measured on ../shared/data (issue
-        note): row-normalised gradient, a coarser scale grid, a rise of at least
-        ``min_rise_bins`` bins, hysteresis across scales and re-thresholding, size filter,
-        k-of-n persistence.
+        ``'faithful'``: Algorithm 3 as written over the whole water region (raw Sobel
+        magnitude, t = 0.1 .. 12 step 0.1, 255 bins over 0 .. max, the first rise followed
+        to its maximum; the mask is every pixel over the OT at that scale), computed by
+        ``fast_sweep`` (same decision as ``reference_sweep``).
+        ``'improved'`` (measured on ../shared/data, see the issue note): the gradient in
+        units of its row's mean water texture (``row_normalised``); the region cut into
+        32 px tiles, one OT trace per tile (``tiled_sweep``: the boundary is rare in a tile
+        while it is lost among all the water's and shore's edges over the whole region);
+        a tile holds an interface when its trace reaches ``tile_contrast`` (3) times the
+        background trace (median trace of the tiles of its row band) at some scale of
+        t = 1, 2, 4, 6, 8 (a scale-normalised trace: a strong boundary is split off by Otsu
+        at the first scale already, so its own trace only falls and the faithful "rise"
+        misses it; against the texture's trace it stands out); hysteresis in space from
+        those tiles (``tile_grow_contrast`` 2.5); components merged within 8 px and of at
+        least 40 edge pixels; optional k-of-n persistence.
     **params
-        Overrides of ``IMPROVED_DEFAULTS`` / ``FAITHFUL_DEFAULTS``:
-        ``scales`` (variances t in full working-resolution pixels^2), ``bins``,
-        ``value_range`` ((lo, hi) of the histogram; default 0 .. max in the region),
-        ``max_width`` (working width in px; larger images are reduced), ``horizon_margin_px``,
-        ``normalise`` ('none' or 'row'), ``row_band_px``, ``min_rise_bins``,
-        ``min_area_px`` (at working resolution), ``merge_px``, ``persistence_k``,
-        ``persistence_n``, ``rethreshold``, ``hysteresis``, ``hysteresis_factor``,
-        ``horizontal_fov_deg`` (when no camera is given).
+        Overrides of ``IMPROVED_DEFAULTS`` / ``FAITHFUL_DEFAULTS`` / ``COMMON_DEFAULTS``:
+        ``scales`` (variances t in working-resolution pixels^2), ``bins`` (the error bound
+        of Theorem 5 is the bin width, range / bins), ``value_range`` ((lo, hi); default
+        0 .. max in the region, per tile in the tiled sweep), ``max_width`` (working width
+        in px; larger images are reduced), ``horizon_margin_px``, ``normalise`` ('none' or
+        'row'), ``row_band_px``, ``min_rise_bins``, ``min_area_px``, ``merge_px``,
+        ``persistence_k``, ``persistence_n``, ``tile_*`` (see ``tiled_sweep``),
+        ``water`` ('none' or 'grow': also restrict the search to ``water_region``; measured
+        worse on shore_livecams, kept for study), ``hysteresis``, ``rethreshold`` (noise
+        remedies of the global sweep), ``horizontal_fov_deg`` (when no camera is given).
     """
 
     def __init__(self, variant='improved', **params):
@@ -383,6 +396,8 @@ class ObstacleDetector:
                                     like_seed=p['water_like_seed'])
         mask, sweep, _ = self.boundary_mask(small, region_s)
         boxes = self._components(mask)
+        if p['foot_on_water'] and boxes:
+            boxes = feet_on_water(boxes, small, region_s, p['foot_px'], p['foot_tolerance'])
         boxes = self._persistent(mask, boxes)
         if camera is None:
             from watercraft_msgs_py.camera import CameraModel
@@ -591,6 +606,59 @@ def water_region(grey, below, block_px=8, max_step=6.0, texture_factor=3.0, seed
     out = np.zeros((h, w), np.uint8)
     out[:bh * b, :bw * b] = big
     return (out > 0) & below
+
+
+def feet_on_water(boxes, grey, region, foot_px=6, tolerance=2.0, band_px=None):
+    """Keep the boxes that stand on water: the strip under each box looks like the water.
+
+    Parameters
+    ----------
+    boxes : list of (x, y, w, h, area)
+        Candidate boxes (working resolution).
+    grey : (H, W) uint8 ndarray
+    region : (H, W) bool ndarray
+        The water region (below the horizon).
+    foot_px : int
+        Height of the strip under a box's foot that is compared with the water.
+    tolerance : float
+        The strip's median grey level must lie within ``tolerance`` interquartile ranges
+        of the reference water's median.
+    band_px : int, optional
+        Height of the reference band right under the horizon (default 4 % of the image
+        height, at least 8 px).
+
+    Returns
+    -------
+    list
+        The boxes kept.
+
+    Notes
+    -----
+    The thesis's obstacle is what stands between the boat and free water: its boundary is
+    with water.  Beach furniture, quays and vegetation in a shore camera's foreground stand
+    on sand, stone or grass, whose grey level differs from the water's.
+    """
+    h, w = grey.shape
+    band = int(band_px) if band_px else max(8, int(0.04 * h))
+    first = np.where(region.any(axis=0), np.argmax(region, axis=0), h)
+    rows = np.arange(h)[:, None]
+    ref = region & (rows < first[None, :] + band)
+    if ref.sum() < 50:
+        return boxes
+    q1, med, q3 = np.percentile(grey[ref], [25, 50, 75])
+    spread = max(q3 - q1, 2.0)
+    kept = []
+    for box in boxes:
+        x, y, bw, bh, _ = box
+        y0 = y + bh
+        strip = grey[y0:min(y0 + foot_px, h), x:x + bw]
+        inside = region[y0:min(y0 + foot_px, h), x:x + bw]
+        if strip.size == 0 or not inside.any():
+            kept.append(box)          # at the image's bottom edge: cannot tell, keep it
+            continue
+        if abs(float(np.median(strip[inside])) - med) <= tolerance * spread:
+            kept.append(box)
+    return kept
 
 
 def scan_angles(camera, n_beams):

@@ -591,14 +591,17 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
     # column once sigma >= 1 (t >= 1), every fourth from sigma 2.8 (t >= 8): the blurred
     # image then has no detail at that stride, and its histogram hardly changes.
     samples = {}
-    for stride in (1, 2, 4):
-        strided = np.zeros_like(cm)
-        strided[::stride, ::stride] = True
-        on = cm & strided & active[tile_id]
-        idx = np.flatnonzero(on.ravel())
-        t_of = tile_id.ravel()[idx]
-        samples[stride] = (idx, (t_of * bins).astype(np.int64),
-                           inv_w[t_of].astype(np.float32))
+
+    def sample(stride):
+        if stride not in samples:
+            strided = np.zeros_like(cm)
+            strided[::stride, ::stride] = True
+            idx = np.flatnonzero((cm & strided & active[tile_id]).ravel())
+            t_of = tile_id.ravel()[idx]
+            samples[stride] = (idx, (t_of * bins).astype(np.intp),
+                               inv_w[t_of].astype(np.float32))
+        return samples[stride]
+
     traces = np.full((ntiles, scales.size), np.nan)
     active_ids = np.flatnonzero(active)
     blurred = []
@@ -608,8 +611,8 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
         current = gaussian_blur(current, t - t_prev) if t > t_prev else current
         t_prev = float(t)
         blurred.append(current)
-        idx, offsets, scale_px = samples[4 if t >= 8.0 else 2 if t >= 1.0 else 1]
-        q = np.minimum((current.ravel()[idx] * scale_px).astype(np.int64), bins - 1)
+        idx, offsets, scale_px = sample(4 if t >= 8.0 else 2 if t >= 1.0 else 1)
+        q = np.minimum((current.ravel()[idx] * scale_px).astype(np.intp), bins - 1)
         hist = np.bincount(offsets + q, minlength=ntiles * bins).reshape(ntiles, bins)
         k = np.full(ntiles, -1)
         k[active_ids] = _otsu_split_rows(hist[active_ids])
