@@ -124,8 +124,9 @@ def test_real_infrared_horizon():
     print(f'\ninfml_hdd_ir: success {100 * report["success_rate"]:.1f} %, median position '
           f'{report["position_pct"]["median"]:.2f} %, median angle '
           f'{report["angle_deg"]["median"]:.2f} deg')
-    # Measured when written: 92.3 % success, medians 0.37 % of height and 0.19 deg.
+    # Measured when written: 97.4 % success, medians 0.23 % of height and 0.24 deg; the
+    # issue's targets are 95 %, 0.5 % and 0.3 deg.
     assert report['detection_rate'] == 1.0
-    assert report['success_rate'] >= 0.88
+    assert report['success_rate'] >= 0.95
     assert report['position_pct']['median'] <= 0.5
     assert report['angle_deg']['median'] <= 0.3

@@ -128,6 +128,22 @@ def test_improved_is_sub_pixel():
     assert max(errors) < 0.25
 
 
+def test_two_phase_break_finds_where_a_haze_ramp_ends():
+    # Sky brightening linearly towards the horizon (haze) over 30 rows, the sea flat from
+    # row 100 on: the steepest gradient is anywhere up the ramp, the break at its end.
+    height, width = 200, 160
+    y = np.arange(height, dtype=float)[:, None]
+    profile = np.where(y < 70, 100.0, np.where(y < 100, 100.0 + 1.5 * (y - 70), 150.0))
+    img = np.repeat(profile, width, axis=1) + np.random.default_rng(0).normal(
+        0, 1.0, (height, width))
+    xs, ys, gains = hz.refine_two_phase(img, 94.0, 0.0, 8.0)     # a band centred up the ramp
+    assert len(xs) > 30 and np.median(gains) > 0.7
+    assert abs(np.median(ys) - 99.5) < 0.5       # the ramp's end: the sea begins at row 100
+    grey = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+    result = hz.detect_improved(grey)
+    assert abs(result.row_at(80.0) - 99.5) < 1.0
+
+
 def test_curved_horizon_is_followed_within_a_few_pixels():
     sag = 6.0
     img = scene(lambda x: 110.0 + sag * ((x - 160) / 160.0) ** 2)

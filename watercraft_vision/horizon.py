@@ -602,7 +602,7 @@ def detect_improved(grey, blur_sigma=1.0, candidates=10, max_tilt_deg=20.0,
                     region_width=80, coarse_width=40, coarse_band=0.15,
                     fine_bands=(0.08, 0.04),
                     global_weight=0.5, window=0.06, refine_band=0.015, column_step=4,
-                    prior=None, prior_sigma=0.05, min_inliers=0.3,
+                    two_phase=True, prior=None, prior_sigma=0.05, min_inliers=0.3,
                     return_candidates=False):
     """Improved horizon: the interface between two homogeneous regions, then a sub-pixel edge.
 
@@ -632,6 +632,10 @@ def detect_improved(grey, blur_sigma=1.0, candidates=10, max_tilt_deg=20.0,
         (plus 2 px).
     column_step : int
         Columns sampled by the edge refinement, px.
+    two_phase : bool
+        Place the line at the boundary within the transition (``refine_two_phase``, one
+        pass across the band around the steepest-gradient line) rather than at the
+        steepest gradient (True).
     prior : (float, float, float) or None
         (row at the centre column, slope, confidence) of the previous horizon: candidate
         scores are multiplied by (1 - c) + c exp(-d^2 / 2), d = row distance / (prior_sigma
@@ -660,7 +664,8 @@ def detect_improved(grey, blur_sigma=1.0, candidates=10, max_tilt_deg=20.0,
     bands.  Step 3: in every sampled column, the peak of the vertical gradient of the same
     sign as the interface step within the band, parabolic sub-pixel peak, then a Tukey
     biweight line fit (robust to boats, waves and clutter on the line), done twice with a
-    halved band.
+    halved band.  Step 4: per column, the two-phase regression break within the band
+    (where the sky's ramp ends and the sea begins under haze), Tukey fit again.
     """
     grey = _check_grey(grey)
     H, W = grey.shape
@@ -732,15 +737,19 @@ def detect_improved(grey, blur_sigma=1.0, candidates=10, max_tilt_deg=20.0,
     # Step 3: sub-pixel edge and robust line.
     sign = 1.0 if step > 0 else -1.0
     band_px = refine_band * H + 2.0
-    # The vertical gradient only in the rows the band can reach (the band only shrinks).
+    band0 = band_px
+    # Blur and gradient only in the rows the refinement can reach: the band around the
+    # line, which moves by less than the band itself.
     ends = intercept + full_slope * np.array([0.0, W - 1.0])
-    top = int(max(0, math.floor(ends.min() - band_px) - 3))
-    bottom = int(min(H, math.ceil(ends.max() + band_px) + 4))
+    top = int(max(0, math.floor(ends.min() - 2 * band0) - 3))
+    bottom = int(min(H, math.ceil(ends.max() + 2 * band0) + 4))
     pad = int(math.ceil(3 * blur_sigma)) + 1
     top_p, bottom_p = max(0, top - pad), min(H, bottom + pad)
     crop = grey[top_p:bottom_p].astype(np.float32)
     if blur_sigma > 0:
         crop = cv2.GaussianBlur(crop, (0, 0), blur_sigma)
+    blurred = np.zeros((H, W), np.float32)
+    blurred[top:bottom] = crop[top - top_p:bottom - top_p]
     gy = np.zeros((H, W), np.float32)
     gy[top:bottom] = cv2.Sobel(crop, cv2.CV_32F, 0, 1, ksize=3)[top - top_p:bottom - top_p]
     xs = ys = np.zeros(0)
@@ -754,6 +763,14 @@ def detect_improved(grey, blur_sigma=1.0, candidates=10, max_tilt_deg=20.0,
         xs, ys = ex[inl], ey[inl]
         inliers_share = len(xs) / float(len(np.arange(0, W, column_step)))
         band_px = max(2.0, band_px / 2.0)
+    if two_phase and inliers_share >= min_inliers:
+        # Step 4: the boundary within the transition (see refine_two_phase), one pass
+        # across the band centred on the steepest-gradient line.
+        bx, by, _gain = refine_two_phase(blurred, intercept, full_slope, band0, column_step)
+        fit = _tukey_line(bx, by) if len(bx) >= 4 else None
+        if fit is not None and abs(fit[1]) <= tilt and fit[2].mean() >= 0.5:
+            intercept, full_slope, inl = fit
+            xs, ys = bx[inl], by[inl]
     cands = [(cr * sy - 0.5, cs * sy / sx, float(sc_))
              for cr, cs, sc_ in zip(cand_rows, cand_slopes, cand_scores)]
     if inliers_share < min_inliers:
@@ -848,3 +865,86 @@ class HorizonDetector:
             row, slope, conf, shape = self._last
             self._last = (row, slope, conf * 0.5, shape) if conf > 0.05 else None
         return result
+
+
+def refine_two_phase(image, intercept, slope, band_px, column_step=4, min_side=3):
+    """Sub-pixel boundary per column by two-phase linear regression (a change point).
+
+    Parameters
+    ----------
+    image : (H, W) float ndarray
+        The (blurred) grey image.
+    intercept, slope : float
+        The line row = intercept + slope column around which to search.
+    band_px : float
+        Half-height of the profile taken across the line, rows.
+    column_step : int
+        Columns sampled every ``column_step`` px (each profile averages 3 columns).
+    min_side : int
+        Least number of rows on each side of a break.
+
+    Returns
+    -------
+    (xs, ys, gains) : three (N,) ndarrays
+        Column, row of the break between the two regions (between pixel rows, sub-pixel by
+        a parabola through the residuals), and how much the break explains: 1 - SSE(two
+        lines) / SSE(one line).
+
+    Notes
+    -----
+    Each side of the horizon is modelled as its own straight intensity ramp along the
+    column (sky brightening towards a hazy horizon, the sea's plateau), and the break that
+    minimises the summed squared residuals of the two least-squares lines is the
+    boundary.  For a clean step it is the step itself; for a haze ramp ending at the sea it
+    is the ramp's end, where the sea begins, whereas the gradient peak would lie halfway up
+    the ramp.
+    """
+    h, w = image.shape
+    half = max(int(math.ceil(band_px)), min_side + 1)
+    xs = np.arange(1, w - 1, column_step)
+    centre = intercept + slope * xs
+    r0 = np.rint(centre).astype(np.intp) - half
+    offsets = np.arange(2 * half + 1)
+    rows = r0[:, None] + offsets[None, :]
+    valid = (rows[:, 0] >= 0) & (rows[:, -1] < h)
+    xs, rows, r0 = xs[valid], rows[valid], r0[valid]
+    if len(xs) == 0:
+        return np.zeros(0), np.zeros(0), np.zeros(0)
+    prof = (image[rows, xs[:, None] - 1] + image[rows, xs[:, None]]
+            + image[rows, xs[:, None] + 1]) / 3.0
+    n_rows = prof.shape[1]
+    t = offsets.astype(np.float64)
+    zero = np.zeros((len(xs), 1))
+
+    def prefix(v):
+        return np.concatenate([zero, np.cumsum(v, axis=1)], axis=1)
+
+    sy, syy, sty = prefix(prof), prefix(prof * prof), prefix(prof * t[None, :])
+    st = np.concatenate([[0.0], np.cumsum(t)])
+    stt = np.concatenate([[0.0], np.cumsum(t * t)])
+
+    def sse(a, b):
+        n = float(b - a)
+        Sy, Syy, Sty = sy[:, b] - sy[:, a], syy[:, b] - syy[:, a], sty[:, b] - sty[:, a]
+        St, Stt = st[b] - st[a], stt[b] - stt[a]
+        var_t = Stt - St * St / n
+        cov = Sty - St * Sy / n
+        return np.maximum(Syy - Sy * Sy / n - cov * cov / var_t, 0.0)
+
+    ks = np.arange(min_side, n_rows - min_side + 1)
+    cost = np.stack([sse(0, k) + sse(k, n_rows) for k in ks], axis=1)
+    total = sse(0, n_rows)
+    j = np.argmin(cost, axis=1)
+    best = cost[np.arange(len(xs)), j]
+    # Parabolic sub-pixel minimum of the cost over the break index.
+    jm, jp = np.clip(j - 1, 0, len(ks) - 1), np.clip(j + 1, 0, len(ks) - 1)
+    cm, cp = cost[np.arange(len(xs)), jm], cost[np.arange(len(xs)), jp]
+    denom = cm - 2 * best + cp
+    with np.errstate(invalid='ignore', divide='ignore'):
+        delta = np.where((denom > 0) & (jm != j) & (jp != j), 0.5 * (cm - cp) / denom, 0.0)
+    delta = np.clip(np.nan_to_num(delta), -0.5, 0.5)
+    # Break k lies between band rows k - 1 and k: image row r0 + k - 0.5.
+    ys = r0 + ks[j] + delta - 0.5
+    with np.errstate(invalid='ignore', divide='ignore'):
+        gains = np.where(total > 0, 1.0 - best / total, 0.0)
+    return xs.astype(float), ys.astype(float), gains
