@@ -754,7 +754,8 @@ def detect_improved(grey, blur_sigma=1.0, candidates=10, max_tilt_deg=20.0,
     gy[top:bottom] = cv2.Sobel(crop, cv2.CV_32F, 0, 1, ksize=3)[top - top_p:bottom - top_p]
     xs = ys = np.zeros(0)
     inliers_share = 0.0
-    for _ in range(2):
+    # With the two-phase step to follow, one gradient pass is enough to centre its band.
+    for _ in range(1 if two_phase else 2):
         ex, ey, _strength = refine_edge(gy, intercept, full_slope, sign, band_px, column_step)
         fit = _tukey_line(ex, ey) if len(ex) >= 4 else None
         if fit is None or abs(fit[1]) > tilt:
@@ -924,7 +925,8 @@ def refine_two_phase(image, intercept, slope, band_px, column_step=4, min_side=3
     stt = np.concatenate([[0.0], np.cumsum(t * t)])
 
     def sse(a, b):
-        n = float(b - a)
+        """Residual sum of squares of the line fit to band rows [a, b) (arrays allowed)."""
+        n = (b - a).astype(np.float64)
         Sy, Syy, Sty = sy[:, b] - sy[:, a], syy[:, b] - syy[:, a], sty[:, b] - sty[:, a]
         St, Stt = st[b] - st[a], stt[b] - stt[a]
         var_t = Stt - St * St / n
@@ -932,8 +934,9 @@ def refine_two_phase(image, intercept, slope, band_px, column_step=4, min_side=3
         return np.maximum(Syy - Sy * Sy / n - cov * cov / var_t, 0.0)
 
     ks = np.arange(min_side, n_rows - min_side + 1)
-    cost = np.stack([sse(0, k) + sse(k, n_rows) for k in ks], axis=1)
-    total = sse(0, n_rows)
+    first, last = np.zeros_like(ks), np.full_like(ks, n_rows)
+    cost = sse(first, ks) + sse(ks, last)
+    total = sse(np.array([0]), np.array([n_rows]))[:, 0]
     j = np.argmin(cost, axis=1)
     best = cost[np.arange(len(xs)), j]
     # Parabolic sub-pixel minimum of the cost over the break index.
