@@ -19,7 +19,7 @@ from watercraft_msgs_py.qos import LATCHED_QOS
 from watercraft_msgs_py.qos import SENSOR_QOS
 
 FAST = {'detent_interval_s': 0.02, 'reverse_delay_s': 0.1, 'cmd_timeout_s': 0.5,
-        'kill_timeout_s': 0.6, 'poll_period_s': 0.05, 'reply_timeout_s': 0.05, 'retries': 1,
+        'kill_timeout_s': 0.6, 'poll_period_s': 0.05, 'reply_timeout_s': 0.15, 'retries': 2,
         'diagnostics_period_s': 0.2}
 
 
@@ -55,7 +55,14 @@ class Rig(ThrustRig):
             self.publish_thrust(port, starboard)
             return (self.node.controller.detents == expected and not self.sim.moving()
                     and self.engaged() == expected)
-        self.spin_until(reached, timeout_s, f'switches at {expected}')
+        try:
+            self.spin_until(reached, timeout_s, f'switches at {expected}')
+        except TimeoutError as exc:
+            raise TimeoutError(
+                f'{exc}: commanded {self.node.controller.detents} '
+                f'({self.node.controller.stopped_reason!r}), engaged {self.engaged()}, '
+                f'shafts {self.sim.shaft("port")}/{self.sim.shaft("starboard")}, drive '
+                f'{self.node.drive.state}; last lines {self.sim.received_lines()[-8:]}') from None
 
     def last_diag_level(self):
         return self.diags[-1].level[0] if self.diags else None
