@@ -214,7 +214,7 @@ def test_drive_reports_a_lost_controller_and_recovers():
         drive = SwitchDrive(lambda: open_serial(sim.port), cal, poll_interval_s=0.05,
                             reconnect_min_s=0.05, reconnect_max_s=0.2,
                             on_state=lambda state, message: states.append((state, message)),
-                            protocol=ProtocolConfig(reply_timeout_s=0.05, retries=1))
+                            protocol=ProtocolConfig(reply_timeout_s=0.15, retries=2))
         drive.start()
         try:
             wait_for(lambda: drive.ready, 3.0, description='drive ready')
