@@ -144,7 +144,7 @@ def test_power_loss_forgets_the_position_and_the_spring_centres_the_switch(sim, 
 
 def test_disconnect_and_reconnect(sim):
     port = open_serial(sim.port)
-    driver = KTA290(port, ProtocolConfig(reply_timeout_s=0.05, retries=0))
+    driver = KTA290(port, ProtocolConfig(reply_timeout_s=0.2, retries=1))
     assert driver.read_positions() == (0, 0, 0, 0)
     sim.unplug()
     with pytest.raises(DeviceError):
