@@ -15,6 +15,7 @@ IMAGE_EXTENSIONS = ('.png', '.jpg', '.jpeg', '.bmp', '.tif', '.tiff', '.pgm', '.
 CAMERA_TOPIC_SUFFIX = 'camera/image_raw'
 CAMERA_INFO_SUFFIX = 'camera/camera_info'
 PROGRESS_MIN_ITEMS = 20
+AUTO_INTERVAL_FRAMES = 100     # bag frames between two automatic wavelength choices
 
 
 def register(subparsers):
@@ -175,6 +176,8 @@ def bag_frames(path, topic=None):
 
 def run_detect(args):
     """Handler of ``watercraft detect``."""
+    import numpy as np
+
     from watercraft_msgs_py.image import ImageFormatError
     from watercraft_vision.pipeline import analysis_to_record
     from watercraft_vision.pipeline import Pipeline
@@ -205,6 +208,9 @@ def run_detect(args):
     out = sys.stdout if args.out == '-' else open(args.out, 'w', encoding='utf-8')
     written = 0
     auto = not args.wavelength_nm
+    chosen, chosen_at = [], None
+    if auto:
+        from watercraft_vision.psi import auto_wavelength
     try:
         for kind, path in items:
             if kind == 'image':
@@ -213,9 +219,14 @@ def run_detect(args):
                 pipeline.reset()
                 frames = bag_frames(path, args.topic)
             for name, image, encoding, camera in frames:
-                if auto and encoding != 'mono8' and written == 0:
-                    from watercraft_vision.psi import auto_wavelength
-                    pipeline.config['wavelength_nm'] = auto_wavelength(image, encoding)
+                if auto and encoding != 'mono8':
+                    # Chosen again for every image file (unrelated pictures) and every
+                    # AUTO_INTERVAL_FRAMES frames of a bag.
+                    if kind == 'image' or chosen_at is None or \
+                            written - chosen_at >= AUTO_INTERVAL_FRAMES:
+                        pipeline.config['wavelength_nm'] = auto_wavelength(image, encoding)
+                        chosen.append(pipeline.config['wavelength_nm'])
+                        chosen_at = written
                 try:
                     analysis = pipeline.process(image, encoding, camera)
                 except (ValueError, ImageFormatError) as exc:
@@ -232,9 +243,10 @@ def run_detect(args):
             bar.close()
         if out is not sys.stdout:
             out.close()
-    if auto:
-        print(f'watercraft detect: wavelength {pipeline.config["wavelength_nm"]:.0f} nm',
-              file=sys.stderr)
+    if auto and chosen:
+        values, counts = np.unique(chosen, return_counts=True)
+        summary = ', '.join(f'{v:.0f} nm x {c}' for v, c in zip(values, counts))
+        print(f'watercraft detect: automatic wavelengths: {summary}', file=sys.stderr)
     if written == 0:
         raise CommandError('no image could be processed')
     return 0
