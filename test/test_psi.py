@@ -215,10 +215,22 @@ def test_clouds_vanish_at_415_nm():
 
 
 def test_auto_wavelength_on_a_synthetic_sky():
-    rgb, _, _, _ = synthetic_sky(seed=4, height=240, width=320)
+    rgb, horizon, cloudy, clear = synthetic_sky(seed=4, height=240, width=320)
     chosen = psi.auto_wavelength(rgb, 'rgb8')
     assert chosen in psi.WAVELENGTHS_NM
+    p = psi.pseudo_spectra_image(rgb, 'rgb8', chosen)
+    cloud_vs_sky = abs(p[cloudy].mean() - p[clear].mean())
+    assert cloud_vs_sky < 0.05 * abs(p[:horizon].mean() - p[horizon:].mean())
+    assert 400 <= chosen <= 430          # the thesis's blue band, found without being told
+    # The same choice in BGR order; grey frames keep the fallback.
+    assert psi.auto_wavelength(rgb[:, :, ::-1], 'bgr8') == chosen
     assert psi.auto_wavelength(rgb[:, :, 0], 'mono8') == psi.DEFAULT_WAVELENGTH_NM
+
+
+def test_seed_masks():
+    top, bottom = psi.seed_masks(9, 4)
+    assert top[:3].all() and not top[3:].any()
+    assert bottom[6:].all() and not bottom[:6].any()
 
 
 def test_benchmark_psi_640x480(capsys):
