@@ -192,3 +192,32 @@ def test_nodes_end_to_end_on_a_small_bag(graph, executor):
         assert abs(np.interp(319.5, xs, ys) - frame['horizon_row_center']) < 1.5
         checked += 1
     assert checked >= len(frames)
+
+
+def test_automatic_wavelength_in_the_node(ros_context, executor):
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import Image
+
+    from watercraft_msgs_py import topics
+    from watercraft_msgs_py.image import image_to_array
+    from watercraft_msgs_py.qos import IMAGE_QOS
+    from watercraft_vision import psi
+    from watercraft_vision.nodes.psi_node import PsiNode
+
+    node = PsiNode(context=ros_context,
+                   parameter_overrides=[Parameter('wavelength_nm', value=0.0)])
+    probe = Node('probe_auto', context=ros_context)
+    got = []
+    probe.create_subscription(Image, topics.PSI, got.append, 10)
+    pub = probe.create_publisher(Image, topics.CAMERA_IMAGE, IMAGE_QOS)
+    executor.add_node(node)
+    executor.add_node(probe)
+    rgb = sky_sea(width=160, height=120, row=60)
+    assert publish_until(executor, pub, image_msg(rgb, 'rgb8'), lambda: got)
+    chosen = psi.auto_wavelength(rgb, 'rgb8')
+    np.testing.assert_array_equal(image_to_array(got[0]), psi.grey_for_vision(rgb, 'rgb8',
+                                                                              chosen))
+    report = node.health()
+    assert report.values['automatic'] == 'true'
+    assert report.values['wavelength_nm'] == f'{chosen:.0f}'
