@@ -98,9 +98,11 @@ COMMON_DEFAULTS = dict(
     tile_px=None, tile_min_fill=0.25, tile_min_rise_rel=0.0, tile_min_threshold=0.0,
     tile_contrast=None, tile_background_rows=1, tile_decision_min_scale=0.0,
     tile_contrast_large=None, tile_grow_contrast=None, tile_background_quantile=0.5,
+    tile_max_share=1.0,
     water='none', water_block_px=8, water_max_step=6.0, water_texture_factor=3.0,
     water_erode_blocks=1, water_like_seed=False,
-    foot_on_water=False, foot_px=6, foot_tolerance=2.0,
+    foot_on_water=False, foot_px=6, foot_tolerance=2.0, min_largest_share=0.0,
+    outside_share=0.0, outside_percentiles=(1.0, 99.0),
 )
 
 FAITHFUL_DEFAULTS = dict(
@@ -301,7 +303,8 @@ class ObstacleDetector:
                             float(p['tile_min_rise_rel']), float(p['tile_min_threshold']),
                             p['tile_contrast'], int(p['tile_background_rows']),
                             float(p['tile_decision_min_scale']), p['tile_contrast_large'],
-                            p['tile_grow_contrast'], float(p['tile_background_quantile']))
+                            p['tile_grow_contrast'], float(p['tile_background_quantile']),
+                            float(p['tile_max_share']))
         scales = np.asarray(ts.scales)
         rising = np.flatnonzero(ts.index >= 0)
         if rising.size == 0:
@@ -396,6 +399,9 @@ class ObstacleDetector:
                                     like_seed=p['water_like_seed'])
         mask, sweep, _ = self.boundary_mask(small, region_s)
         boxes = self._components(mask)
+        if p['outside_share'] > 0 and boxes:
+            boxes = outside_water_range(boxes, small, region_s, p['outside_share'],
+                                        p['outside_percentiles'])
         if p['foot_on_water'] and boxes:
             boxes = feet_on_water(boxes, small, region_s, p['foot_px'], p['foot_tolerance'])
         boxes = self._persistent(mask, boxes)
@@ -424,9 +430,22 @@ class ObstacleDetector:
                 cv2.MORPH_RECT, (2 * grow + 1, 2 * grow + 1)))
         count, labels, stats, _ = cv2.connectedComponentsWithStats(src, connectivity=8)
         areas = np.bincount(labels[mask], minlength=count)
+        largest = None
+        if p['min_largest_share'] > 0 and grow > 0:
+            # Sun glitter and wave crests: many small specks merged into one cluster; an
+            # obstacle's boundary is one or a few long pieces.
+            n_pieces, pieces, piece_stats, _ = cv2.connectedComponentsWithStats(
+                mask.astype(np.uint8), connectivity=8)
+            owner = np.zeros(n_pieces, np.int64)
+            flat_p, flat_l = pieces[mask], labels[mask]
+            owner[flat_p] = flat_l
+            largest = np.zeros(count)
+            np.maximum.at(largest, owner[1:], piece_stats[1:, cv2.CC_STAT_AREA])
         boxes = []
         for k in range(1, count):
             if areas[k] < p['min_area_px']:
+                continue
+            if largest is not None and largest[k] < p['min_largest_share'] * areas[k]:
                 continue
             x, y, bw, bh = (int(v) for v in stats[k, :4])
             # Shrink the box back to the edge pixels it was grown from.
@@ -606,6 +625,43 @@ def water_region(grey, below, block_px=8, max_step=6.0, texture_factor=3.0, seed
     out = np.zeros((h, w), np.uint8)
     out[:bh * b, :bw * b] = big
     return (out > 0) & below
+
+
+def outside_water_range(boxes, grey, region, min_share=0.03, percentiles=(1.0, 99.0)):
+    """Keep the boxes whose pixels partly lie outside the water's grey-level range.
+
+    Parameters
+    ----------
+    boxes : list of (x, y, w, h, area)
+    grey : (H, W) uint8 ndarray
+    region : (H, W) bool ndarray
+        The water region.
+    min_share : float
+        Share of a box's pixels that must lie outside the range.
+    percentiles : (lo, hi)
+        Percentiles of the region's grey levels that bound the water's range.
+
+    Returns
+    -------
+    list
+        The boxes kept.
+
+    Notes
+    -----
+    The method's own scope (thesis chapter 5, Syn18): a foreground is found when its
+    intensity lies outside the background's range.  Sun glitter and foam are bright parts of
+    the water itself: their grey levels lie inside the range the water spans.
+    """
+    if not region.any():
+        return boxes
+    lo, hi = np.percentile(grey[region], percentiles)
+    kept = []
+    for box in boxes:
+        x, y, bw, bh, _ = box
+        patch = grey[y:y + bh, x:x + bw]
+        if patch.size and float(((patch < lo) | (patch > hi)).mean()) >= min_share:
+            kept.append(box)
+    return kept
 
 
 def feet_on_water(boxes, grey, region, foot_px=6, tolerance=2.0, band_px=None):

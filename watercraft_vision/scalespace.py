@@ -469,6 +469,8 @@ class TiledSweep:
         Error bound e per tile (its range / bins).
     mask : (H, W) bool ndarray
         Union over rising tiles of the pixels above the tile's OT at its inflection scale.
+    upper_share : (T, K) float ndarray or None
+        Share of each tile's pixels above its OT at each scale.
     """
 
     scales: np.ndarray
@@ -477,12 +479,14 @@ class TiledSweep:
     boxes: np.ndarray
     bin_width: np.ndarray
     mask: np.ndarray
+    upper_share: np.ndarray = None
 
 
 def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BINS,
                 min_rise_bins=1.0, min_fill=0.25, min_rise_rel=0.0, min_threshold=0.0,
                 contrast=None, background_rows=1, decision_min_scale=0.0,
-                contrast_large=None, grow_contrast=None, background_quantile=0.5):
+                contrast_large=None, grow_contrast=None, background_quantile=0.5,
+                max_share=1.0):
     """Algorithm 3 per tile: one OT trace per tile of the region, one decision per tile.
 
     Parameters
@@ -518,6 +522,10 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
     background_rows : int
         With ``contrast``: the background of a tile is the median trace of the tiles within
         this many tile rows of it (negative or None: of all tiles).
+    max_share : float
+        With ``contrast``: a tile holds an interface only when the pixels above its OT at
+        the chosen scale are at most this share of its pixels (the interface class is
+        rare; glitter and foam are not).
     background_quantile : float
         With ``contrast``: the quantile of those tiles' traces taken as the background
         (0.5 = median; lower keeps a dense row of obstacles from raising it).
@@ -603,6 +611,7 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
         return samples[stride]
 
     traces = np.full((ntiles, scales.size), np.nan)
+    upper_share = np.ones((ntiles, scales.size))
     active_ids = np.flatnonzero(active)
     blurred = []
     current = crop
@@ -615,8 +624,14 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
         q = np.minimum((current.ravel()[idx] * scale_px).astype(np.intp), bins - 1)
         hist = np.bincount(offsets + q, minlength=ntiles * bins).reshape(ntiles, bins)
         k = np.full(ntiles, -1)
-        k[active_ids] = _otsu_split_rows(hist[active_ids])
+        sub_hist = hist[active_ids]
+        k_act = _otsu_split_rows(sub_hist)
+        k[active_ids] = k_act
         traces[:, j] = np.where(k >= 0, (k + 1) / np.maximum(inv_w, 1e-300), np.nan)
+        cum = np.cumsum(sub_hist, axis=1)
+        total = np.maximum(cum[:, -1], 1)
+        upper_share[active_ids, j] = np.where(
+            k_act >= 0, 1.0 - cum[np.arange(k_act.size), np.maximum(k_act, 0)] / total, 1.0)
     bin_width = np.where(active, tile_hi / bins, np.nan)
     index = np.full(ntiles, -1)
     if contrast is not None:
@@ -641,6 +656,9 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
             ratio[:, scales < decision_min_scale] = 0.0
             best = np.argmax(ratio, axis=1)
             hit = ok & persists & (ratio[np.arange(ntiles), best] >= contrast)
+            # Rare as well as strong (Theorems 2 to 4): the class above the OT must be a
+            # small share of the tile; sun glitter and foam fill their tiles.
+            hit &= upper_share[np.arange(ntiles), best] <= max_share
             hit &= traces[np.arange(ntiles), best] >= min_threshold
             index[hit] = best[hit]
     else:
@@ -677,7 +695,7 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
                 touched[0] = False
                 sub |= touched[labels]
         out[r0:r1] = sub
-    return TiledSweep(scales, traces, index, boxes, bin_width, out)
+    return TiledSweep(scales, traces, index, boxes, bin_width, out, upper_share)
 
 
 def _otsu_split_rows(hist):
