@@ -52,7 +52,10 @@ class ObstacleResult:
         Scale (variance t, pixels^2) chosen at the upper point of inflection; None when the
         trace never rose ("no discontinuity").
     threshold : float or None
-        Otsu threshold at that scale (gradient-magnitude units); None with ``scale``.
+        Otsu threshold at that scale; None with ``scale``.  Units: grey levels per pixel
+        (``sobel_magnitude``) for the faithful variant; multiples of the row's mean water
+        texture gradient (``row_normalised``) for the improved one, whose scale and
+        threshold are those of the deciding tile with the strongest boundary.
     trace_scales, trace_thresholds : (K,) float ndarray
         The OT trace (scale, threshold) that the decision was taken on.
     """
