@@ -14,7 +14,7 @@ from watercraft_vision.horizon import HorizonResult
 from watercraft_vision.horizon import line_points
 
 
-def hough_horizon(grey, max_tilt_deg=30.0, canny=(50, 150), blur_sigma=1.0,
+def hough_horizon(grey, max_tilt_deg=30.0, canny=(20, 60), blur_sigma=1.0,
                   rho_px=1.0, theta_deg=0.25):
     """Horizon as the strongest Hough line within ``max_tilt_deg`` of horizontal.
 
@@ -25,7 +25,8 @@ def hough_horizon(grey, max_tilt_deg=30.0, canny=(50, 150), blur_sigma=1.0,
     max_tilt_deg : float
         Lines steeper than this are ignored (30 degrees).
     canny : (int, int)
-        Canny hysteresis thresholds.
+        Canny hysteresis thresholds (20, 60: low enough for the faint infrared horizon;
+        with OpenCV's usual 50, 150 the baseline finds no line in those frames at all).
     blur_sigma : float
         Gaussian blur before Canny, px.
     rho_px, theta_deg : float
