@@ -147,6 +147,14 @@ class KillChain:
                 publisher.publish(Float32MultiArray(data=list(COMMAND)))
 
         node.create_timer(1.0 / COMMAND_RATE_HZ, command)
+        from std_msgs.msg import Int8MultiArray
+        self._detents_off = []          # times thrust/detents [0, 0] arrived (monotonic s)
+
+        def detents(msg):
+            if list(msg.data) == [0, 0]:
+                self._detents_off.append(time.monotonic())
+
+        node.create_subscription(Int8MultiArray, topics.THRUST_DETENTS, detents, COMMAND_QOS)
         self._node = node
         self._executor = SingleThreadedExecutor(context=self.context)
         self._executor.add_node(node)
@@ -281,19 +289,38 @@ class KillChain:
         if not shore.heartbeat_on:
             shore.start_heartbeat()
         deadline = time.monotonic() + timeout_s
-        while True:
+        message = 'no answer'
+        while time.monotonic() < deadline:
             # Short waits: a reply lost just after discovery (a known DDS race) is retried;
             # a re-arm is idempotent.
             ok, message = shore.rearm(timeout_s=min(1.0, max(0.1, deadline - time.monotonic())))
-            if ok:
-                break
-            if time.monotonic() > deadline:
-                raise TimeoutError(f'kill chain: rearm refused: {message}')
-            time.sleep(0.02)
-        armed_at = time.monotonic()
-        self._commanding.set()
-        return self.wait(lambda: self.motion_since(armed_at),
-                         max(0.5, deadline - time.monotonic()), 'motion after the re-arm')
+            if not ok:
+                time.sleep(0.02)
+                continue
+            armed_at = time.monotonic()
+            self._commanding.set()
+            # The boat can be killed again meanwhile (a stall of a loaded machine trips the
+            # safety node's own watchdog): then re-arm and wait again.
+            def moving_or_killed():
+                moving = self.motion_since(armed_at)
+                if moving:
+                    return ('moving', moving)
+                if shore.killed and (shore.killed_seen_s or 0.0) > armed_at:
+                    return ('killed', None)
+                return None
+
+            try:
+                state, moving = self.wait(
+                    moving_or_killed, max(0.5, min(5.0, deadline - time.monotonic())),
+                    'motion after the re-arm')
+            except TimeoutError:
+                message = 'no motion on the wire after the re-arm'
+                continue
+            if state == 'moving':
+                return moving
+            message = 'killed again after the re-arm'
+        raise TimeoutError(f'kill chain: not armed and moving within {timeout_s:.0f} s: '
+                           f'{message}')
 
     def trial(self, cause, timeout_s=5.0):
         """One kill from ``cause``; returns ``{'latency_ms', 'stop_ms'}`` (wire times)."""
@@ -319,7 +346,10 @@ class KillChain:
         self.shore.wait_for_kill_state(True, timeout_s)
         self._commanding.clear()
         seen = self.shore.killed_seen_s
+        detents_off = next((t for t in list(self._detents_off) if t >= t0), None)
         return {'latency_ms': (t1 - t0) * 1e3,
+                # thrust/detents [0, 0] heard: thrust_node's kill callback has run
+                'detents_ms': None if detents_off is None else (detents_off - t0) * 1e3,
                 'stop_ms': None if stop is None else (stop - t0) * 1e3,
                 # safety/kill true as the shore heard it: splits safety_node from thrust_node
                 'kill_msg_ms': None if seen is None or seen < t0 else (seen - t0) * 1e3}
@@ -389,7 +419,7 @@ def run_kill_bench(trials=100, causes=CAUSES, heartbeat_timeout_s=0.5, power_cyc
         chain.arm_and_drive(timeout_s=60.0)
         chain.trial('trigger', timeout_s=10.0)
         for cause in causes:
-            latencies, stops, messages, failures = [], [], [], []
+            latencies, stops, messages, failures, details = [], [], [], [], []
             target = TARGET_MS + (heartbeat_timeout_s * 1e3 if cause == 'heartbeat' else 0.0)
             for i in range(int(trials)):
                 try:
@@ -398,6 +428,8 @@ def run_kill_bench(trials=100, causes=CAUSES, heartbeat_timeout_s=0.5, power_cyc
                     failures.append(str(exc))
                     result = None
                 else:
+                    details.append({key: None if value is None else round(value, 3)
+                                    for key, value in result.items()})
                     latencies.append(result['latency_ms'])
                     if result['stop_ms'] is not None:
                         stops.append(result['stop_ms'])
@@ -410,6 +442,7 @@ def run_kill_bench(trials=100, causes=CAUSES, heartbeat_timeout_s=0.5, power_cyc
             summary['kill_msg_median_ms'] = statistics.median(messages) if messages else None
             summary['kill_msg_worst_ms'] = max(messages) if messages else None
             summary['latencies_ms'] = [round(value, 3) for value in latencies]
+            summary['trials_detail'] = details
             summary['failures'] = len(failures)
             summary['failure_messages'] = sorted(set(failures))[:5]
             if failures:
