@@ -103,7 +103,7 @@ COMMON_DEFAULTS = dict(
     tile_contrast_large=None, tile_grow_contrast=None, tile_background_quantile=0.5,
     tile_max_share=1.0,
     water='none', water_block_px=8, water_max_step=6.0, water_texture_factor=3.0,
-    water_erode_blocks=1, water_like_seed=False,
+    water_erode_blocks=1, water_like_seed=False, water_close_blocks=3,
     foot_on_water=False, foot_px=6, foot_tolerance=2.0, min_largest_share=0.0,
     outside_share=0.0, outside_percentiles=(1.0, 99.0),
 )
@@ -399,7 +399,8 @@ class ObstacleDetector:
             region_s = water_region(small, region_s, p['water_block_px'], p['water_max_step'],
                                     p['water_texture_factor'],
                                     erode_blocks=p['water_erode_blocks'],
-                                    like_seed=p['water_like_seed'])
+                                    like_seed=p['water_like_seed'],
+                                    close_blocks=int(p['water_close_blocks']))
         mask, sweep, _ = self.boundary_mask(small, region_s)
         boxes = self._components(mask)
         if p['outside_share'] > 0 and boxes:
