@@ -505,12 +505,6 @@ def refine_edge(gy, intercept, slope, sign, band_px, column_step=4, min_strength
 
 
 
-def _gather(s, rows):
-    """Sum over columns x of s[rows[k, x], x] for every line k (rows already in range)."""
-    w = s.shape[1]
-    return np.take(s.ravel(), rows * w + np.arange(w)[None, :]).sum(axis=1)
-
-
 def _mean_var(n, t1, t2):
     n = np.maximum(n, 1.0)     # empty bands are scored 0 by the caller
     m = t1 / n
@@ -546,14 +540,25 @@ def interface_score(s1, s2, rows, band_px, global_weight=0.0):
     has sea on both sides and scores low at a band width larger than the crest; the faint
     sea/sky line scores high.  With column cumulative sums every line costs O(W).
     """
-    r = np.rint(rows).astype(np.intp)
+    # Rounded to the nearest row (negative rows are clipped to 0 below anyway).
+    r = (np.asarray(rows) + 0.5).astype(np.intp)
     width = r.shape[1]
     h = s1.shape[0] - 1
     d = max(1, int(band_px))
+
+    def clipped(x):
+        np.maximum(x, 0, out=x)
+        return np.minimum(x, h, out=x)
+
     # Column sums at the rows r - d, r and r + d (clipped to the image) give both bands.
-    lo, mid, hi = np.clip(r - d, 0, h), np.clip(r, 0, h), np.clip(r + d, 0, h)
-    g1 = [_gather(s1, x) for x in (lo, mid, hi)]
-    g2 = [_gather(s2, x) for x in (lo, mid, hi)]
+    lo, mid, hi = clipped(r - d), clipped(r.copy()), clipped(r + d)
+    cols = np.arange(width)[None, :]
+    f1, f2 = s1.ravel(), s2.ravel()
+    g1, g2 = [], []
+    for x in (lo, mid, hi):
+        flat = x * width + cols
+        g1.append(np.take(f1, flat).sum(axis=1))
+        g2.append(np.take(f2, flat).sum(axis=1))
     na = (mid - lo).sum(axis=1).astype(np.float64)
     nb = (hi - mid).sum(axis=1).astype(np.float64)
     ma, va = _mean_var(na, g1[1] - g1[0], g2[1] - g2[0])
