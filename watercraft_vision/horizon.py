@@ -10,21 +10,26 @@ Two variants:
 
 ``improved`` (default)
     The same idea (the horizon is the interface edge between two homogeneous regions, found
-    from global statistics) with measured improvements:
+    from global statistics), with the changes that measurement on ../shared/data asked for:
 
-    1. only edges whose gradient is within ``max_tilt_deg`` of vertical enter the Otsu
-       threshold and the components (the horizon is a near-horizontal edge);
-    2. each of the ``candidates`` largest components gives a line (its moment axis), and the
-       candidates are ranked by the Horizon Measure *times* the Fisher separation of the two
-       regions the line cuts the image into (sky above, water below: mean step squared over
-       the sum of the variances), so a long wave crest inside the sea, which has sea on both
-       sides, loses against the faint sea/sky line, which has sky above and sea below;
-    3. a sub-pixel refinement: in every sampled column, the maximum of the vertical
-       gradient of the same sign as the chosen step inside a band around the line, with a
-       parabolic peak fit, then a robust (Tukey biweight) line fit through those points;
-    4. temporal consistency (``detect`` on a sequence): candidates near the last horizon
-       get a prior, and a result that jumps far from a confident last horizon must be
-       clearly better to be taken.
+    1. candidates are lines, not components: every row and tilt (up to ``max_tilt_deg``)
+       of a small area-averaged copy is scored by Fisher's criterion between the bands
+       above and below the line, plus the variances of the whole regions
+       (``interface_score``, O(W) per line with column cumulative sums), and the
+       ``candidates`` best row-separated lines are kept; a long wave crest has sea on both
+       sides and scores low, the faint sea/sky line high, where the Horizon Measure (which
+       grows with length squared) prefers the crest;
+    2. local searches with narrower bands refine the best candidate;
+    3. sub-pixel edge: in every sampled column the peak of the vertical gradient of the
+       interface's sign (parabolic fit), a Tukey biweight line fit (robust to boats and
+       clutter on the line);
+    4. the boundary within the transition: a two-phase regression break per column
+       (``refine_two_phase``: under haze the sky brightens in a ramp down to the sea, and
+       the horizon is where the ramp ends, not its steepest point), Tukey fit again;
+    5. temporal consistency (``HorizonDetector.detect`` on a sequence): the last horizon
+       reweights the candidates (a prior, not a window: a wrong prior cannot lock on).
+
+    The chosen edge points and their moment ellipse (4.17 to 4.21) are kept for drawing.
 
 Coordinates: x = column, y = row, origin top-left, y down.  The line angle ``angle_rad``
 is ``atan(d row / d column)`` in the image (positive when the line descends to the right on
