@@ -155,6 +155,16 @@ class KillChain:
                 self._detents_off.append(time.monotonic())
 
         node.create_subscription(Int8MultiArray, topics.THRUST_DETENTS, detents, COMMAND_QOS)
+        from std_msgs.msg import Bool
+
+        from watercraft_msgs_py.qos import LATCHED_QOS
+        self._kill_true = []            # times safety/kill true arrived (republished 10 Hz)
+
+        def kill(msg):
+            if msg.data:
+                self._kill_true.append(time.monotonic())
+
+        node.create_subscription(Bool, topics.SAFETY_KILL, kill, LATCHED_QOS)
         self._node = node
         self._executor = SingleThreadedExecutor(context=self.context)
         self._executor.add_node(node)
@@ -345,14 +355,14 @@ class KillChain:
             self.stepper.power_off()
         self.shore.wait_for_kill_state(True, timeout_s)
         self._commanding.clear()
-        seen = self.shore.killed_seen_s
+        seen = next((t for t in list(self._kill_true) if t >= t0), None)
         detents_off = next((t for t in list(self._detents_off) if t >= t0), None)
         return {'latency_ms': (t1 - t0) * 1e3,
                 # thrust/detents [0, 0] heard: thrust_node's kill callback has run
                 'detents_ms': None if detents_off is None else (detents_off - t0) * 1e3,
                 'stop_ms': None if stop is None else (stop - t0) * 1e3,
-                # safety/kill true as the shore heard it: splits safety_node from thrust_node
-                'kill_msg_ms': None if seen is None or seen < t0 else (seen - t0) * 1e3}
+                # safety/kill true heard here: splits safety_node from thrust_node
+                'kill_msg_ms': None if seen is None else (seen - t0) * 1e3}
 
 
 def percentile(values, q):
@@ -456,7 +466,7 @@ def run_kill_bench(trials=100, causes=CAUSES, heartbeat_timeout_s=0.5, power_cyc
 def format_table(result):
     """The benchmark figures as a text table."""
     lines = ['kill latency: cause -> both switches commanded off (on the wire); '
-             'kill msg = safety/kill heard by the shore',
+             'kill msg = safety/kill true heard by the bench',
              f'{"cause":<10} {"trials":>6} {"median ms":>10} {"p95 ms":>7} {"worst ms":>9} '
              f'{"STOP ms":>8} {"kill msg ms":>12} {"target ms":>9}  result']
     for cause, s in result['kill_latency'].items():
