@@ -106,5 +106,7 @@
     watchdog_period_s: 0.02       # s, heartbeat watchdog (steady clock)
     stall_kill_s: 0.5             # s; a stall of this node itself longer than this kills
                                   # (keep <= thrust_node kill_timeout_s)
+    rearm_holdoff_s: 0.3          # s; no re-arm until the kill is this old (every node has
+                                  # heard it)
     kill_publish_period_s: 0.1    # s, kill state republished (thrust_node kill_timeout_s)
     diagnostics_period_s: 1.0     # s

@@ -180,6 +180,25 @@ def test_kill_count_counts_transitions():
     assert latch.killed_at_s == 0.3
 
 
+def test_rearm_holdoff_after_a_kill_not_at_start_up():
+    latch = SafetyLatch(SafetyConfig(rearm_holdoff_s=0.3))
+    latch.on_heartbeat(0.0)
+    latch.on_relay(0.0, True)
+    assert latch.rearm(0.0)[0]                 # start-up: no hold-off
+    latch.on_trigger(1.0, 'stop')
+    latch.on_heartbeat(1.2)
+    ok, reason = latch.rearm(1.2)
+    assert not ok and 're-arm possible 0.30 s after a kill' in reason
+    assert latch.killed
+    ok, reason = latch.rearm(1.3)
+    assert ok, reason
+
+
+def test_bad_holdoff_refused():
+    with pytest.raises(ValueError, match='rearm_holdoff_s'):
+        SafetyConfig(rearm_holdoff_s=-0.1)
+
+
 @pytest.mark.parametrize('timeout', [0.0, -1.0, float('nan'), float('inf')])
 def test_bad_timeout_refused(timeout):
     with pytest.raises(ValueError):

@@ -1,5 +1,7 @@
 """safety_node in process: start-up killed, each kill source, latch, re-arm, relay, diagnostics."""
 
+import time
+
 import pytest
 from rclpy.parameter import Parameter
 
@@ -102,6 +104,31 @@ def arm(probe, shore_sim):
     probe.spin_until_killed(False)
 
 
+def rearm_when_allowed(probe, timeout_s=5.0):
+    """Re-arm, retrying while refused only by the hold-off after a kill."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        ok, message = probe.call(topics.SAFETY_REARM)
+        if ok:
+            return message
+        assert 're-arm possible' in message and message.count(';') == 0, message
+        assert time.monotonic() < deadline, message
+
+
+def test_rearm_refused_within_holdoff_then_accepted(executor, ros_context, shore):
+    node = make_safety_node(executor, ros_context, rearm_holdoff_s=2.0)
+    sim = shore()
+    probe = Probe(executor, ros_context)
+    arm(probe, sim)
+    probe.call(topics.SAFETY_TRIGGER_KILL)
+    ok, message = probe.call(topics.SAFETY_REARM)
+    assert not ok and 're-arm possible 2.00 s after a kill' in message
+    with node._lock:                        # as if the kill were 2 s old
+        node.latch._killed_at_s -= 2.0
+    rearm_when_allowed(probe)
+    probe.spin_until_killed(False)
+
+
 def test_starts_killed_and_late_subscriber_learns_it(executor, ros_context):
     make_safety_node(executor, ros_context)
     # The probe is created after the node: transient local delivers the latched state.
@@ -141,8 +168,7 @@ def test_rearm_accepted_then_relay_opening_kills_and_latches(executor, ros_conte
     sim.close_relay()
     spin_until(executor, lambda: probe.relay[-1] is True, 5.0, 'safety/relay true again')
     assert probe.kill[-1] is True          # closing the relay does not re-arm
-    ok, message = probe.call(topics.SAFETY_REARM)
-    assert ok, message
+    rearm_when_allowed(probe)
     probe.spin_until_killed(False)
 
 
@@ -159,7 +185,7 @@ def test_lost_heartbeat_kills(executor, ros_context, shore):
     ok, message = probe.call(topics.SAFETY_REARM)
     assert not ok and 'heartbeat lost' in message
     sim.start_heartbeat()
-    spin_until(executor, lambda: probe.call(topics.SAFETY_REARM)[0], 5.0, 'rearm')
+    rearm_when_allowed(probe)
     probe.spin_until_killed(False)
 
 
@@ -175,8 +201,7 @@ def test_trigger_kill_service_latches(executor, ros_context, shore):
     count = len(probe.kill)
     spin_until(executor, lambda: len(probe.kill) >= count + 3, 5.0, 'republished')
     assert all(probe.kill[count:])          # still killed while republished
-    ok, message = probe.call(topics.SAFETY_REARM)
-    assert ok, message
+    rearm_when_allowed(probe)
     probe.spin_until_killed(False)
 
 
@@ -286,7 +311,7 @@ def test_stalled_node_kills_before_publishing_again(executor, ros_context, shore
     probe.spin_until_killed(True)
     assert node.stalls == 1
     assert any('stalled' in cause for cause in node.latch.causes)
-    assert probe.call(topics.SAFETY_REARM)[0]
+    rearm_when_allowed(probe)
     probe.spin_until_killed(False)
 
 

@@ -112,7 +112,11 @@ def test_heartbeat_at_rate_and_cues(executor, ros_context):
 def test_services_against_a_real_safety_node(executor, ros_context):
     from watercraft_control.nodes.safety_node import SafetyNode
 
-    node = SafetyNode(context=ros_context)
+    from rclpy.parameter import Parameter
+
+    # No hold-off here: this test is about the calls, not the timing of re-arms.
+    node = SafetyNode(context=ros_context,
+                      parameter_overrides=[Parameter('rearm_holdoff_s', value=0.0)])
     executor.add_node(node)
     with ShoreSimulator(context=ros_context) as sim:
         # The safety node spins in the test's executor; the sim's calls wait in this thread,

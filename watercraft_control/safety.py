@@ -41,17 +41,26 @@ class SafetyConfig:
     monitor_thrust : bool
         Whether a failed thrust controller is a kill source (an unknown state then blocks a
         re-arm until the controller has reported healthy).
+    rearm_holdoff_s : float
+        A re-arm is refused until the kill is at least this old (s), so that every node has
+        heard the kill (its state is republished) before it can be cleared: a kill and a
+        re-arm in quick succession must not merge into 'armed' in a depth-1 latched topic.
     """
 
     heartbeat_timeout_s: float = 0.5
     relay_required: bool = True
     monitor_thrust: bool = False
+    rearm_holdoff_s: float = 0.0
 
     def __post_init__(self):
         timeout = float(self.heartbeat_timeout_s)
         if not math.isfinite(timeout) or timeout <= 0.0:
             raise ValueError(f'heartbeat_timeout_s must be a positive number, got {timeout!r}')
         self.heartbeat_timeout_s = timeout
+        holdoff = float(self.rearm_holdoff_s)
+        if not math.isfinite(holdoff) or holdoff < 0.0:
+            raise ValueError(f'rearm_holdoff_s must be >= 0, got {holdoff!r}')
+        self.rearm_holdoff_s = holdoff
 
 
 class SafetyLatch:
@@ -185,12 +194,20 @@ class SafetyLatch:
         -----
         A pending software trigger is acknowledged (cleared) by a successful re-arm only.
         Re-arming never commands motion: the thrust controller waits for a fresh command.
+        Within ``rearm_holdoff_s`` of a kill the re-arm is refused (the start-up kill has no
+        hold-off: nothing was armed before it).
         """
         self.update(now_s)
         blocking = self.blockers(now_s)
-        if blocking:
-            return False, 'rearm refused: ' + '; '.join(
-                blocking[source] for source in SOURCES if source in blocking)
+        reasons = [blocking[source] for source in SOURCES if source in blocking]
+        holdoff = self.config.rearm_holdoff_s
+        if self._killed and self._killed_at_s is not None:
+            age = float(now_s) - self._killed_at_s
+            if age < holdoff:
+                reasons.append(f'killed {age:.2f} s ago: re-arm possible {holdoff:.2f} s '
+                               'after a kill')
+        if reasons:
+            return False, 'rearm refused: ' + '; '.join(reasons)
         was_killed = self._killed
         self._trigger_reason = None
         self._killed = False

@@ -51,6 +51,7 @@ DEFAULTS = {
     'thrust_diagnostic_timeout_s': 3.0,
     'watchdog_period_s': 0.02,
     'stall_kill_s': 0.5,
+    'rearm_holdoff_s': 0.3,
     'kill_publish_period_s': 0.1,
     'diagnostics_period_s': 1.0,
 }
@@ -78,6 +79,8 @@ DESCRIPTIONS = {
     'stall_kill_s': 'kill when this node itself was stalled (its watchdog did not run) for '
                     'longer than this (s): a hung and resumed safety node must not let the '
                     'boat move again without a re-arm; keep it <= thrust_node kill_timeout_s',
+    'rearm_holdoff_s': 'a re-arm is refused until the kill is this old (s), so every node has '
+                       'heard the kill (republished) before it can be cleared',
     'kill_publish_period_s': 'the kill state is republished this often (s) so the thrust '
                              'node can tell a dead safety node (its kill_timeout_s)',
     'diagnostics_period_s': 'period of the diagnostics on /diagnostics (s)',
@@ -125,7 +128,8 @@ class SafetyNode(Node):
         ``relay_invert``, ``relay_poll_period_s``, ``relay_reopen_period_s``,
         ``relay_input_timeout_s``, ``relay_required``, ``kill_on_thrust_failure``,
         ``thrust_diagnostic_name``, ``thrust_diagnostic_timeout_s``, ``watchdog_period_s``,
-        ``stall_kill_s``, ``kill_publish_period_s``, ``diagnostics_period_s``.
+        ``stall_kill_s``, ``rearm_holdoff_s``, ``kill_publish_period_s``,
+        ``diagnostics_period_s``.
 
     A stalled node (frozen process, starved CPU) that comes back after more than
     ``stall_kill_s`` latches a kill before it publishes anything: the thrust node stopped
@@ -147,7 +151,8 @@ class SafetyNode(Node):
         self.latch = SafetyLatch(SafetyConfig(
             heartbeat_timeout_s=p['heartbeat_timeout_s'],
             relay_required=p['relay_required'],
-            monitor_thrust=p['kill_on_thrust_failure']))
+            monitor_thrust=p['kill_on_thrust_failure'],
+            rearm_holdoff_s=p['rearm_holdoff_s']))
         self.heartbeats = 0
         self.last_heartbeat_ros = None      # node-clock time of the last heartbeat (s)
         self.last_heartbeat_stamp = None    # its header stamp (s), as the shore sent it
@@ -247,10 +252,12 @@ class SafetyNode(Node):
                      'thrust_diagnostic_timeout_s', 'watchdog_period_s', 'stall_kill_s',
                      'kill_publish_period_s', 'diagnostics_period_s'):
             positive(name)
-        try:
-            p['relay_input_timeout_s'] = max(0.0, float(p['relay_input_timeout_s']))
-        except (TypeError, ValueError):
-            p['relay_input_timeout_s'] = 0.0
+        for name in ('relay_input_timeout_s', 'rearm_holdoff_s'):
+            if not 0.0 <= p[name] < float('inf'):
+                self.get_logger().error(f'{name}={p[name]!r} must be >= 0; using '
+                                        f'{DEFAULTS[name]}')
+                self.errors.add('bad_parameter')
+                p[name] = DEFAULTS[name]
         if p['relay_port']:
             try:
                 p['relay_pin'] = check_pin(p['relay_pin'])
