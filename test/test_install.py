@@ -61,9 +61,10 @@ def fresh_venv(tmp_path_factory):
 
 
 def _env_for(venv):
+    # The fresh venv loads the ROS libraries of the project venv (through the .pth file), so
+    # the bootstrap flag and LD_LIBRARY_PATH of this process are right for it: keep both
+    # (platform.md: never pass the flag without the library path).
     env = isolated_ros_env()
-    env.pop('_ROS_WHEELS_BOOTSTRAP_COMPLETE', None)
-    env.pop('LD_LIBRARY_PATH', None) if '_ROS_WHEELS_BOOTSTRAP_COMPLETE' in os.environ else None
     env['PATH'] = f'{venv / "bin"}{os.pathsep}{env.get("PATH", "")}'
     env['AMENT_PREFIX_PATH'] = str(venv)
     env.pop('FASTRTPS_DEFAULT_PROFILES_FILE', None)
