@@ -102,12 +102,17 @@ def test_round_trip_through_rclpy(sample_bag):
 
 
 def test_raw_bytes_are_rclpy_cdr(sample_bag):
-    from rclpy.serialization import serialize_message
+    from rclpy.serialization import deserialize_message
 
     path, msgs = sample_bag
     raw = [m for _, _, _, m in read_messages(path, deserialize=False)]
     assert all(isinstance(m, bytes) for m in raw)
-    assert raw == [serialize_message(m) for _, _, m in msgs]
+    # little-endian CDR encapsulation, as rclpy and rosbag2 write it
+    assert all(m[:4] == b'\x00\x01\x00\x00' for m in raw)
+    # rclpy leaves CDR padding bytes uninitialised, so two serialisations of one message may
+    # differ in those bytes: compare what the bytes decode to, field by field
+    assert [deserialize_message(r, type(m)) for r, (_, _, m) in zip(raw, msgs)] == \
+        [m for _, _, m in msgs]
 
 
 def test_rosbags_reads_the_same_messages(sample_bag):
