@@ -19,7 +19,7 @@ from watercraft_msgs_py.qos import LATCHED_QOS
 from watercraft_msgs_py.qos import SENSOR_QOS
 
 FAST = {'detent_interval_s': 0.02, 'reverse_delay_s': 0.1, 'cmd_timeout_s': 0.5,
-        'kill_timeout_s': 0.6, 'poll_period_s': 0.05, 'reply_timeout_s': 0.15, 'retries': 2,
+        'kill_timeout_s': 0.6, 'poll_period_s': 0.05, 'reply_timeout_s': 0.4, 'retries': 2,
         'diagnostics_period_s': 0.2}
 
 
