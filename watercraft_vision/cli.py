@@ -184,7 +184,8 @@ def run_detect(args):
 
     items = expand_inputs(args.paths)
     config = {
-        'wavelength_nm': args.wavelength_nm or 415.0,
+        'wavelength_nm': args.wavelength_nm,
+        'auto_interval_frames': AUTO_INTERVAL_FRAMES,
         'horizon': {'variant': args.horizon_variant, 'blur_sigma': args.blur_sigma,
                     'candidates': args.candidates, 'temporal': not args.no_temporal},
         'detect_obstacles': not args.no_obstacles,
@@ -207,26 +208,16 @@ def run_detect(args):
                    desc='watercraft detect')
     out = sys.stdout if args.out == '-' else open(args.out, 'w', encoding='utf-8')
     written = 0
-    auto = not args.wavelength_nm
-    chosen, chosen_at = [], None
-    if auto:
-        from watercraft_vision.psi import auto_wavelength
     try:
         for kind, path in items:
             if kind == 'image':
                 frames = [(path,) + read_image(path) + (None,)]
+                # an unrelated picture: with wavelength 0, choose again for it
+                pipeline.choose_wavelength_again()
             else:
                 pipeline.reset()
                 frames = bag_frames(path, args.topic)
             for name, image, encoding, camera in frames:
-                if auto and encoding != 'mono8':
-                    # Chosen again for every image file (unrelated pictures) and every
-                    # AUTO_INTERVAL_FRAMES frames of a bag.
-                    if kind == 'image' or chosen_at is None or \
-                            written - chosen_at >= AUTO_INTERVAL_FRAMES:
-                        pipeline.config['wavelength_nm'] = auto_wavelength(image, encoding)
-                        chosen.append(pipeline.config['wavelength_nm'])
-                        chosen_at = written
                 try:
                     analysis = pipeline.process(image, encoding, camera)
                 except (ValueError, ImageFormatError) as exc:
@@ -243,8 +234,8 @@ def run_detect(args):
             bar.close()
         if out is not sys.stdout:
             out.close()
-    if auto and chosen:
-        values, counts = np.unique(chosen, return_counts=True)
+    if pipeline.wavelengths_chosen:
+        values, counts = np.unique(pipeline.wavelengths_chosen, return_counts=True)
         summary = ', '.join(f'{v:.0f} nm x {c}' for v, c in zip(values, counts))
         print(f'watercraft detect: automatic wavelengths: {summary}', file=sys.stderr)
     if written == 0:

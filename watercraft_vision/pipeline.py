@@ -21,7 +21,8 @@ from watercraft_vision.psi import grey_for_vision
 WATER_EDGE_STEP_PX = 8
 
 DEFAULT_CONFIG = {
-    'wavelength_nm': DEFAULT_WAVELENGTH_NM,
+    'wavelength_nm': DEFAULT_WAVELENGTH_NM,   # 0 = automatic (psi.auto_wavelength)
+    'auto_interval_frames': 100,              # frames between two automatic choices
     'horizon': {'variant': 'improved', 'blur_sigma': 1.0, 'candidates': 10},
     'obstacles': {'variant': 'improved'},
     'camera_height_m': 1.0,
@@ -114,13 +115,19 @@ class Pipeline:
     Parameters
     ----------
     config : dict or None
-        Overrides of ``DEFAULT_CONFIG``: ``wavelength_nm``, ``horizon`` (kwargs of
+        Overrides of ``DEFAULT_CONFIG``: ``wavelength_nm`` (0 = chosen automatically from a
+        colour frame, again every ``auto_interval_frames`` frames and after ``reset()`` or
+        ``choose_wavelength_again()``; the last choice is ``wavelength_in_use``),
+        ``horizon`` (kwargs of
         HorizonDetector), ``obstacles`` (kwargs of ObstacleDetector), ``camera_height_m``,
         ``horizontal_fov_deg`` (camera used when none is given), ``detect_obstacles``.
     """
 
     def __init__(self, config=None):
         self.config = _merged(config)
+        self.wavelength_in_use = self.config['wavelength_nm'] or None
+        self.wavelengths_chosen = []     # every automatic choice, for reports
+        self._frames_since_choice = None
         self.horizon_detector = HorizonDetector(**self.config['horizon'])
         self.obstacle_detector = None
         if self.config['detect_obstacles']:
@@ -131,8 +138,27 @@ class Pipeline:
             if ObstacleDetector is not None:
                 self.obstacle_detector = ObstacleDetector(**self.config['obstacles'])
 
+    def choose_wavelength_again(self):
+        """With wavelength 0: choose on the next colour frame (e.g. an unrelated picture)."""
+        self._frames_since_choice = None
+
+    def _wavelength_for(self, image, encoding):
+        if self.config['wavelength_nm']:
+            return self.config['wavelength_nm']
+        if encoding == 'mono8':
+            return DEFAULT_WAVELENGTH_NM  # unused: a grey image passes through
+        if self._frames_since_choice is None or \
+                self._frames_since_choice >= self.config['auto_interval_frames']:
+            from watercraft_vision.psi import auto_wavelength
+            self.wavelength_in_use = auto_wavelength(image, encoding)
+            self.wavelengths_chosen.append(self.wavelength_in_use)
+            self._frames_since_choice = 0
+        self._frames_since_choice += 1
+        return self.wavelength_in_use
+
     def reset(self):
         """Forget temporal state (a new sequence)."""
+        self.choose_wavelength_again()
         self.horizon_detector.reset()
         if self.obstacle_detector is not None and hasattr(self.obstacle_detector, 'reset'):
             self.obstacle_detector.reset()
@@ -154,7 +180,7 @@ class Pipeline:
         """
         ms = {}
         t0 = time.perf_counter()
-        grey = grey_for_vision(image, encoding, self.config['wavelength_nm'])
+        grey = grey_for_vision(image, encoding, self._wavelength_for(image, encoding))
         t1 = time.perf_counter()
         horizon = self.horizon_detector.detect(grey)
         t2 = time.perf_counter()
