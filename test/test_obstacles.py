@@ -98,15 +98,18 @@ def test_small_boat_far_away_is_found(seed):
     assert iou(result.obstacles[0].bbox, box) > 0.5
 
 
-def test_small_weak_boat_is_below_the_contrast_limit():
-    # The improved variant's documented limit: the tile's OT must reach 3 times the
-    # background's (tile_contrast); a 14 x 8 px boat 70 grey levels darker does not.
+def test_small_weak_boat_is_below_the_tile_contrast_limit_but_found_as_a_dark_body():
+    # The tile sweep's documented limit: the tile's OT must reach 3 times the background's
+    # (tile_contrast); a 14 x 8 px boat 70 grey levels darker does not.  Its intensity lies
+    # far outside the water's range, so the dark-body test finds it.
     box = (400, 215, 14, 8)
-    det = ObstacleDetector()
-    assert det.detect(as_u8(with_boat(sea(3), *box, value=25.0)), flat_horizon(),
-                      CAMERA).obstacles == []
-    assert len(ObstacleDetector(tile_contrast=2.5).detect(
-        as_u8(with_boat(sea(3), *box, value=25.0)), flat_horizon(), CAMERA).obstacles) == 1
+    grey = as_u8(with_boat(sea(3), *box, value=25.0))
+    assert ObstacleDetector(dark_bodies=False).detect(grey, flat_horizon(),
+                                                      CAMERA).obstacles == []
+    assert len(ObstacleDetector(dark_bodies=False, tile_contrast=2.5).detect(
+        grey, flat_horizon(), CAMERA).obstacles) == 1
+    found = ObstacleDetector().detect(grey, flat_horizon(), CAMERA).obstacles
+    assert len(found) == 1 and iou(found[0].bbox, box) > 0.5
 
 
 def test_faithful_variant_finds_the_foreground_and_not_the_texture():

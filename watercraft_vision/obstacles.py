@@ -93,6 +93,8 @@ IMPROVED_DEFAULTS = dict(
     tile_px=32,
     tile_contrast=3.0,
     tile_grow_contrast=2.5,
+    dark_bodies=True,
+    glint_max_share=0.7,
 )
 
 # Parameters both variants accept; the variants' own defaults override them.
@@ -106,6 +108,10 @@ COMMON_DEFAULTS = dict(
     water_erode_blocks=1, water_like_seed=False, water_close_blocks=3,
     foot_on_water=False, foot_px=6, foot_tolerance=2.0, min_largest_share=0.0,
     outside_share=0.0, outside_percentiles=(1.0, 99.0),
+    range_band_px=16, range_tail=0.05, range_margin=0.7,
+    dark_bodies=False, body_open_px=5, body_min_area_px=40, body_ring_px=4,
+    body_ring_water=0.6,
+    glint_max_share=0.0, glint_min_body_px=20,
 )
 
 FAITHFUL_DEFAULTS = dict(
@@ -182,6 +188,36 @@ def row_normalised(gradient, region, band_px=16, floor=1e-3):
         mean = np.where(counts_s > 0, sums_s / np.maximum(counts_s, 1e-9), 1.0)
     mean = np.maximum(mean, floor).astype(np.float32)
     return gradient / mean[:, None]
+
+
+def component_stats(binary, connectivity=8):
+    """Connected components of a binary image with their boxes and areas.
+
+    The same as ``cv2.connectedComponentsWithStats`` (count, labels, stats with columns
+    x, y, w, h, area; label 0 = background) without the centroids; the statistics come
+    from the foreground pixels only, several times faster on the sparse masks here.
+    """
+    src = np.ascontiguousarray(binary, dtype=np.uint8)
+    count, labels = cv2.connectedComponents(src, connectivity=connectivity)
+    stats = np.zeros((count, 5), np.int64)
+    if count <= 1:
+        stats[0] = (0, 0, src.shape[1], src.shape[0], src.size)
+        return count, labels, stats
+    rows = np.flatnonzero(src.any(axis=1))
+    ys, xs = np.nonzero(labels[rows[0]:rows[-1] + 1])
+    lab = labels[rows[0]:rows[-1] + 1][ys, xs]
+    ys += rows[0]
+    order = np.argsort(lab, kind='stable')
+    lab, ys, xs = lab[order], ys[order], xs[order]
+    starts = np.flatnonzero(np.r_[True, lab[1:] != lab[:-1]])
+    ids = lab[starts]
+    x0, x1 = np.minimum.reduceat(xs, starts), np.maximum.reduceat(xs, starts)
+    y0, y1 = np.minimum.reduceat(ys, starts), np.maximum.reduceat(ys, starts)
+    stats[ids, 0], stats[ids, 1] = x0, y0
+    stats[ids, 2], stats[ids, 3] = x1 - x0 + 1, y1 - y0 + 1
+    stats[ids, 4] = np.diff(np.r_[starts, lab.size])
+    stats[0] = (0, 0, src.shape[1], src.shape[0], src.size - lab.size)
+    return count, labels, stats
 
 
 class ObstacleDetector:
@@ -403,6 +439,25 @@ class ObstacleDetector:
                                     close_blocks=int(p['water_close_blocks']))
         mask, sweep, _ = self.boundary_mask(small, region_s)
         boxes = self._components(mask)
+        if p['glint_max_share'] > 0 or p['dark_bodies']:
+            grey_u8 = small if small.dtype == np.uint8 else \
+                np.clip(np.round(small), 0, 255).astype(np.uint8)
+            candidates = np.zeros(region_s.shape, bool)
+            for x, y, bw, bh, _ in boxes:
+                candidates[y:y + bh, x:x + bw] = True
+            lo, hi = water_range(grey_u8, region_s, p['range_band_px'], p['range_tail'],
+                                 p['range_margin'], exclude=candidates)
+            if p['glint_max_share'] > 0 and boxes:
+                boxes = [b for b in boxes if not is_glint_field(
+                    b, grey_u8, region_s, lo, hi, p['glint_max_share'],
+                    p['glint_min_body_px'])]
+            if p['dark_bodies']:
+                bodies, outline = dark_bodies(grey_u8, region_s, lo, hi, p['body_open_px'],
+                                              p['body_min_area_px'], p['body_ring_px'],
+                                              p['body_ring_water'])
+                if bodies:
+                    boxes = merge_boxes(boxes, bodies, int(p['merge_px']))
+                    mask = mask | outline
         if p['outside_share'] > 0 and boxes:
             boxes = outside_water_range(boxes, small, region_s, p['outside_share'],
                                         p['outside_percentiles'])
@@ -432,14 +487,13 @@ class ObstacleDetector:
         if grow > 0:
             src = cv2.dilate(src, cv2.getStructuringElement(
                 cv2.MORPH_RECT, (2 * grow + 1, 2 * grow + 1)))
-        count, labels, stats, _ = cv2.connectedComponentsWithStats(src, connectivity=8)
+        count, labels, stats = component_stats(src, connectivity=8)
         areas = np.bincount(labels[mask], minlength=count)
         largest = None
         if p['min_largest_share'] > 0 and grow > 0:
             # Sun glitter and wave crests: many small specks merged into one cluster; an
             # obstacle's boundary is one or a few long pieces.
-            n_pieces, pieces, piece_stats, _ = cv2.connectedComponentsWithStats(
-                mask.astype(np.uint8), connectivity=8)
+            n_pieces, pieces, piece_stats = component_stats(mask, connectivity=8)
             owner = np.zeros(n_pieces, np.int64)
             flat_p, flat_l = pieces[mask], labels[mask]
             owner[flat_p] = flat_l
@@ -629,6 +683,223 @@ def water_region(grey, below, block_px=8, max_step=6.0, texture_factor=3.0, seed
     out = np.zeros((h, w), np.uint8)
     out[:bh * b, :bw * b] = big
     return (out > 0) & below
+
+
+def water_range(grey, region, band_px=16, tail=0.05, margin=0.7, min_pixels=64,
+                exclude=None):
+    """Grey-level range of the water per image row, from its row band's tails.
+
+    Parameters
+    ----------
+    grey : (H, W) uint8 ndarray
+        The PSI.
+    region : (H, W) bool ndarray
+        The water region.
+    band_px : int
+        Rows per band (perspective changes the water's look with the row, not the column).
+    tail : float
+        Quantile of each tail: q_lo = quantile(tail), q_hi = quantile(1 - tail) of the band's
+        region pixels (a foreground narrower than ``tail`` of the band does not move them).
+    margin : float
+        The range is widened beyond each tail quantile by ``margin`` times that tail's own
+        spread from the median (at least 2 grey levels): lo = q_lo - margin (med - q_lo),
+        hi = q_hi + margin (q_hi - med).
+    min_pixels : int
+        Bands with fewer region pixels (of every other column, where the statistics are
+        taken) get the range (-1, 256): nothing is outside it.
+    exclude : (H, W) bool ndarray, optional
+        Pixels left out of the statistics (the candidate obstacles' boxes: the water's
+        range is measured on the water, so that a boat spanning half the row band does not
+        widen it); a band left with fewer than ``min_pixels`` keeps all its pixels.
+
+    Returns
+    -------
+    lo, hi : (H,) float32 ndarray
+        Grey levels below ``lo`` or above ``hi`` are outside the water's range at that row.
+
+    Notes
+    -----
+    The method's scope (thesis chapter 5, Syn18): a foreground is separable from the
+    background when its intensity lies outside the background's range.  Over the whole
+    water region that range spans the near field's dark water and the far field's bright
+    haze, so a dark buoy near the horizon lies inside it; per row band it does not.  The
+    tails are measured on a histogram (one ``bincount`` over band x grey level).
+    """
+    h = grey.shape[0]
+    band = max(int(band_px), 1)
+    rows = np.arange(h) // band
+    n_bands = int(rows[-1]) + 1
+    lo = np.full(h, -1.0, np.float32)
+    hi = np.full(h, 256.0, np.float32)
+    if not region.any():
+        return lo, hi
+    # Every other column: the tails of ~10^4 pixels per band are as well measured.
+    keys = rows[:, None] * 256 + grey[:, ::2].astype(np.intp)
+    region = region[:, ::2]
+    hist = np.bincount(keys[region], minlength=n_bands * 256).reshape(n_bands, 256)
+    if exclude is not None:
+        left_out = region & exclude[:, ::2]
+        if left_out.any():
+            kept = hist - np.bincount(keys[left_out],
+                                      minlength=n_bands * 256).reshape(n_bands, 256)
+            enough = kept.sum(axis=1) >= min_pixels
+            hist = np.where(enough[:, None], kept, hist)
+    cum = np.cumsum(hist, axis=1)
+    total = cum[:, -1]
+    ok = total >= min_pixels
+
+    def quantile(q):
+        return np.argmax(cum >= np.maximum(q * total, 1)[:, None], axis=1).astype(np.float32)
+
+    q_lo, med, q_hi = quantile(tail), quantile(0.5), quantile(1.0 - tail)
+    band_lo = np.where(ok, q_lo - margin * np.maximum(med - q_lo, 2.0), -1.0)
+    band_hi = np.where(ok, q_hi + margin * np.maximum(q_hi - med, 2.0), 256.0)
+    return band_lo[rows].astype(np.float32), band_hi[rows].astype(np.float32)
+
+
+def dark_bodies(grey, region, lo, hi, open_px=5, min_area_px=40, ring_px=4, ring_water=0.6):
+    """Compact bodies darker than the water's range, standing in the water.
+
+    Parameters
+    ----------
+    grey : (H, W) uint8 ndarray
+    region : (H, W) bool ndarray
+        The water region.
+    lo, hi : (H,) float arrays
+        The water's range per row (``water_range``).
+    open_px : int
+        Diameter of the opening that makes a body compact: streaks and specks thinner than
+        this (wave troughs, seams between wavelets) do not survive it.
+    min_area_px : int
+        Smallest body (pixels after the opening).
+    ring_px : int
+        Width of the ring around a body that must be water.
+    ring_water : float
+        Share of the ring's pixels that must be water (in the region and inside the range;
+        pixels off the image count as not water): an obstacle is surrounded by water,
+        a shore, quay or the image's dark corner is not.
+
+    Returns
+    -------
+    boxes : list of (x, y, w, h, area)
+        One box per body; ``area`` = pixels of its outline.
+    outline : (H, W) bool ndarray
+        The bodies' outlines (their boundary with the water, the mask's edges).
+
+    Notes
+    -----
+    The thesis's scope is a foreground whose intensity lies outside the background's range
+    (Syn18).  On rough water the row's texture gradients are as strong as a small buoy's
+    boundary, so the tile's Otsu trace does not stand out; its intensity still lies far
+    outside the water's range.  Only the dark side is taken: the water's own bright outliers
+    (sun glitter, foam) are common, its dark ones beyond the tail (with ``margin``) are not;
+    bright obstacles are found by their boundary (the tile sweep) and the glitter test.
+    """
+    h, w = grey.shape
+    outline = np.zeros((h, w), bool)
+    dark = ((grey < lo[:, None]) & region).astype(np.uint8)
+    if not dark.any():
+        return [], outline
+    if open_px > 1:
+        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (int(open_px), int(open_px)))
+        dark = cv2.morphologyEx(dark, cv2.MORPH_OPEN, k)
+    count, labels, stats = component_stats(dark, connectivity=8)
+    boxes = []
+    r = max(int(ring_px), 1)
+    ring_k = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * r + 1, 2 * r + 1))
+    edge_k = np.ones((3, 3), np.uint8)
+    for k in range(1, count):
+        x, y, bw, bh, area = (int(v) for v in stats[k])
+        if area < min_area_px:
+            continue
+        x0, y0, x1, y1 = x - r, y - r, x + bw + r, y + bh + r
+        body = np.zeros((bh + 2 * r, bw + 2 * r), np.uint8)
+        body[r:r + bh, r:r + bw] = labels[y:y + bh, x:x + bw] == k
+        ring = (cv2.dilate(body, ring_k) > 0) & (body == 0)
+        cx0, cy0, cx1, cy1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
+        g = np.full(body.shape, -1.0, np.float32)
+        inside = np.zeros(body.shape, bool)
+        g[cy0 - y0:cy1 - y0, cx0 - x0:cx1 - x0] = grey[cy0:cy1, cx0:cx1]
+        inside[cy0 - y0:cy1 - y0, cx0 - x0:cx1 - x0] = region[cy0:cy1, cx0:cx1]
+        rows = np.clip(np.arange(y0, y1), 0, h - 1)
+        water = inside & (g >= lo[rows][:, None]) & (g <= hi[rows][:, None])
+        if float(water[ring].mean()) < ring_water:
+            continue
+        edge = (body > 0) & (cv2.erode(body, edge_k, borderType=cv2.BORDER_CONSTANT,
+                                       borderValue=0) == 0)
+        e = edge[r:r + bh, r:r + bw]
+        outline[y:y + bh, x:x + bw] |= e
+        boxes.append((x, y, bw, bh, int(e.sum())))
+    return boxes, outline
+
+
+def is_glint_field(box, grey, region, lo, hi, max_share=0.7, min_body_px=20):
+    """True when a candidate box holds a field of bright specks (sun glitter, foam).
+
+    Parameters
+    ----------
+    box : (x, y, w, h, area)
+    grey : (H, W) uint8 ndarray
+    region : (H, W) bool ndarray
+    lo, hi : (H,) float arrays
+        The water's range per row (``water_range``).
+    max_share : float
+        The box is a glint field when its largest bright speck (8-connected pixels above
+        ``hi``) holds less than this share of all its bright pixels.
+    min_body_px : int
+        A box with at least this many pixels below ``lo`` (a dark body) or with fewer bright
+        pixels than this is not judged (kept).
+
+    Returns
+    -------
+    bool
+
+    Notes
+    -----
+    Specular glitter is the water's own bright outlier: many small specks, brighter than
+    the water, none dominant; its blurred gradient still fills a tile with a strong "edge".
+    An obstacle that is brighter than the water (a white hull, a sail) is one coherent
+    body, and a darker one has pixels below the range.
+    """
+    x, y, bw, bh = (int(v) for v in box[:4])
+    sub = grey[y:y + bh, x:x + bw]
+    reg = region[y:y + bh, x:x + bw]
+    if (reg & (sub < lo[y:y + bh, None])).sum() >= min_body_px:
+        return False
+    bright = reg & (sub > hi[y:y + bh, None])
+    if int(bright.sum()) < min_body_px:
+        return False
+    # The specks are the box's bright class (Otsu's split of its pixels): the water's
+    # range alone would let dense glitter merge into blobs where it spans the row band.
+    level, _ = cv2.threshold(sub[reg].reshape(1, -1), 0, 255,
+                             cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    bright &= sub > level
+    total = int(bright.sum())
+    if total < min_body_px:
+        return False
+    _, _, stats = component_stats(bright, connectivity=8)
+    return float(stats[1:, cv2.CC_STAT_AREA].max()) < max_share * total
+
+
+def merge_boxes(boxes, extra, gap_px=0):
+    """Boxes of ``extra`` merged into ``boxes`` where they overlap (within ``gap_px``).
+
+    Each (x, y, w, h, area); a merged box is the union of the two, areas added.
+    """
+    out = [tuple(b) for b in boxes]
+    for e in extra:
+        ex, ey, ew, eh, ea = e
+        for i, b in enumerate(out):
+            x, y, bw, bh, a = b
+            if ex - gap_px < x + bw and x < ex + ew + gap_px and \
+                    ey - gap_px < y + bh and y < ey + eh + gap_px:
+                x0, y0 = min(x, ex), min(y, ey)
+                x1, y1 = max(x + bw, ex + ew), max(y + bh, ey + eh)
+                out[i] = (x0, y0, x1 - x0, y1 - y0, a + ea)
+                break
+        else:
+            out.append(tuple(e))
+    return out
 
 
 def outside_water_range(boxes, grey, region, min_share=0.03, percentiles=(1.0, 99.0)):
