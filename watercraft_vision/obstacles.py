@@ -111,7 +111,7 @@ COMMON_DEFAULTS = dict(
     range_band_px=16, range_tail=0.05, range_margin=0.7,
     dark_bodies=False, body_open_px=5, body_min_area_px=40, body_ring_px=4,
     body_ring_water=0.6,
-    glint_max_share=0.0, glint_min_body_px=20,
+    glint_max_share=0.0, glint_min_px=50,
 )
 
 FAITHFUL_DEFAULTS = dict(
@@ -449,8 +449,7 @@ class ObstacleDetector:
                                  p['range_margin'], exclude=candidates)
             if p['glint_max_share'] > 0 and boxes:
                 boxes = [b for b in boxes if not is_glint_field(
-                    b, grey_u8, region_s, lo, hi, p['glint_max_share'],
-                    p['glint_min_body_px'])]
+                    b, grey_u8, region_s, hi, p['glint_max_share'], p['glint_min_px'])]
             if p['dark_bodies']:
                 bodies, outline = dark_bodies(grey_u8, region_s, lo, hi, p['body_open_px'],
                                               p['body_min_area_px'], p['body_ring_px'],
@@ -833,7 +832,7 @@ def dark_bodies(grey, region, lo, hi, open_px=5, min_area_px=40, ring_px=4, ring
     return boxes, outline
 
 
-def is_glint_field(box, grey, region, lo, hi, max_share=0.7, min_body_px=20):
+def is_glint_field(box, grey, region, hi, max_share=0.7, min_px=50):
     """True when a candidate box holds a field of bright specks (sun glitter, foam).
 
     Parameters
@@ -841,14 +840,16 @@ def is_glint_field(box, grey, region, lo, hi, max_share=0.7, min_body_px=20):
     box : (x, y, w, h, area)
     grey : (H, W) uint8 ndarray
     region : (H, W) bool ndarray
-    lo, hi : (H,) float arrays
-        The water's range per row (``water_range``).
+    hi : (H,) float array
+        The top of the water's range per row (``water_range``).
     max_share : float
-        The box is a glint field when its largest bright speck (8-connected pixels above
-        ``hi``) holds less than this share of all its bright pixels.
-    min_body_px : int
-        A box with at least this many pixels below ``lo`` (a dark body) or with fewer bright
-        pixels than this is not judged (kept).
+        The box is a glint field when its largest bright speck holds less than this share
+        of all its bright pixels.  Bright pixels: above ``hi`` and in the box's bright class
+        (Otsu's split of its pixels), 8-connected into specks.
+    min_px : int
+        A box with fewer bright pixels than this is not judged (kept): a handful of pixels
+        cannot tell a field of specks from a small body (a distant white boat breaks up
+        into a body and crumbs at that size).
 
     Returns
     -------
@@ -857,25 +858,24 @@ def is_glint_field(box, grey, region, lo, hi, max_share=0.7, min_body_px=20):
     Notes
     -----
     Specular glitter is the water's own bright outlier: many small specks, brighter than
-    the water, none dominant; its blurred gradient still fills a tile with a strong "edge".
-    An obstacle that is brighter than the water (a white hull, a sail) is one coherent
-    body, and a darker one has pixels below the range.
+    the water, none dominant; its blurred gradient still fills a tile with a strong "edge"
+    and the boundary sweep finds it.  An obstacle brighter than the water (a white hull, a
+    sail) is one coherent body.  A dark body inside a glint field (a swimmer in the sun's
+    path) is found on its own by ``dark_bodies``: the field's box would misplace it.
     """
     x, y, bw, bh = (int(v) for v in box[:4])
     sub = grey[y:y + bh, x:x + bw]
     reg = region[y:y + bh, x:x + bw]
-    if (reg & (sub < lo[y:y + bh, None])).sum() >= min_body_px:
-        return False
     bright = reg & (sub > hi[y:y + bh, None])
-    if int(bright.sum()) < min_body_px:
+    if int(bright.sum()) < min_px:
         return False
-    # The specks are the box's bright class (Otsu's split of its pixels): the water's
-    # range alone would let dense glitter merge into blobs where it spans the row band.
+    # The specks are the box's bright class: the water's range alone would let dense
+    # glitter merge into blobs where it spans the whole row band.
     level, _ = cv2.threshold(sub[reg].reshape(1, -1), 0, 255,
                              cv2.THRESH_BINARY + cv2.THRESH_OTSU)
     bright &= sub > level
     total = int(bright.sum())
-    if total < min_body_px:
+    if total < min_px:
         return False
     _, _, stats = component_stats(bright, connectivity=8)
     return float(stats[1:, cv2.CC_STAT_AREA].max()) < max_share * total
