@@ -240,7 +240,15 @@ class ObstacleDetector:
         at the first scale already, so its own trace only falls and the faithful "rise"
         misses it; against the texture's trace it stands out); hysteresis in space from
         those tiles (``tile_grow_contrast`` 2.5); components merged within 8 px and of at
-        least 40 edge pixels; optional k-of-n persistence.
+        least 40 edge pixels.  Then two intensity rules (the method's scope: a foreground
+        whose intensity lies outside the background's range, Syn18), against the water's
+        range per 16-row band (``water_range``: 5 % tails widened by 0.7 of their spread,
+        measured without the candidates' boxes): a candidate whose bright class is a field
+        of specks, none holding 70 % of it, is sun glitter or foam and dropped
+        (``is_glint_field``); compact bodies darker than the range and ringed by water are
+        obstacles (``dark_bodies``: a buoy on rough water, whose boundary is no stronger
+        than the texture's, a swimmer in the glitter), merged with the boxes they overlap.
+        Optional k-of-n persistence.
     **params
         Overrides of ``IMPROVED_DEFAULTS`` / ``FAITHFUL_DEFAULTS`` / ``COMMON_DEFAULTS``:
         ``scales`` (variances t in working-resolution pixels^2), ``bins`` (the error bound
@@ -251,7 +259,11 @@ class ObstacleDetector:
         ``persistence_k``, ``persistence_n``, ``tile_*`` (see ``tiled_sweep``),
         ``water`` ('none' or 'grow': also restrict the search to ``water_region``; measured
         worse on shore_livecams, kept for study), ``hysteresis``, ``rethreshold`` (noise
-        remedies of the global sweep), ``horizontal_fov_deg`` (when no camera is given).
+        remedies of the global sweep), ``horizontal_fov_deg`` (when no camera is given),
+        ``range_band_px``, ``range_tail``, ``range_margin`` (``water_range``),
+        ``dark_bodies`` (bool), ``body_open_px``, ``body_min_area_px``, ``body_ring_px``,
+        ``body_ring_water`` (``dark_bodies``), ``glint_max_share`` (0 = off) and
+        ``glint_min_px`` (``is_glint_field``).  The faithful variant has neither rule.
     """
 
     def __init__(self, variant='improved', **params):
@@ -684,7 +696,7 @@ def water_region(grey, below, block_px=8, max_step=6.0, texture_factor=3.0, seed
     return (out > 0) & below
 
 
-def water_range(grey, region, band_px=16, tail=0.05, margin=0.7, min_pixels=64,
+def water_range(grey, region, band_px=16, tail=0.05, margin=0.7, min_pixels=32,
                 exclude=None):
     """Grey-level range of the water per image row, from its row band's tails.
 
@@ -702,10 +714,13 @@ def water_range(grey, region, band_px=16, tail=0.05, margin=0.7, min_pixels=64,
     margin : float
         The range is widened beyond each tail quantile by ``margin`` times that tail's own
         spread from the median (at least 2 grey levels): lo = q_lo - margin (med - q_lo),
-        hi = q_hi + margin (q_hi - med).
+        hi = q_hi + margin (q_hi - med).  For a Gaussian texture, 0.7 puts the fences at
+        2.8 standard deviations: a blurred texture's own dark blobs rarely pass them (0.5,
+        2.5 sigma, let some through on rough water; 1.0 widens the range past a buoy on
+        the bags' rough sea, whose lower tail is long).
     min_pixels : int
-        Bands with fewer region pixels (of every other column, where the statistics are
-        taken) get the range (-1, 256): nothing is outside it.
+        Bands with fewer region pixels (of every other row and column, where the
+        statistics are taken) get the range (-1, 256): nothing is outside it.
     exclude : (H, W) bool ndarray, optional
         Pixels left out of the statistics (the candidate obstacles' boxes: the water's
         range is measured on the water, so that a boat spanning half the row band does not
@@ -732,12 +747,12 @@ def water_range(grey, region, band_px=16, tail=0.05, margin=0.7, min_pixels=64,
     hi = np.full(h, 256.0, np.float32)
     if not region.any():
         return lo, hi
-    # Every other column: the tails of ~10^4 pixels per band are as well measured.
-    keys = rows[:, None] * 256 + grey[:, ::2].astype(np.intp)
-    region = region[:, ::2]
+    # Every other row and column: a band's tails are as well measured on ~2500 pixels.
+    keys = rows[::2, None] * 256 + grey[::2, ::2].astype(np.intp)
+    region = region[::2, ::2]
     hist = np.bincount(keys[region], minlength=n_bands * 256).reshape(n_bands, 256)
     if exclude is not None:
-        left_out = region & exclude[:, ::2]
+        left_out = region & exclude[::2, ::2]
         if left_out.any():
             kept = hist - np.bincount(keys[left_out],
                                       minlength=n_bands * 256).reshape(n_bands, 256)
@@ -797,11 +812,14 @@ def dark_bodies(grey, region, lo, hi, open_px=5, min_area_px=40, ring_px=4, ring
     h, w = grey.shape
     outline = np.zeros((h, w), bool)
     dark = ((grey < lo[:, None]) & region).astype(np.uint8)
-    if not dark.any():
+    rows = np.flatnonzero(dark.any(axis=1))
+    if rows.size == 0:
         return [], outline
     if open_px > 1:
+        # Only the rows that hold dark pixels (and the opening's reach) are opened.
         k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (int(open_px), int(open_px)))
-        dark = cv2.morphologyEx(dark, cv2.MORPH_OPEN, k)
+        r0, r1 = max(rows[0] - open_px, 0), min(rows[-1] + open_px + 1, h)
+        dark[r0:r1] = cv2.morphologyEx(dark[r0:r1], cv2.MORPH_OPEN, k)
     count, labels, stats = component_stats(dark, connectivity=8)
     boxes = []
     r = max(int(ring_px), 1)
