@@ -65,8 +65,15 @@ def spin_nodes(node_classes, args=None, namespace=None, multithreaded=True):
     from rclpy.executors import MultiThreadedExecutor
     from rclpy.executors import SingleThreadedExecutor
 
+    from rclpy.signals import SignalHandlerOptions
+
+    # Our own handlers, not rclpy's: rclpy's shuts the context down inside the signal, so
+    # the nodes' shutdown hooks (the safety node's last "killed", thrust off) could not
+    # publish any more.  Both signals become KeyboardInterrupt in the main thread, which
+    # leaves the spin at its next wake-up (every node has timers) and runs the hooks.
     signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
-    rclpy.init(args=args)
+    signal.signal(signal.SIGINT, _sigterm_as_interrupt)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     nodes = []
     executor = MultiThreadedExecutor() if multithreaded else SingleThreadedExecutor()
     try:
@@ -98,7 +105,11 @@ def node_main_for(node_class_name):
     def main(args=None):
         cls = load_node_class(node_class_name)
         argv = sys.argv if args is None else args
-        return spin_nodes([cls], args=argv, multithreaded=True)
+        # One node alone gains nothing from threads here (each node's callbacks share one
+        # group, and serial I/O has threads of its own), and rclpy's MultiThreadedExecutor
+        # was measured to stall a lone safety_node for 0.5 to 4 s at times (kill_bench);
+        # the single-threaded executor never did.
+        return spin_nodes([cls], args=argv, multithreaded=False)
 
     main.__doc__ = f'Run {node_class_name} until SIGINT or SIGTERM.'
     return main
