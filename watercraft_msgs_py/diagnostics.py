@@ -34,6 +34,23 @@ class HealthReport:
             self.message = f'{self.message}; {message}'
 
 
+def report_input_health(report, errors, now_s, last_input_s, started_s, stale_after_s,
+                        what):
+    """The checks every stream-processing node makes: stale input, inputs skipped.
+
+    Adds the error counts to ``report.values`` and escalates to WARN when no ``what`` (e.g.
+    ``'camera frame'``) arrived for ``stale_after_s`` (counting from ``started_s`` before
+    the first one) or when ``errors`` (an ErrorCounter) counted any bad input.
+    """
+    report.values.update(errors.as_values())
+    last = last_input_s if last_input_s is not None else started_s
+    if now_s - last > stale_after_s:
+        report.escalate(WARN, f'no {what} for {now_s - last:.1f} s')
+    if errors.total:
+        report.escalate(WARN, f'{errors.total} bad frame(s) skipped')
+    return report
+
+
 def to_diagnostic_array(reports, stamp):
     """Build a DiagnosticArray from HealthReports, stamped with ``stamp`` (a Time msg)."""
     from diagnostic_msgs.msg import DiagnosticArray

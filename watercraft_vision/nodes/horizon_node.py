@@ -18,6 +18,7 @@ from watercraft_msgs_py import topics
 from watercraft_msgs_py.diagnostics import ErrorCounter
 from watercraft_msgs_py.diagnostics import HealthReport
 from watercraft_msgs_py.diagnostics import OK
+from watercraft_msgs_py.diagnostics import report_input_health
 from watercraft_msgs_py.diagnostics import to_diagnostic_array
 from watercraft_msgs_py.diagnostics import WARN
 from watercraft_msgs_py.image import image_to_array
@@ -163,14 +164,10 @@ class HorizonNode(Node):
         if self._last is not None and self._last.found:
             report.values['confidence'] = f'{self._last.confidence:.2f}'
             report.values['roll_deg'] = f'{-math.degrees(self._last.angle_rad):.2f}'
-        report.values.update(self.errors.as_values())
-        last = self._last_frame_s if self._last_frame_s is not None else self._start_s
-        if now_s - last > self._stale_after_s:
-            report.escalate(WARN, f'no PSI frame for {now_s - last:.1f} s')
+        report_input_health(report, self.errors, now_s, self._last_frame_s, self._start_s,
+                            self._stale_after_s, 'PSI frame')
         if self._last is not None and not self._last.found:
             report.escalate(WARN, 'no horizon in the last frame')
-        if self.errors.total:
-            report.escalate(WARN, f'{self.errors.total} bad frame(s) skipped')
         if report.level == OK:
             report.message = 'tracking the horizon'
         return report

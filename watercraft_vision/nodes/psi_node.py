@@ -14,8 +14,8 @@ from watercraft_msgs_py import topics
 from watercraft_msgs_py.diagnostics import ErrorCounter
 from watercraft_msgs_py.diagnostics import HealthReport
 from watercraft_msgs_py.diagnostics import OK
+from watercraft_msgs_py.diagnostics import report_input_health
 from watercraft_msgs_py.diagnostics import to_diagnostic_array
-from watercraft_msgs_py.diagnostics import WARN
 from watercraft_msgs_py.image import array_to_image
 from watercraft_msgs_py.image import image_to_array
 from watercraft_msgs_py.image import ImageFormatError
@@ -156,12 +156,8 @@ class PsiNode(Node):
             'wavelength_nm': f'{wavelength:.0f}',
             'automatic': str(self._wavelength == 0.0).lower(),
             'errors': self.errors.total})
-        report.values.update(self.errors.as_values())
-        last = self._last_frame_s if self._last_frame_s is not None else self._start_s
-        if now_s - last > self._stale_after_s:
-            report.escalate(WARN, f'no camera frame for {now_s - last:.1f} s')
-        if self.errors.total:
-            report.escalate(WARN, f'{self.errors.total} bad frame(s) skipped')
+        report_input_health(report, self.errors, now_s, self._last_frame_s, self._start_s,
+                            self._stale_after_s, 'camera frame')
         if report.level == OK:
             report.message = 'converting'
         return report
