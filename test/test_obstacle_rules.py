@@ -88,11 +88,11 @@ def test_a_white_hull_is_one_body_and_kept():
 
 
 def test_a_swimmer_in_the_glitter_is_found_on_its_own():
-    swimmer = (320, 400, 16, 10)
+    swimmer = (320, 400, 20, 10)    # 0.15 m wide at 200 rows under the horizon, h = 1.5 m
     img = glitter(sea(4), 4)
     x, y, w, h = swimmer
     img[y:y + h, x:x + w] = 10.0
-    found = ObstacleDetector().detect(as_u8(img), flat_horizon(), CAMERA).obstacles
+    found = ObstacleDetector().detect(as_u8(img), flat_horizon(), CAMERA, 1.5).obstacles
     assert len(found) == 1
     assert iou(found[0].bbox, swimmer) > 0.5
 
@@ -156,6 +156,24 @@ def test_dark_shore_and_thin_streaks_are_not_bodies():
     assert [b[:4] for b in boxes] == [(450, 330, 20, 15)]
     # The outline is the body's boundary with the water (255 in the published mask).
     assert outline[330, 455] and outline[344, 460] and not outline[337, 460]
+
+
+def test_a_small_dark_blob_is_a_body_far_away_but_texture_near_the_camera():
+    # 7 x 6 px: at 20 rows under the horizon that is a 0.5 m object (h = 1.5 m), at 250
+    # rows a 4 cm one, smaller than any obstacle (min_size_m = 0.1 m).
+    far, near = (300, 221, 7, 6), (300, 444, 7, 6)
+    img = sea(11)
+    for x, y, w, h in (far, near):
+        img[y:y + h, x:x + w] = 5.0
+    grey = as_u8(img)
+    region = np.broadcast_to(np.arange(H)[:, None] > HORIZON_ROW + 3, (H, W)).copy()
+    lo, hi = water_range(grey, region)
+    rows = np.full(W, float(HORIZON_ROW))
+    sized, _ = dark_bodies(grey, region, lo, hi, min_size_m=0.1, camera_height_m=1.5,
+                           horizon_rows=rows)
+    assert [b[:4] for b in sized] == [far]
+    unsized, _ = dark_bodies(grey, region, lo, hi)
+    assert sorted(b[:4] for b in unsized) == [far, near]
 
 
 def test_water_range_per_row_band_ignores_a_narrow_foreground():

@@ -109,8 +109,8 @@ COMMON_DEFAULTS = dict(
     foot_on_water=False, foot_px=6, foot_tolerance=2.0, min_largest_share=0.0,
     outside_share=0.0, outside_percentiles=(1.0, 99.0),
     range_band_px=16, range_tail=0.05, range_margin=0.7,
-    dark_bodies=False, body_open_px=5, body_min_area_px=40, body_ring_px=4,
-    body_ring_water=0.6,
+    dark_bodies=False, body_open_px=5, body_min_area_px=25, body_ring_px=4,
+    body_ring_water=0.6, body_min_size_m=0.1,
     glint_max_share=0.0, glint_min_px=50,
 )
 
@@ -262,7 +262,8 @@ class ObstacleDetector:
         remedies of the global sweep), ``horizontal_fov_deg`` (when no camera is given),
         ``range_band_px``, ``range_tail``, ``range_margin`` (``water_range``),
         ``dark_bodies`` (bool), ``body_open_px``, ``body_min_area_px``, ``body_ring_px``,
-        ``body_ring_water`` (``dark_bodies``), ``glint_max_share`` (0 = off) and
+        ``body_ring_water``, ``body_min_size_m`` (``dark_bodies``; the size test uses
+        ``camera_height_m`` of ``detect``), ``glint_max_share`` (0 = off) and
         ``glint_min_px`` (``is_glint_field``).  The faithful variant has neither rule.
     """
 
@@ -463,9 +464,14 @@ class ObstacleDetector:
                 boxes = [b for b in boxes if not is_glint_field(
                     b, grey_u8, region_s, hi, p['glint_max_share'], p['glint_min_px'])]
             if p['dark_bodies']:
+                horizon_rows = None
+                if horizon is not None and getattr(horizon, 'found', False):
+                    cols = np.arange(region_s.shape[1], dtype=float) / f
+                    horizon_rows = np.asarray(horizon.row_at(cols), dtype=float) * f
                 bodies, outline = dark_bodies(grey_u8, region_s, lo, hi, p['body_open_px'],
                                               p['body_min_area_px'], p['body_ring_px'],
-                                              p['body_ring_water'])
+                                              p['body_ring_water'], p['body_min_size_m'],
+                                              camera_height_m, horizon_rows)
                 if bodies:
                     boxes = merge_boxes(boxes, bodies, int(p['merge_px']))
                     mask = mask | outline
@@ -771,7 +777,8 @@ def water_range(grey, region, band_px=16, tail=0.05, margin=0.7, min_pixels=32,
     return band_lo[rows].astype(np.float32), band_hi[rows].astype(np.float32)
 
 
-def dark_bodies(grey, region, lo, hi, open_px=5, min_area_px=40, ring_px=4, ring_water=0.6):
+def dark_bodies(grey, region, lo, hi, open_px=5, min_area_px=25, ring_px=4, ring_water=0.6,
+                min_size_m=0.0, camera_height_m=None, horizon_rows=None):
     """Compact bodies darker than the water's range, standing in the water.
 
     Parameters
@@ -792,6 +799,17 @@ def dark_bodies(grey, region, lo, hi, open_px=5, min_area_px=40, ring_px=4, ring
         Share of the ring's pixels that must be water (in the region and inside the range;
         pixels off the image count as not water): an obstacle is surrounded by water,
         a shore, quay or the image's dark corner is not.
+    min_size_m : float
+        Smallest obstacle (m, the larger of its width and height) worth a body, with
+        ``camera_height_m`` and ``horizon_rows``: on a flat sea an object of size S whose
+        foot lies d rows below the horizon spans about S d / h pixels (range h f / d, size
+        f S / R), so a near-field blob of a few pixels is texture, not an obstacle.
+        0 (or no camera height / horizon) = no size test.  The improved variant takes
+        0.1 m: a swimmer's head is about 0.2 m across, of which the dark cap is a part.
+    camera_height_m : float, optional
+        Camera height above the water (m).
+    horizon_rows : (W,) float array, optional
+        The horizon's row at each column.
 
     Returns
     -------
@@ -822,6 +840,8 @@ def dark_bodies(grey, region, lo, hi, open_px=5, min_area_px=40, ring_px=4, ring
         dark[r0:r1] = cv2.morphologyEx(dark[r0:r1], cv2.MORPH_OPEN, k)
     count, labels, stats = component_stats(dark, connectivity=8)
     boxes = []
+    need_size = bool(min_size_m > 0 and camera_height_m and camera_height_m > 0
+                     and horizon_rows is not None)
     r = max(int(ring_px), 1)
     ring_k = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * r + 1, 2 * r + 1))
     edge_k = np.ones((3, 3), np.uint8)
@@ -829,6 +849,10 @@ def dark_bodies(grey, region, lo, hi, open_px=5, min_area_px=40, ring_px=4, ring
         x, y, bw, bh, area = (int(v) for v in stats[k])
         if area < min_area_px:
             continue
+        if need_size:
+            depression = y + bh - 1 - float(horizon_rows[min(x + bw // 2, w - 1)])
+            if max(bw, bh) < min_size_m * depression / camera_height_m:
+                continue
         x0, y0, x1, y1 = x - r, y - r, x + bw + r, y + bh + r
         body = np.zeros((bh + 2 * r, bw + 2 * r), np.uint8)
         body[r:r + bh, r:r + bw] = labels[y:y + bh, x:x + bw] == k
