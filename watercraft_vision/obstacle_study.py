@@ -1,13 +1,15 @@
 """The issue note's figures for the obstacle step, on ../shared/data.
 
-Run ``python -m watercraft_vision.obstacle_study [--limit N] [--json FILE]``.  For each
-image of ``obstacles/shore_livecams``: PSI (``grey_for_vision``), reduced to 1280 px wide,
+Run ``python -m watercraft_vision.obstacle_study [--limit N] [--json FILE] [--synthetic N]``.
+For each image of ``obstacles/shore_livecams``: PSI (``grey_for_vision``), reduced to 1280 px wide,
 horizon by ``detect_horizon`` (improved), then the obstacle step in three forms (plain Otsu
 at zero scale, the faithful Algorithm 3, the improved variant), scored with the box rules of
 `watercraft eval` and with the thesis's figure of merit: false-positive boundary pixels
 (mask pixels outside every labelled box) as a share of the image, and how many of them a
 variant removes against plain Otsu.  Then the infrared sea (``horizon/infml_hdd_ir``, no
 obstacles, ground-truth horizon): frames with an alarm, single frame and 2 of 3 frames.
+With ``--synthetic N``: N rendered sequences of seeds the bags were not made from, scored
+as the graph tests score a bag (``study_synthetic``).
 """
 
 import argparse
@@ -123,11 +125,69 @@ def study_infrared(folder, step=1):
                        trace_rose=rose[name]) for name in dets}
 
 
+SYNTHETIC_KINDS = (('sea', 'calm', 0.3), ('sea', 'rough', 0.3), ('lake', 'calm', 0.2),
+                   ('sea', 'rough', 0.0), ('lake', 'rough', 0.35), ('sea', 'calm', 0.6))
+
+
+def study_synthetic(first_seed=3000, sequences=18, frames=4, variants=None):
+    """Misses and false obstacles on rendered sequences the bags were not made from.
+
+    Sequence j: ``scenes.make_sequence(first_seed + j, frames, 5 fps, 0.5 m/s)`` of water,
+    sea state and sun glint ``SYNTHETIC_KINDS[j % 6]`` with ``j % 4`` random obstacles.
+    Scored as the graph tests score a bag: each obstacle (visible fraction >= 0.5) must be
+    matched by a detection within 2 degrees of bearing, from the second frame on (2 of 3
+    frames persistence, as obstacle_node runs); unmatched detections are false.
+
+    Returns
+    -------
+    dict
+        Per variant: ``targets``, ``missed``, ``false``, ``frames`` (scored frames).
+    """
+    from watercraft_vision import scenes
+    from watercraft_vision.pipeline import Pipeline
+    variants = variants or {'improved': {}, 'tiles_only': dict(dark_bodies=False,
+                                                              glint_max_share=0.0)}
+    sequences_out = []
+    for j in range(sequences):
+        water, state, glint = SYNTHETIC_KINDS[j % len(SYNTHETIC_KINDS)]
+        sequences_out.append(scenes.make_sequence(
+            first_seed + j, n_frames=frames, fps=5.0, speed_mps=0.5, water=water,
+            sea_state=state, sun_glint=glint, obstacles=j % 4, clouds=0.5))
+    out = {}
+    for name, params in variants.items():
+        tally = dict(targets=0, missed=0, false=0, frames=0)
+        for seq in sequences_out:
+            pipe = Pipeline({'obstacles': dict(variant='improved', persistence_k=2,
+                                               persistence_n=3, **params)})
+            for i, scene in enumerate(seq):
+                found = pipe.process(scene.image_rgb, 'rgb8', scene.camera).obstacles
+                if i == 0:
+                    continue
+                bearings = [o.bearing_rad for o in found.obstacles]
+                used = set()
+                for ob in scene.truth['obstacles']:
+                    if ob.get('visible_fraction', 1.0) < 0.5:
+                        continue
+                    tally['targets'] += 1
+                    errors = [abs(np.degrees(b - ob['bearing_rad'])) for b in bearings]
+                    best = int(np.argmin(errors)) if errors else None
+                    if best is not None and errors[best] <= 2.0 and best not in used:
+                        used.add(best)
+                    else:
+                        tally['missed'] += 1
+                tally['false'] += len(bearings) - len(used)
+                tally['frames'] += 1
+        out[name] = tally
+    return out
+
+
 def main(argv=None):
     from watercraft_msgs_py.paths import shared_data_dir
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--limit', type=int, default=None, help='first N shore images only')
     parser.add_argument('--json', default=None, help='also write the figures as JSON')
+    parser.add_argument('--synthetic', type=int, default=0, metavar='N',
+                        help='also N rendered sequences of unseen seeds (about 2 s each)')
     args = parser.parse_args(argv)
     base = shared_data_dir()
     if base is None or not (base / 'obstacles' / 'shore_livecams').exists():
@@ -147,9 +207,17 @@ def main(argv=None):
     for name, r in infrared.items():
         print(f'{name:14s} frames with obstacles {r["frames_with_obstacles"]}/{r["frames"]}'
               f'  trace rose {r["trace_rose"]}/{r["frames"]}')
+    figures = {'shore_livecams': shore, 'infml_hdd_ir': infrared}
+    if args.synthetic > 0:
+        synthetic = study_synthetic(sequences=args.synthetic)
+        figures['synthetic'] = synthetic
+        print(f'synthetic sequences (seeds 3000..{3000 + args.synthetic - 1}, 2 of 3 frames)')
+        for name, r in synthetic.items():
+            print(f'{name:14s} missed {r["missed"]}/{r["targets"]}  false {r["false"]} in '
+                  f'{r["frames"]} frames')
     if args.json:
         with open(args.json, 'w', encoding='utf-8') as handle:
-            json.dump({'shore_livecams': shore, 'infml_hdd_ir': infrared}, handle, indent=2)
+            json.dump(figures, handle, indent=2)
     return 0
 
 
