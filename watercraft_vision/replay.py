@@ -175,6 +175,9 @@ def run_replay(bag, out, namespace, rate=1.0, params_file=None, timeout_s=60.0,
     from watercraft_msgs_py.testing import wait_for
 
     apply_isolated_ros_env()
+    # the recorder and player announce every topic at INFO: keep the summary readable
+    for logger in ('watercraft_bag_recorder', 'watercraft_bag_player'):
+        rclpy.logging.set_logger_level(logger, rclpy.logging.LoggingSeverity.WARN)
     info = bag_info(bag)
     frames = next(t.count for t in info.topics if t.name == _join(namespace, T.CAMERA_IMAGE))
     params = params_file or str(find_share_file('config', 'watercraft.yaml'))
