@@ -51,6 +51,9 @@ def draw_obstacles(canvas, result, mask_alpha=0.5):
                     0.45 * scale, TEXT_BGR, 1, cv2.LINE_AA)
     if result.scale is not None:
         text = f't {result.scale:.2f}  OT {result.threshold:.2f}  n {len(result.obstacles)}'
+    elif result.obstacles:
+        # the improved variant decides per tile: there is no one (scale, OT) for the frame
+        text = f'{len(result.obstacles)} obstacle(s), per-tile scales'
     else:
         text = 'no discontinuity'
     size = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.5 * scale, 1)[0]
@@ -107,6 +110,8 @@ def plot_otsu_trace(result, width=480, height=320):
     if getattr(result, 'scale', None) is not None and result.threshold is not None:
         cv2.circle(img, to_px(result.scale, result.threshold), 7, CHOSEN_BGR, 2, cv2.LINE_AA)
         title = f'OT trace: t {result.scale:.2f}, OT {result.threshold:.2f}'
+    elif getattr(result, 'obstacles', None):
+        title = 'OT trace of the water region (obstacles decided per tile)'
     else:
         title = 'OT trace: monotone (no discontinuity)'
     font = cv2.FONT_HERSHEY_SIMPLEX
