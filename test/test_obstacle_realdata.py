@@ -37,8 +37,8 @@ def test_infrared_sea_without_obstacles_gives_no_alarm():
         horizon = horizon_from_points(row['horizon'], w, h)
         alarms += bool(det.detect(grey, horizon).obstacles)
         faithful_alarms += bool(faithful.detect(grey, horizon).obstacles)
-    # Measured over all 233 frames: 1 frame (improved, 2 of 3 frames), the faithful
-    # variant's trace rises in about 1 frame in 5 on this sequence (issue note).
+    # Measured over all 233 frames (python -m watercraft_vision.obstacle_study): 2 frames
+    # (improved, 2 of 3 frames; 9 single frames), the faithful variant 3.
     assert alarms <= 1
     assert alarms <= faithful_alarms
 
@@ -63,8 +63,8 @@ def test_shore_livecams_improved_against_faithful_and_plain_otsu():
             totals[name]['fp'] += c['false_positives']
     n = len(rows)
     imp, faithful, plain = totals['improved'], totals['faithful'], totals['plain']
-    # Measured on all 62 images (issue note): improved recall 0.05 to 0.08 at 3.6 to 4
-    # false positives per image; faithful finds nothing; plain Otsu 1000+ per image.
+    # Measured on all 62 images (obstacle_study): improved recall 0.04, precision 0.11,
+    # 3.0 false positives per image; faithful finds nothing; plain Otsu 1444 per image.
     assert imp['found'] > faithful['found']
     assert imp['fp'] / n <= 10.0
     assert plain['fp'] / n >= 100.0 * max(imp['fp'] / n, 1.0)
