@@ -117,6 +117,40 @@ def test_glint_field_judges_only_fields_with_enough_bright_pixels():
     assert not is_glint_field((0, 0, 60, 40, 0), few, region, hi)
 
 
+def test_one_speck_of_the_glitter_path_is_judged_among_its_neighbours():
+    grey = np.full((100, 120), 90, np.uint8)
+    region = np.ones(grey.shape, bool)
+    hi = np.full(100, 120.0, np.float32)
+    grey[47:53, 55:65] = 230                      # the speck the sweep boxed: 60 px
+    for k in range(12):                           # its neighbours in the sun's path
+        y, x = 30 + 4 * (k % 4) + 20 * (k // 8), 30 + 12 * (k % 6)
+        if not (44 <= y <= 55 and 52 <= x <= 67):
+            grey[y:y + 2, x:x + 3] = 230
+    box = (55, 47, 10, 6, 60)
+    assert not is_glint_field(box, grey, region, hi, context_px=0)
+    assert is_glint_field(box, grey, region, hi, context_px=32)
+
+
+def test_persistence_counts_candidates_not_every_edge_pixel():
+    # Frame 1: a glitter field (dropped by the glint test, yet its tiles hold edges);
+    # frames 2 and 3: one white blob where the field was.  Seen in 2 of 3 frames as a
+    # candidate only from frame 3 on.
+    blob = (300, 400, 24, 9)
+    field = as_u8(glitter(sea(12), 12))
+    img = sea(12)
+    x, y, w, h = blob
+    img[y:y + h, x:x + w] = 235.0
+    single = as_u8(img)
+    by_candidates = ObstacleDetector(persistence_k=2, persistence_n=3)
+    by_mask = ObstacleDetector(persistence_k=2, persistence_n=3, persistence_of='mask')
+    for det in (by_candidates, by_mask):
+        assert det.detect(field, flat_horizon(), CAMERA, 1.5).obstacles == []
+    assert by_candidates.detect(single, flat_horizon(), CAMERA, 1.5).obstacles == []
+    assert len(by_mask.detect(single, flat_horizon(), CAMERA, 1.5).obstacles) == 1
+    third = by_candidates.detect(single, flat_horizon(), CAMERA, 1.5).obstacles
+    assert len(third) == 1 and iou(third[0].bbox, blob) > 0.5
+
+
 # --- dark bodies ------------------------------------------------------------------------------
 
 

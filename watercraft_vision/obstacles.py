@@ -95,6 +95,8 @@ IMPROVED_DEFAULTS = dict(
     tile_grow_contrast=2.5,
     dark_bodies=True,
     glint_max_share=0.7,
+    glint_context_px=32,
+    persistence_of='candidates',
 )
 
 # Parameters both variants accept; the variants' own defaults override them.
@@ -111,7 +113,7 @@ COMMON_DEFAULTS = dict(
     range_band_px=16, range_tail=0.05, range_margin=0.7,
     dark_bodies=False, body_open_px=5, body_min_area_px=25, body_ring_px=4,
     body_ring_water=0.6, body_min_size_m=0.1,
-    glint_max_share=0.0, glint_min_px=50,
+    glint_max_share=0.0, glint_min_px=50, glint_context_px=0, persistence_of='mask',
 )
 
 FAITHFUL_DEFAULTS = dict(
@@ -244,11 +246,13 @@ class ObstacleDetector:
         whose intensity lies outside the background's range, Syn18), against the water's
         range per 16-row band (``water_range``: 5 % tails widened by 0.7 of their spread,
         measured without the candidates' boxes): a candidate whose bright class is a field
-        of specks, none holding 70 % of it, is sun glitter or foam and dropped
-        (``is_glint_field``); compact bodies darker than the range and ringed by water are
-        obstacles (``dark_bodies``: a buoy on rough water, whose boundary is no stronger
-        than the texture's, a swimmer in the glitter), merged with the boxes they overlap.
-        Optional k-of-n persistence.
+        of specks, none holding 70 % of it, judged with a tile's margin around it, is sun
+        glitter or foam and dropped (``is_glint_field``); compact bodies darker than the
+        range and ringed by water are obstacles (``dark_bodies``: a buoy on rough water,
+        whose boundary is no stronger than the texture's, a swimmer in the glitter), merged
+        with the boxes they overlap.
+        Optional k-of-n persistence of those candidates (``persistence_of`` 'candidates';
+        'mask', any boundary pixel in the box, as the faithful variant).
     **params
         Overrides of ``IMPROVED_DEFAULTS`` / ``FAITHFUL_DEFAULTS`` / ``COMMON_DEFAULTS``:
         ``scales`` (variances t in working-resolution pixels^2), ``bins`` (the error bound
@@ -264,7 +268,8 @@ class ObstacleDetector:
         ``dark_bodies`` (bool), ``body_open_px``, ``body_min_area_px``, ``body_ring_px``,
         ``body_ring_water``, ``body_min_size_m`` (``dark_bodies``; the size test uses
         ``camera_height_m`` of ``detect``), ``glint_max_share`` (0 = off) and
-        ``glint_min_px`` (``is_glint_field``).  The faithful variant has neither rule.
+        ``glint_min_px``, ``glint_context_px`` (``is_glint_field``), ``persistence_of``
+        ('mask' or 'candidates').  The faithful variant has neither rule.
     """
 
     def __init__(self, variant='improved', **params):
@@ -288,6 +293,9 @@ class ObstacleDetector:
         k, n = int(p['persistence_k']), int(p['persistence_n'])
         if not 1 <= k <= n:
             raise ValueError(f'persistence needs 1 <= k <= n, got k={k} n={n}')
+        if p['persistence_of'] not in ('mask', 'candidates'):
+            raise ValueError('persistence_of must be mask or candidates, '
+                             f'got {p["persistence_of"]!r}')
         self.variant = variant
         self.params = p
         self._history = []
@@ -462,7 +470,8 @@ class ObstacleDetector:
                                  p['range_margin'], exclude=candidates)
             if p['glint_max_share'] > 0 and boxes:
                 boxes = [b for b in boxes if not is_glint_field(
-                    b, grey_u8, region_s, hi, p['glint_max_share'], p['glint_min_px'])]
+                    b, grey_u8, region_s, hi, p['glint_max_share'], p['glint_min_px'],
+                    p['glint_context_px'])]
             if p['dark_bodies']:
                 horizon_rows = None
                 if horizon is not None and getattr(horizon, 'found', False):
@@ -533,7 +542,14 @@ class ObstacleDetector:
         k, n = int(self.params['persistence_k']), int(self.params['persistence_n'])
         if n <= 1:
             return boxes
-        grown = cv2.dilate(mask.astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool)
+        seen = mask
+        if self.params['persistence_of'] == 'candidates':
+            # What was seen is what passed the rules, not every edge pixel: a glint speck
+            # dropped as part of a field last frame does not confirm one kept now.
+            seen = np.zeros(mask.shape, bool)
+            for x, y, bw, bh, _ in boxes:
+                seen[y:y + bh, x:x + bw] |= mask[y:y + bh, x:x + bw]
+        grown = cv2.dilate(seen.astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool)
         history = [m for m in self._history if m.shape == mask.shape][-(n - 1):]
         self._history = history + [grown]
         kept = []
@@ -874,7 +890,7 @@ def dark_bodies(grey, region, lo, hi, open_px=5, min_area_px=25, ring_px=4, ring
     return boxes, outline
 
 
-def is_glint_field(box, grey, region, hi, max_share=0.7, min_px=50):
+def is_glint_field(box, grey, region, hi, max_share=0.7, min_px=50, context_px=0):
     """True when a candidate box holds a field of bright specks (sun glitter, foam).
 
     Parameters
@@ -892,6 +908,9 @@ def is_glint_field(box, grey, region, hi, max_share=0.7, min_px=50):
         A box with fewer bright pixels than this is not judged (kept): a handful of pixels
         cannot tell a field of specks from a small body (a distant white boat breaks up
         into a body and crumbs at that size).
+    context_px : int
+        The box is judged with this margin around it: one speck of the sun's glitter path
+        is a coherent blob in its own box, among its neighbours it is one of a field.
 
     Returns
     -------
@@ -906,9 +925,12 @@ def is_glint_field(box, grey, region, hi, max_share=0.7, min_px=50):
     path) is found on its own by ``dark_bodies``: the field's box would misplace it.
     """
     x, y, bw, bh = (int(v) for v in box[:4])
-    sub = grey[y:y + bh, x:x + bw]
-    reg = region[y:y + bh, x:x + bw]
-    bright = reg & (sub > hi[y:y + bh, None])
+    c = max(int(context_px), 0)
+    x0, y0 = max(x - c, 0), max(y - c, 0)
+    x1, y1 = min(x + bw + c, grey.shape[1]), min(y + bh + c, grey.shape[0])
+    sub = grey[y0:y1, x0:x1]
+    reg = region[y0:y1, x0:x1]
+    bright = reg & (sub > hi[y0:y1, None])
     if int(bright.sum()) < min_px:
         return False
     # The specks are the box's bright class: the water's range alone would let dense
