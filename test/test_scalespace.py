@@ -229,3 +229,12 @@ def test_bad_shapes_raise():
         ss.sobel_magnitude(np.zeros((4, 4, 3), np.uint8))
     with pytest.raises(ValueError):
         ss.fast_sweep(np.zeros((8, 8), np.float32), np.zeros((4, 4), bool))
+
+
+def test_column_quantile_matches_numpy():
+    rng = np.random.default_rng(3)
+    for rows in (1, 2, 3, 7, 40):
+        values = rng.random((rows, 5))
+        for q in (0.0, 0.25, 0.5, 0.9, 1.0):
+            np.testing.assert_allclose(ss.column_quantile(values, q),
+                                       np.quantile(values, q, axis=0), rtol=0, atol=1e-12)

@@ -641,14 +641,14 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
             # band (perspective changes the texture with the row, not with the column).
             background = np.empty_like(traces)
             tile_rows = np.arange(ntiles) // ntx
-            overall = np.quantile(traces[ok], background_quantile, axis=0)
+            overall = column_quantile(traces[ok], background_quantile)
             if background_rows is None or background_rows < 0:
                 background[:] = overall
             else:
                 for row in np.unique(tile_rows):
                     near = ok & (np.abs(tile_rows - row) <= background_rows)
                     background[tile_rows == row] = (
-                        np.quantile(traces[near], background_quantile, axis=0)
+                        column_quantile(traces[near], background_quantile)
                         if near.sum() >= 3 else overall)
             ratio = traces / np.maximum(background, 1e-12)
             ratio[~ok] = 0.0
@@ -696,6 +696,20 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
                 sub |= touched[labels]
         out[r0:r1] = sub
     return TiledSweep(scales, traces, index, boxes, bin_width, out, upper_share)
+
+
+def column_quantile(values, q):
+    """``np.quantile(values, q, axis=0)`` (linear interpolation) of a small 2-D array, fast.
+
+    The tile sweep takes one per tile row and frame; numpy's general quantile costs about
+    20 times more than the sort it needs on arrays of a few dozen rows.
+    """
+    v = np.sort(np.asarray(values, dtype=np.float64), axis=0)
+    pos = float(q) * (v.shape[0] - 1)
+    lo = int(math.floor(pos))
+    hi = min(lo + 1, v.shape[0] - 1)
+    frac = pos - lo
+    return v[lo] + frac * (v[hi] - v[lo])
 
 
 def _otsu_split_rows(hist):
