@@ -138,6 +138,9 @@ def study_synthetic(first_seed=3000, sequences=18, frames=4, variants=None):
     matched by a detection within 2 degrees of bearing, from the second frame on (2 of 3
     frames persistence, as obstacle_node runs); unmatched detections are false.
 
+    ``tiles_only`` is the improved variant without the intensity rules and with the
+    persistence of every boundary pixel (the tile sweep as it was before them).
+
     Returns
     -------
     dict
@@ -145,8 +148,8 @@ def study_synthetic(first_seed=3000, sequences=18, frames=4, variants=None):
     """
     from watercraft_vision import scenes
     from watercraft_vision.pipeline import Pipeline
-    variants = variants or {'improved': {}, 'tiles_only': dict(dark_bodies=False,
-                                                              glint_max_share=0.0)}
+    variants = variants or {'improved': {}, 'tiles_only': dict(
+        dark_bodies=False, glint_max_share=0.0, persistence_of='mask')}
     sequences_out = []
     for j in range(sequences):
         water, state, glint = SYNTHETIC_KINDS[j % len(SYNTHETIC_KINDS)]
