@@ -150,7 +150,8 @@ def run_replay(bag, out, namespace, rate=1.0, params_file=None, timeout_s=60.0,
 
     ``extra_params`` (``{node_name: {param: value}}``) go into a second params file after
     ``params_file``, so they win over it.  With ``pace`` each frame waits (at most 10 s)
-    for the obstacle node's answer before the next is played, on top of the recorded timing.
+    for the last stage's answer (the overlay, else the obstacles) before the next is played,
+    on top of the recorded timing.
 
     Returns
     -------
@@ -219,11 +220,15 @@ def run_replay(bag, out, namespace, rate=1.0, params_file=None, timeout_s=60.0,
                         disable=None)
 
         pacer = None
-        if pace and 'obstacle_node' in node_names:
+        last_stage = next(((topic, kind) for node_name, topic, kind in (
+            ('overlay_node', T.OVERLAY, 'sensor_msgs/msg/Image'),
+            ('obstacle_node', T.OBSTACLES, 'geometry_msgs/msg/PoseArray'))
+            if node_name in node_names), None)
+        if pace and last_stage is not None:
             # Wait for the last stage's answer to each frame (retrying a frame lost in
             # discovery), so a slow machine slows the replay down instead of dropping frames.
             pacer = OutputPacer(context, _join(namespace, T.CAMERA_IMAGE),
-                                _join(namespace, T.OBSTACLES), 'geometry_msgs/msg/PoseArray',
+                                _join(namespace, last_stage[0]), last_stage[1],
                                 timeout_s=min(timeout_s, 10.0))
 
         def on_publish(topic, timestamp_ns, index):
