@@ -34,3 +34,19 @@ SENSOR_QOS = COMMAND_QOS
 
 # camera_info: reliable, latched so a late obstacle_node gets the intrinsics at once.
 CAMERA_INFO_QOS = LATCHED_QOS
+
+# What the vision nodes publish (horizon, obstacles, mask, scan): reliable, a few deep, so a
+# recorder or a planner gets every frame's answer; best-effort subscribers still match.
+VISION_OUTPUT_QOS = IMAGE_RELIABLE_QOS
+
+# Subscriptions that must match any publisher of small per-frame messages: best effort
+# matches both best-effort and reliable publishers.
+TOLERANT_SUB_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=10,
+    reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
+
+# camera_info subscription: reliable and volatile matches a latched (transient local)
+# publisher as well as a plain volatile one (a transient-local subscription refuses those).
+CAMERA_INFO_SUB_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=1,
+    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)

@@ -8,10 +8,6 @@ from geometry_msgs.msg import PolygonStamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy
-from rclpy.qos import HistoryPolicy
-from rclpy.qos import QoSProfile
-from rclpy.qos import ReliabilityPolicy
 from sensor_msgs.msg import Image
 
 from watercraft_msgs_py import topics
@@ -25,13 +21,11 @@ from watercraft_msgs_py.image import image_to_array
 from watercraft_msgs_py.image import ImageFormatError
 from watercraft_msgs_py.node_main import node_main_for
 from watercraft_msgs_py.qos import IMAGE_QOS
+from watercraft_msgs_py.qos import VISION_OUTPUT_QOS
 from watercraft_vision.horizon import HorizonDetector
 from watercraft_vision.horizon import VARIANTS
 
 # Reliable, a few deep: matches best-effort and reliable subscribers; small messages.
-HORIZON_PUB_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=5,
-    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
 
 def horizon_to_polygon(result, header):
@@ -93,7 +87,7 @@ class HorizonNode(Node):
         self._last_frame_s = None
         self._start_s = self._now_s()
 
-        self._pub = self.create_publisher(PolygonStamped, topics.HORIZON, HORIZON_PUB_QOS)
+        self._pub = self.create_publisher(PolygonStamped, topics.HORIZON, VISION_OUTPUT_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.create_subscription(Image, topics.PSI, self.psi_callback, IMAGE_QOS)
         self.create_timer(1.0, self._diagnostics_callback)

@@ -11,10 +11,6 @@ from geometry_msgs.msg import PoseArray
 from geometry_msgs.msg import PolygonStamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy
-from rclpy.qos import HistoryPolicy
-from rclpy.qos import QoSProfile
-from rclpy.qos import ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo
 from sensor_msgs.msg import Image
 from sensor_msgs.msg import LaserScan
@@ -36,23 +32,10 @@ from watercraft_msgs_py.image import array_to_image
 from watercraft_msgs_py.image import image_to_array
 from watercraft_msgs_py.image import ImageFormatError
 from watercraft_msgs_py.node_main import node_main_for
+from watercraft_msgs_py.qos import CAMERA_INFO_SUB_QOS
 from watercraft_msgs_py.qos import IMAGE_QOS
-
-# Reliable and volatile: matches a latched (transient local) camera_info publisher as well as
-# a plain volatile one (a transient-local subscription would refuse the latter).
-CAMERA_INFO_SUB_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=1,
-    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
-
-# Best effort matches both best-effort and reliable publishers of small messages.
-SMALL_SUB_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=10,
-    reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
-
-OUT_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=5,
-    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
-
+from watercraft_msgs_py.qos import TOLERANT_SUB_QOS
+from watercraft_msgs_py.qos import VISION_OUTPUT_QOS
 
 def _stamp_key(header):
     return (int(header.stamp.sec), int(header.stamp.nanosec))
@@ -140,18 +123,18 @@ class ObstacleNode(Node):
         self._last_ms = 0.0
         self._last_frame_ns = None
 
-        self._pub_mask = self.create_publisher(Image, topics.OBSTACLE_MASK, OUT_QOS)
-        self._pub_poses = self.create_publisher(PoseArray, topics.OBSTACLES, OUT_QOS)
-        self._pub_scan = self.create_publisher(LaserScan, topics.OBSTACLE_SCAN, OUT_QOS)
-        self._pub_enu = self.create_publisher(PoseArray, topics.OBSTACLES_ENU, OUT_QOS)
+        self._pub_mask = self.create_publisher(Image, topics.OBSTACLE_MASK, VISION_OUTPUT_QOS)
+        self._pub_poses = self.create_publisher(PoseArray, topics.OBSTACLES, VISION_OUTPUT_QOS)
+        self._pub_scan = self.create_publisher(LaserScan, topics.OBSTACLE_SCAN, VISION_OUTPUT_QOS)
+        self._pub_enu = self.create_publisher(PoseArray, topics.OBSTACLES_ENU, VISION_OUTPUT_QOS)
         self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.create_subscription(Image, topics.PSI, self.psi_callback, IMAGE_QOS)
         self.create_subscription(PolygonStamped, topics.HORIZON, self.horizon_callback,
-                                 SMALL_SUB_QOS)
+                                 TOLERANT_SUB_QOS)
         self.create_subscription(CameraInfo, topics.CAMERA_INFO, self.camera_info_callback,
                                  CAMERA_INFO_SUB_QOS)
         self.create_subscription(Float64, topics.HEADING_DEG, self.heading_callback,
-                                 SMALL_SUB_QOS)
+                                 TOLERANT_SUB_QOS)
         self.create_timer(1.0, self.diagnostics_callback)
 
     # -- inputs ----------------------------------------------------------------------------

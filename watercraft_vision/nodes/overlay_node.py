@@ -8,9 +8,6 @@ from geometry_msgs.msg import PolygonStamped
 from geometry_msgs.msg import PoseArray
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy
-from rclpy.qos import QoSProfile
-from rclpy.qos import ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo
 from sensor_msgs.msg import Image
 from std_msgs.msg import Float64
@@ -27,14 +24,13 @@ from watercraft_msgs_py.image import ImageFormatError
 from watercraft_msgs_py.image import image_to_array
 from watercraft_msgs_py.image import to_rgb
 from watercraft_msgs_py.node_main import node_main_for
-from watercraft_msgs_py.qos import CAMERA_INFO_QOS
+from watercraft_msgs_py.qos import CAMERA_INFO_SUB_QOS
 from watercraft_msgs_py.qos import IMAGE_QOS
 from watercraft_msgs_py.qos import IMAGE_RELIABLE_QOS
+from watercraft_msgs_py.qos import TOLERANT_SUB_QOS
 from watercraft_vision import overlay_inputs
 
 # Vision outputs: best effort subscriptions match reliable and best-effort publishers alike.
-VISION_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                        reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
 def _stamp_ns(header):
@@ -75,7 +71,8 @@ class OverlayNode(Node):
     Subscribes
         ``camera/image_raw`` (sensor_msgs/Image; rgb8, bgr8, rgba8, bgra8, mono8),
         IMAGE_QOS (best effort, depth 1).
-        ``camera/camera_info`` (sensor_msgs/CameraInfo), CAMERA_INFO_QOS (latched).
+        ``camera/camera_info`` (sensor_msgs/CameraInfo), CAMERA_INFO_SUB_QOS (reliable,
+        volatile: matches latched and volatile publishers).
         ``vision/horizon`` (geometry_msgs/PolygonStamped), ``vision/obstacles`` and
         ``vision/obstacles_enu`` (geometry_msgs/PoseArray), ``vision/obstacle_mask``
         (sensor_msgs/Image mono8), ``compass/heading_deg`` (std_msgs/Float64): best
@@ -136,16 +133,17 @@ class OverlayNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.create_subscription(Image, topics.CAMERA_IMAGE, self._image_callback, IMAGE_QOS)
         self.create_subscription(CameraInfo, topics.CAMERA_INFO, self._camera_info_callback,
-                                 CAMERA_INFO_QOS)
+                                 CAMERA_INFO_SUB_QOS)
         self.create_subscription(PolygonStamped, topics.HORIZON, self._horizon_callback,
-                                 VISION_QOS)
+                                 TOLERANT_SUB_QOS)
         self.create_subscription(PoseArray, topics.OBSTACLES, self._obstacles_callback,
-                                 VISION_QOS)
+                                 TOLERANT_SUB_QOS)
         self.create_subscription(PoseArray, topics.OBSTACLES_ENU, self._enu_callback,
-                                 VISION_QOS)
-        self.create_subscription(Image, topics.OBSTACLE_MASK, self._mask_callback, VISION_QOS)
+                                 TOLERANT_SUB_QOS)
+        self.create_subscription(Image, topics.OBSTACLE_MASK, self._mask_callback,
+                                 TOLERANT_SUB_QOS)
         self.create_subscription(Float64, topics.HEADING_DEG, self._heading_callback,
-                                 VISION_QOS)
+                                 TOLERANT_SUB_QOS)
         self.create_timer(0.05, self._flush_callback)
         self.create_timer(1.0, self._diagnostics_callback)
 
