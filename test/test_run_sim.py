@@ -104,3 +104,21 @@ def test_run_sim_drives_kills_and_rearms_the_boat(ros_context, executor, tmp_pat
     finally:
         code = proc.stop()
     assert code == 0, proc.tail()
+
+
+def test_sim_world_shore_keys_act_and_q_quits():
+    import io
+    import threading
+
+    from watercraft_control.sim.world import SimWorld
+
+    quit_called = threading.Event()
+    with SimWorld(camera=False) as world:
+        assert world.shore is not None and world.shore._heartbeat_on
+        thread = world.start_keys(stream=io.StringIO('h\nq\n'), on_quit=quit_called.set)
+        thread.join(10.0)
+        assert quit_called.is_set()
+        assert not world.shore._heartbeat_on  # h stopped the heartbeat
+    with SimWorld(camera=False, shore=False) as world:
+        assert world.shore is None and world.start_keys() is None
+        assert 'none (run your own)' in world.describe()

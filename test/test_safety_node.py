@@ -172,14 +172,17 @@ def test_rearm_accepted_then_relay_opening_kills_and_latches(executor, ros_conte
     probe.spin_until_killed(False)
 
 
-def test_lost_heartbeat_kills(executor, ros_context, shore):
+def test_lost_heartbeat_kills(executor, ros_context, shore, capfd):
     node = make_safety_node(executor, ros_context, heartbeat_timeout_s=0.3)
     sim = shore(rate_hz=20.0)
     probe = Probe(executor, ros_context)
     arm(probe, sim)
+    capfd.readouterr()
     sim.stop_heartbeat()
     probe.spin_until_killed(True)
     assert any(c.startswith('heartbeat') for c in node.latch.causes)
+    # the operator is told why, whichever path (watchdog or DDS deadline) latched the kill
+    assert 'killed: heartbeat' in capfd.readouterr().err
     # The requested DDS deadline is in force: its event fires as well as the watchdog.
     spin_until(executor, lambda: node.deadline_misses > 0, 5.0, 'deadline missed event')
     ok, message = probe.call(topics.SAFETY_REARM)
@@ -189,15 +192,17 @@ def test_lost_heartbeat_kills(executor, ros_context, shore):
     probe.spin_until_killed(False)
 
 
-def test_trigger_kill_service_latches(executor, ros_context, shore):
+def test_trigger_kill_service_latches(executor, ros_context, shore, capfd):
     node = make_safety_node(executor, ros_context)
     sim = shore()
     probe = Probe(executor, ros_context)
     arm(probe, sim)
+    capfd.readouterr()
     ok, message = probe.call(topics.SAFETY_TRIGGER_KILL)
     assert ok and message == 'killed'
     probe.spin_until_killed(True)
     assert node.latch.causes[0].startswith('trigger')
+    assert capfd.readouterr().err.count('killed: trigger') == 1  # logged once
     count = len(probe.kill)
     spin_until(executor, lambda: len(probe.kill) >= count + 3, 5.0, 'republished')
     assert all(probe.kill[count:])          # still killed while republished

@@ -7,6 +7,9 @@
 """
 
 import argparse
+import os
+import signal
+import sys
 
 from watercraft_msgs_py.node_main import CONTROL_NODES
 from watercraft_msgs_py.node_main import NODE_CLASSES
@@ -32,6 +35,8 @@ def register(subparsers):
     parser.add_argument('--bag', help='with --sim: the camera bag to loop (default: the '
                         'bundled sample)')
     parser.add_argument('--rate', type=float, default=1.0, help='with --sim: bag play rate')
+    parser.add_argument('--no-shore', action='store_true', help='with --sim: no built-in shore '
+                        'station (run `watercraft sim shore` yourself)')
     parser.add_argument('ros_args', nargs=argparse.REMAINDER,
                         help='after --ros-args: passed to rclpy as is')
     parser.set_defaults(handler=run_command)
@@ -67,8 +72,12 @@ def run_command(args):
         ros_args += ['--params-file', params]
     if args.sim:
         from watercraft_control.sim.world import SimWorld
-        with SimWorld(bag=args.bag, rate=args.rate, namespace=args.namespace) as world:
+        with SimWorld(bag=args.bag, rate=args.rate, namespace=args.namespace,
+                      shore=not args.no_shore) as world:
             ros_args += ['--params-file', world.params_file]
             print(world.describe(), flush=True)
+            if sys.stdin is not None and sys.stdin.isatty():
+                # shore-station keys in this terminal; q stops the whole run
+                world.start_keys(on_quit=lambda: os.kill(os.getpid(), signal.SIGINT))
             return spin_nodes(classes, args=ros_args + extra, namespace=args.namespace)
     return spin_nodes(classes, args=ros_args + extra, namespace=args.namespace)

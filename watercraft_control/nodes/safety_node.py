@@ -347,8 +347,6 @@ class SafetyNode(Node):
             was_killed = self.latch.killed
             self.latch.on_trigger(self._now(), f'{topics.SAFETY_TRIGGER_KILL} service')
             self._publish_kill()
-        if not was_killed:
-            self.get_logger().warn(f'killed by {topics.SAFETY_TRIGGER_KILL}')
         response.success = True
         response.message = 'killed' + (' (was already killed)' if was_killed else '')
         return response
@@ -378,12 +376,9 @@ class SafetyNode(Node):
                     self._thrust_seen_s is not None
                     and now - self._thrust_seen_s > self.params['thrust_diagnostic_timeout_s']):
                 self.latch.on_thrust_failed(now, True)
-            was_killed = self.latch.killed
             self.latch.update(now)
             self._publish_kill()
             self._alive_s = now
-        if not was_killed and self.latch.killed:
-            self.get_logger().warn('killed: ' + '; '.join(self.latch.causes))
 
     def _republish_callback(self):
         with self._lock:
@@ -403,6 +398,9 @@ class SafetyNode(Node):
         self._check_stall(self._now())
         killed = self.latch.killed
         if force or killed != self._published_kill:
+            if killed and self._published_kill is False:
+                # every path to a kill (watchdog, DDS deadline, relay, trigger) passes here
+                self.get_logger().warn('killed: ' + '; '.join(self.latch.causes))
             self._published_kill = killed
             self.kill_pub.publish(Bool(data=killed))
 

@@ -44,16 +44,19 @@ class SimWorld:
         Namespace of the boat's graph.
     heading_deg, turn_rate_deg_s : float
         The simulated compass's profile: a steady turn from ``heading_deg``.
+    camera, shore : bool
+        Play the camera bag; run the shore station (heartbeat, relay closed).
     """
 
     def __init__(self, bag=None, rate=1.0, namespace=T.DEFAULT_NAMESPACE, heading_deg=40.0,
-                 turn_rate_deg_s=1.0, camera=True):
+                 turn_rate_deg_s=1.0, camera=True, shore=True):
         self.bag = bag
         self.rate = rate
         self.namespace = namespace
         self.heading_deg = heading_deg
         self.turn_rate_deg_s = turn_rate_deg_s
         self.camera = camera
+        self.with_shore = shore
         self.dir = Path(tempfile.mkdtemp(prefix='watercraft_sim_'))
         self.compass = self.steppers = self.shore = None
         self.params_file = str(self.dir / 'sim_params.yaml')
@@ -94,8 +97,9 @@ class SimWorld:
                 'calibration_file': str(calibration_file)}},
         }
         Path(self.params_file).write_text(yaml.safe_dump(params, sort_keys=False))
-        self.shore = ShoreSimulator(namespace=self.namespace, heartbeat=True,
-                                    relay_closed=True).start()
+        if self.with_shore:
+            self.shore = ShoreSimulator(namespace=self.namespace, heartbeat=True,
+                                        relay_closed=True).start()
         if self.camera:
             self._start_camera()
         return self
@@ -134,12 +138,30 @@ class SimWorld:
         lines = ['watercraft run --sim: the whole boat on this machine',
                  f'  compass (NMEA HDG, 4800 baud): {self.compass.port}',
                  f'  stepper controllers (KTA-290, 57600 baud): {self.steppers.port}',
-                 f'  shore station: heartbeat 10 Hz on {self.namespace}/safety/heartbeat, '
-                 'relay closed',
+                 (f'  shore station: heartbeat 10 Hz on {self.namespace}/safety/heartbeat, '
+                  'relay closed' if self.shore else '  shore station: none (run your own)'),
                  f'  camera: {self.bag or "off"} (looped)',
-                 '  the boat starts KILLED: re-arm with the safety/rearm service, then send '
-                 'cmd_vel (see README, "Drive the simulated boat")']
+                 '  the boat starts KILLED: re-arm it (key r here, or the safety/rearm '
+                 'service), then drive it with `watercraft teleop` in another terminal']
         return '\n'.join(lines)
+
+    def start_keys(self, stream=None, on_quit=None):
+        """Shore-station keys from a terminal (o/c relay, h heartbeat, k kill, r re-arm, q).
+
+        Runs in a daemon thread; ``on_quit`` is called after q (e.g. to stop the process).
+        """
+        from watercraft_control.sim.shore_sim import run_interactive
+
+        if self.shore is None:
+            return None
+
+        def keys():
+            if run_interactive(self.shore, stream=stream) == 'quit' and on_quit is not None:
+                on_quit()
+
+        thread = threading.Thread(target=keys, name='sim-shore-keys', daemon=True)
+        thread.start()
+        return thread
 
     def stop(self):
         import rclpy
