@@ -8,6 +8,8 @@ import math
 import cv2
 import numpy as np
 
+from watercraft_msgs_py.frames import bearing_from_north_deg
+
 BOX_BGR = (0, 0, 255)
 MASK_BGR = (0, 255, 255)
 TEXT_BGR = (255, 255, 255)
@@ -15,7 +17,7 @@ TRACE_BGR = (255, 160, 0)
 CHOSEN_BGR = (0, 0, 255)
 
 
-def draw_obstacles(canvas, result, mask_alpha=0.5):
+def draw_obstacles(canvas, result, mask_alpha=0.5, heading_deg=None):
     """Draw an ObstacleResult on a BGR image, in place.
 
     Parameters
@@ -31,7 +33,8 @@ def draw_obstacles(canvas, result, mask_alpha=0.5):
     -------
     ndarray
         ``canvas``, with the boundary edges tinted, each obstacle boxed and labelled with its
-        bearing (degrees, left positive) and range (m, or ``?``), and the chosen scale and
+        bearing (degrees, left positive), range (m, or ``?``) and, given ``heading_deg``
+        (compass, degrees), bearing from north (``N047``), and the chosen scale and
         threshold written at the top right.
     """
     if canvas.ndim != 3 or canvas.shape[2] != 3:
@@ -47,8 +50,15 @@ def draw_obstacles(canvas, result, mask_alpha=0.5):
         cv2.rectangle(canvas, (x, y), (x + w, y + h), BOX_BGR, max(1, int(round(2 * scale))))
         rng = '?' if ob.range_m is None else f'{ob.range_m:.0f} m'
         label = f'{math.degrees(ob.bearing_rad):+.1f} deg {rng}'
-        cv2.putText(canvas, label, (x, max(y - 4, 10)), cv2.FONT_HERSHEY_SIMPLEX,
-                    0.45 * scale, TEXT_BGR, 1, cv2.LINE_AA)
+        if heading_deg is not None:
+            label += f' N{bearing_from_north_deg(heading_deg, ob.bearing_rad):03.0f}'
+        # readable at any image size, on a dark plate so the horizon line cannot hide it
+        font_scale = max(0.4, 0.4 * canvas.shape[1] / 640.0)
+        (tw, th), base = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, font_scale, 1)
+        ty = y - 4 if y - th - base - 4 >= 0 else y + h + th + 4
+        cv2.rectangle(canvas, (x, ty - th - 2), (x + tw + 2, ty + base), (0, 0, 0), -1)
+        cv2.putText(canvas, label, (x + 1, ty), cv2.FONT_HERSHEY_SIMPLEX, font_scale,
+                    TEXT_BGR, 1, cv2.LINE_AA)
     if result.scale is not None:
         text = f't {result.scale:.2f}  OT {result.threshold:.2f}  n {len(result.obstacles)}'
     elif result.obstacles:

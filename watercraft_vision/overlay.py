@@ -9,28 +9,14 @@ import math
 import cv2
 import numpy as np
 
+from watercraft_vision.obstacle_plots import draw_obstacles
+
 HORIZON_BGR = (0, 255, 255)      # yellow
 EDGE_BGR = (255, 0, 255)         # magenta: the edge points the line was fitted to
 ELLIPSE_BGR = (255, 255, 0)      # cyan
 WATER_EDGE_BGR = (0, 200, 0)     # green
 BOX_BGR = (0, 0, 255)            # red
 TEXT_BGR = (255, 255, 255)
-
-
-def _draw_obstacles_fallback(canvas, result, heading_deg=None, obstacles_enu=None):
-    enu = list(obstacles_enu or [])
-    for i, ob in enumerate(result.obstacles):
-        x, y, w, h = (int(v) for v in ob.bbox)
-        cv2.rectangle(canvas, (x, y), (x + w - 1, y + h - 1), BOX_BGR, 2)
-        text = f'{math.degrees(ob.bearing_rad):+.1f} deg'
-        text += f' {ob.range_m:.0f} m' if ob.range_m is not None else ' ? m'
-        if i < len(enu) and isinstance(enu[i], dict) and 'bearing_from_north_deg' in enu[i]:
-            text += f' N{enu[i]["bearing_from_north_deg"]:03.0f}'
-        elif heading_deg is not None:
-            north = (heading_deg - math.degrees(ob.bearing_rad)) % 360.0
-            text += f' N{north:03.0f}'
-        cv2.putText(canvas, text, (max(0, x), max(12, y - 4)), cv2.FONT_HERSHEY_SIMPLEX,
-                    0.4, TEXT_BGR, 1, cv2.LINE_AA)
 
 
 def draw_overlay(image_bgr, analysis, heading_deg=None, obstacles_enu=None):
@@ -87,15 +73,7 @@ def draw_overlay(image_bgr, analysis, heading_deg=None, obstacles_enu=None):
         cv2.putText(canvas, 'no horizon', (8, canvas.shape[0] - 10),
                     cv2.FONT_HERSHEY_SIMPLEX, 0.5, TEXT_BGR, 1, cv2.LINE_AA)
     if result is not None:
-        try:
-            from watercraft_vision.obstacle_plots import draw_obstacles
-        except ImportError:
-            draw_obstacles = None
-        if draw_obstacles is not None:
-            drawn = draw_obstacles(canvas, result)
-            canvas = drawn if drawn is not None else canvas
-        else:
-            _draw_obstacles_fallback(canvas, result, heading_deg, obstacles_enu)
+        canvas = draw_obstacles(canvas, result, heading_deg=heading_deg)
     label = 'HDG ---.-' if heading_deg is None else f'HDG {heading_deg:05.1f}'
     cv2.putText(canvas, label, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.6, TEXT_BGR, 2,
                 cv2.LINE_AA)

@@ -5,8 +5,8 @@ obstacles as poses (bearing as yaw, position on the water where a range is known
 unit distance), the boundary-edge mask, the compass heading and the obstacles in ENU.  This
 module turns those plain values back into the objects that ``draw_overlay`` of
 ``watercraft_vision.overlay`` takes (a ``FrameAnalysis``-like namespace with a
-``HorizonResult`` and an ``ObstacleResult``) and holds a small fallback drawer used until
-that module exists (or if it fails).
+``HorizonResult`` and an ``ObstacleResult``) and holds a small fallback drawer the node
+uses if drawing the full overlay fails.
 
 Image coordinates: x = column, y = row, origin top-left.  Bearings REP 103 (left
 positive); headings and bearings from north in degrees clockwise.
@@ -25,8 +25,8 @@ from watercraft_vision.horizon import horizon_from_points
 from watercraft_vision.horizon import HorizonResult
 from watercraft_vision.obstacles import Obstacle
 from watercraft_vision.obstacles import ObstacleResult
+from watercraft_vision.pipeline import water_edge
 
-WATER_EDGE_STEP_PX = 8
 # A pose at exactly unit distance means "range unknown" (interfaces.md).
 UNIT_RANGE_TOLERANCE = 1e-6
 
@@ -141,29 +141,6 @@ def obstacles_from_poses(poses, camera, horizon, mask=None, camera_height_m=1.5)
     return out
 
 
-def water_edge(horizon, obstacles, width):
-    """The water edge as the pipeline defines it (every 8 px and the last column).
-
-    The horizon row, lowered (max row) to an obstacle's ``foot_row`` for columns inside its
-    box; [] without a horizon.
-    """
-    if not horizon.found:
-        return []
-    cols = list(range(0, width, WATER_EDGE_STEP_PX))
-    if cols[-1] != width - 1:
-        cols.append(width - 1)
-    rows = horizon.row_at(cols)
-    edge = []
-    for c, r in zip(cols, rows):
-        row = float(r)
-        for ob in obstacles:
-            x, _, w, _ = ob.bbox
-            if x <= c < x + w:
-                row = max(row, ob.foot_row)
-        edge.append([int(c), row])
-    return edge
-
-
 def build_analysis(width, height, horizon_points=None, obstacles=None, mask=None):
     """A ``FrameAnalysis``-like namespace for ``draw_overlay``.
 
@@ -236,11 +213,8 @@ def draw_basic(image_bgr, analysis, heading_deg=None, obstacles_enu=None):
 
 
 def overlay_drawer():
-    """A's ``watercraft_vision.overlay.draw_overlay`` when it exists, else ``draw_basic``."""
-    try:
-        from watercraft_vision.overlay import draw_overlay
-    except ImportError:
-        return draw_basic
+    """The overlay drawer (``watercraft_vision.overlay.draw_overlay``)."""
+    from watercraft_vision.overlay import draw_overlay
     return draw_overlay
 
 
