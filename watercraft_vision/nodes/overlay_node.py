@@ -209,7 +209,9 @@ class OverlayNode(Node):
         if mask.ndim != 2:
             self._bad_input('bad_mask', f'mask must be mono8, got {msg.encoding}')
             return
-        self._masks.put(_stamp_ns(msg.header), mask)
+        stamp = _stamp_ns(msg.header)
+        self._masks.put(stamp, mask)
+        self._try_render(stamp)
 
     def _obstacles_callback(self, msg):
         stamp = _stamp_ns(msg.header)
@@ -242,9 +244,12 @@ class OverlayNode(Node):
         if stamp not in self._images or stamp not in self._obstacles:
             return
         poses, at = self._obstacles[stamp]
-        # obstacles_enu follows obstacles when a heading is known: give it one tick
-        if poses and self._current_heading() is not None and stamp not in self._enu \
-                and self._now_s() - at < 0.05:
+        # The mask (the boxes' extent) and obstacles_enu (with a heading) of this stamp come
+        # on other topics, in no guaranteed order: give them one tick (the flush timer
+        # retries) before drawing without them.
+        if poses and self._now_s() - at < 0.05 and (
+                stamp not in self._masks
+                or (self._current_heading() is not None and stamp not in self._enu)):
             return
         self._render(stamp)
 
