@@ -46,10 +46,13 @@ class SimWorld:
         The simulated compass's profile: a steady turn from ``heading_deg``.
     camera, shore : bool
         Play the camera bag; run the shore station (heartbeat, relay closed).
+    compass_profile : callable, optional
+        ``profile(t_s) -> heading_deg`` for the compass instead of the steady turn (e.g. a
+        ``RecordedProfile`` of a bag's headings).
     """
 
     def __init__(self, bag=None, rate=1.0, namespace=T.DEFAULT_NAMESPACE, heading_deg=40.0,
-                 turn_rate_deg_s=1.0, camera=True, shore=True):
+                 turn_rate_deg_s=1.0, camera=True, shore=True, compass_profile=None):
         self.bag = bag
         self.rate = rate
         self.namespace = namespace
@@ -57,6 +60,7 @@ class SimWorld:
         self.turn_rate_deg_s = turn_rate_deg_s
         self.camera = camera
         self.with_shore = shore
+        self.compass_profile = compass_profile
         self.dir = Path(tempfile.mkdtemp(prefix='watercraft_sim_'))
         self.compass = self.steppers = self.shore = None
         self.params_file = str(self.dir / 'sim_params.yaml')
@@ -84,7 +88,8 @@ class SimWorld:
 
         self.compass = CompassSimulator(
             link=str(self.dir / 'compass'), baud=4800, rate_hz=10.0,
-            profile=SteadyTurn(self.heading_deg, self.turn_rate_deg_s)).start()
+            profile=self.compass_profile or SteadyTurn(self.heading_deg,
+                                                       self.turn_rate_deg_s)).start()
         self.steppers = StepperSimulator(link=str(self.dir / 'steppers'), baud=57600).start()
         calibration_file = self.dir / 'sim_rotary_switches.yaml'
         calibration_file.write_text(dump_calibration(

@@ -1,0 +1,143 @@
+"""Graph test: a bag's commands and headings through the real control node processes.
+
+The compass simulator plays the bag's heading profile (from its sidecar) on a pty read by
+heading_node; the bag's cmd_vel is played into thrust_node, which drives the stepper
+simulator; the shore station keeps the heartbeat and re-arms. Checked (issue 6): every
+published heading within 0.5 degrees of the sentence the compass sent, and the detents
+those of the pure controller fed the same commands (the node adds only timing).
+"""
+
+from collections import Counter
+import json
+import math
+from pathlib import Path
+import threading
+import time
+
+import pytest
+
+from watercraft_control.mixer import mix_skid_steer
+from watercraft_control.mixer import twist_to_throttle_steering
+from watercraft_control.nodes.thrust_node import DEFAULTS as THRUST_DEFAULTS
+from watercraft_control.sim.compass_sim import RecordedProfile
+from watercraft_control.sim.world import SimWorld
+from watercraft_control.thrust_logic import ThrustConfig
+from watercraft_control.thrust_logic import ThrustController
+from watercraft_msgs_py.procs import NodeProcess
+from watercraft_msgs_py.procs import wait_for_node
+from watercraft_msgs_py.testing import spin_until
+
+BAG = Path(__file__).resolve().parent.parent / 'bags' / 'turn_crossing'
+NS = '/watercraft'
+
+
+def model_detents(commands, t_end_s, step_s=0.01):
+    """Detents the pure controller gives for ``commands`` [(t_s, linear_x, angular_z)]."""
+    p = THRUST_DEFAULTS
+    controller = ThrustController(ThrustConfig(
+        detent_interval_s=p['detent_interval_s'], reverse_delay_s=p['reverse_delay_s'],
+        cmd_timeout_s=p['cmd_timeout_s'], kill_timeout_s=p['kill_timeout_s'],
+        hysteresis=p['hysteresis']))
+    controller.on_positions_established(-2.0)
+    controller.on_kill_state(-1.0, False)
+    out, pending, t = [], list(commands), -1.0
+    while t <= t_end_s:
+        controller.on_kill_state(t, False)  # the safety node republishes every 0.1 s
+        while pending and pending[0][0] <= t:
+            _, vx, wz = pending.pop(0)
+            throttle, steering = twist_to_throttle_steering(
+                vx, wz, p['max_surge_speed'], p['max_yaw_rate'])
+            mix = mix_skid_steer(throttle, steering, p['steering_throttle_mix'],
+                                 p['thrust_asymmetry'])
+            controller.on_command(t, mix.port, mix.starboard)
+        out.append(tuple(controller.update(t)))
+        t += step_s
+    return out
+
+
+@pytest.mark.graph
+def test_bag_headings_and_commands_through_the_control_nodes(ros_context, executor, tmp_path):
+    import rclpy
+    from rclpy.context import Context
+    from std_msgs.msg import Float64
+    from std_msgs.msg import Int8MultiArray
+
+    from watercraft_msgs_py.bag_play import BagPlayer
+
+    truth = json.loads((BAG.parent / f'{BAG.name}.truth.json').read_text())
+    t0 = truth['compass'][0]['stamp_ns']
+    profile_file = tmp_path / 'headings.txt'
+    profile_file.write_text(''.join(f'{(c["stamp_ns"] - t0) / 1e9:.3f} {c["heading_deg"]:.4f}\n'
+                                    for c in truth['compass']))
+    commands = [((c['stamp_ns'] - truth['cmd_vel'][0]['stamp_ns']) / 1e9, c['linear_x'],
+                 c['angular_z']) for c in truth['cmd_vel']]
+
+    with SimWorld(camera=False, compass_profile=RecordedProfile(profile_file, loop=True)) \
+            as world:
+        procs = [NodeProcess([name, '--ros-args', '-r', f'__ns:={NS}', '--params-file',
+                              world.params_file], name=name, log_dir=tmp_path).start()
+                 for name in ('heading_node', 'thrust_node', 'safety_node')]
+        try:
+            node = rclpy.create_node('control_probe', namespace=NS, context=ros_context)
+            executor.add_node(node)
+            headings, detents = [], []
+            node.create_subscription(Float64, 'compass/heading_deg',
+                                     lambda m: headings.append((time.monotonic(), m.data)), 50)
+            node.create_subscription(Int8MultiArray, 'thrust/detents',
+                                     lambda m: detents.append((time.monotonic(),
+                                                               tuple(m.data))), 50)
+            for proc in procs:
+                wait_for_node(node, proc.name, namespace=NS, timeout_s=30, processes=procs)
+            spin_until(executor, lambda: len(headings) >= 5, 20, 'headings')
+            deadline = time.monotonic() + 20
+            while not world.shore.rearm()[0]:
+                assert time.monotonic() < deadline, 'the boat could not be re-armed'
+                executor.spin_once(timeout_sec=0.2)
+
+            context = Context()
+            rclpy.init(context=context)
+            try:
+                player = BagPlayer(context, BAG, topics=[f'{NS}/cmd_vel'], wait_for_subscribers=1)
+                thread = threading.Thread(target=player.play, daemon=True)
+                detents.clear()
+                thread.start()
+                spin_until(executor, lambda: not thread.is_alive(), 30, 'bag played')
+                ended = time.monotonic()
+                spin_until(executor, lambda: time.monotonic() - ended > 1.5, 5, 'settle')
+                player.close()
+            finally:
+                rclpy.try_shutdown(context=context)
+        finally:
+            codes = {proc.name: proc.stop() for proc in procs}
+        sent = list(world.compass.sent)
+
+    assert all(code == 0 for code in codes.values()), codes
+    # headings: the published ones are, in order, the sentences the compass sent (within
+    # 0.5 degrees; NMEA carries 0.1): none invented, none out of order.  Sentences written
+    # before heading_node attached wait in the pty and are read late, so match in order.
+    checked, index = 0, 0
+    for received, value in headings:
+        while index < len(sent) and abs((value - sent[index].heading_deg + 180.0) % 360.0
+                                        - 180.0) > 0.5:
+            index += 1
+        assert index < len(sent), f'heading {value} was never sent (or out of order)'
+        assert sent[index].time_s <= received + 0.5, 'published before it was sent'
+        checked += 1
+    assert checked >= 10
+    assert 0.0 <= min(v for _, v in headings) and max(v for _, v in headings) < 360.0
+
+    # detents: the same states as the pure controller, held the same way; off at the end
+    expected = model_detents(commands, commands[-1][0] + 1.0)
+    assert detents, 'no thrust/detents during the bag'
+    seen = [d for _, d in detents]
+    moving = [d for d in expected if d != (0, 0)]
+    assert moving, 'the bag commands motion'
+    expected_held = Counter(moving).most_common(1)[0][0]
+    held = Counter(d for d in seen if d != (0, 0)).most_common(2)
+    assert expected_held in [state for state, _ in held], (held, expected_held)
+    extremes = lambda states, i, f: f(s[i] for s in states)  # noqa: E731
+    for i in (0, 1):
+        assert extremes(seen, i, max) <= extremes(expected, i, max)
+        assert extremes(seen, i, min) >= extremes(expected, i, min)
+    assert seen[-1] == (0, 0), 'commands stopped: the switches go back to off'
+    assert not math.isnan(sum(sum(s) for s in seen))
