@@ -8,6 +8,7 @@ import pytest
 
 from watercraft_msgs_py.camera import CameraModel
 from watercraft_msgs_py.camera import horizon_distance_m
+from watercraft_vision.eval_boxes import iou_matrix
 from watercraft_vision.horizon import horizon_from_points
 from watercraft_vision.obstacles import locate_box
 from watercraft_vision.obstacles import Obstacle
@@ -53,12 +54,8 @@ def as_u8(img):
 
 
 def iou(a, b):
-    ax, ay, aw, ah = a
-    bx, by, bw, bh = b
-    iw = max(0, min(ax + aw, bx + bw) - max(ax, bx))
-    ih = max(0, min(ay + ah, by + bh) - max(ay, by))
-    inter = iw * ih
-    return inter / (aw * ah + bw * bh - inter)
+    """IoU of two [x, y, w, h] boxes, by the evaluation's own function."""
+    return float(iou_matrix([a], [b])[0, 0])
 
 
 CAMERA = CameraModel.from_fov(W, H, 60.0)
