@@ -305,7 +305,9 @@ def summarise(out, namespace, truth=None):
         received.setdefault(topic, {}).setdefault(stamp, t_ns)
         if topic in keep:
             messages.setdefault(topic, {})[stamp] = msg
-    frames_in = counts.get(_join(namespace, T.CAMERA_IMAGE), 0)
+    # Frames are counted by stamp: the pacer re-sends a frame that got no answer (a sample
+    # lost while discovery settles), so a topic may hold one frame twice.
+    frames_in = len(received.get(_join(namespace, T.CAMERA_IMAGE), {}))
     stages = []
     problems = []
     for node, output, source in STAGES:
@@ -316,7 +318,7 @@ def summarise(out, namespace, truth=None):
         end_to_end = [(t_out - received[_join(namespace, T.CAMERA_IMAGE)][stamp]) / 1e6
                       for stamp, t_out in received.get(out_topic, {}).items()
                       if stamp in received.get(_join(namespace, T.CAMERA_IMAGE), {})]
-        count = counts.get(out_topic, 0)
+        count = len(received.get(out_topic, {}))
         stages.append({
             'node': node, 'topic': output, 'after': source, 'frames_out': count,
             'latency_ms_median': _percentile(lat, 50), 'latency_ms_max': _percentile(lat, 100),
