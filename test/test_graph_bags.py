@@ -75,6 +75,11 @@ def test_bearing_from_north_combines_compass_and_camera(replayed):
         assert figures['enu_bearing_error_deg_max'] is None  # nothing published to compare
         return
     assert figures['enu_bearing_error_deg_max'] is not None, 'no vision/obstacles_enu poses'
-    # the node pairs each frame with the latest 10 Hz heading: during the turn that heading
-    # can be up to one compass period old (about 1 degree at the bag's turn rate)
-    assert figures['enu_bearing_error_deg_max'] <= 2.5, figures
+    # compass/heading_deg (Float64) has no stamp, so the node pairs each frame with the
+    # latest heading received: up to two compass samples from the frame's own time under
+    # replay (sampling plus processing). The bound is what the bag's turn allows; a wrong
+    # sign or convention would be off by twice the bearing or by 90 degrees.
+    compass = truth['compass']
+    largest_step = max(abs((b['heading_deg'] - a['heading_deg'] + 180.0) % 360.0 - 180.0)
+                       for a, b in zip(compass, compass[1:]))
+    assert figures['enu_bearing_error_deg_max'] <= 2.0 * largest_step + 0.5, figures
