@@ -240,3 +240,40 @@ def test_drive_reports_a_lost_controller_and_recovers():
         finally:
             drive.close()
     assert [s for s, _ in states].count('ready') >= 3
+
+
+def test_a_link_lost_mid_move_keeps_the_controllers_count():
+    """The set-up's STOP cuts a move short; the count (PSTT), not the target, is the truth.
+
+    Redefining the position at the commanded target after a lost link (as at a power cycle)
+    would leave the count off by the unfinished part of the move, and later detents would
+    miss their engagement ranges.
+    """
+    with StepperSimulator(seed=2) as sim:
+        cal = sim.truth
+        drive = SwitchDrive(lambda: open_serial(sim.port), cal, poll_interval_s=0.05,
+                            reconnect_min_s=0.05, reconnect_max_s=0.2,
+                            protocol=ProtocolConfig(reply_timeout_s=0.15, retries=2))
+        drive.start()
+        try:
+            wait_for(lambda: drive.ready, 3.0, description='drive ready')
+            drive.command(-2, 5)
+            wait_for(lambda: sim.moving(), 3.0, description='moving')
+            since = time.monotonic()
+            sim.unplug()             # the link goes while both axes are on their way
+            wait_for(lambda: drive.state == 'failed', 3.0, description='unplug reported')
+            sim.plug()
+            wait_for(lambda: drive.ready and not sim.moving(), 5.0, description='replugged')
+            assert not any('POSN' in line for line in sim.received_lines(since)), \
+                'a lost link must not redefine the positions'
+            assert (sim.engaged_detent('port'), sim.engaged_detent('starboard')) == (0, 0)
+            drive.command(-2, 5)
+            wait_for(lambda: (sim.engaged_detent('port'), sim.engaged_detent('starboard'))
+                     == (-2, 5) and not sim.moving(), 5.0, description='at -2 / 5 again')
+            # and a power cycle still redefines them (the controller forgot its count)
+            since = time.monotonic()
+            drive.reestablish()
+            wait_for(lambda: any('POSN' in line for line in sim.received_lines(since)), 3.0,
+                     description='POSN after reestablish')
+        finally:
+            drive.close()

@@ -20,11 +20,13 @@ Three layers, each testable alone:
 
 Position at start-up (documented precondition): the controller counts steps from where it is
 told it stands.  At the first connection both switches must be at **off**; the drive then
-defines each axis's position as the off target (``POSN``).  After a reconnection or a power
-cycle of the controller (which forgets its count) the drive defines each axis at the last
-position it knew (the switches are spring-loaded and stay in their detent when unpowered),
-then moves both to off.  A switch turned by hand in between needs the boat's switches set
-to off and the node restarted.
+defines each axis's position as the off target (``POSN``).  After a power cycle of the
+controller (which forgets its count; ``reestablish``) the drive defines each axis at the last
+position it knew (the switches are spring-loaded and stay in their detent when unpowered).
+After a lost link the powered controller kept its count: the drive reads it (``PSTT``)
+instead, since a move cut short by the set-up's STOP ends where the count says, not at its
+target.  Either way it then moves both to off.  A switch turned by hand in between needs the
+boat's switches set to off and the node restarted.
 """
 
 from dataclasses import dataclass
@@ -320,6 +322,11 @@ class SwitchDrive:
         self._sent = {side: None for side in SIDES}
         self._stop_pending = False
         self._setup_pending = True
+        # POSN is needed only where the controller's count is not to be trusted: at the
+        # first connection (the documented precondition: both switches at off) and after a
+        # power cycle (reestablish).  After a lost link the powered controller kept its
+        # count, and a move cut short by the STOP of the set-up ended where PSTT says.
+        self._define_pending = True
         self._port = None
         self._driver = None
         self._next_poll_s = 0.0
@@ -367,6 +374,7 @@ class SwitchDrive:
         with self._cond:
             self._desired = {side: OFF for side in SIDES}
             self._setup_pending = True
+            self._define_pending = True
             self._cond.notify_all()
 
     @property
@@ -396,10 +404,18 @@ class SwitchDrive:
         driver.stop()
         for side in SIDES:
             driver.set_ramp(self.calibration.switch(side).axis, self.calibration.ramp)
-        for side in SIDES:
-            driver.define_position(self.calibration.switch(side).axis,
-                                   self.known_positions[side])
         with self._cond:
+            define = self._define_pending
+        if define:
+            for side in SIDES:
+                driver.define_position(self.calibration.switch(side).axis,
+                                       self.known_positions[side])
+        else:
+            counts = driver.read_positions()
+            for side in SIDES:
+                self.known_positions[side] = counts[self.calibration.switch(side).axis - 1]
+        with self._cond:
+            self._define_pending = False
             self._setup_pending = False
             self._desired = {side: OFF for side in SIDES}
             self._stop_pending = False
