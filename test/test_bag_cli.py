@@ -205,11 +205,16 @@ def test_play_publishes_clock(tmp_path, node_processes, topic_collector):  # noq
     node_processes(WATERCRAFT + ['bag', 'play', str(path), '--clock', '50',
                                  '--wait-for-subscribers', '1'], name='player')
     chatter.wait_for_count(6, timeout_s=60)
-    ticks = clock.wait_for_count(6, timeout_s=30)
-    stamps = [m.clock.sec * 1_000_000_000 + m.clock.nanosec for m in ticks]
-    assert stamps == sorted(stamps)
-    assert T0 <= stamps[0] and stamps[-1] <= T0 + 5 * 100_000_000
-    assert T0 + 5 * 100_000_000 in stamps  # the clock is set to each message's time
+
+    def stamps():
+        return [m.clock.sec * 1_000_000_000 + m.clock.nanosec for m in list(clock.messages)]
+
+    # the clock is set to each message's time: the last message's time arrives too (on its
+    # own topic, so possibly just after the last chatter message)
+    wait_for(lambda: T0 + 5 * 100_000_000 in stamps(), 30, description='last clock tick')
+    seen = stamps()
+    assert seen == sorted(seen)
+    assert T0 <= seen[0] and seen[-1] <= T0 + 5 * 100_000_000
 
 
 def test_play_unknown_topic_is_an_error(tmp_path, capsys):

@@ -98,11 +98,15 @@ def test_differential_command_moves_both_and_joint_states_follow(rig):
     r.drive_to(1.0, -0.5, (5, -1))
     assert [5, -1] in r.detents
     cal = r.sim.truth
-    r.spin_until(lambda: r.joints and r.joints[-1].position[0] == pytest.approx(
-        cal.steps_to_rad(cal.port.target(5))), 3.0, 'joint state at the target')
+    port_rad = cal.steps_to_rad(cal.port.target(5))
+    starboard_rad = 2 * math.pi * cal.starboard.target(-1) / 400
+    # both shafts are polled (PSTT) while they move: wait until both have arrived
+    r.spin_until(lambda: r.joints and r.joints[-1].position[0] == pytest.approx(port_rad)
+                 and r.joints[-1].position[1] == pytest.approx(starboard_rad), 5.0,
+                 'joint states at both targets')
     msg = r.joints[-1]
     assert list(msg.name) == ['port_rotary_switch', 'starboard_rotary_switch']
-    assert msg.position[1] == pytest.approx(2 * math.pi * cal.starboard.target(-1) / 400)
+    assert msg.position[1] == pytest.approx(starboard_rad)
 
 
 def test_cmd_vel_left_turn_speeds_up_starboard(rig):
