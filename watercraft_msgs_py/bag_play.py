@@ -59,6 +59,14 @@ def playback_qos(offered, reliable=False):
                     else DurabilityPolicy.VOLATILE))
 
 
+def node_for(node_or_context, node_name):
+    """``(node, own)``: the given rclpy Node, or a new one named ``node_name`` in the given
+    Context (None: the default one); ``own`` says whether the caller must destroy it."""
+    if isinstance(node_or_context, Node):
+        return node_or_context, False
+    return Node(node_name, context=node_or_context), True
+
+
 class BagPlayer:
     """Publish a bag's messages on their topics.
 
@@ -123,12 +131,7 @@ class BagPlayer:
         self._thread = None
         self.done = threading.Event()
 
-        if isinstance(node_or_context, Node):
-            self.node = node_or_context
-            self._own_node = False
-        else:
-            self.node = Node(node_name, context=node_or_context)
-            self._own_node = True
+        self.node, self._own_node = node_for(node_or_context, node_name)
 
         self._bag = BagReader(path).open()
         try:

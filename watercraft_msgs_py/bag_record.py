@@ -17,7 +17,6 @@ import threading
 import time
 
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy
 from rclpy.qos import HistoryPolicy
 from rclpy.qos import QoSProfile
@@ -26,6 +25,7 @@ from rclpy.qos import ReliabilityPolicy
 from watercraft_msgs_py.bag import BagError
 from watercraft_msgs_py.bag import BagWriter
 from watercraft_msgs_py.bag import message_class
+from watercraft_msgs_py.bag_play import node_for
 
 RECORD_DEPTH = 100  # subscription queue: generous so a burst is not overwritten
 
@@ -93,12 +93,7 @@ class BagRecorder:
         self._warned = set()
         self._writer = BagWriter(out_path).open()
         self.path = self._writer.path
-        if isinstance(node_or_context, Node):
-            self.node = node_or_context
-            self._own_node = False
-        else:
-            self.node = Node(node_name, context=node_or_context)
-            self._own_node = True
+        self.node, self._own_node = node_for(node_or_context, node_name)
         self._executor = None
         self._thread = None
         self._stop = threading.Event()

@@ -29,15 +29,14 @@ def build_parser():
         prog='watercraft',
         description='Vision and control for a small robotic watercraft (ROS 2 Jazzy).')
     subparsers = parser.add_subparsers(dest='command', metavar='COMMAND')
-    for module_name in COMMAND_MODULES:
-        try:
-            module = importlib.import_module(module_name)
-        except ModuleNotFoundError as exc:
-            if exc.name != module_name:
-                raise
-            continue  # a subcommand module not written yet
-        module.register(subparsers)
+    register_modules(COMMAND_MODULES, subparsers)
     return parser
+
+
+def register_modules(module_names, subparsers):
+    """Import each module and let it add its subcommands (``module.register(subparsers)``)."""
+    for module_name in module_names:
+        importlib.import_module(module_name).register(subparsers)
 
 
 def main(argv=None):
