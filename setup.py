@@ -2,21 +2,16 @@
 
 from glob import glob
 import os
+import runpy
 
 from setuptools import find_packages
 from setuptools import setup
 
 PACKAGE = 'watercraft'
 
-NODES = {
-    'psi_node': 'watercraft_vision.nodes.psi_node',
-    'horizon_node': 'watercraft_vision.nodes.horizon_node',
-    'obstacle_node': 'watercraft_vision.nodes.obstacle_node',
-    'overlay_node': 'watercraft_vision.nodes.overlay_node',
-    'heading_node': 'watercraft_control.nodes.heading_node',
-    'thrust_node': 'watercraft_control.nodes.thrust_node',
-    'safety_node': 'watercraft_control.nodes.safety_node',
-}
+# The one table of nodes (pure data; read without importing the package).
+NODES = runpy.run_path(os.path.join(os.path.dirname(os.path.abspath(__file__)),
+                                   'watercraft_vision', 'tools', 'node_table.py'))['NODES']
 
 
 def share(*parts):
@@ -56,7 +51,8 @@ setup(
     license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={
-        'console_scripts': [f'{name} = {module}:main' for name, module in NODES.items()]
-        + ['watercraft = watercraft_msgs_py.cli:main'],
+        'console_scripts': [
+            f"{name} = {target.split(':')[0]}:main" for name, target in NODES.items()
+        ] + ['watercraft = watercraft_vision.tools.cli:main'],
     },
 )

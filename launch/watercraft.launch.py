@@ -15,9 +15,8 @@ from launch.actions import DeclareLaunchArgument
 from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
-
-VISION = ('psi_node', 'horizon_node', 'obstacle_node', 'overlay_node')
-CONTROL = ('heading_node', 'thrust_node', 'safety_node')
+from watercraft_vision.tools.node_table import CONTROL_NODES
+from watercraft_vision.tools.node_table import VISION_NODES
 
 
 def generate_launch_description():
@@ -31,7 +30,7 @@ def generate_launch_description():
         DeclareLaunchArgument('vision', default_value='true'),
         DeclareLaunchArgument('control', default_value='true'),
     ]
-    for group, names in (('vision', VISION), ('control', CONTROL)):
+    for group, names in (('vision', VISION_NODES), ('control', CONTROL_NODES)):
         for name in names:
             actions.append(Node(
                 package='watercraft', executable=name, name=name, namespace=namespace,

@@ -12,7 +12,7 @@ import pytest
 from watercraft_msgs_py.bag import BagWriter
 from watercraft_msgs_py.bag import read_messages
 from watercraft_msgs_py.bag import read_metadata
-from watercraft_msgs_py.cli import main as watercraft_main
+from watercraft_vision.tools.cli import main as watercraft_main
 from watercraft_msgs_py.procs import wait_for_matched
 from watercraft_msgs_py.testing import wait_for
 
@@ -20,7 +20,7 @@ from watercraft_msgs_py.testing import wait_for
 pytestmark = pytest.mark.graph
 
 T0 = 1_700_000_000_000_000_000
-# The console script users run (``python -m watercraft_msgs_py.cli`` would work as well).
+# The console script users run (``python -m watercraft_vision.tools.cli`` would work as well).
 WATERCRAFT = ['watercraft']
 
 

@@ -7,8 +7,7 @@ import sys
 
 import pytest
 
-from watercraft_vision import bench
-
+from watercraft_vision.tools import bench
 STAGES = ('psi', 'horizon', 'horizon_hough', 'obstacles', 'obstacles_plain_otsu',
           'sweep_fast', 'sweep_reference')
 RATIOS = {'horizon_vs_hough': ('horizon', 'horizon_hough'),
@@ -48,13 +47,13 @@ def test_cpu_seconds_and_peak_rss_of_this_process():
 def test_missing_graph_and_kill_parts_are_reported_not_hidden():
     table = bench.format_table({
         'graph': {'available': False, 'reason': 'node module(s) missing: psi_node'},
-        'kill': {'available': False, 'reason': 'watercraft_control.kill_bench not present'}})
+        'kill': {'available': False, 'reason': 'watercraft_control.tools.kill_bench not present'}})
     assert 'graph over DDS: not run (node module(s) missing: psi_node)' in table
     assert 'kill latency: not run' in table
 
 
 def test_bad_sizes_are_a_user_error():
-    from watercraft_msgs_py.cli import main
+    from watercraft_vision.tools.cli import main
 
     assert main(['bench', '--sizes', '640by480', '--no-graph', '--no-kill']) == 2
 
@@ -63,7 +62,7 @@ def test_bad_sizes_are_a_user_error():
 @pytest.mark.graph
 def test_bench_command_quick_prints_and_writes_json(tmp_path):
     out = tmp_path / 'bench.json'
-    cmd = [sys.executable, '-m', 'watercraft_msgs_py.cli', 'bench', '--quick', '--sizes',
+    cmd = [sys.executable, '-m', 'watercraft_vision.tools.cli', 'bench', '--quick', '--sizes',
            '320x240', '--frames', '30', '--json', str(out)]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=280)
     assert proc.returncode == 0, proc.stderr[-2000:]

@@ -2,18 +2,18 @@
 
 import pytest
 
-from watercraft_control.calibrate import calibrate
-from watercraft_control.calibrate import run_wizard
-from watercraft_control.calibrate import WizardAbort
-from watercraft_control.calibrate import WizardSettings
-from watercraft_control.calibration import CalibrationError
-from watercraft_control.calibration import DETENTS
-from watercraft_control.calibration import dump_calibration
-from watercraft_control.calibration import load_calibration
-from watercraft_control.calibration import Ramp
-from watercraft_control.calibration import SIDES
-from watercraft_control.kta290 import KTA290
-from watercraft_control.kta290 import open_serial
+from watercraft_control.tools.calibrate import calibrate
+from watercraft_control.tools.calibrate import run_wizard
+from watercraft_control.tools.calibrate import WizardAbort
+from watercraft_control.tools.calibrate import WizardSettings
+from watercraft_control.core.calibration import CalibrationError
+from watercraft_control.core.calibration import DETENTS
+from watercraft_control.core.calibration import dump_calibration
+from watercraft_control.core.calibration import load_calibration
+from watercraft_control.core.calibration import Ramp
+from watercraft_control.core.calibration import SIDES
+from watercraft_control.core.kta290 import KTA290
+from watercraft_control.core.kta290 import open_serial
 from watercraft_control.sim.stepper_sim import make_true_calibration
 from watercraft_control.sim.stepper_sim import StepperSimulator
 from watercraft_msgs_py.testing import wait_for
@@ -132,7 +132,7 @@ def test_non_overlapping_marks_are_refused_naming_the_detent(sim, driver):
 
 
 def test_cli_registers_calibrate():
-    from watercraft_msgs_py.cli import build_parser
+    from watercraft_vision.tools.cli import build_parser
 
     args = build_parser().parse_args(['calibrate', '--port', '/tmp/x', '--side', 'port'])
     assert args.side == 'port' and args.increment == 1 and callable(args.handler)
@@ -143,7 +143,7 @@ def test_cli_wizard_over_stdin_and_stdout(sim, tmp_path, monkeypatch):
     import io
     import sys
 
-    from watercraft_msgs_py.cli import main
+    from watercraft_vision.tools.cli import main
 
     out = tmp_path / 'rotary_switches.yaml'
     out.write_text(dump_calibration(make_true_calibration(seed=5)))

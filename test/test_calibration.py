@@ -8,11 +8,11 @@ from hypothesis import strategies as st
 import pytest
 import yaml
 
-from watercraft_control.calibration import CalibrationError
-from watercraft_control.calibration import DETENTS
-from watercraft_control.calibration import dump_calibration
-from watercraft_control.calibration import load_calibration
-from watercraft_control.calibration import parse_calibration
+from watercraft_control.core.calibration import CalibrationError
+from watercraft_control.core.calibration import DETENTS
+from watercraft_control.core.calibration import dump_calibration
+from watercraft_control.core.calibration import load_calibration
+from watercraft_control.core.calibration import parse_calibration
 from watercraft_msgs_py.paths import find_share_file
 
 

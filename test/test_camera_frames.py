@@ -8,9 +8,9 @@ from hypothesis import strategies as st
 import numpy as np
 import pytest
 
-from watercraft_msgs_py.camera import CameraModel
-from watercraft_msgs_py.camera import horizon_distance_m
-from watercraft_msgs_py.camera import range_on_flat_sea
+from watercraft_vision.core.camera import CameraModel
+from watercraft_vision.core.camera import horizon_distance_m
+from watercraft_vision.core.camera import range_on_flat_sea
 from watercraft_msgs_py import frames
 
 

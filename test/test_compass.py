@@ -7,9 +7,9 @@ from hypothesis import settings
 from hypothesis import strategies as st
 import pytest
 
-from watercraft_control import compass
-from watercraft_control import nmea
-from watercraft_control.nmea import HeadingSentence
+from watercraft_control.core import compass
+from watercraft_control.core import nmea
+from watercraft_control.core.nmea import HeadingSentence
 
 
 def _parse(text):

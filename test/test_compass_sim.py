@@ -13,8 +13,8 @@ import time
 import pytest
 import serial
 
-from watercraft_control import compass
-from watercraft_control import nmea
+from watercraft_control.core import compass
+from watercraft_control.core import nmea
 from watercraft_control.sim import compass_sim
 from watercraft_control.sim.compass_sim import CompassSimulator
 from watercraft_control.sim.compass_sim import CompassStream
@@ -228,11 +228,11 @@ def test_scheduled_disconnects_on_the_pty(tmp_path):
 
 def _watercraft():
     exe = shutil.which('watercraft', path=os.path.dirname(sys.executable))
-    return [exe] if exe else [sys.executable, '-m', 'watercraft_msgs_py.cli']
+    return [exe] if exe else [sys.executable, '-m', 'watercraft_vision.tools.cli']
 
 
 def test_cli_record_writes_stream_and_expected(tmp_path):
-    from watercraft_msgs_py.cli import main
+    from watercraft_vision.tools.cli import main
 
     out, exp = tmp_path / 'x.nmea', tmp_path / 'x.json'
     status = main(['sim', 'compass', '--record', str(out), '--expected', str(exp),
@@ -246,7 +246,7 @@ def test_cli_record_writes_stream_and_expected(tmp_path):
 
 
 def test_cli_refuses_bad_settings(capsys):
-    from watercraft_msgs_py.cli import main
+    from watercraft_vision.tools.cli import main
 
     assert main(['sim', 'compass', '--sentences', 'XYZ', '--record', os.devnull]) == 2
     assert 'unknown sentence' in capsys.readouterr().err
@@ -279,7 +279,7 @@ def test_cli_compass_on_a_pty_until_sigint(tmp_path):
 
 def test_fixture_is_what_the_simulator_makes_today(tmp_path):
     """The command in test/data/compass/README.md remakes faults.nmea byte for byte."""
-    from watercraft_msgs_py.cli import main
+    from watercraft_vision.tools.cli import main
 
     out, exp = tmp_path / 'f.nmea', tmp_path / 'f.json'
     assert main(['sim', 'compass', '--record', str(out), '--expected', str(exp),

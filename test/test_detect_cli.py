@@ -7,7 +7,7 @@ import cv2
 import numpy as np
 import pytest
 
-from watercraft_msgs_py.cli import main
+from watercraft_vision.tools.cli import main
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -69,7 +69,7 @@ def test_detect_then_eval(tmp_path, capsys):
 
 
 def test_eval_dispatches_box_datasets(tmp_path, capsys):
-    pytest.importorskip('watercraft_vision.eval_boxes')
+    pytest.importorskip('watercraft_vision.evaluation.boxes')
     labels = [{'image': 'images/a.png', 'width': 100, 'height': 80,
                'boxes': [{'class': 'watercraft', 'bbox': [10.0, 20.0, 8.0, 6.0]}]}]
     (tmp_path / 'labels.jsonl').write_text(json.dumps(labels[0]) + '\n')

@@ -5,10 +5,10 @@ from hypothesis import settings
 from hypothesis import strategies as st
 import pytest
 
-from watercraft_control.detents import DetentQuantiser
-from watercraft_control.detents import DetentSlew
-from watercraft_control.detents import quantise
-from watercraft_control.detents import thrust_to_level
+from watercraft_control.core.detents import DetentQuantiser
+from watercraft_control.core.detents import DetentSlew
+from watercraft_control.core.detents import quantise
+from watercraft_control.core.detents import thrust_to_level
 
 
 def test_levels_scale_ahead_and_astern_separately():

@@ -9,10 +9,10 @@ from pathlib import Path
 
 import pytest
 
-from watercraft_vision.replay import params_from_truth
-from watercraft_vision.replay import run_replay
-from watercraft_vision.replay import summarise
-from watercraft_vision.replay import truth_sidecar
+from watercraft_vision.tools.replay import params_from_truth
+from watercraft_vision.tools.replay import run_replay
+from watercraft_vision.tools.replay import summarise
+from watercraft_vision.tools.replay import truth_sidecar
 
 BAGS = Path(__file__).resolve().parent.parent / 'bags'
 NAMES = sorted(p.name for p in BAGS.iterdir() if (p / 'metadata.yaml').is_file())

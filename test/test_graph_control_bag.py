@@ -16,13 +16,13 @@ import time
 
 import pytest
 
-from watercraft_control.mixer import mix_skid_steer
-from watercraft_control.mixer import twist_to_throttle_steering
+from watercraft_control.core.mixer import mix_skid_steer
+from watercraft_control.core.mixer import twist_to_throttle_steering
 from watercraft_control.nodes.thrust_node import DEFAULTS as THRUST_DEFAULTS
 from watercraft_control.sim.compass_sim import RecordedProfile
 from watercraft_control.sim.world import SimWorld
-from watercraft_control.thrust_logic import ThrustConfig
-from watercraft_control.thrust_logic import ThrustController
+from watercraft_control.core.thrust_logic import ThrustConfig
+from watercraft_control.core.thrust_logic import ThrustController
 from watercraft_msgs_py.procs import NodeProcess
 from watercraft_msgs_py.procs import wait_for_node
 from watercraft_msgs_py.testing import spin_until

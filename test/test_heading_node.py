@@ -16,7 +16,7 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64
 import yaml
 
-from watercraft_control import serial_lines
+from watercraft_control.core import serial_lines
 from watercraft_control.nodes.heading_node import HeadingNode
 from watercraft_control.sim.compass_sim import CompassSimulator
 from watercraft_control.sim.compass_sim import ConstantHeading
@@ -245,7 +245,7 @@ def test_silent_device_goes_stale_and_old_sentences_are_not_published(executor, 
                4.0, 'stale ERROR')
     assert 'no valid heading for' in probe.diagnostics[-1][1]
     # A sentence that waited longer than timeout_s (e.g. a blocked executor) is dropped.
-    from watercraft_control.nmea import HeadingSentence
+    from watercraft_control.core.nmea import HeadingSentence
 
     now_s = node.get_clock().now().nanoseconds * 1e-9
     node._sentence_received(HeadingSentence('HC', 'HDT', 12.0), now_s - 1.0)

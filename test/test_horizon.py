@@ -6,9 +6,9 @@ import cv2
 import numpy as np
 import pytest
 
-from watercraft_msgs_py.camera import CameraModel
-from watercraft_vision import horizon as hz
-from watercraft_vision.baselines import hough_horizon
+from watercraft_vision.core.camera import CameraModel
+from watercraft_vision.core import horizon as hz
+from watercraft_vision.evaluation.baselines import hough_horizon
 
 
 def line_pixels(length, angle_deg, thickness=1):
@@ -288,7 +288,7 @@ def test_synthetic_scenes_improved_within_half_a_pixel():
     for seed in range(4):
         sc = scenes.make_scene(seed, width=320, height=240, roll_deg=2.0 * (seed - 1.5),
                                water='sea' if seed % 2 else 'lake')
-        from watercraft_vision.psi import grey_for_vision
+        from watercraft_vision.core.psi import grey_for_vision
         r = hz.HorizonDetector().detect(grey_for_vision(sc.image_rgb, 'rgb8'))
         truth = np.asarray(sc.truth['horizon'], float)
         worst.append(np.abs(r.row_at(truth[:, 0]) - truth[:, 1]).max())

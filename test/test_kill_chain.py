@@ -1,7 +1,7 @@
 """The kill chain through the real node processes: a safety node that dies or hangs.
 
 safety_node and thrust_node run as processes, the stepper controller is the simulator on a
-pty and the shore station is ShoreSimulator (watercraft_control.kill_bench.KillChain).  The
+pty and the shore station is ShoreSimulator (watercraft_control.tools.kill_bench.KillChain).  The
 thrust node must stop both switches on its own when the kill state stops arriving: a hung
 safety node (frozen with SIGSTOP, so it neither republishes nor says goodbye) and a safety
 node process that exits (SIGTERM; its last words cannot be relied on: rclpy's signal
@@ -15,9 +15,9 @@ import time
 
 import pytest
 
-from watercraft_control.kill_bench import format_table
-from watercraft_control.kill_bench import KillChain
-from watercraft_control.kill_bench import run_kill_bench
+from watercraft_control.tools.kill_bench import format_table
+from watercraft_control.tools.kill_bench import KillChain
+from watercraft_control.tools.kill_bench import run_kill_bench
 
 pytestmark = [pytest.mark.graph, pytest.mark.slow]
 

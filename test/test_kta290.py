@@ -4,17 +4,17 @@ import time
 
 import pytest
 
-from watercraft_control.calibration import Ramp
-from watercraft_control.kta290 import DeviceError
-from watercraft_control.kta290 import format_command
-from watercraft_control.kta290 import KTA290
-from watercraft_control.kta290 import open_serial
-from watercraft_control.kta290 import parse_reply
-from watercraft_control.kta290 import ProtocolConfig
-from watercraft_control.kta290 import SwitchDrive
+from watercraft_control.core.calibration import Ramp
+from watercraft_control.core.kta290 import DeviceError
+from watercraft_control.core.kta290 import format_command
+from watercraft_control.core.kta290 import KTA290
+from watercraft_control.core.kta290 import open_serial
+from watercraft_control.core.kta290 import parse_reply
+from watercraft_control.core.kta290 import ProtocolConfig
+from watercraft_control.core.kta290 import SwitchDrive
 from watercraft_control.sim.stepper_sim import StepperSimulator
-from watercraft_control.thrust_logic import ThrustConfig
-from watercraft_control.thrust_logic import ThrustController
+from watercraft_control.core.thrust_logic import ThrustConfig
+from watercraft_control.core.thrust_logic import ThrustController
 from watercraft_msgs_py.testing import wait_for
 
 

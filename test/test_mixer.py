@@ -7,8 +7,8 @@ from hypothesis import settings
 from hypothesis import strategies as st
 import pytest
 
-from watercraft_control.mixer import mix_skid_steer
-from watercraft_control.mixer import twist_to_throttle_steering
+from watercraft_control.core.mixer import mix_skid_steer
+from watercraft_control.core.mixer import twist_to_throttle_steering
 
 unit = st.floats(-1.0, 1.0, allow_nan=False)
 mixes = st.floats(0.0, 1.0, allow_nan=False)

@@ -5,8 +5,7 @@ from hypothesis import settings
 from hypothesis import strategies as st
 import pytest
 
-from watercraft_control import nmea
-
+from watercraft_control.core import nmea
 # interfaces.md, from the Honeywell HMR3000 manual.
 HMR3000_VECTORS = [
     ('$HCHDG,85.8,0.0,E,0.0,E*77', 'HDG', 85.8, 0.0, 0.0),

@@ -68,7 +68,7 @@ def image_msg(array, encoding, stamp_sec=7, frame_id='camera_optical'):
 
 def test_colour_frame_gives_psi_and_horizon(graph, executor):
     from watercraft_msgs_py.image import image_to_array
-    from watercraft_vision.psi import grey_for_vision
+    from watercraft_vision.core.psi import grey_for_vision
 
     psi_node, horizon_node, probe, pub, got = graph
     rgb = sky_sea()
@@ -202,7 +202,7 @@ def test_automatic_wavelength_in_the_node(ros_context, executor):
     from watercraft_msgs_py import topics
     from watercraft_msgs_py.image import image_to_array
     from watercraft_msgs_py.qos import IMAGE_QOS
-    from watercraft_vision import psi
+    from watercraft_vision.core import psi
     from watercraft_vision.nodes.psi_node import PsiNode
 
     node = PsiNode(context=ros_context,

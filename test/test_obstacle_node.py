@@ -20,7 +20,7 @@ from test_obstacles import sea
 from test_obstacles import with_boat
 from watercraft_msgs_py import frames
 from watercraft_msgs_py import topics
-from watercraft_msgs_py.camera import CameraModel
+from watercraft_vision.core.camera import CameraModel
 from watercraft_msgs_py.image import array_to_image
 from watercraft_msgs_py.image import image_to_array
 from watercraft_msgs_py.qos import IMAGE_QOS

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from watercraft_vision.obstacle_plots import draw_obstacles
-from watercraft_vision.obstacle_plots import plot_otsu_trace
-from watercraft_vision.obstacles import Obstacle
-from watercraft_vision.obstacles import ObstacleResult
+from watercraft_vision.drawing.plots import draw_obstacles
+from watercraft_vision.drawing.plots import plot_otsu_trace
+from watercraft_vision.core.obstacles import Obstacle
+from watercraft_vision.core.obstacles import ObstacleResult
 
 
 def result_with_one():

@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 from conftest import shared_data_or_skip
-from watercraft_vision.eval_boxes import evaluate_image
-from watercraft_vision.horizon import detect_horizon
-from watercraft_vision.horizon import horizon_from_points
-from watercraft_vision.obstacle_baselines import plain_otsu_obstacles
-from watercraft_vision.obstacles import ObstacleDetector
+from watercraft_vision.evaluation.boxes import evaluate_image
+from watercraft_vision.core.horizon import detect_horizon
+from watercraft_vision.core.horizon import horizon_from_points
+from watercraft_vision.evaluation.baselines import plain_otsu_obstacles
+from watercraft_vision.core.obstacles import ObstacleDetector
 
 pytestmark = pytest.mark.slow
 
@@ -71,7 +71,7 @@ def test_shore_livecams_improved_against_faithful_and_plain_otsu():
 
 
 def test_fast_sweep_matches_the_reference_on_real_water():
-    from watercraft_vision import scalespace as ss
+    from watercraft_vision.core import scalespace as ss
     folder = shared_data_or_skip('horizon', 'infml_hdd_ir')
     for row in _rows(folder)[::60]:
         grey = cv2.imread(str(folder / row['image']), cv2.IMREAD_GRAYSCALE)

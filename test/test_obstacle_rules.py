@@ -9,15 +9,15 @@ import cv2
 import numpy as np
 import pytest
 
-from watercraft_msgs_py.camera import CameraModel
-from watercraft_vision.eval_boxes import iou_matrix
-from watercraft_vision.horizon import horizon_from_points
-from watercraft_vision.obstacles import component_stats
-from watercraft_vision.obstacles import dark_bodies
-from watercraft_vision.obstacles import is_glint_field
-from watercraft_vision.obstacles import merge_boxes
-from watercraft_vision.obstacles import ObstacleDetector
-from watercraft_vision.obstacles import water_range
+from watercraft_vision.core.camera import CameraModel
+from watercraft_vision.evaluation.boxes import iou_matrix
+from watercraft_vision.core.horizon import horizon_from_points
+from watercraft_vision.core.obstacles import component_stats
+from watercraft_vision.core.obstacles import dark_bodies
+from watercraft_vision.core.obstacles import is_glint_field
+from watercraft_vision.core.obstacles import merge_boxes
+from watercraft_vision.core.obstacles import ObstacleDetector
+from watercraft_vision.core.obstacles import water_range
 
 W, H, HORIZON_ROW = 640, 480, 200
 CAMERA = CameraModel.from_fov(W, H, 60.0)

@@ -6,16 +6,16 @@ import cv2
 import numpy as np
 import pytest
 
-from watercraft_msgs_py.camera import CameraModel
-from watercraft_msgs_py.camera import horizon_distance_m
-from watercraft_vision.eval_boxes import iou_matrix
-from watercraft_vision.horizon import horizon_from_points
-from watercraft_vision.obstacles import locate_box
-from watercraft_vision.obstacles import Obstacle
-from watercraft_vision.obstacles import obstacle_position
-from watercraft_vision.obstacles import obstacle_scan_ranges
-from watercraft_vision.obstacles import ObstacleDetector
-from watercraft_vision.obstacles import water_mask_below
+from watercraft_vision.core.camera import CameraModel
+from watercraft_vision.core.camera import horizon_distance_m
+from watercraft_vision.evaluation.boxes import iou_matrix
+from watercraft_vision.core.horizon import horizon_from_points
+from watercraft_vision.core.obstacles import locate_box
+from watercraft_vision.core.obstacles import Obstacle
+from watercraft_vision.core.obstacles import obstacle_position
+from watercraft_vision.core.obstacles import obstacle_scan_ranges
+from watercraft_vision.core.obstacles import ObstacleDetector
+from watercraft_vision.core.obstacles import water_mask_below
 
 W, H, HORIZON_ROW = 640, 480, 200.0
 
@@ -262,7 +262,7 @@ def test_water_mask_below_follows_a_tilted_horizon():
 
 
 def test_outside_water_range_keeps_boats_and_drops_water_coloured_clusters():
-    from watercraft_vision.obstacles import outside_water_range
+    from watercraft_vision.core.obstacles import outside_water_range
     grey = as_u8(with_boat(sea(12), 100, 300, 40, 20, value=5.0))
     region = water_mask_below(flat_horizon(), W, H, 3)
     boat = (100, 300, 40, 20, 100)
@@ -273,7 +273,7 @@ def test_outside_water_range_keeps_boats_and_drops_water_coloured_clusters():
 
 
 def test_feet_on_water_drops_a_box_standing_on_a_bright_beach():
-    from watercraft_vision.obstacles import feet_on_water
+    from watercraft_vision.core.obstacles import feet_on_water
     img = sea(13)
     img[400:, :] = 230.0                       # a beach in the foreground
     grey = as_u8(img)
@@ -286,7 +286,7 @@ def test_feet_on_water_drops_a_box_standing_on_a_bright_beach():
 
 
 def test_water_region_stops_at_a_beach_and_keeps_a_boat_inside():
-    from watercraft_vision.obstacles import water_region
+    from watercraft_vision.core.obstacles import water_region
     img = with_boat(sea(14), 300, 280, 24, 16, value=10.0)
     img[380:, :] = 230.0
     grey = as_u8(img)

@@ -8,7 +8,7 @@ import pytest
 
 from watercraft_msgs_py.frames import heading_deg_to_enu_yaw
 from watercraft_msgs_py.frames import yaw_to_quaternion
-from watercraft_vision import overlay_inputs
+from watercraft_vision.drawing import inputs as overlay_inputs
 from watercraft_vision.scenes import LABEL_FIRST_OBSTACLE
 from watercraft_vision.scenes import make_scene
 from watercraft_vision.scenes import ObstacleSpec

@@ -6,13 +6,13 @@ import types
 import numpy as np
 import pytest
 
-from watercraft_vision.horizon import horizon_from_points
-from watercraft_vision.horizon import HorizonResult
-from watercraft_vision.pipeline import analysis_to_record
-from watercraft_vision.pipeline import FrameAnalysis
-from watercraft_vision.pipeline import Pipeline
-from watercraft_vision.pipeline import water_edge
-from watercraft_vision.pipeline import water_edge_columns
+from watercraft_vision.core.horizon import horizon_from_points
+from watercraft_vision.core.horizon import HorizonResult
+from watercraft_vision.core.pipeline import analysis_to_record
+from watercraft_vision.core.pipeline import FrameAnalysis
+from watercraft_vision.core.pipeline import Pipeline
+from watercraft_vision.core.pipeline import water_edge
+from watercraft_vision.core.pipeline import water_edge_columns
 
 RECORD_KEYS = {'image', 'width', 'height', 'horizon', 'water_edge', 'obstacles', 'scale',
                'threshold', 'ms'}
@@ -64,8 +64,8 @@ def test_pipeline_on_a_synthetic_frame(encoding):
 
 
 def test_pipeline_with_the_obstacle_stage():
-    pytest.importorskip('watercraft_vision.obstacles')
-    from watercraft_vision.obstacles import ObstacleDetector  # noqa: F401 - must exist
+    pytest.importorskip('watercraft_vision.core.obstacles')
+    from watercraft_vision.core.obstacles import ObstacleDetector  # noqa: F401 - must exist
 
     analysis = Pipeline().process(sky_sea_rgb(), 'rgb8')
     assert 'obstacles' in analysis.ms and analysis.obstacles is not None

@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from watercraft_vision.pipeline import Pipeline
-from watercraft_vision.psi import wavelength_basis
+from watercraft_vision.core.pipeline import Pipeline
+from watercraft_vision.core.psi import wavelength_basis
 from watercraft_vision.scenes import make_scene
 
 

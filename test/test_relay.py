@@ -5,11 +5,11 @@ import threading
 import pytest
 import serial
 
-from watercraft_control.relay import check_pin
-from watercraft_control.relay import open_relay_port
-from watercraft_control.relay import read_relay
-from watercraft_control.relay import RelayMonitor
-from watercraft_control.relay import RelayTopicInput
+from watercraft_control.core.relay import check_pin
+from watercraft_control.core.relay import open_relay_port
+from watercraft_control.core.relay import read_relay
+from watercraft_control.core.relay import RelayMonitor
+from watercraft_control.core.relay import RelayTopicInput
 from watercraft_msgs_py.testing import wait_for
 
 

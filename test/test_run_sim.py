@@ -4,8 +4,8 @@ import time
 
 import pytest
 
-from watercraft_control.teleop import parse_script
-from watercraft_control.teleop import TeleopState
+from watercraft_control.tools.teleop import parse_script
+from watercraft_control.tools.teleop import TeleopState
 from watercraft_msgs_py.procs import NodeProcess
 from watercraft_msgs_py.procs import wait_for_node
 from watercraft_msgs_py.testing import spin_until

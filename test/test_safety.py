@@ -2,8 +2,8 @@
 
 import pytest
 
-from watercraft_control.safety import SafetyConfig
-from watercraft_control.safety import SafetyLatch
+from watercraft_control.core.safety import SafetyConfig
+from watercraft_control.core.safety import SafetyLatch
 
 
 def armed_latch(now=0.0, **config):

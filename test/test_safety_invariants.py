@@ -22,10 +22,10 @@ from hypothesis import HealthCheck
 from hypothesis import settings
 from hypothesis import strategies as st
 
-from watercraft_control.safety import SafetyConfig
-from watercraft_control.safety import SafetyLatch
-from watercraft_control.thrust_logic import ThrustConfig
-from watercraft_control.thrust_logic import ThrustController
+from watercraft_control.core.safety import SafetyConfig
+from watercraft_control.core.safety import SafetyLatch
+from watercraft_control.core.thrust_logic import ThrustConfig
+from watercraft_control.core.thrust_logic import ThrustController
 
 HEARTBEAT_TIMEOUT_S = 0.5
 THRUST_CONFIG = ThrustConfig(detent_interval_s=0.1, reverse_delay_s=0.3, cmd_timeout_s=0.5,

@@ -6,9 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from watercraft_vision import scalespace as ss
-
-
+from watercraft_vision.core import scalespace as ss
 def texture(shape, seed, sigma=1.5, mean=110.0, std=12.0):
     """A continuous random texture (blurred white noise), like water or grass."""
     rng = np.random.default_rng(seed)

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from watercraft_msgs_py.camera import range_on_flat_sea
+from watercraft_vision.core.camera import range_on_flat_sea
 from watercraft_vision.scenes import crossing_turn_sequence
 from watercraft_vision.scenes import horizon_dip_rad
 from watercraft_vision.scenes import LABEL_FIRST_OBSTACLE

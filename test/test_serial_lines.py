@@ -5,9 +5,9 @@ import threading
 import pytest
 import serial
 
-from watercraft_control import serial_lines
-from watercraft_control.serial_lines import LineSplitter
-from watercraft_control.serial_lines import SerialLineReader
+from watercraft_control.core import serial_lines
+from watercraft_control.core.serial_lines import LineSplitter
+from watercraft_control.core.serial_lines import SerialLineReader
 from watercraft_control.sim.pty_device import PtyDevice
 from watercraft_msgs_py.testing import wait_for
 

@@ -149,7 +149,7 @@ def test_services_against_a_real_safety_node(executor, ros_context):
 def test_cli_script_in_a_process(executor, ros_context):
     seen = make_listener(executor, ros_context)
     proc = subprocess.Popen(
-        [sys.executable, '-m', 'watercraft_msgs_py.cli', 'sim', 'shore', '--namespace', '/',
+        [sys.executable, '-m', 'watercraft_vision.tools.cli', 'sim', 'shore', '--namespace', '/',
          '--rate', '20', '--script', '0.5 open; 1.5 quit'],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=dict(os.environ))
     try:

@@ -2,13 +2,13 @@
 
 import pytest
 
-from watercraft_control.calibration import DETENTS
-from watercraft_control.calibration import Ramp
-from watercraft_control.calibration import SIDES
-from watercraft_control.kta290 import DeviceError
-from watercraft_control.kta290 import KTA290
-from watercraft_control.kta290 import open_serial
-from watercraft_control.kta290 import ProtocolConfig
+from watercraft_control.core.calibration import DETENTS
+from watercraft_control.core.calibration import Ramp
+from watercraft_control.core.calibration import SIDES
+from watercraft_control.core.kta290 import DeviceError
+from watercraft_control.core.kta290 import KTA290
+from watercraft_control.core.kta290 import open_serial
+from watercraft_control.core.kta290 import ProtocolConfig
 from watercraft_control.sim.stepper_sim import _Axis
 from watercraft_control.sim.stepper_sim import make_true_calibration
 from watercraft_control.sim.stepper_sim import StepperSimulator
@@ -157,7 +157,7 @@ def test_disconnect_and_reconnect(sim):
 
 
 def test_cli_registers_sim_steppers():
-    from watercraft_msgs_py.cli import build_parser
+    from watercraft_vision.tools.cli import build_parser
 
     args = build_parser().parse_args(['sim', 'steppers', '--link', '/tmp/x', '--seed', '3'])
     assert args.link == '/tmp/x' and args.seed == 3 and callable(args.handler)

@@ -7,8 +7,8 @@ from hypothesis import settings
 from hypothesis import strategies as st
 import pytest
 
-from watercraft_control.thrust_logic import ThrustConfig
-from watercraft_control.thrust_logic import ThrustController
+from watercraft_control.core.thrust_logic import ThrustConfig
+from watercraft_control.core.thrust_logic import ThrustController
 
 CONFIG = ThrustConfig(detent_interval_s=0.1, reverse_delay_s=0.5, cmd_timeout_s=0.5,
                       kill_timeout_s=1.0, hysteresis=0.2)

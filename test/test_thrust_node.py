@@ -11,8 +11,8 @@ from std_msgs.msg import Float32MultiArray
 from std_msgs.msg import Int8MultiArray
 import pytest
 
-from watercraft_control.thrust_bench import measure_kill_latency
-from watercraft_control.thrust_bench import ThrustRig
+from watercraft_control.tools.thrust_bench import measure_kill_latency
+from watercraft_control.tools.thrust_bench import ThrustRig
 from watercraft_msgs_py import topics
 from watercraft_msgs_py.qos import COMMAND_QOS
 from watercraft_msgs_py.qos import LATCHED_QOS
@@ -272,7 +272,7 @@ def test_console_script_moves_and_leaves_the_switches_off_on_sigint(executor, tm
 
     import yaml
 
-    from watercraft_control.calibration import dump_calibration
+    from watercraft_control.core.calibration import dump_calibration
     from watercraft_control.sim.stepper_sim import StepperSimulator
     from watercraft_msgs_py.paths import find_share_file
     from watercraft_msgs_py.testing import spin_until

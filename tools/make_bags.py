@@ -149,7 +149,7 @@ def build_messages(name, recipe=None):
     from sensor_msgs.msg import Imu
     from std_msgs.msg import Float64
 
-    from watercraft_control.compass import orientation_covariance
+    from watercraft_control.core.compass import orientation_covariance
     from watercraft_msgs_py.frames import heading_deg_to_enu_yaw
     from watercraft_msgs_py.frames import yaw_to_quaternion
     from watercraft_msgs_py.image import array_to_image

@@ -1,42 +1,15 @@
 """Process entry points for the nodes: one node per process, or several in one.
 
-Every node's console script is ``main = node_main_for(NodeClass)``.  Shutdown follows
+Every node's console script is ``main = node_main_for(NodeClass)``; the table of nodes
+(names, classes, groups) is ``watercraft_vision.tools.node_table``.  Shutdown follows
 platform.md: SIGINT and SIGTERM end the spin cleanly (so Fast DDS removes its shared-memory
 files) and ``rclpy.try_shutdown()`` is always called.
 """
 
-import importlib
 import signal
 import sys
 
 from watercraft_msgs_py.topics import DEFAULT_NAMESPACE
-
-# Node name -> 'module:Class'.  The console scripts of setup.py and `watercraft run` use it.
-NODE_CLASSES = {
-    'psi_node': 'watercraft_vision.nodes.psi_node:PsiNode',
-    'horizon_node': 'watercraft_vision.nodes.horizon_node:HorizonNode',
-    'obstacle_node': 'watercraft_vision.nodes.obstacle_node:ObstacleNode',
-    'overlay_node': 'watercraft_vision.nodes.overlay_node:OverlayNode',
-    'heading_node': 'watercraft_control.nodes.heading_node:HeadingNode',
-    'thrust_node': 'watercraft_control.nodes.thrust_node:ThrustNode',
-    'safety_node': 'watercraft_control.nodes.safety_node:SafetyNode',
-}
-
-VISION_NODES = ('psi_node', 'horizon_node', 'obstacle_node', 'overlay_node')
-CONTROL_NODES = ('heading_node', 'thrust_node', 'safety_node')
-
-
-def load_node_class(name):
-    """Return the node class registered under ``name`` (e.g. ``'psi_node'``)."""
-    try:
-        target = NODE_CLASSES[name]
-    except KeyError:
-        raise ValueError(
-            f'unknown node {name!r}; known nodes: {", ".join(sorted(NODE_CLASSES))}'
-        ) from None
-    module_name, class_name = target.split(':')
-    return getattr(importlib.import_module(module_name), class_name)
-
 
 def _sigterm_as_interrupt(signum, frame):
     raise KeyboardInterrupt
@@ -99,17 +72,16 @@ def spin_nodes(node_classes, args=None, namespace=None, multithreaded=True):
     return 0
 
 
-def node_main_for(node_class_name):
-    """Return a console-script ``main`` that runs the registered node ``node_class_name``."""
+def node_main_for(node_class):
+    """Return a console-script ``main`` that runs ``node_class`` alone in its process."""
 
     def main(args=None):
-        cls = load_node_class(node_class_name)
         argv = sys.argv if args is None else args
         # One node alone gains nothing from threads here (each node's callbacks share one
         # group, and serial I/O has threads of its own), and rclpy's MultiThreadedExecutor
         # was measured to stall a lone safety_node for 0.5 to 4 s at times (kill_bench);
         # the single-threaded executor never did.
-        return spin_nodes([cls], args=argv, multithreaded=False)
+        return spin_nodes([node_class], args=argv, multithreaded=False)
 
-    main.__doc__ = f'Run {node_class_name} until SIGINT or SIGTERM.'
+    main.__doc__ = f'Run {node_class.__name__} until SIGINT or SIGTERM.'
     return main

@@ -10,9 +10,9 @@ from rclpy.time import Time
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64
 
-from watercraft_control import compass
-from watercraft_control import nmea
-from watercraft_control import serial_lines
+from watercraft_control.core import compass
+from watercraft_control.core import nmea
+from watercraft_control.core import serial_lines
 from watercraft_msgs_py import topics
 from watercraft_msgs_py.diagnostics import ERROR
 from watercraft_msgs_py.diagnostics import HealthReport
@@ -46,8 +46,8 @@ def _sentence_set(text):
 class HeadingNode(Node):
     """Publishes the heading of an NMEA 0183 compass (HDG, HDM, HDT from any talker).
 
-    A reader thread (``watercraft_control.serial_lines.SerialLineReader``) opens the port,
-    frames and parses the sentences (``watercraft_control.nmea``) and hands each accepted
+    A reader thread (``watercraft_control.core.serial_lines.SerialLineReader``) opens the port,
+    frames and parses the sentences (``watercraft_control.core.nmea``) and hands each accepted
     one over through a guard condition, so the executor is never blocked by the serial
     line.  The node starts whether or not the device is there, attaches when it appears
     and reattaches, with backoff, after it is lost.
@@ -300,4 +300,4 @@ class HeadingNode(Node):
         return super().destroy_node()
 
 
-main = node_main_for('heading_node')
+main = node_main_for(HeadingNode)

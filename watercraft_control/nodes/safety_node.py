@@ -1,7 +1,7 @@
 """safety_node: the latched kill state from the shore relay, the heartbeat and triggers.
 
-Thin ROS glue around ``watercraft_control.safety.SafetyLatch`` (the logic) and
-``watercraft_control.relay`` (the relay sense line).  Run: ``safety_node`` or
+Thin ROS glue around ``watercraft_control.core.safety.SafetyLatch`` (the logic) and
+``watercraft_control.core.relay`` (the relay sense line).  Run: ``safety_node`` or
 ``watercraft run safety_node``.
 """
 
@@ -19,12 +19,12 @@ from std_msgs.msg import Bool
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
-from watercraft_control.relay import check_pin
-from watercraft_control.relay import open_relay_port
-from watercraft_control.relay import RelayMonitor
-from watercraft_control.relay import RelayTopicInput
-from watercraft_control.safety import SafetyConfig
-from watercraft_control.safety import SafetyLatch
+from watercraft_control.core.relay import check_pin
+from watercraft_control.core.relay import open_relay_port
+from watercraft_control.core.relay import RelayMonitor
+from watercraft_control.core.relay import RelayTopicInput
+from watercraft_control.core.safety import SafetyConfig
+from watercraft_control.core.safety import SafetyLatch
 from watercraft_msgs_py import topics
 from watercraft_msgs_py.diagnostics import ERROR
 from watercraft_msgs_py.diagnostics import ErrorCounter
@@ -474,4 +474,4 @@ class SafetyNode(Node):
         return super().destroy_node()
 
 
-main = node_main_for('safety_node')
+main = node_main_for(SafetyNode)

@@ -19,16 +19,16 @@ from std_msgs.msg import Bool
 from std_msgs.msg import Float32MultiArray
 from std_msgs.msg import Int8MultiArray
 
-from watercraft_control.calibration import CalibrationError
-from watercraft_control.calibration import load_calibration
-from watercraft_control.calibration import SIDES
-from watercraft_control.kta290 import open_serial
-from watercraft_control.kta290 import ProtocolConfig
-from watercraft_control.kta290 import SwitchDrive
-from watercraft_control.mixer import mix_skid_steer
-from watercraft_control.mixer import twist_to_throttle_steering
-from watercraft_control.thrust_logic import ThrustConfig
-from watercraft_control.thrust_logic import ThrustController
+from watercraft_control.core.calibration import CalibrationError
+from watercraft_control.core.calibration import load_calibration
+from watercraft_control.core.calibration import SIDES
+from watercraft_control.core.kta290 import open_serial
+from watercraft_control.core.kta290 import ProtocolConfig
+from watercraft_control.core.kta290 import SwitchDrive
+from watercraft_control.core.mixer import mix_skid_steer
+from watercraft_control.core.mixer import twist_to_throttle_steering
+from watercraft_control.core.thrust_logic import ThrustConfig
+from watercraft_control.core.thrust_logic import ThrustController
 from watercraft_msgs_py import diagnostics
 from watercraft_msgs_py import topics
 from watercraft_msgs_py.diagnostics import ErrorCounter
@@ -331,4 +331,4 @@ class ThrustNode(Node):
         return super().destroy_node()
 
 
-main = node_main_for('thrust_node')
+main = node_main_for(ThrustNode)

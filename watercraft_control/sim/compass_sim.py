@@ -28,7 +28,7 @@ import sys
 import threading
 import time
 
-from watercraft_control import nmea
+from watercraft_control.core import nmea
 from watercraft_control.sim.pty_device import PtyDevice
 
 DEFAULT_LINK = '/tmp/watercraft/compass'

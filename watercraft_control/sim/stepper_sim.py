@@ -29,9 +29,9 @@ import sys
 import threading
 import time
 
-from watercraft_control.calibration import DETENTS
-from watercraft_control.calibration import parse_calibration
-from watercraft_control.calibration import SIDES
+from watercraft_control.core.calibration import DETENTS
+from watercraft_control.core.calibration import parse_calibration
+from watercraft_control.core.calibration import SIDES
 from watercraft_control.sim.pty_device import PtyDevice
 
 AXES = (1, 2, 3, 4)

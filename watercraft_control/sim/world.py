@@ -80,7 +80,7 @@ class SimWorld:
         self.stop()
 
     def start(self):
-        from watercraft_control.calibration import dump_calibration
+        from watercraft_control.core.calibration import dump_calibration
         from watercraft_control.sim.compass_sim import CompassSimulator
         from watercraft_control.sim.compass_sim import SteadyTurn
         from watercraft_control.sim.shore_sim import ShoreSimulator

@@ -22,8 +22,8 @@ from watercraft_msgs_py.image import ImageFormatError
 from watercraft_msgs_py.node_main import node_main_for
 from watercraft_msgs_py.qos import IMAGE_QOS
 from watercraft_msgs_py.qos import VISION_OUTPUT_QOS
-from watercraft_vision.horizon import HorizonDetector
-from watercraft_vision.horizon import VARIANTS
+from watercraft_vision.core.horizon import HorizonDetector
+from watercraft_vision.core.horizon import VARIANTS
 
 # Reliable, a few deep: matches best-effort and reliable subscribers; small messages.
 
@@ -171,4 +171,4 @@ class HorizonNode(Node):
                                                    self.get_clock().now().to_msg()))
 
 
-main = node_main_for('horizon_node')
+main = node_main_for(HorizonNode)

@@ -1,6 +1,6 @@
 """obstacle_node: boundary edges of obstacles in water, their bearings and ranges.
 
-Thin ROS glue around ``watercraft_vision.obstacles.ObstacleDetector``.
+Thin ROS glue around ``watercraft_vision.core.obstacles.ObstacleDetector``.
 """
 
 from collections import OrderedDict
@@ -19,8 +19,8 @@ from std_msgs.msg import Float64
 from diagnostic_msgs.msg import DiagnosticArray
 from watercraft_msgs_py import frames
 from watercraft_msgs_py import topics
-from watercraft_msgs_py.camera import CameraModel
-from watercraft_msgs_py.camera import horizon_distance_m
+from watercraft_vision.core.camera import CameraModel
+from watercraft_vision.core.camera import horizon_distance_m
 from watercraft_msgs_py.diagnostics import ERROR
 from watercraft_msgs_py.diagnostics import ErrorCounter
 from watercraft_msgs_py.diagnostics import HealthReport
@@ -98,7 +98,7 @@ class ObstacleNode(Node):
         self._heading_timeout = float(declare('heading_timeout_s', 2.0,
                                               'Heading older than this is not used (s)'))
 
-        from watercraft_vision.obstacles import ObstacleDetector
+        from watercraft_vision.core.obstacles import ObstacleDetector
         params = dict(persistence_k=k, persistence_n=n, horizontal_fov_deg=self._fov)
         if bins > 0:
             params['bins'] = bins
@@ -193,7 +193,7 @@ class ObstacleNode(Node):
         return CameraModel.from_fov(width, height, self._fov)
 
     def _process(self, image_msg, horizon_msg):
-        from watercraft_vision.horizon import horizon_from_points
+        from watercraft_vision.core.horizon import horizon_from_points
         try:
             grey = image_to_array(image_msg)
         except ImageFormatError as exc:
@@ -221,8 +221,8 @@ class ObstacleNode(Node):
         self._publish(image_msg.header, result, camera)
 
     def _publish(self, header, result, camera):
-        from watercraft_vision.obstacles import obstacle_position
-        from watercraft_vision.obstacles import obstacle_scan_ranges
+        from watercraft_vision.core.obstacles import obstacle_position
+        from watercraft_vision.core.obstacles import obstacle_scan_ranges
         mask_msg = array_to_image(result.mask, 'mono8', msg=Image(), header=header)
         self._pub_mask.publish(mask_msg)
 
@@ -310,4 +310,4 @@ class ObstacleNode(Node):
                                                    self.get_clock().now().to_msg()))
 
 
-main = node_main_for('obstacle_node')
+main = node_main_for(ObstacleNode)

@@ -13,7 +13,7 @@ from sensor_msgs.msg import Image
 from std_msgs.msg import Float64
 
 from watercraft_msgs_py import topics
-from watercraft_msgs_py.camera import CameraModel
+from watercraft_vision.core.camera import CameraModel
 from watercraft_msgs_py.diagnostics import ErrorCounter
 from watercraft_msgs_py.diagnostics import HealthReport
 from watercraft_msgs_py.diagnostics import to_diagnostic_array
@@ -28,8 +28,7 @@ from watercraft_msgs_py.qos import CAMERA_INFO_SUB_QOS
 from watercraft_msgs_py.qos import IMAGE_QOS
 from watercraft_msgs_py.qos import IMAGE_RELIABLE_QOS
 from watercraft_msgs_py.qos import TOLERANT_SUB_QOS
-from watercraft_vision import overlay_inputs
-
+from watercraft_vision.drawing import inputs as overlay_inputs
 # Vision outputs: best effort subscriptions match reliable and best-effort publishers alike.
 
 
@@ -322,4 +321,4 @@ class OverlayNode(Node):
                                                    self.get_clock().now().to_msg()))
 
 
-main = node_main_for('overlay_node')
+main = node_main_for(OverlayNode)

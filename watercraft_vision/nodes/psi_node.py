@@ -21,8 +21,7 @@ from watercraft_msgs_py.image import image_to_array
 from watercraft_msgs_py.image import ImageFormatError
 from watercraft_msgs_py.node_main import node_main_for
 from watercraft_msgs_py.qos import IMAGE_QOS
-from watercraft_vision import psi
-
+from watercraft_vision.core import psi
 # Reliable, depth 1: matches best-effort subscribers (the vision nodes) and reliable ones
 # (recorders) alike, and never queues stale frames.
 PSI_PUB_QOS = QoSProfile(
@@ -167,4 +166,4 @@ class PsiNode(Node):
                                                    self.get_clock().now().to_msg()))
 
 
-main = node_main_for('psi_node')
+main = node_main_for(PsiNode)

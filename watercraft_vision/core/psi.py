@@ -34,7 +34,7 @@ BASIS_STEP_NM = 5
 BASIS_COUNT = 60                      # lv = 400, 405, ..., 695 nm
 WAVELENGTHS_NM = BASIS_START_NM + BASIS_STEP_NM * np.arange(BASIS_COUNT)
 
-CMF_FILE = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'data',
+CMF_FILE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'data',
                         'CIE_xyz_1964_10deg_5nm.csv')
 
 # Default percentiles of the float PSI mapped to 0 and 255 by psi_to_mono8.

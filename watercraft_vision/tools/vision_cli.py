@@ -135,7 +135,7 @@ def bag_frames(path, topic=None):
     from watercraft_msgs_py.bag import bag_info
     from watercraft_msgs_py.bag import BagError
     from watercraft_msgs_py.bag import read_messages
-    from watercraft_msgs_py.camera import CameraModel
+    from watercraft_vision.core.camera import CameraModel
     from watercraft_msgs_py.image import image_to_array
 
     try:
@@ -179,8 +179,8 @@ def run_detect(args):
     import numpy as np
 
     from watercraft_msgs_py.image import ImageFormatError
-    from watercraft_vision.pipeline import analysis_to_record
-    from watercraft_vision.pipeline import Pipeline
+    from watercraft_vision.core.pipeline import analysis_to_record
+    from watercraft_vision.core.pipeline import Pipeline
 
     items = expand_inputs(args.paths)
     config = {
@@ -247,7 +247,7 @@ def _write_overlay(folder, name, image, encoding, analysis, index):
     import cv2
 
     from watercraft_msgs_py.image import to_rgb
-    from watercraft_vision.overlay import draw_overlay
+    from watercraft_vision.drawing.overlay import draw_overlay
 
     rgb = to_rgb(image, encoding)
     bgr = rgb[:, :, ::-1] if rgb is not None else image
@@ -263,8 +263,7 @@ def _write_overlay(folder, name, image, encoding, analysis, index):
 
 def run_eval(args):
     """Handler of ``watercraft eval``."""
-    from watercraft_vision import eval_horizon
-
+    from watercraft_vision.evaluation import horizon as eval_horizon
     labels_path = eval_horizon.labels_path_of(args.dataset)
     if not os.path.isfile(labels_path):
         raise CommandError(f'{args.dataset}: no labels.jsonl')
@@ -278,10 +277,10 @@ def run_eval(args):
     try:
         if kind == 'boxes':
             try:
-                from watercraft_vision.eval_boxes import evaluate_boxes
-                from watercraft_vision.eval_boxes import format_box_report
+                from watercraft_vision.evaluation.boxes import evaluate_boxes
+                from watercraft_vision.evaluation.boxes import format_box_report
             except ImportError:
-                raise CommandError('box datasets need watercraft_vision.eval_boxes, '
+                raise CommandError('box datasets need watercraft_vision.evaluation.boxes, '
                                    'which is not installed') from None
             report = evaluate_boxes(labels_path, args.predictions)
             text = format_box_report(report)

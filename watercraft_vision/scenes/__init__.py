@@ -39,8 +39,8 @@ import math
 import cv2
 import numpy as np
 
-from watercraft_msgs_py.camera import CameraModel
-from watercraft_msgs_py.camera import EARTH_RADIUS_M
+from watercraft_vision.core.camera import CameraModel
+from watercraft_vision.core.camera import EARTH_RADIUS_M
 from watercraft_msgs_py.frames import bearing_from_north_deg
 from watercraft_msgs_py.frames import enu_yaw_of_target
 from watercraft_msgs_py.frames import heading_deg_to_enu_yaw

@@ -12,11 +12,11 @@ import time
 
 import numpy as np
 
-from watercraft_msgs_py.camera import CameraModel
-from watercraft_vision.horizon import HorizonDetector
-from watercraft_vision.horizon import HorizonResult
-from watercraft_vision.psi import DEFAULT_WAVELENGTH_NM
-from watercraft_vision.psi import grey_for_vision
+from watercraft_vision.core.camera import CameraModel
+from watercraft_vision.core.horizon import HorizonDetector
+from watercraft_vision.core.horizon import HorizonResult
+from watercraft_vision.core.psi import DEFAULT_WAVELENGTH_NM
+from watercraft_vision.core.psi import grey_for_vision
 
 WATER_EDGE_STEP_PX = 8
 
@@ -132,7 +132,7 @@ class Pipeline:
         self.obstacle_detector = None
         if self.config['detect_obstacles']:
             try:
-                from watercraft_vision.obstacles import ObstacleDetector
+                from watercraft_vision.core.obstacles import ObstacleDetector
             except ImportError:
                 ObstacleDetector = None
             if ObstacleDetector is not None:
@@ -149,7 +149,7 @@ class Pipeline:
             return DEFAULT_WAVELENGTH_NM  # unused: a grey image passes through
         if self._frames_since_choice is None or \
                 self._frames_since_choice >= self.config['auto_interval_frames']:
-            from watercraft_vision.psi import auto_wavelength
+            from watercraft_vision.core.psi import auto_wavelength
             self.wavelength_in_use = auto_wavelength(image, encoding)
             self.wavelengths_chosen.append(self.wavelength_in_use)
             self._frames_since_choice = 0

@@ -1,6 +1,6 @@
 """Heading logic of the fluxgate compass (pure, no ROS, time injected).
 
-From a parsed sentence (``watercraft_control.nmea.HeadingSentence``) to the heading the
+From a parsed sentence (``watercraft_control.core.nmea.HeadingSentence``) to the heading the
 boat publishes (method.md section 4; interfaces.md "Compass over serial"):
 
 - HDG carries the magnetic *sensor* heading; magnetic heading = sensor + deviation, true

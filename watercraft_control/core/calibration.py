@@ -26,8 +26,8 @@ from dataclasses import dataclass
 import math
 from pathlib import Path
 
-from watercraft_control.detents import MAX_DETENT
-from watercraft_control.detents import MIN_DETENT
+from watercraft_control.core.detents import MAX_DETENT
+from watercraft_control.core.detents import MIN_DETENT
 
 SIDES = ('port', 'starboard')
 DETENTS = tuple(range(MIN_DETENT, MAX_DETENT + 1))

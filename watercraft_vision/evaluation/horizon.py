@@ -281,7 +281,7 @@ def evaluate(dataset, predictions_path):
     Raises
     ------
     ValueError
-        For a box dataset (see ``watercraft_vision.eval_boxes``) or unreadable files.
+        For a box dataset (see ``watercraft_vision.evaluation.boxes``) or unreadable files.
     """
     labels_path = labels_path_of(dataset)
     dataset_dir = os.path.dirname(os.path.abspath(labels_path))
@@ -294,7 +294,7 @@ def evaluate(dataset, predictions_path):
     elif kind == 'water':
         report = evaluate_water(labels, matched, dataset_dir)
     else:
-        raise ValueError('a box dataset: use watercraft_vision.eval_boxes')
+        raise ValueError('a box dataset: use watercraft_vision.evaluation.boxes')
     report['dataset'] = dataset
     report['matched'] = sum(p is not None for p in matched)
     return report

@@ -17,11 +17,11 @@ Invariants (the safety contract):
 from dataclasses import dataclass
 import math
 
-from watercraft_control.detents import DetentQuantiser
-from watercraft_control.detents import DetentSlew
-from watercraft_control.detents import MAX_DETENT
-from watercraft_control.detents import MIN_DETENT
-from watercraft_control.detents import OFF
+from watercraft_control.core.detents import DetentQuantiser
+from watercraft_control.core.detents import DetentSlew
+from watercraft_control.core.detents import MAX_DETENT
+from watercraft_control.core.detents import MIN_DETENT
+from watercraft_control.core.detents import OFF
 
 SIDES = ('port', 'starboard')
 

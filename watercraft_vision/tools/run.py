@@ -11,10 +11,11 @@ import os
 import signal
 import sys
 
-from watercraft_msgs_py.node_main import CONTROL_NODES
-from watercraft_msgs_py.node_main import NODE_CLASSES
-from watercraft_msgs_py.node_main import VISION_NODES
 from watercraft_msgs_py.topics import DEFAULT_NAMESPACE
+from watercraft_vision.tools.node_table import CONTROL_NODES
+from watercraft_vision.tools.node_table import load_node_class
+from watercraft_vision.tools.node_table import NODES
+from watercraft_vision.tools.node_table import VISION_NODES
 
 DEFAULT_NODES = VISION_NODES + CONTROL_NODES
 
@@ -24,7 +25,7 @@ def register(subparsers):
         'run', help='run a set of nodes in one process (MultiThreadedExecutor)',
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('nodes', nargs='*', metavar='NODE',
-                        help=f'nodes to run (default: all). Known: {", ".join(NODE_CLASSES)}')
+                        help=f'nodes to run (default: all). Known: {", ".join(NODES)}')
     parser.add_argument('--params-file', help='ROS 2 parameters YAML (default: the installed '
                         'config/watercraft.yaml)')
     parser.add_argument('--namespace', default=DEFAULT_NAMESPACE,
@@ -54,7 +55,6 @@ def _params_file(path):
 
 def run_command(args):
     from watercraft_msgs_py.cli import CommandError
-    from watercraft_msgs_py.node_main import load_node_class
     from watercraft_msgs_py.node_main import spin_nodes
 
     names = list(args.nodes) or list(DEFAULT_NODES)

@@ -15,7 +15,7 @@ Three parts, each reported as a table and in one JSON document:
    640x480 rgb8 images at 30 Hz; frames in and out of each node (drops between nodes), the
    latency of each output after the image's stamp, per-stage latency, each node's CPU share
    and peak memory (``VmHWM``).  The nodes are stopped by PID with SIGINT.
-3. **Kill latency**, from ``watercraft_control.kill_bench`` (few trials with ``--quick``).
+3. **Kill latency**, from ``watercraft_control.tools.kill_bench`` (few trials with ``--quick``).
 
 Timings are printed, never asserted: the targets live in the issue (30 Hz with no frame
 dropped, median end-to-end latency <= 50 ms).
@@ -85,13 +85,13 @@ def _horizon_function(variant):
     frame helps the next), else ``detect_horizon(grey, variant=...)``, else A's
     ``detect_<variant>``.
     """
-    detector = _optional('watercraft_vision.horizon', 'HorizonDetector')
+    detector = _optional('watercraft_vision.core.horizon', 'HorizonDetector')
     if detector is not None:
         return lambda grey: detector(variant=variant).detect(grey)
-    detect = _optional('watercraft_vision.horizon', 'detect_horizon')
+    detect = _optional('watercraft_vision.core.horizon', 'detect_horizon')
     if detect is not None:
         return lambda grey: detect(grey, variant=variant)
-    return _optional('watercraft_vision.horizon', f'detect_{variant}')
+    return _optional('watercraft_vision.core.horizon', f'detect_{variant}')
 
 
 # --------------------------------------------------------------------------------------
@@ -137,18 +137,18 @@ def stage_timings(sizes=SIZES, n_scenes=3, repeats=3, include_faithful=True, pro
     """
     import cv2
 
-    from watercraft_vision.psi import grey_for_vision
+    from watercraft_vision.core.psi import grey_for_vision
 
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
     try:
         out = {}
-        ObstacleDetector = _optional('watercraft_vision.obstacles', 'ObstacleDetector')
-        hough = _optional('watercraft_vision.baselines', 'hough_horizon')
-        plain = _optional('watercraft_vision.obstacle_baselines', 'plain_otsu_obstacles')
-        reference = _optional('watercraft_vision.scalespace', 'reference_sweep')
-        fast = _optional('watercraft_vision.scalespace', 'fast_sweep')
-        sobel = _optional('watercraft_vision.scalespace', 'sobel_magnitude')
+        ObstacleDetector = _optional('watercraft_vision.core.obstacles', 'ObstacleDetector')
+        hough = _optional('watercraft_vision.evaluation.baselines', 'hough_horizon')
+        plain = _optional('watercraft_vision.evaluation.baselines', 'plain_otsu_obstacles')
+        reference = _optional('watercraft_vision.core.scalespace', 'reference_sweep')
+        fast = _optional('watercraft_vision.core.scalespace', 'fast_sweep')
+        sobel = _optional('watercraft_vision.core.scalespace', 'sobel_magnitude')
         horizon_fns = {'horizon': _horizon_function('improved'),
                        'horizon_faithful': _horizon_function('faithful')
                        if include_faithful else None,
@@ -180,7 +180,7 @@ def stage_timings(sizes=SIZES, n_scenes=3, repeats=3, include_faithful=True, pro
                     if name == 'horizon':
                         horizon = result
                 if horizon is None or not horizon.found:
-                    from watercraft_vision.horizon import horizon_from_points
+                    from watercraft_vision.core.horizon import horizon_from_points
                     horizon = horizon_from_points(scene.truth['horizon'], width, height)
                 truth_bearings = [o['bearing_rad'] for o in scene.truth['obstacles']]
                 if ObstacleDetector is not None:
@@ -303,11 +303,11 @@ def peak_rss_mb(pid):
 
 
 def _available_nodes(names):
-    from watercraft_msgs_py.node_main import NODE_CLASSES
+    from watercraft_vision.tools.node_table import node_module
 
     ok, missing = [], []
     for name in names:
-        module = NODE_CLASSES[name].split(':')[0]
+        module = node_module(name)
         try:
             found = importlib.util.find_spec(module) is not None
         except ModuleNotFoundError:
@@ -545,12 +545,12 @@ def graph_benchmark(n_frames=300, rate_hz=30.0, width=640, height=480, nodes=GRA
 
 
 def kill_latency(trials=3, timeout_s=300.0):
-    """``watercraft_control.kill_bench`` in a child process; its JSON, or why not."""
-    if importlib.util.find_spec('watercraft_control.kill_bench') is None:
-        return {'available': False, 'reason': 'watercraft_control.kill_bench not present'}
+    """``watercraft_control.tools.kill_bench`` in a child process; its JSON, or why not."""
+    if importlib.util.find_spec('watercraft_control.tools.kill_bench') is None:
+        return {'available': False, 'reason': 'watercraft_control.tools.kill_bench not present'}
     with tempfile.TemporaryDirectory(prefix='watercraft_kill_') as tmp:
         path = Path(tmp) / 'kill.json'
-        cmd = [sys.executable, '-m', 'watercraft_control.kill_bench', '--trials',
+        cmd = [sys.executable, '-m', 'watercraft_control.tools.kill_bench', '--trials',
                str(int(trials)), '--json', str(path)]
         from watercraft_msgs_py.ros_env import isolated_ros_env
 
@@ -648,7 +648,7 @@ def format_table(result):
         if not kill.get('available'):
             lines.append(f'kill latency: not run ({kill.get("reason")})')
         else:
-            fmt = _optional('watercraft_control.kill_bench', 'format_table')
+            fmt = _optional('watercraft_control.tools.kill_bench', 'format_table')
             if fmt is not None:
                 lines.append(fmt(kill))
             else:

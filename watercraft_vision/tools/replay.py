@@ -464,13 +464,13 @@ def _otsu_trace_pictures(out, namespace, pictures_dir, how_many=3):
     import numpy as np
 
     try:
-        from watercraft_vision.horizon import horizon_from_points
-        from watercraft_vision.obstacle_plots import plot_otsu_trace
-        from watercraft_vision.obstacles import ObstacleDetector
+        from watercraft_vision.core.horizon import horizon_from_points
+        from watercraft_vision.drawing.plots import plot_otsu_trace
+        from watercraft_vision.core.obstacles import ObstacleDetector
     except ImportError:
         return []
     from watercraft_msgs_py.bag import read_messages
-    from watercraft_msgs_py.camera import CameraModel
+    from watercraft_vision.core.camera import CameraModel
     from watercraft_msgs_py.image import image_to_array
 
     psi, horizons, camera = {}, {}, None

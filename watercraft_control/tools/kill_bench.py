@@ -14,7 +14,7 @@ BOTH axes (the bytes on the wire, time-stamped by the simulator as they arrive):
 
 Targets: <= 100 ms from a trigger or a relay opening; <= heartbeat_timeout_s + 100 ms from
 a lost heartbeat.  ``run_kill_bench()`` returns a dict (for ``watercraft bench``) and
-``format_table()`` prints it; ``python -m watercraft_control.kill_bench --trials 100``.
+``format_table()`` prints it; ``python -m watercraft_control.tools.kill_bench --trials 100``.
 
 ``KillChain`` is the same set-up as a harness for graph tests (test_kill_chain.py).
 """
@@ -47,8 +47,7 @@ def _console_script(name):
     if found:
         return [found]
     # Not installed as a script: run the node module's main.
-    from watercraft_msgs_py.node_main import NODE_CLASSES
-    module = NODE_CLASSES[name].split(':')[0]
+    module = f'watercraft_control.nodes.{name}'
     return [sys.executable, '-c', f'import sys; from {module} import main; sys.exit(main())']
 
 
@@ -101,8 +100,8 @@ class KillChain:
         from rclpy.executors import SingleThreadedExecutor
         from std_msgs.msg import Float32MultiArray
 
-        from watercraft_control.calibration import load_calibration
-        from watercraft_control.calibration import SIDES
+        from watercraft_control.core.calibration import load_calibration
+        from watercraft_control.core.calibration import SIDES
         from watercraft_control.sim.shore_sim import ShoreSimulator
         from watercraft_control.sim.stepper_sim import StepperSimulator
         from watercraft_msgs_py import topics
@@ -491,7 +490,7 @@ def format_table(result):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(
-        prog='python -m watercraft_control.kill_bench',
+        prog='python -m watercraft_control.tools.kill_bench',
         description='Kill latency through the real safety_node and thrust_node processes.')
     parser.add_argument('--trials', type=int, default=100, help='trials per cause')
     parser.add_argument('--causes', default=','.join(CAUSES),

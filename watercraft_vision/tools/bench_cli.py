@@ -20,7 +20,7 @@ def register(subparsers):
     parser.add_argument('--no-kill', action='store_true', help='skip the kill latency part')
 
     def handler(args):
-        from watercraft_vision.bench import bench_command
+        from watercraft_vision.tools.bench import bench_command
         return bench_command(args)
 
     parser.set_defaults(handler=handler)

@@ -34,8 +34,8 @@ import re
 import threading
 import time
 
-from watercraft_control.calibration import SIDES
-from watercraft_control.detents import OFF
+from watercraft_control.core.calibration import SIDES
+from watercraft_control.core.detents import OFF
 
 
 class DeviceError(Exception):
@@ -282,7 +282,7 @@ class SwitchDrive:
     ----------
     open_port : callable
         ``open_port() -> port`` (pyserial-like, see :class:`KTA290`); raises on failure.
-    calibration : watercraft_control.calibration.Calibration
+    calibration : watercraft_control.core.calibration.Calibration
     protocol : ProtocolConfig
     poll_interval_s : float
         Period of the ``PSTT`` position poll, which doubles as the liveness check.

@@ -4,16 +4,21 @@ Each simulator or tool module provides ``register(subparsers)``; adding one is a
 tuples below.
 """
 
-from watercraft_msgs_py.cli import register_modules
+from watercraft_control.sim import compass_sim
+from watercraft_control.sim import shore_sim
+from watercraft_control.sim import stepper_sim
+from watercraft_control.tools import calibrate
+from watercraft_control.tools import teleop
+from watercraft_msgs_py.cli import register_all
 
 SIM_MODULES = (
-    'watercraft_control.sim.compass_sim',    # sim compass
-    'watercraft_control.sim.stepper_sim',    # sim steppers
-    'watercraft_control.sim.shore_sim',      # sim shore
+    compass_sim,    # sim compass
+    stepper_sim,    # sim steppers
+    shore_sim,      # sim shore
 )
 TOOL_MODULES = (
-    'watercraft_control.calibrate',          # calibrate
-    'watercraft_control.teleop',             # teleop
+    calibrate,      # calibrate
+    teleop,         # teleop
 )
 
 
@@ -22,5 +27,5 @@ def register(subparsers):
         'sim', help='simulated devices on pseudo-terminals (compass, steppers, shore)')
     sim_sub = sim.add_subparsers(dest='sim_device', metavar='DEVICE')
     sim.set_defaults(handler=lambda args: sim.print_help() or 2)
-    register_modules(SIM_MODULES, sim_sub)
-    register_modules(TOOL_MODULES, subparsers)
+    register_all(SIM_MODULES, sim_sub)
+    register_all(TOOL_MODULES, subparsers)

@@ -20,7 +20,7 @@ import time
 import cv2
 import numpy as np
 
-from watercraft_vision.eval_boxes import evaluate_image
+from watercraft_vision.evaluation.boxes import evaluate_image
 
 
 def fp_pixel_share(mask, label_boxes, scale=1.0):
@@ -53,10 +53,10 @@ def _score(totals):
 
 def study_shore(folder, limit=None, max_width=1280):
     """Box scores and pixel figures of merit per variant (dict of dicts)."""
-    from watercraft_vision.horizon import detect_horizon
-    from watercraft_vision.obstacle_baselines import plain_otsu_obstacles
-    from watercraft_vision.obstacles import ObstacleDetector
-    from watercraft_vision.psi import grey_for_vision
+    from watercraft_vision.core.horizon import detect_horizon
+    from watercraft_vision.evaluation.baselines import plain_otsu_obstacles
+    from watercraft_vision.core.obstacles import ObstacleDetector
+    from watercraft_vision.core.psi import grey_for_vision
     rows = [json.loads(line) for line in open(folder / 'labels.jsonl', encoding='utf-8')
             if line.strip()]
     rows = rows[:limit] if limit else rows
@@ -105,8 +105,8 @@ def study_shore(folder, limit=None, max_width=1280):
 
 def study_infrared(folder, step=1):
     """Frames of the infrared sea (no obstacles) with an alarm, per variant."""
-    from watercraft_vision.horizon import horizon_from_points
-    from watercraft_vision.obstacles import ObstacleDetector
+    from watercraft_vision.core.horizon import horizon_from_points
+    from watercraft_vision.core.obstacles import ObstacleDetector
     rows = [json.loads(line) for line in open(folder / 'labels.jsonl', encoding='utf-8')
             if line.strip()][::step]
     dets = {'faithful': ObstacleDetector('faithful'), 'improved': ObstacleDetector(),
@@ -147,7 +147,7 @@ def study_synthetic(first_seed=3000, sequences=18, frames=4, variants=None):
         Per variant: ``targets``, ``missed``, ``false``, ``frames`` (scored frames).
     """
     from watercraft_vision import scenes
-    from watercraft_vision.pipeline import Pipeline
+    from watercraft_vision.core.pipeline import Pipeline
     variants = variants or {'improved': {}, 'tiles_only': dict(
         dark_bodies=False, glint_max_share=0.0, persistence_of='mask')}
     sequences_out = []

@@ -6,7 +6,7 @@ re-arm, drive both switches ahead, kill, and measures the time until the simulat
 received ``AMOV`` to the off target on both axes.  Engineer E's benchmark across
 safety_node and thrust_node passes its own ``trigger`` and ``rearm`` callables.
 
-Run: ``python -m watercraft_control.thrust_bench --trials 20``.
+Run: ``python -m watercraft_control.tools.thrust_bench --trials 20``.
 """
 
 import os
@@ -14,8 +14,8 @@ import statistics
 import tempfile
 import time
 
-from watercraft_control.calibration import dump_calibration
-from watercraft_control.calibration import SIDES
+from watercraft_control.core.calibration import dump_calibration
+from watercraft_control.core.calibration import SIDES
 from watercraft_control.sim.stepper_sim import StepperSimulator
 
 

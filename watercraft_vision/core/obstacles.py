@@ -328,7 +328,7 @@ class ObstacleDetector:
         values : (h, w) float32 ndarray or None
             The blurred (normalised) gradient at the chosen scale.
         """
-        from watercraft_vision import scalespace as ss
+        from watercraft_vision.core import scalespace as ss
         p = self.params
         grad = ss.sobel_magnitude(grey)
         grad[~region] = 0.0
@@ -356,7 +356,7 @@ class ObstacleDetector:
         return mask, sweep, values
 
     def _tiled(self, grad, region):
-        from watercraft_vision import scalespace as ss
+        from watercraft_vision.core import scalespace as ss
         p = self.params
         ts = ss.tiled_sweep(grad, region, int(p['tile_px']), p['scales'], int(p['bins']),
                             float(p['min_rise_bins']), float(p['tile_min_fill']),
@@ -382,7 +382,7 @@ class ObstacleDetector:
         return ts.mask & region, sweep, None
 
     def _clean(self, mask, values, grad, sweep, region):
-        from watercraft_vision import scalespace as ss
+        from watercraft_vision.core import scalespace as ss
         p = self.params
         count, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
         if count <= 1:
@@ -491,7 +491,7 @@ class ObstacleDetector:
             boxes = feet_on_water(boxes, small, region_s, p['foot_px'], p['foot_tolerance'])
         boxes = self._persistent(mask, boxes)
         if camera is None:
-            from watercraft_msgs_py.camera import CameraModel
+            from watercraft_vision.core.camera import CameraModel
             camera = CameraModel.from_fov(w, h, p['horizontal_fov_deg'])
         obstacles = [self._locate(b, f, horizon, camera, camera_height_m, w, h)
                      for b in boxes]
@@ -596,8 +596,8 @@ def locate_box(bbox, horizon, camera, camera_height_m):
     foot_row : float
         The box's bottom row (where it meets the water).
     """
-    from watercraft_msgs_py.camera import horizon_distance_m
-    from watercraft_msgs_py.camera import range_on_flat_sea
+    from watercraft_vision.core.camera import horizon_distance_m
+    from watercraft_vision.core.camera import range_on_flat_sea
     x, y, w, h = (float(v) for v in bbox)
     foot = y + h - 1.0
     u = x + w / 2.0

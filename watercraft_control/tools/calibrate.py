@@ -25,17 +25,17 @@ from pathlib import Path
 import sys
 import time
 
-from watercraft_control.calibration import CalibrationError
-from watercraft_control.calibration import Calibration
-from watercraft_control.calibration import DETENTS
-from watercraft_control.calibration import dump_calibration
-from watercraft_control.calibration import load_calibration
-from watercraft_control.calibration import parse_switch
-from watercraft_control.calibration import Ramp
-from watercraft_control.calibration import SIDES
-from watercraft_control.kta290 import DeviceError
-from watercraft_control.kta290 import KTA290
-from watercraft_control.kta290 import open_serial
+from watercraft_control.core.calibration import CalibrationError
+from watercraft_control.core.calibration import Calibration
+from watercraft_control.core.calibration import DETENTS
+from watercraft_control.core.calibration import dump_calibration
+from watercraft_control.core.calibration import load_calibration
+from watercraft_control.core.calibration import parse_switch
+from watercraft_control.core.calibration import Ramp
+from watercraft_control.core.calibration import SIDES
+from watercraft_control.core.kta290 import DeviceError
+from watercraft_control.core.kta290 import KTA290
+from watercraft_control.core.kta290 import open_serial
 
 
 class WizardAbort(Exception):

@@ -9,7 +9,7 @@ import math
 import cv2
 import numpy as np
 
-from watercraft_vision.obstacle_plots import draw_obstacles
+from watercraft_vision.drawing.plots import draw_obstacles
 
 HORIZON_BGR = (0, 255, 255)      # yellow
 EDGE_BGR = (255, 0, 255)         # magenta: the edge points the line was fitted to

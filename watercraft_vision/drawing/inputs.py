@@ -4,7 +4,7 @@ The overlay node receives the vision graph's outputs as messages: the horizon as
 obstacles as poses (bearing as yaw, position on the water where a range is known, else at
 unit distance), the boundary-edge mask, the compass heading and the obstacles in ENU.  This
 module turns those plain values back into the objects that ``draw_overlay`` of
-``watercraft_vision.overlay`` takes (a ``FrameAnalysis``-like namespace with a
+``watercraft_vision.drawing.overlay`` takes (a ``FrameAnalysis``-like namespace with a
 ``HorizonResult`` and an ``ObstacleResult``) and holds a small fallback drawer the node
 uses if drawing the full overlay fails.
 
@@ -18,14 +18,14 @@ from types import SimpleNamespace
 import cv2
 import numpy as np
 
-from watercraft_msgs_py.camera import CameraModel
+from watercraft_vision.core.camera import CameraModel
 from watercraft_msgs_py.frames import bearing_from_north_deg
 from watercraft_msgs_py.frames import enu_yaw_to_heading_deg
-from watercraft_vision.horizon import horizon_from_points
-from watercraft_vision.horizon import HorizonResult
-from watercraft_vision.obstacles import Obstacle
-from watercraft_vision.obstacles import ObstacleResult
-from watercraft_vision.pipeline import water_edge
+from watercraft_vision.core.horizon import horizon_from_points
+from watercraft_vision.core.horizon import HorizonResult
+from watercraft_vision.core.obstacles import Obstacle
+from watercraft_vision.core.obstacles import ObstacleResult
+from watercraft_vision.core.pipeline import water_edge
 
 # A pose at exactly unit distance means "range unknown" (interfaces.md).
 UNIT_RANGE_TOLERANCE = 1e-6
@@ -213,8 +213,8 @@ def draw_basic(image_bgr, analysis, heading_deg=None, obstacles_enu=None):
 
 
 def overlay_drawer():
-    """The overlay drawer (``watercraft_vision.overlay.draw_overlay``)."""
-    from watercraft_vision.overlay import draw_overlay
+    """The overlay drawer (``watercraft_vision.drawing.overlay.draw_overlay``)."""
+    from watercraft_vision.drawing.overlay import draw_overlay
     return draw_overlay
 
 
