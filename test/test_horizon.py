@@ -8,6 +8,7 @@ import pytest
 
 from watercraft_vision.core.camera import CameraModel
 from watercraft_vision.core import horizon as hz
+from watercraft_vision.core.horizon.faithful import otsu_threshold
 from watercraft_vision.evaluation.baselines import hough_horizon
 
 
@@ -79,8 +80,8 @@ def test_horizon_measure_prefers_long_straight_components():
 def test_opencv_moments_match_the_direct_sums():
     img = np.zeros((60, 90), np.uint8)
     cv2.line(img, (5, 20), (85, 34), 1, 3)
-    n, labels, stats, cents = cv2.connectedComponentsWithStats(img, connectivity=8)
-    (m,) = hz.component_moments(labels, stats, cents, [1])
+    _, labels, stats, _ = cv2.connectedComponentsWithStats(img, connectivity=8)
+    (m,) = hz.component_moments(labels, stats, [1])
     ys, xs = np.nonzero(labels == 1)
     direct = hz.moment_ellipse(xs, ys)
     for name in ('m00', 'cx', 'cy', 'dxx', 'dyy', 'dxy', 'theta', 'horizon_measure'):
@@ -89,7 +90,7 @@ def test_opencv_moments_match_the_direct_sums():
 
 def test_otsu_threshold_splits_two_modes():
     values = np.concatenate([np.full(900, 10.0), np.full(100, 50.0)])
-    t = hz.otsu_threshold(values)
+    t = otsu_threshold(values)
     assert 10.0 <= t < 50.0
 
 
@@ -99,7 +100,7 @@ def test_otsu_threshold_splits_two_modes():
 @pytest.mark.parametrize('variant', ['faithful', 'improved'])
 def test_straight_horizon(variant):
     img = scene(lambda x: 100.0 + 0 * x)
-    r = hz.detect_horizon(img, variant=variant)
+    r = hz.detect_horizon(img, hz.HorizonParams.preset(variant))
     assert r.found and r.variant == variant
     assert r.points[0, 0] == 0 and r.points[-1, 0] == img.shape[1] - 1
     assert np.all(np.diff(r.points[:, 0]) > 0)
@@ -113,7 +114,7 @@ def test_straight_horizon(variant):
 def test_tilted_horizon(variant, angle_deg):
     slope = math.tan(math.radians(angle_deg))
     img = scene(lambda x: 120.0 + slope * (x - 160))
-    r = hz.detect_horizon(img, variant=variant)
+    r = hz.detect_horizon(img, hz.HorizonParams.preset(variant))
     assert r.found
     assert math.degrees(r.angle_rad) == pytest.approx(angle_deg, abs=0.3)
     assert abs(r.row_at(160.0) - 119.5) < 1.0
@@ -148,7 +149,7 @@ def test_curved_horizon_is_followed_within_a_few_pixels():
     sag = 6.0
     img = scene(lambda x: 110.0 + sag * ((x - 160) / 160.0) ** 2)
     for variant in ('faithful', 'improved'):
-        r = hz.detect_horizon(img, variant=variant)
+        r = hz.detect_horizon(img, hz.HorizonParams.preset(variant))
         assert r.found
         x = np.arange(0, 320, 8.0)
         truth = 110.0 + sag * ((x - 160) / 160.0) ** 2
@@ -163,7 +164,7 @@ def test_broken_horizon():
         img[90:97, start:start + 4] = 170.0
     img = np.clip(np.rint(img), 0, 255).astype(np.uint8)
     for variant in ('faithful', 'improved'):
-        r = hz.detect_horizon(img, variant=variant)
+        r = hz.detect_horizon(img, hz.HorizonParams.preset(variant))
         assert r.found
         assert abs(r.row_at(160.0) - 90.0) < 1.0
         assert abs(math.degrees(r.angle_rad)) < 0.5
@@ -175,15 +176,15 @@ def test_faithful_prefers_a_long_wave_crest_improved_the_interface():
     img = scene(lambda x: 80.0 + 0 * x, sky=120.0, sea=105.0, noise=1.0).astype(float)
     img[150:153, 10:310] = 200.0
     img = np.clip(img, 0, 255).astype(np.uint8)
-    faithful = hz.detect_horizon(img, variant='faithful')
-    improved = hz.detect_horizon(img, variant='improved')
+    faithful = hz.detect_horizon(img, hz.HorizonParams.faithful())
+    improved = hz.detect_horizon(img, hz.HorizonParams.improved())
     assert abs(faithful.row_at(160.0) - 151.0) < 4.0
     assert abs(improved.row_at(160.0) - 79.5) < 1.0
 
 
 @pytest.mark.parametrize('variant', ['faithful', 'improved'])
 def test_flat_image_has_no_horizon(variant):
-    r = hz.detect_horizon(np.full((120, 160), 128, np.uint8), variant=variant)
+    r = hz.detect_horizon(np.full((120, 160), 128, np.uint8), hz.HorizonParams.preset(variant))
     assert not r.found
     assert r.points.shape == (0, 2) and r.confidence == 0.0
     with pytest.raises(ValueError):
@@ -199,11 +200,17 @@ def test_bad_images_raise(bad):
 
 def test_unknown_variant_and_parameters_raise():
     with pytest.raises(ValueError):
-        hz.HorizonDetector(variant='magic')
+        hz.HorizonParams(variant='magic')
     with pytest.raises(ValueError):
-        hz.HorizonDetector(candidates=0)
+        hz.HorizonParams.preset('magic')
     with pytest.raises(ValueError):
-        hz.detect_horizon(np.zeros((50, 50), np.uint8), variant='magic')
+        hz.HorizonParams.improved(candidates=0)
+    with pytest.raises(ValueError):
+        hz.HorizonParams.faithful(blur_sigma=-1.0)
+    with pytest.raises(TypeError):
+        hz.HorizonParams.improved(no_such_option=1)
+    with pytest.raises(TypeError):
+        hz.HorizonParams('faithful')           # options are keyword-only
 
 
 # --- temporal state -------------------------------------------------------------------
@@ -234,7 +241,7 @@ def test_detector_keeps_and_resets_state():
     conf = det._last[2]
     det.detect(np.full_like(img, 128))
     assert det._last is None or det._last[2] < conf
-    faithful = hz.HorizonDetector('faithful')
+    faithful = hz.HorizonDetector(hz.HorizonParams.faithful())
     faithful.detect(img)
     assert faithful._last is None
 

@@ -144,7 +144,7 @@ def test_parameters(ros_context):
         assert node.detector.variant == 'faithful'
         assert not node.set_parameters([Parameter('variant', value='magic')])[0].successful
         assert node.set_parameters([Parameter('candidates', value=5)])[0].successful
-        assert node.detector.candidates == 5
+        assert node.detector.params.candidates == 5
         for name in ('blur_sigma', 'candidates', 'variant', 'temporal'):
             assert node.describe_parameter(name).description
     finally:

@@ -14,6 +14,7 @@ import numpy as np
 
 from watercraft_vision.core.camera import CameraModel
 from watercraft_vision.core.horizon import HorizonDetector
+from watercraft_vision.core.horizon import HorizonParams
 from watercraft_vision.core.horizon import HorizonResult
 from watercraft_vision.core.psi import DEFAULT_WAVELENGTH_NM
 from watercraft_vision.core.psi import grey_for_vision
@@ -118,8 +119,8 @@ class Pipeline:
         Overrides of ``DEFAULT_CONFIG``: ``wavelength_nm`` (0 = chosen automatically from a
         colour frame, again every ``auto_interval_frames`` frames and after ``reset()`` or
         ``choose_wavelength_again()``; the last choice is ``wavelength_in_use``),
-        ``horizon`` (kwargs of
-        HorizonDetector), ``obstacles`` (kwargs of ObstacleDetector), ``camera_height_m``,
+        ``horizon`` (fields of HorizonParams, ``variant`` choosing the preset),
+        ``obstacles`` (kwargs of ObstacleDetector), ``camera_height_m``,
         ``horizontal_fov_deg`` (camera used when none is given), ``detect_obstacles``.
     """
 
@@ -128,7 +129,7 @@ class Pipeline:
         self.wavelength_in_use = self.config['wavelength_nm'] or None
         self.wavelengths_chosen = []     # every automatic choice, for reports
         self._frames_since_choice = None
-        self.horizon_detector = HorizonDetector(**self.config['horizon'])
+        self.horizon_detector = HorizonDetector(HorizonParams(**self.config['horizon']))
         self.obstacle_detector = None
         if self.config['detect_obstacles']:
             try:

@@ -12,9 +12,9 @@ import math
 import cv2
 import numpy as np
 
-from watercraft_vision.core.horizon import _check_grey
 from watercraft_vision.core.horizon import HorizonResult
 from watercraft_vision.core.horizon import line_points
+from watercraft_vision.core.images import require_grey
 from watercraft_vision.core.obstacles import ObstacleDetector
 from watercraft_vision.core.obstacles import ObstacleResult
 from watercraft_vision.core.obstacles import water_mask_below
@@ -49,7 +49,7 @@ def hough_horizon(grey, max_tilt_deg=30.0, canny=(20, 60), blur_sigma=1.0,
         The line, or ``HorizonResult.none`` when no line qualifies.  Confidence: 1 (Hough
         gives no calibrated measure).
     """
-    grey = _check_grey(grey)
+    grey = require_grey(grey, user='the Hough baseline', min_size=8)
     h, w = grey.shape
     img = cv2.GaussianBlur(grey, (0, 0), blur_sigma) if blur_sigma > 0 else grey
     edges = cv2.Canny(img, canny[0], canny[1])

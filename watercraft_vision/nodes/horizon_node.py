@@ -23,6 +23,7 @@ from watercraft_msgs_py.node_main import node_main_for
 from watercraft_msgs_py.qos import IMAGE_QOS
 from watercraft_msgs_py.qos import VISION_OUTPUT_QOS
 from watercraft_vision.core.horizon import HorizonDetector
+from watercraft_vision.core.horizon import HorizonParams
 from watercraft_vision.core.horizon import VARIANTS
 
 # Reliable, a few deep: matches best-effort and reliable subscribers; small messages.
@@ -100,9 +101,9 @@ class HorizonNode(Node):
         variant = str(settings['variant'])
         if variant not in VARIANTS:
             raise ValueError(f'variant must be one of {", ".join(VARIANTS)}, got {variant!r}')
-        return HorizonDetector(variant=variant, blur_sigma=float(settings['blur_sigma']),
-                               candidates=int(settings['candidates']),
-                               temporal=bool(settings['temporal']))
+        return HorizonDetector(HorizonParams.preset(
+            variant, blur_sigma=float(settings['blur_sigma']),
+            candidates=int(settings['candidates']), temporal=bool(settings['temporal'])))
 
     def _parameters_callback(self, params):
         settings = dict(self._settings)

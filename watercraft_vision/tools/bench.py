@@ -38,6 +38,9 @@ import time
 
 import numpy as np
 
+from watercraft_vision.core.horizon import detect_horizon
+from watercraft_vision.core.horizon import HorizonParams
+
 SIZES = ((640, 480), (1280, 720))
 GRAPH_NODES = ('psi_node', 'horizon_node', 'obstacle_node', 'overlay_node')
 CAMERA_HEIGHT_M = 1.5
@@ -79,19 +82,9 @@ def _optional(module, name):
 
 
 def _horizon_function(variant):
-    """Horizon detector of a variant as a function of the grey image (no temporal state).
-
-    The contract's ``HorizonDetector(variant).detect`` (a fresh detector per call, so no
-    frame helps the next), else ``detect_horizon(grey, variant=...)``, else A's
-    ``detect_<variant>``.
-    """
-    detector = _optional('watercraft_vision.core.horizon', 'HorizonDetector')
-    if detector is not None:
-        return lambda grey: detector(variant=variant).detect(grey)
-    detect = _optional('watercraft_vision.core.horizon', 'detect_horizon')
-    if detect is not None:
-        return lambda grey: detect(grey, variant=variant)
-    return _optional('watercraft_vision.core.horizon', f'detect_{variant}')
+    """Horizon detector of a variant as a function of the grey image (no temporal state)."""
+    params = HorizonParams.preset(variant)
+    return lambda grey: detect_horizon(grey, params)
 
 
 # --------------------------------------------------------------------------------------

@@ -1,0 +1,160 @@
+"""The horizon by Algorithm 2 of the thesis (chapter 4), as written.
+
+Gaussian blur (sigma 1), Sobel magnitude, Otsu's threshold, 8-connected components, the
+moment ellipses of the 10 largest; the component that maximises the Horizon Measure
+HM = pi b^2 (eqs. 4.16 to 4.21) is the horizon, and the line is that component's
+least-squares line.
+
+Pure numpy/OpenCV: no ROS, no clock.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import List
+from typing import Optional
+from typing import Tuple
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike
+
+from watercraft_vision.core.horizon.moments import component_moments
+from watercraft_vision.core.horizon.params import HorizonParams
+from watercraft_vision.core.horizon.result import HorizonResult
+from watercraft_vision.core.horizon.result import line_points
+from watercraft_vision.core.images import require_grey
+
+FAITHFUL = HorizonParams.faithful()
+MIN_SIZE_PX = 8
+
+
+def otsu_threshold(values, bins=256, value_range=None):
+    """Otsu's threshold of float values (between-class variance maximised over a histogram).
+
+    Parameters
+    ----------
+    values : ndarray
+        Any shape, finite floats.
+    bins : int
+        Histogram bins.
+    value_range : (float, float), optional
+        Histogram range; defaults to (min, max) of ``values``.
+
+    Returns
+    -------
+    float
+        The threshold (upper edge of the last bin of the lower class); values strictly
+        above it are the upper class.
+    """
+    v = np.asarray(values, dtype=np.float64).ravel()
+    lo, hi = value_range if value_range is not None else (float(v.min()), float(v.max()))
+    if not hi > lo:
+        return float(hi)
+    hist, edges = np.histogram(v, bins=bins, range=(lo, hi))
+    hist = hist.astype(np.float64)
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    w0 = np.cumsum(hist)
+    w1 = w0[-1] - w0
+    s0 = np.cumsum(hist * centres)
+    mu0 = s0 / np.maximum(w0, 1e-12)
+    mu1 = (s0[-1] - s0) / np.maximum(w1, 1e-12)
+    between = w0 * w1 * (mu0 - mu1) ** 2
+    k = int(np.argmax(between[:-1])) if bins > 1 else 0
+    return float(edges[k + 1])
+
+
+def gradient(grey: np.ndarray,
+             blur_sigma: float = 1.0) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Blurred image and its Sobel derivatives (Algorithm 2 steps 2 and 3).
+
+    Parameters
+    ----------
+    grey : (H, W) ndarray
+        Grey image.
+    blur_sigma : float
+        Gaussian standard deviation, px (0: no blur).
+
+    Returns
+    -------
+    (blurred, gx, gy) : three (H, W) float32 ndarrays
+        gx = d/d column, gy = d/d row (positive where the image gets brighter downwards).
+    """
+    img = grey.astype(np.float32)
+    if blur_sigma > 0:
+        img = cv2.GaussianBlur(img, (0, 0), blur_sigma)
+    gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3)
+    return img, gx, gy
+
+
+def _largest_components(binary: np.ndarray,
+                        count: int) -> Tuple[np.ndarray, np.ndarray, List[int]]:
+    n, labels, stats, _centroids = cv2.connectedComponentsWithStats(
+        binary, connectivity=8, ltype=cv2.CV_32S)
+    if n <= 1:
+        return labels, stats, []
+    areas = stats[1:, cv2.CC_STAT_AREA]
+    order = np.argsort(-areas, kind='stable')[:count] + 1
+    return labels, stats, [int(k) for k in order]
+
+
+def fit_line_lsq(xs: ArrayLike, ys: ArrayLike) -> Optional[Tuple[float, float]]:
+    """(intercept, slope) of the least-squares line y = intercept + slope x.
+
+    Returns None for fewer than two points or points all in one column.
+    """
+    xs = np.asarray(xs, float)
+    ys = np.asarray(ys, float)
+    if len(xs) < 2 or np.ptp(xs) == 0:
+        return None
+    slope, intercept = np.polyfit(xs, ys, 1)
+    return float(intercept), float(slope)
+
+
+def detect_faithful(grey: ArrayLike, params: HorizonParams = FAITHFUL) -> HorizonResult:
+    """Algorithm 2 exactly as written (see the module docstring).
+
+    Parameters
+    ----------
+    grey : (H, W) uint8 ndarray
+        The PSI (mono8), at least 8 x 8.
+    params : HorizonParams
+        ``blur_sigma`` (step 2) and ``candidates`` (the largest components given an
+        ellipse) are used; the other fields belong to the improved variant.
+
+    Returns
+    -------
+    HorizonResult
+        The least-squares line of the component maximising HM (4.21); confidence is that
+        component's share of the summed HM of the candidates.  ``variant`` 'faithful'.
+
+    Raises
+    ------
+    ValueError
+        An image that is not (H, W) uint8 of at least 8 x 8.
+    """
+    grey = require_grey(grey, user='the horizon detector', min_size=MIN_SIZE_PX)
+    h, w = grey.shape
+    _, gx, gy = gradient(grey, params.blur_sigma)
+    mag = cv2.magnitude(gx, gy)
+    t = otsu_threshold(mag)
+    binary = (mag > t).astype(np.uint8)
+    labels, stats, order = _largest_components(binary, params.candidates)
+    if not order:
+        return HorizonResult.none(w, h, 'faithful')
+    moments = component_moments(labels, stats, order, 'thesis')
+    hms = np.array([m.horizon_measure if m is not None else -1.0 for m in moments])
+    best = int(np.argmax(hms))
+    m, k = moments[best], order[best]
+    ys, xs = np.nonzero(labels == k)
+    line = fit_line_lsq(xs, ys)
+    if line is None:
+        return HorizonResult.none(w, h, 'faithful')
+    intercept, slope = line
+    total = float(np.sum(np.maximum(hms, 0)))
+    return HorizonResult(
+        True, line_points(intercept, slope, w), float(math.atan(slope)),
+        float(hms[best] / total) if total > 0 else 0.0, w, h,
+        np.stack([xs, ys], axis=1).astype(float), (m.cx, m.cy, m.a, m.b, m.theta),
+        float(m.horizon_measure), 'faithful')
