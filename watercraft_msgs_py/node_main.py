@@ -4,15 +4,35 @@ Every node's console script is ``main = node_main_for(NodeClass)``; the table of
 (names, classes, groups) is ``watercraft_vision.tools.node_table``.  Shutdown follows
 platform.md: SIGINT and SIGTERM end the spin cleanly (so Fast DDS removes its shared-memory
 files) and ``rclpy.try_shutdown()`` is always called.
+
+A bad start-up parameter (wrong type, out of range, a missing or malformed params file)
+ends the process before anything moves, with one line on stderr naming the file or the
+override, the node, the parameter and what it expects, and exit status 2 (``params.py``).
 """
 
+import os
 import signal
 import sys
 
+from watercraft_msgs_py.params import check_arguments
+from watercraft_msgs_py.params import ParameterError
 from watercraft_msgs_py.topics import DEFAULT_NAMESPACE
+
+START_UP_REFUSED = 2    # exit status of a process that refused its parameters
 
 def _sigterm_as_interrupt(signum, frame):
     raise KeyboardInterrupt
+
+
+def _refuse(prog, message):
+    print(f'{prog}: error: {message}', file=sys.stderr, flush=True)
+    return START_UP_REFUSED
+
+
+def _rcl_error_line(exc):
+    # rcl's message ends in a chain of ", at /path/file.c:123" source locations
+    text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    return text.split(', at /')[0]
 
 
 def spin_nodes(node_classes, args=None, namespace=None, multithreaded=True):
@@ -31,32 +51,51 @@ def spin_nodes(node_classes, args=None, namespace=None, multithreaded=True):
     Returns
     -------
     int
-        Process exit status (0 on a clean shutdown).
+        Process exit status: 0 on a clean shutdown, ``START_UP_REFUSED`` when a parameter
+        or a params file was refused (one line on stderr, no node left running).
     """
     import rclpy
+    from rclpy.exceptions import ParameterException
     from rclpy.executors import ExternalShutdownException
     from rclpy.executors import MultiThreadedExecutor
     from rclpy.executors import SingleThreadedExecutor
-
+    from rclpy.impl.implementation_singleton import rclpy_implementation
     from rclpy.signals import SignalHandlerOptions
 
+    namespace = namespace or DEFAULT_NAMESPACE
+    argv = list(args or [])
+    prog = os.path.basename(argv[0]) if argv else 'watercraft'
+    # The params files and overrides are checked before rclpy.init, which would otherwise
+    # fail a malformed file with a multi-line rcl error and leave type errors to each node.
+    tables = [cls.PARAMETERS for cls in node_classes if hasattr(cls, 'PARAMETERS')]
+    try:
+        check_arguments(argv, tables, namespace)
+    except ParameterError as exc:
+        return _refuse(prog, exc)
     # Our own handlers, not rclpy's: rclpy's shuts the context down inside the signal, so
     # the nodes' shutdown hooks (the safety node's last "killed", thrust off) could not
     # publish any more.  Both signals become KeyboardInterrupt in the main thread, which
     # leaves the spin at its next wake-up (every node has timers) and runs the hooks.
     signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
     signal.signal(signal.SIGINT, _sigterm_as_interrupt)
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except rclpy_implementation.RCLError as exc:
+        return _refuse(prog, _rcl_error_line(exc))
     nodes = []
     executor = MultiThreadedExecutor() if multithreaded else SingleThreadedExecutor()
+    status = 0
     try:
         for cls in node_classes:
-            node = cls(namespace=namespace or DEFAULT_NAMESPACE)
+            node = cls(namespace=namespace)
             nodes.append(node)
             executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except (ParameterError, ParameterException) as exc:
+        # what the checks before rclpy.init could not see (rclpy's own parameters)
+        status = _refuse(prog, exc)
     finally:
         for node in nodes:
             shutdown_hook = getattr(node, 'on_shutdown', None)
@@ -69,7 +108,7 @@ def spin_nodes(node_classes, args=None, namespace=None, multithreaded=True):
             node.destroy_node()
         executor.shutdown()
         rclpy.try_shutdown()
-    return 0
+    return status
 
 
 def node_main_for(node_class):
