@@ -74,7 +74,7 @@ def make_listener(executor, context):
     from std_msgs.msg import Bool
     from std_msgs.msg import Header
 
-    from watercraft_control.nodes.safety_node import heartbeat_qos
+    from watercraft_msgs_py.qos import heartbeat_qos
 
     node = rclpy.create_node('shore_listener', context=context)
     seen = {'heartbeat': [], 'relay': []}

@@ -16,7 +16,7 @@ from watercraft_control.tools.thrust_bench import ThrustRig
 from watercraft_msgs_py import topics
 from watercraft_msgs_py.qos import COMMAND_QOS
 from watercraft_msgs_py.qos import LATCHED_QOS
-from watercraft_msgs_py.qos import SENSOR_QOS
+from watercraft_msgs_py.qos import RELIABLE_SENSOR_QOS
 
 FAST = {'detent_interval_s': 0.02, 'reverse_delay_s': 0.1, 'cmd_timeout_s': 0.5,
         'kill_timeout_s': 0.6, 'poll_period_s': 0.05, 'reply_timeout_s': 0.4, 'retries': 2,
@@ -30,7 +30,7 @@ class Rig(ThrustRig):
         self.peer.create_subscription(Int8MultiArray, topics.THRUST_DETENTS,
                                       lambda m: self.detents.append(list(m.data)), COMMAND_QOS)
         self.peer.create_subscription(JointState, topics.THRUST_JOINT_STATES,
-                                      self.joints.append, SENSOR_QOS)
+                                      self.joints.append, RELIABLE_SENSOR_QOS)
         self.peer.create_subscription(DiagnosticArray, topics.DIAGNOSTICS,
                                       self._diag, 10)
         self.twist_pub = self.peer.create_publisher(Twist, topics.CMD_VEL, COMMAND_QOS)

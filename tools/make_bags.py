@@ -238,8 +238,8 @@ def _qos_for(t_name):
         # a camera driver offers reliable: compatible with best-effort and reliable readers
         topics.CAMERA_IMAGE: qos.IMAGE_RELIABLE_QOS,
         topics.CAMERA_INFO: qos.CAMERA_INFO_QOS,
-        topics.HEADING_DEG: qos.SENSOR_QOS,
-        topics.COMPASS_IMU: qos.SENSOR_QOS,
+        topics.HEADING_DEG: qos.RELIABLE_SENSOR_QOS,
+        topics.COMPASS_IMU: qos.RELIABLE_SENSOR_QOS,
         topics.CMD_VEL: qos.COMMAND_QOS,
     }[suffix]
 

@@ -22,14 +22,13 @@ import time
 
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy
-from rclpy.qos import HistoryPolicy
-from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
 
 from watercraft_msgs_py.bag import BagError
 from watercraft_msgs_py.bag import BagReader
 from watercraft_msgs_py.bag import message_class
+from watercraft_msgs_py.qos import CLOCK_QOS
+from watercraft_msgs_py.qos import republish_qos
 
 CLOCK_TOPIC = '/clock'
 # Default publisher QoS when the bag recorded none (rosbag2's default: reliable, depth 10).
@@ -46,17 +45,10 @@ def playback_qos(offered, reliable=False):
     reliable : bool
         Force reliable (as-fast-as-subscribers pacing).
     """
-    names = [(q.reliability.name, q.durability.name) for q in offered]
-    all_reliable = not names or all(r == 'RELIABLE' for r, _ in names)
-    all_latched = bool(names) and all(d == 'TRANSIENT_LOCAL' for _, d in names)
     depth = max([DEFAULT_DEPTH] + [int(q.depth) for q in offered])
-    return QoSProfile(
-        # KEEP_ALL when reliable delivery is the point: nothing is overwritten unacknowledged.
-        history=HistoryPolicy.KEEP_ALL if reliable else HistoryPolicy.KEEP_LAST, depth=depth,
-        reliability=(ReliabilityPolicy.RELIABLE if reliable or all_reliable
-                     else ReliabilityPolicy.BEST_EFFORT),
-        durability=(DurabilityPolicy.TRANSIENT_LOCAL if all_latched
-                    else DurabilityPolicy.VOLATILE))
+    return republish_qos([q.reliability.name == 'RELIABLE' for q in offered],
+                         [q.durability.name == 'TRANSIENT_LOCAL' for q in offered],
+                         depth, force_reliable=reliable)
 
 
 def node_for(node_or_context, node_name):
@@ -179,10 +171,8 @@ class BagPlayer:
         if self.clock:
             from rosgraph_msgs.msg import Clock
 
-            # Reliable depth 1 matches both best-effort (rclpy's TimeSource) and reliable
-            # subscribers.
             self._clock_pub = self.node.create_publisher(
-                Clock, CLOCK_TOPIC, QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
+                Clock, CLOCK_TOPIC, CLOCK_QOS)
             self._clock_cls = Clock
 
     @property

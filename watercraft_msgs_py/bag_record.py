@@ -17,30 +17,19 @@ import threading
 import time
 
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.qos import DurabilityPolicy
-from rclpy.qos import HistoryPolicy
-from rclpy.qos import QoSProfile
-from rclpy.qos import ReliabilityPolicy
 
 from watercraft_msgs_py.bag import BagError
 from watercraft_msgs_py.bag import BagWriter
 from watercraft_msgs_py.bag import message_class
 from watercraft_msgs_py.bag_play import node_for
+from watercraft_msgs_py.qos import recording_qos
 
 RECORD_DEPTH = 100  # subscription queue: generous so a burst is not overwritten
 
 
 def subscription_qos(offered_profiles, depth=RECORD_DEPTH):
     """Subscription QoS compatible with every offered rclpy profile (Jazzy's adaptation)."""
-    profiles = list(offered_profiles)
-    reliable = bool(profiles) and all(
-        p.reliability == ReliabilityPolicy.RELIABLE for p in profiles)
-    latched = bool(profiles) and all(
-        p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in profiles)
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=depth,
-        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+    return recording_qos(offered_profiles, depth)
 
 
 def absolute_topic(name):

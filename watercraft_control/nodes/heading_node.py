@@ -21,7 +21,7 @@ from watercraft_msgs_py.diagnostics import to_diagnostic_array
 from watercraft_msgs_py.diagnostics import WARN
 from watercraft_msgs_py.frames import yaw_to_quaternion
 from watercraft_msgs_py.node_main import node_main_for
-from watercraft_msgs_py.qos import SENSOR_QOS
+from watercraft_msgs_py.qos import RELIABLE_SENSOR_QOS
 
 STALE = 'stale'        # a sentence older than timeout_s when its turn came: not published
 
@@ -54,10 +54,10 @@ class HeadingNode(Node):
 
     Publishes
     ---------
-    compass/heading_deg : std_msgs/Float64, SENSOR_QOS
+    compass/heading_deg : std_msgs/Float64, RELIABLE_SENSOR_QOS
         Heading in degrees clockwise from north (magnetic or true, ``heading_reference``),
         in [0, 360); one message per valid sentence, none older than ``timeout_s``.
-    compass/imu : sensor_msgs/Imu, SENSOR_QOS
+    compass/imu : sensor_msgs/Imu, RELIABLE_SENSOR_QOS
         Orientation = ENU yaw (pi/2 - heading) about z, frame ``frame_id``, stamped with
         the reception time; orientation covariance: yaw from ``heading_stddev_deg``, roll
         and pitch huge (not measured); angular velocity and linear acceleration unknown
@@ -118,8 +118,8 @@ class HeadingNode(Node):
         self._sentences = _sentence_set(get('sentences').value)
         self.add_on_set_parameters_callback(self._parameters_callback)
 
-        self._heading_pub = self.create_publisher(Float64, topics.HEADING_DEG, SENSOR_QOS)
-        self._imu_pub = self.create_publisher(Imu, topics.COMPASS_IMU, SENSOR_QOS)
+        self._heading_pub = self.create_publisher(Float64, topics.HEADING_DEG, RELIABLE_SENSOR_QOS)
+        self._imu_pub = self.create_publisher(Imu, topics.COMPASS_IMU, RELIABLE_SENSOR_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
 
         self._rate = compass.RateMeter(window_s=5.0)

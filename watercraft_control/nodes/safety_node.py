@@ -11,10 +11,8 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock
 from rclpy.clock import ClockType
-from rclpy.duration import Duration
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
 from std_msgs.msg import Bool
 from std_msgs.msg import Header
 from std_srvs.srv import Trigger
@@ -33,7 +31,7 @@ from watercraft_msgs_py.diagnostics import OK
 from watercraft_msgs_py.diagnostics import to_diagnostic_array
 from watercraft_msgs_py.diagnostics import WARN
 from watercraft_msgs_py.node_main import node_main_for
-from watercraft_msgs_py.qos import COMMAND_QOS
+from watercraft_msgs_py.qos import heartbeat_qos
 from watercraft_msgs_py.qos import LATCHED_QOS
 
 DEFAULTS = {
@@ -85,19 +83,6 @@ DESCRIPTIONS = {
                              'node can tell a dead safety node (its kill_timeout_s)',
     'diagnostics_period_s': 'period of the diagnostics on /diagnostics (s)',
 }
-
-
-def heartbeat_qos(deadline_s=None):
-    """QoS of ``safety/heartbeat``: reliable, volatile, depth 1, with an optional deadline.
-
-    A subscriber's requested deadline must be at least the publisher's offered one, so the
-    shore station offers its own period-based deadline, shorter than the boat's timeout.
-    """
-    profile = QoSProfile(depth=1, reliability=COMMAND_QOS.reliability,
-                         durability=COMMAND_QOS.durability, history=COMMAND_QOS.history)
-    if deadline_s:
-        profile.deadline = Duration(nanoseconds=int(round(float(deadline_s) * 1e9)))
-    return profile
 
 
 class SafetyNode(Node):

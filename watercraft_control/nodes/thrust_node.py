@@ -37,7 +37,7 @@ from watercraft_msgs_py.diagnostics import to_diagnostic_array
 from watercraft_msgs_py.node_main import node_main_for
 from watercraft_msgs_py.qos import COMMAND_QOS
 from watercraft_msgs_py.qos import LATCHED_QOS
-from watercraft_msgs_py.qos import SENSOR_QOS
+from watercraft_msgs_py.qos import RELIABLE_SENSOR_QOS
 
 DEFAULTS = {
     'port': '/dev/ttyUSB0',
@@ -98,7 +98,7 @@ class ThrustNode(Node):
         commanded; COMMAND_QOS) on change and every ``diagnostics_period_s``;
         ``thrust/joint_states`` (sensor_msgs/JointState, ``port_rotary_switch`` and
         ``starboard_rotary_switch``, positions = shaft angles in rad from the controller's
-        step count; SENSOR_QOS) after each poll; ``/diagnostics`` at ~1 Hz.
+        step count; RELIABLE_SENSOR_QOS) after each poll; ``/diagnostics`` at ~1 Hz.
     Parameters
         See ``DEFAULTS`` / ``DESCRIPTIONS``: ``port``, ``baud`` (57600),
         ``calibration_file``, ``max_surge_speed``, ``max_yaw_rate``,
@@ -160,7 +160,7 @@ class ThrustNode(Node):
         self.detents_pub = self.create_publisher(Int8MultiArray, topics.THRUST_DETENTS,
                                                  COMMAND_QOS)
         self.joint_pub = self.create_publisher(JointState, topics.THRUST_JOINT_STATES,
-                                               SENSOR_QOS)
+                                               RELIABLE_SENSOR_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.create_subscription(Twist, topics.CMD_VEL, self._cmd_vel_callback, COMMAND_QOS)
         self.create_subscription(Float32MultiArray, topics.THRUST_DIFFERENTIAL,

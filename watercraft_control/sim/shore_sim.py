@@ -139,7 +139,7 @@ class ShoreSimulator:
         from std_msgs.msg import Header
         from std_srvs.srv import Trigger
 
-        from watercraft_control.nodes.safety_node import heartbeat_qos
+        from watercraft_msgs_py.qos import heartbeat_qos
         from watercraft_msgs_py import topics
         from watercraft_msgs_py.qos import LATCHED_QOS
 

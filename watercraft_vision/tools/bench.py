@@ -314,9 +314,6 @@ class _GraphDriver:
 
     def __init__(self, context, topics_out, width, height, frames):
         from rclpy.node import Node
-        from rclpy.qos import HistoryPolicy
-        from rclpy.qos import QoSProfile
-        from rclpy.qos import ReliabilityPolicy
         from sensor_msgs.msg import CameraInfo
         from sensor_msgs.msg import Image
 
@@ -335,8 +332,7 @@ class _GraphDriver:
         self.lock = threading.Lock()
         self.received = {t: {} for t in topics_out}     # topic -> stamp -> recv ns
         self.sent = {}                                   # stamp -> send ns
-        listen = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
-                            reliability=ReliabilityPolicy.BEST_EFFORT)
+        listen = qos.BENCH_LISTEN_QOS
         for t in topics_out:
             cls = message_class(topics.TOPIC_TYPES[t])
             self.node.create_subscription(cls, t, self._callback_for(t), listen)
