@@ -1,13 +1,7 @@
 """psi_node: the pseudo spectra image of every camera frame (thin ROS glue over psi.py)."""
 
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import ParameterDescriptor
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy
-from rclpy.qos import HistoryPolicy
-from rclpy.qos import QoSProfile
-from rclpy.qos import ReliabilityPolicy
 from sensor_msgs.msg import Image
 
 from watercraft_msgs_py import topics
@@ -20,13 +14,13 @@ from watercraft_msgs_py.image import array_to_image
 from watercraft_msgs_py.image import image_to_array
 from watercraft_msgs_py.image import ImageFormatError
 from watercraft_msgs_py.node_main import node_main_for
+from watercraft_msgs_py.params import GUARDED
+from watercraft_msgs_py.params import LIVE
+from watercraft_msgs_py.params import NodeParameters
+from watercraft_msgs_py.params import Param
 from watercraft_msgs_py.qos import IMAGE_QOS
+from watercraft_msgs_py.qos import PSI_QOS
 from watercraft_vision.core import psi
-# Reliable, depth 1: matches best-effort subscribers (the vision nodes) and reliable ones
-# (recorders) alike, and never queues stale frames.
-PSI_PUB_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=1,
-    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
 
 def _wavelength_value(value):
@@ -35,6 +29,17 @@ def _wavelength_value(value):
     if value != 0.0:
         psi.psi_vector(value)      # raises ValueError for a non-basis wavelength
     return value
+
+
+PARAMETERS = NodeParameters('psi_node', (
+    Param('wavelength_nm', psi.DEFAULT_WAVELENGTH_NM,
+          'PSI wavelength in nm (400..695 in 5 nm steps); 0 = automatic',
+          low=0.0, high=695.0, check=_wavelength_value, change=GUARDED),
+    Param('auto_interval_s', 10.0, 'automatic wavelength: choose again after this many seconds',
+          low=0.0, high=3600.0, low_open=True, change=GUARDED),
+    Param('stale_after_s', 2.0, 'no camera frame for this long: WARN, s',
+          low=0.0, high=3600.0, low_open=True, change=LIVE),
+))
 
 
 class PsiNode(Node):
@@ -47,7 +52,7 @@ class PsiNode(Node):
     vision/psi : sensor_msgs/Image, published (mono8, same header; reliable, depth 1).
     /diagnostics : diagnostic_msgs/DiagnosticArray, ~1 Hz.
 
-    Parameters
+    Parameters (``PARAMETERS``; read only while running unless ``allow_runtime_changes``)
     ----------
     wavelength_nm : float (415.0)
         PSI wavelength, a basis wavelength 400 to 695 nm in 5 nm steps; 0 = automatic
@@ -56,24 +61,18 @@ class PsiNode(Node):
     auto_interval_s : float (10.0)
         How often the automatic wavelength is chosen again, s.
     stale_after_s : float (2.0)
-        No frame for this long: WARN in diagnostics.
+        No frame for this long: WARN in diagnostics (may change any time).
 
     Bad images (unknown encoding, wrong size) are logged once per kind, counted in the
     diagnostics and skipped.
     """
 
+    PARAMETERS = PARAMETERS
+
     def __init__(self, **kwargs):
-        super().__init__('psi_node', **kwargs)
-        self._declare('wavelength_nm', psi.DEFAULT_WAVELENGTH_NM,
-                      'PSI wavelength in nm (400..695 in 5 nm steps); 0 = automatic')
-        self._declare('auto_interval_s', 10.0,
-                      'automatic wavelength: choose again after this many seconds')
-        self._declare('stale_after_s', 2.0, 'no camera frame for this long: WARN, s')
-        get = self.get_parameter
-        self._wavelength = _wavelength_value(get('wavelength_nm').value)
-        self._auto_interval_s = float(get('auto_interval_s').value)
-        self._stale_after_s = float(get('stale_after_s').value)
-        self.add_on_set_parameters_callback(self._parameters_callback)
+        super().__init__(PARAMETERS.node, **kwargs)
+        self.params = PARAMETERS.declare(self, apply=self._apply_parameters)
+        self._apply_parameters(self.params, frozenset(self.params))
 
         self._auto_nm = psi.DEFAULT_WAVELENGTH_NM
         self._auto_at_s = None
@@ -83,28 +82,18 @@ class PsiNode(Node):
         self._last_frame_s = None
         self._start_s = self._now_s()
 
-        self._pub = self.create_publisher(Image, topics.PSI, PSI_PUB_QOS)
+        self._pub = self.create_publisher(Image, topics.PSI, PSI_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.create_subscription(Image, topics.CAMERA_IMAGE, self.image_callback, IMAGE_QOS)
         self.create_timer(1.0, self._diagnostics_callback)
 
-    def _declare(self, name, default, description):
-        self.declare_parameter(name, default, ParameterDescriptor(description=description))
-
-    def _parameters_callback(self, params):
-        for param in params:
-            try:
-                if param.name == 'wavelength_nm':
-                    value = _wavelength_value(param.value)
-                    self._wavelength = value
-                    self._auto_at_s = None
-                elif param.name == 'auto_interval_s':
-                    self._auto_interval_s = float(param.value)
-                elif param.name == 'stale_after_s':
-                    self._stale_after_s = float(param.value)
-            except (TypeError, ValueError) as exc:
-                return SetParametersResult(successful=False, reason=str(exc))
-        return SetParametersResult(successful=True)
+    def _apply_parameters(self, values, changed):
+        # Validated already (params.py): nothing here can fail half-way.
+        self._wavelength = values['wavelength_nm']
+        self._auto_interval_s = values['auto_interval_s']
+        self._stale_after_s = values['stale_after_s']
+        if 'wavelength_nm' in changed:
+            self._auto_at_s = None
 
     def _now_s(self):
         return self.get_clock().now().nanoseconds * 1e-9
