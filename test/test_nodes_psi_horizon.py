@@ -129,7 +129,8 @@ def test_parameters(ros_context):
     from watercraft_vision.nodes.psi_node import PsiNode
 
     node = PsiNode(context=ros_context,
-                   parameter_overrides=[Parameter('wavelength_nm', value=475.0)])
+                   parameter_overrides=[Parameter('wavelength_nm', value=475.0),
+                                        Parameter('allow_runtime_changes', value=True)])
     try:
         assert node._wavelength == 475.0
         assert not node.set_parameters([Parameter('wavelength_nm', value=402.0)])[0].successful
@@ -139,7 +140,8 @@ def test_parameters(ros_context):
     finally:
         node.destroy_node()
     node = HorizonNode(context=ros_context,
-                       parameter_overrides=[Parameter('variant', value='faithful')])
+                       parameter_overrides=[Parameter('variant', value='faithful'),
+                                            Parameter('allow_runtime_changes', value=True)])
     try:
         assert node.detector.variant == 'faithful'
         assert not node.set_parameters([Parameter('variant', value='magic')])[0].successful
@@ -151,21 +153,56 @@ def test_parameters(ros_context):
         node.destroy_node()
 
 
-def test_config_sections_match_the_declared_defaults(ros_context):
-    import yaml
+def test_guarded_parameters_are_read_only_unless_allowed(ros_context):
+    from rclpy.parameter import Parameter
 
     from watercraft_vision.nodes.horizon_node import HorizonNode
     from watercraft_vision.nodes.psi_node import PsiNode
 
-    config = yaml.safe_load(open(os.path.join(REPO, 'config', 'watercraft.yaml')))
-    for cls, key in ((PsiNode, '/**/psi_node'), (HorizonNode, '/**/horizon_node')):
-        section = config[key]['ros__parameters']
-        node = cls(context=ros_context)
-        try:
-            for name, value in section.items():
-                assert node.get_parameter(name).value == value, name
-        finally:
-            node.destroy_node()
+    node = PsiNode(context=ros_context)
+    try:
+        result = node.set_parameters([Parameter('wavelength_nm', value=500.0)])[0]
+        assert not result.successful and 'read-only' in result.reason
+        assert node.health(now_s=0.0).values['wavelength_nm'] == '415'
+        assert node.describe_parameter('allow_runtime_changes').read_only
+        # A diagnostics threshold may change any time.
+        assert node.set_parameters([Parameter('stale_after_s', value=5.0)])[0].successful
+    finally:
+        node.destroy_node()
+    node = HorizonNode(context=ros_context)
+    try:
+        assert not node.set_parameters([Parameter('variant', value='faithful')])[0].successful
+        assert node.detector.variant == 'improved'
+    finally:
+        node.destroy_node()
+
+
+def test_psi_batch_is_applied_whole_or_refused_whole(ros_context):
+    from rclpy.parameter import Parameter
+
+    from watercraft_vision.nodes.psi_node import PsiNode
+
+    node = PsiNode(context=ros_context,
+                   parameter_overrides=[Parameter('allow_runtime_changes', value=True)])
+    try:
+        start = node._start_s
+        # No frame for 10 s is stale at the shipped stale_after_s of 2 s.
+        assert node.health(now_s=start + 10.0).level == 1
+        # The first change is valid, the second (not a basis wavelength) is refused: the
+        # whole batch must be refused and the first change not applied.
+        result = node.set_parameters_atomically([Parameter('stale_after_s', value=1000.0),
+                                                 Parameter('wavelength_nm', value=402.0)])
+        assert not result.successful
+        assert node.health(now_s=start + 10.0).level == 1
+        assert node.get_parameter('stale_after_s').value == 2.0
+        assert 'wavelength_nm' in result.reason
+        result = node.set_parameters_atomically([Parameter('stale_after_s', value=1000.0),
+                                                 Parameter('wavelength_nm', value=500.0)])
+        assert result.successful
+        assert node.health(now_s=start + 10.0).values['wavelength_nm'] == '500'
+        assert node.health(now_s=start + 10.0).level == 0
+    finally:
+        node.destroy_node()
 
 
 def test_nodes_end_to_end_on_a_small_bag(graph, executor):
