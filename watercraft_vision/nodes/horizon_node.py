@@ -5,8 +5,6 @@ import math
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point32
 from geometry_msgs.msg import PolygonStamped
-from rcl_interfaces.msg import ParameterDescriptor
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 
@@ -20,13 +18,26 @@ from watercraft_msgs_py.diagnostics import WARN
 from watercraft_msgs_py.image import image_to_array
 from watercraft_msgs_py.image import ImageFormatError
 from watercraft_msgs_py.node_main import node_main_for
+from watercraft_msgs_py.params import GUARDED
+from watercraft_msgs_py.params import LIVE
+from watercraft_msgs_py.params import NodeParameters
+from watercraft_msgs_py.params import Param
 from watercraft_msgs_py.qos import IMAGE_QOS
 from watercraft_msgs_py.qos import VISION_OUTPUT_QOS
 from watercraft_vision.core.horizon import HorizonDetector
 from watercraft_vision.core.horizon import HorizonParams
 from watercraft_vision.core.horizon import VARIANTS
 
-# Reliable, a few deep: matches best-effort and reliable subscribers; small messages.
+PARAMETERS = NodeParameters('horizon_node', (
+    Param('blur_sigma', 1.0, 'Gaussian standard deviation before Sobel, px',
+          low=0.0, high=50.0, low_open=True, change=GUARDED),
+    Param('candidates', 10, 'candidates scored per frame', low=1, high=1000, change=GUARDED),
+    Param('variant', 'improved', 'improved or faithful (Algorithm 2 as written)',
+          choices=tuple(VARIANTS), change=GUARDED),
+    Param('temporal', True, 'use the previous horizon as a prior (improved)', change=GUARDED),
+    Param('stale_after_s', 2.0, 'no PSI frame for this long: WARN, s',
+          low=0.0, high=3600.0, low_open=True, change=LIVE),
+))
 
 
 def horizon_to_polygon(result, header):
@@ -50,7 +61,7 @@ class HorizonNode(Node):
         polygon when none is found; reliable, depth 5).
     /diagnostics : diagnostic_msgs/DiagnosticArray, ~1 Hz (found share, confidence, roll).
 
-    Parameters
+    Parameters (``PARAMETERS``; read only while running unless ``allow_runtime_changes``)
     ----------
     blur_sigma : float (1.0)
         Gaussian standard deviation before the gradient, px.
@@ -61,25 +72,19 @@ class HorizonNode(Node):
     temporal : bool (true)
         Use the previous frame's horizon as a prior (improved variant).
     stale_after_s : float (2.0)
-        No PSI frame for this long: WARN.
+        No PSI frame for this long: WARN (may change any time).
 
     Changing a parameter rebuilds the detector (its temporal state starts afresh).  Bad
     frames (not mono8, too small) are logged once per kind, counted and skipped.
     """
 
+    PARAMETERS = PARAMETERS
+
     def __init__(self, **kwargs):
-        super().__init__('horizon_node', **kwargs)
-        self._declare('blur_sigma', 1.0, 'Gaussian standard deviation before Sobel, px')
-        self._declare('candidates', 10, 'candidates scored per frame')
-        self._declare('variant', 'improved', 'improved or faithful (Algorithm 2 as written)')
-        self._declare('temporal', True, 'use the previous horizon as a prior (improved)')
-        self._declare('stale_after_s', 2.0, 'no PSI frame for this long: WARN, s')
-        get = self.get_parameter
-        self._settings = {name: get(name).value
-                          for name in ('blur_sigma', 'candidates', 'variant', 'temporal')}
-        self._stale_after_s = float(get('stale_after_s').value)
-        self.detector = self._make_detector(self._settings)
-        self.add_on_set_parameters_callback(self._parameters_callback)
+        super().__init__(PARAMETERS.node, **kwargs)
+        self._settings = self._stale_after_s = self.detector = None
+        self.params = PARAMETERS.declare(self, apply=self._apply_parameters)
+        self._apply_parameters(self.params, frozenset(self.params))
 
         self.frames = 0
         self.found = 0
@@ -93,9 +98,6 @@ class HorizonNode(Node):
         self.create_subscription(Image, topics.PSI, self.psi_callback, IMAGE_QOS)
         self.create_timer(1.0, self._diagnostics_callback)
 
-    def _declare(self, name, default, description):
-        self.declare_parameter(name, default, ParameterDescriptor(description=description))
-
     @staticmethod
     def _make_detector(settings):
         variant = str(settings['variant'])
@@ -105,20 +107,15 @@ class HorizonNode(Node):
             variant, blur_sigma=float(settings['blur_sigma']),
             candidates=int(settings['candidates']), temporal=bool(settings['temporal'])))
 
-    def _parameters_callback(self, params):
-        settings = dict(self._settings)
-        stale = self._stale_after_s
-        for param in params:
-            if param.name in settings:
-                settings[param.name] = param.value
-            elif param.name == 'stale_after_s':
-                stale = float(param.value)
-        try:
+    def _apply_parameters(self, values, changed):
+        settings = {name: values[name]
+                    for name in ('blur_sigma', 'candidates', 'variant', 'temporal')}
+        # Build first (may raise ValueError, refusing the batch), then swap.
+        detector = self.detector
+        if settings != self._settings:
             detector = self._make_detector(settings)
-        except (TypeError, ValueError) as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        self._settings, self.detector, self._stale_after_s = settings, detector, stale
-        return SetParametersResult(successful=True)
+        self._settings, self.detector = settings, detector
+        self._stale_after_s = values['stale_after_s']
 
     def _now_s(self):
         return self.get_clock().now().nanoseconds * 1e-9
