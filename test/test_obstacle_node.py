@@ -187,3 +187,26 @@ def test_bad_inputs_are_counted_and_skipped(rig, executor):
     assert report.level >= 1 and report.values['frames_processed'] >= 1
     status = rig_node.got['diag'][-1].status[0]
     assert status.name == 'watercraft: obstacle_node'
+
+
+def test_a_parameter_change_is_refused_unless_allowed_and_then_takes_effect(ros_context):
+    node = ObstacleNode(context=ros_context)
+    try:
+        result = node.set_parameters([Parameter('variant', value='faithful')])[0]
+        assert not result.successful and 'read-only' in result.reason
+        assert node.health().values['variant'] == 'improved'
+    finally:
+        node.destroy_node()
+    node = ObstacleNode(context=ros_context,
+                        parameter_overrides=[Parameter('allow_runtime_changes', value=True)])
+    try:
+        assert node.set_parameters([Parameter('variant', value='faithful')])[0].successful
+        assert node.health().values['variant'] == 'faithful'
+        # k above n is refused whole; as a batch with a larger n it is taken.
+        result = node.set_parameters([Parameter('persistence_k', value=5)])[0]
+        assert not result.successful and 'persistence_k' in result.reason
+        assert node.set_parameters_atomically([Parameter('persistence_k', value=5),
+                                               Parameter('persistence_n', value=6)]).successful
+        assert (node.params['persistence_k'], node.params['persistence_n']) == (5, 6)
+    finally:
+        node.destroy_node()

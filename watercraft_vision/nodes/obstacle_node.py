@@ -9,7 +9,6 @@ import math
 from geometry_msgs.msg import Pose
 from geometry_msgs.msg import PoseArray
 from geometry_msgs.msg import PolygonStamped
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo
 from sensor_msgs.msg import Image
@@ -21,7 +20,6 @@ from watercraft_msgs_py import frames
 from watercraft_msgs_py import topics
 from watercraft_vision.core.camera import CameraModel
 from watercraft_vision.core.camera import horizon_distance_m
-from watercraft_msgs_py.diagnostics import ERROR
 from watercraft_msgs_py.diagnostics import ErrorCounter
 from watercraft_msgs_py.diagnostics import HealthReport
 from watercraft_msgs_py.diagnostics import OK
@@ -32,10 +30,59 @@ from watercraft_msgs_py.image import array_to_image
 from watercraft_msgs_py.image import image_to_array
 from watercraft_msgs_py.image import ImageFormatError
 from watercraft_msgs_py.node_main import node_main_for
+from watercraft_msgs_py.params import GUARDED
+from watercraft_msgs_py.params import NodeParameters
+from watercraft_msgs_py.params import Param
+from watercraft_msgs_py.params import STARTUP
 from watercraft_msgs_py.qos import CAMERA_INFO_SUB_QOS
 from watercraft_msgs_py.qos import IMAGE_QOS
 from watercraft_msgs_py.qos import TOLERANT_SUB_QOS
 from watercraft_msgs_py.qos import VISION_OUTPUT_QOS
+
+
+def detector_for(values):
+    """The ``ObstacleDetector`` of a set of parameter values; ``ValueError`` if refused."""
+    from watercraft_vision.core.obstacles import ObstacleDetector
+
+    params = dict(persistence_k=values['persistence_k'], persistence_n=values['persistence_n'],
+                  horizontal_fov_deg=values['horizontal_fov_deg'])
+    if values['bins'] > 0:
+        params['bins'] = values['bins']
+    s_min, s_max, s_step = values['scale_min'], values['scale_max'], values['scale_step']
+    if s_min > 0 and s_max >= s_min and s_step > 0:
+        count = int(math.floor((s_max - s_min) / s_step + 1e-9)) + 1
+        params['scales'] = tuple(round(s_min + i * s_step, 9) for i in range(count))
+    if values['persistence_k'] > values['persistence_n']:
+        raise ValueError(f'persistence_k ({values["persistence_k"]}) must not exceed '
+                         f'persistence_n ({values["persistence_n"]})')
+    return ObstacleDetector(values['variant'], **params)
+
+
+_DETECTOR_INPUTS = frozenset({'variant', 'scale_min', 'scale_max', 'scale_step', 'bins',
+                              'persistence_k', 'persistence_n', 'horizontal_fov_deg'})
+
+PARAMETERS = NodeParameters('obstacle_node', (
+    Param('camera_height_m', 1.5, 'Camera height above the water (m), for ranges',
+          low=0.0, high=100.0, low_open=True),
+    Param('horizontal_fov_deg', 60.0, 'Horizontal field of view (deg) used without CameraInfo',
+          low=1.0, high=179.0),
+    Param('variant', 'improved', 'Detector variant: improved | faithful',
+          choices=('improved', 'faithful')),
+    Param('scale_min', 0.0, 'Smallest scale, variance t (px^2); 0 = default',
+          low=0.0, high=1000.0),
+    Param('scale_max', 0.0, 'Largest scale, variance t (px^2); 0 = default',
+          low=0.0, high=1000.0),
+    Param('scale_step', 0.0, 'Scale step, variance (px^2); 0 = default', low=0.0, high=1000.0),
+    Param('bins', 0, "Histogram bins of the Otsu sweep; 0 = the variant's", low=0, high=4096),
+    Param('persistence_k', 2, 'Obstacle kept when seen in k of the last n', low=1, high=100),
+    Param('persistence_n', 3, 'Frames of the persistence window', low=1, high=100),
+    Param('scan_beams', 181, 'Beams of vision/obstacle_scan', low=1, high=10000),
+    Param('frame_buffer', 5, 'PSI frames kept while waiting for their horizon',
+          low=1, high=1000, change=STARTUP),
+    Param('heading_timeout_s', 2.0, 'Heading older than this is not used (s)',
+          low=0.0, high=3600.0, low_open=True, change=GUARDED),
+), check=detector_for)
+
 
 def _stamp_key(header):
     return (int(header.stamp.sec), int(header.stamp.nanosec))
@@ -65,53 +112,26 @@ class ObstacleNode(Node):
     /diagnostics : diagnostic_msgs/DiagnosticArray (1 Hz)
     (outputs reliable, depth 5)
 
-    Parameters
+    Parameters (``PARAMETERS``)
     ----------
     camera_height_m (1.5), horizontal_fov_deg (60.0, used without CameraInfo), variant
     ('improved'), scale_min / scale_max / scale_step (variance t, px^2; 0 = the variant's
     default), bins (0 = the variant's), persistence_k / persistence_n (2 / 3),
-    scan_beams (181),
-    frame_buffer (5 PSI frames waiting for their horizon), heading_timeout_s (2.0).
+    scan_beams (181), heading_timeout_s (2.0): read only while running unless
+    ``allow_runtime_changes`` (then a change rebuilds the detector, whose persistence
+    starts afresh); frame_buffer (5 PSI frames waiting for their horizon), read only.
     """
 
+    PARAMETERS = PARAMETERS
+
     def __init__(self, **kwargs):
-        super().__init__('obstacle_node', **kwargs)
+        super().__init__(PARAMETERS.node, **kwargs)
 
-        def declare(name, default, description):
-            return self.declare_parameter(
-                name, default, ParameterDescriptor(description=description)).value
-
-        self._height = float(declare('camera_height_m', 1.5,
-                                     'Camera height above the water (m), for ranges'))
-        self._fov = float(declare('horizontal_fov_deg', 60.0,
-                                  'Horizontal field of view (deg) used without CameraInfo'))
-        variant = str(declare('variant', 'improved', 'Detector variant: improved | faithful'))
-        s_min = float(declare('scale_min', 0.0, 'Smallest scale, variance t (px^2); 0 = default'))
-        s_max = float(declare('scale_max', 0.0, 'Largest scale, variance t (px^2); 0 = default'))
-        s_step = float(declare('scale_step', 0.0, 'Scale step, variance (px^2); 0 = default'))
-        bins = int(declare('bins', 0, "Histogram bins of the Otsu sweep; 0 = the variant's"))
-        k = int(declare('persistence_k', 2, 'Obstacle kept when seen in k of the last n'))
-        n = int(declare('persistence_n', 3, 'Frames of the persistence window'))
-        self._beams = int(declare('scan_beams', 181, 'Beams of vision/obstacle_scan'))
-        self._buffer = max(int(declare('frame_buffer', 5,
-                                       'PSI frames kept while waiting for their horizon')), 1)
-        self._heading_timeout = float(declare('heading_timeout_s', 2.0,
-                                              'Heading older than this is not used (s)'))
-
-        from watercraft_vision.core.obstacles import ObstacleDetector
-        params = dict(persistence_k=k, persistence_n=n, horizontal_fov_deg=self._fov)
-        if bins > 0:
-            params['bins'] = bins
-        if s_min > 0 and s_max >= s_min and s_step > 0:
-            count = int(math.floor((s_max - s_min) / s_step + 1e-9)) + 1
-            params['scales'] = tuple(round(s_min + i * s_step, 9) for i in range(count))
         self._errors = ErrorCounter()
-        try:
-            self._detector = ObstacleDetector(variant, **params)
-        except ValueError as exc:
-            self.get_logger().error(f'bad obstacle parameters ({exc}); using the defaults')
-            self._errors.add('bad_parameters')
-            self._detector = ObstacleDetector('improved')
+        self._detector = None
+        self.params = PARAMETERS.declare(self, apply=self._apply_parameters)
+        self._apply_parameters(self.params, frozenset(self.params))
+        self._buffer = self.params['frame_buffer']
 
         self._frames = OrderedDict()     # stamp -> Image waiting for its horizon
         self._horizons = OrderedDict()   # stamp -> PolygonStamped waiting for its frame
@@ -136,6 +156,16 @@ class ObstacleNode(Node):
         self.create_subscription(Float64, topics.HEADING_DEG, self.heading_callback,
                                  TOLERANT_SUB_QOS)
         self.create_timer(1.0, self.diagnostics_callback)
+
+    def _apply_parameters(self, values, changed):
+        # Build first (a refused detector refuses the batch), then swap; a change of the
+        # detector's own inputs only (its persistence starts afresh).
+        if self._detector is None or changed & _DETECTOR_INPUTS:
+            self._detector = detector_for(values)
+        self._height = values['camera_height_m']
+        self._fov = values['horizontal_fov_deg']
+        self._beams = values['scan_beams']
+        self._heading_timeout = values['heading_timeout_s']
 
     # -- inputs ----------------------------------------------------------------------------
 
@@ -297,9 +327,7 @@ class ObstacleNode(Node):
             age = (self.get_clock().now().nanoseconds - self._last_frame_ns) / 1e9
             if age > 5.0:
                 report.escalate(STALE, f'no frame for {age:.0f} s')
-        if 'bad_parameters' in self._errors.counts:
-            report.escalate(ERROR, 'bad parameters, running the defaults')
-        elif self._errors.total:
+        if self._errors.total:
             report.escalate(WARN, f'{self._errors.total} bad inputs skipped')
         if report.level == OK:
             report.message = f'{self._last_obstacles} obstacles'
