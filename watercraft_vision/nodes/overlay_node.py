@@ -6,7 +6,6 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PolygonStamped
 from geometry_msgs.msg import PoseArray
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo
 from sensor_msgs.msg import Image
@@ -24,12 +23,32 @@ from watercraft_msgs_py.image import ImageFormatError
 from watercraft_msgs_py.image import image_to_array
 from watercraft_msgs_py.image import to_rgb
 from watercraft_msgs_py.node_main import node_main_for
+from watercraft_msgs_py.params import LIVE
+from watercraft_msgs_py.params import NodeParameters
+from watercraft_msgs_py.params import Param
+from watercraft_msgs_py.params import STARTUP
 from watercraft_msgs_py.qos import CAMERA_INFO_SUB_QOS
 from watercraft_msgs_py.qos import IMAGE_QOS
 from watercraft_msgs_py.qos import IMAGE_RELIABLE_QOS
 from watercraft_msgs_py.qos import TOLERANT_SUB_QOS
 from watercraft_vision.drawing import inputs as overlay_inputs
-# Vision outputs: best effort subscriptions match reliable and best-effort publishers alike.
+
+# The overlay is the operator's picture, not an input of the boat: its parameters may change
+# any time (buffer_size sizes the queues at start).
+PARAMETERS = NodeParameters('overlay_node', (
+    Param('camera_height_m', 1.5, 'camera height above the water, m',
+          low=0.0, high=100.0, low_open=True, change=LIVE),
+    Param('horizontal_fov_deg', 60.0, 'horizontal field of view without CameraInfo, deg',
+          low=1.0, high=179.0, change=LIVE),
+    Param('max_wait_s', 0.3, 'longest wait of an image for its obstacles before drawing it, s',
+          low=0.0, high=10.0, change=LIVE),
+    Param('heading_timeout_s', 2.0, 'a heading older than this is not drawn, s',
+          low=0.0, high=3600.0, low_open=True, change=LIVE),
+    Param('buffer_size', 8, 'images held at most while waiting', low=1, high=1000,
+          change=STARTUP),
+    Param('max_rate_hz', 10.0, 'most overlays per second of header time (0 = every image)',
+          low=0.0, high=1000.0, change=LIVE),
+))
 
 
 def _stamp_ns(header):
@@ -81,7 +100,7 @@ class OverlayNode(Node):
         IMAGE_RELIABLE_QOS (reliable, depth 5: viewers and recorders of either kind).
         ``/diagnostics`` (diagnostic_msgs/DiagnosticArray), 1 Hz.
 
-    Parameters
+    Parameters (``PARAMETERS``; all may change while running but ``buffer_size``)
     ----------
     camera_height_m : float (1.5)
         Camera height above the water, m (foot row of an obstacle from its range).
@@ -98,19 +117,12 @@ class OverlayNode(Node):
         at once (a viewer needs no more, and the CPU is the vision graph's); 0 = every one.
     """
 
+    PARAMETERS = PARAMETERS
+
     def __init__(self, **kwargs):
-        super().__init__('overlay_node', **kwargs)
-        self._declare('camera_height_m', 1.5, 'camera height above the water, m')
-        self._declare('horizontal_fov_deg', 60.0,
-                      'horizontal field of view without CameraInfo, deg')
-        self._declare('max_wait_s', 0.3,
-                      'longest wait of an image for its obstacles before drawing it, s')
-        self._declare('heading_timeout_s', 2.0, 'a heading older than this is not drawn, s')
-        self._declare('buffer_size', 8, 'images held at most while waiting', read_only=True)
-        self._declare('max_rate_hz', 10.0,
-                      'most overlays per second of header time (0 = every image)')
-        get = self.get_parameter
-        limit = max(1, int(get('buffer_size').value))
+        super().__init__(PARAMETERS.node, **kwargs)
+        self.params = PARAMETERS.declare(self)
+        limit = self.params['buffer_size']
 
         self._images = _Keyed(limit)          # stamp -> (header, bgr, received_s)
         self._horizons = _Keyed(4 * limit)    # stamp -> (N, 2) points
@@ -146,10 +158,6 @@ class OverlayNode(Node):
         self.create_timer(0.05, self._flush_callback)
         self.create_timer(1.0, self._diagnostics_callback)
 
-    def _declare(self, name, default, description, read_only=False):
-        self.declare_parameter(name, default, ParameterDescriptor(
-            description=description, read_only=read_only))
-
     def _now_s(self):
         return time.monotonic()
 
@@ -160,7 +168,7 @@ class OverlayNode(Node):
     # -- inputs
     def _image_callback(self, msg):
         stamp = _stamp_ns(msg.header)
-        rate = float(self.get_parameter('max_rate_hz').value)
+        rate = self.params['max_rate_hz']
         last = self._last_accepted_stamp
         # 2 % slack so that a camera at exactly max_rate_hz is not halved by jitter
         if rate > 0 and last is not None and 0 <= stamp - last < 0.98e9 / rate:
@@ -234,7 +242,7 @@ class OverlayNode(Node):
         if self._heading is None:
             return None
         value, at = self._heading
-        if self._now_s() - at > float(self.get_parameter('heading_timeout_s').value):
+        if self._now_s() - at > self.params['heading_timeout_s']:
             return None
         return value
 
@@ -254,7 +262,7 @@ class OverlayNode(Node):
 
     def _flush_callback(self):
         now = self._now_s()
-        wait = float(self.get_parameter('max_wait_s').value)
+        wait = self.params['max_wait_s']
         for stamp in list(self._images):
             _, _, received = self._images[stamp]
             if stamp in self._obstacles:
@@ -267,7 +275,7 @@ class OverlayNode(Node):
         header, bgr, _ = self._images.pop(stamp)
         height, width = bgr.shape[:2]
         camera = overlay_inputs.camera_for(self._camera, width, height,
-                                           float(self.get_parameter('horizontal_fov_deg').value))
+                                           self.params['horizontal_fov_deg'])
         horizon_pts = self._horizons.get(stamp, [])
         mask = self._masks.get(stamp)
         if mask is not None and mask.shape != (height, width):
@@ -277,7 +285,7 @@ class OverlayNode(Node):
         poses = self._obstacles.get(stamp, ([], None))[0]
         obstacles = overlay_inputs.obstacles_from_poses(
             poses, camera, analysis.horizon, mask,
-            float(self.get_parameter('camera_height_m').value))
+            self.params['camera_height_m'])
         analysis = overlay_inputs.build_analysis(width, height, horizon_pts, obstacles, mask)
         enu = overlay_inputs.enu_targets(self._enu.get(stamp, []))
         heading = self._current_heading()
