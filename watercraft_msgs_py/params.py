@@ -239,15 +239,14 @@ class NodeParameters:
         values = {}
         allow = False
         for spec in sorted(self.params, key=lambda p: p.name != ALLOW_RUNTIME_CHANGES):
-            value = spec.default
+            raw = spec.default
             if spec.name in overrides:
-                value = overrides[spec.name].value
-            value = self.validate(spec.name, value)
+                raw = spec.coerce(overrides[spec.name].value)
+            values[spec.name] = self.validate(spec.name, raw)
             try:
-                declared = node.declare_parameter(
-                    spec.name, value, spec.descriptor(self.read_only(spec, allow)),
-                    ignore_override=True)
-                values[spec.name] = self.validate(spec.name, declared.value)
+                node.declare_parameter(spec.name, raw,
+                                       spec.descriptor(self.read_only(spec, allow)),
+                                       ignore_override=True)
             except (ParameterException, ParameterUninitializedException) as exc:
                 raise ParameterError(f'{self.node}: parameter {spec.name}: {exc}', self.node,
                                      spec.name) from None
