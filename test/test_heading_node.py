@@ -255,8 +255,15 @@ def test_silent_device_goes_stale_and_old_sentences_are_not_published(executor, 
     assert probe.headings == [13.0]
 
 
-def test_parameters_are_validated_and_applied(executor, tmp_path):
+def test_parameters_are_read_only_while_running_unless_allowed(executor, tmp_path):
     node = make_node(executor, str(tmp_path / 'none'))
+    result = node.set_parameters([Parameter('heading_reference', value='true')])[0]
+    assert not result.successful and 'read-only' in result.reason
+    assert node._reference == 'magnetic'
+
+
+def test_parameters_are_validated_and_applied(executor, tmp_path):
+    node = make_node(executor, str(tmp_path / 'none'), allow_runtime_changes=True)
     result = node.set_parameters([Parameter('heading_reference', value='grid')])[0]
     assert not result.successful and 'magnetic or true' in result.reason
     result = node.set_parameters([Parameter('timeout_s', value=-1.0)])[0]

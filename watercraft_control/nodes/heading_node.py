@@ -3,8 +3,6 @@
 from collections import deque
 
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import ParameterDescriptor
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.time import Time
 from sensor_msgs.msg import Imu
@@ -21,6 +19,10 @@ from watercraft_msgs_py.diagnostics import to_diagnostic_array
 from watercraft_msgs_py.diagnostics import WARN
 from watercraft_msgs_py.frames import yaw_to_quaternion
 from watercraft_msgs_py.node_main import node_main_for
+from watercraft_msgs_py.params import GUARDED
+from watercraft_msgs_py.params import NodeParameters
+from watercraft_msgs_py.params import Param
+from watercraft_msgs_py.params import STARTUP
 from watercraft_msgs_py.qos import RELIABLE_SENSOR_QOS
 
 STALE = 'stale'        # a sentence older than timeout_s when its turn came: not published
@@ -41,6 +43,33 @@ def _sentence_set(text):
         raise ValueError(f'sentences must be a comma-separated subset of '
                          f'{",".join(sorted(nmea.SENTENCE_FIELDS))}, not {text!r}')
     return frozenset(chosen)
+
+
+PARAMETERS = NodeParameters('heading_node', (
+    Param('port', '/dev/ttyUSB0', 'serial device of the compass (or a pty link)',
+          change=STARTUP),
+    Param('baud', 4800, 'baud rate, 8N1 (KVH 4800, HMR3000 19200)', low=50, high=4_000_000,
+          change=STARTUP),
+    Param('timeout_s', 1.5, 'a heading older than this is stale, in s',
+          low=0.0, high=60.0, low_open=True, change=GUARDED),
+    # `-p heading_reference:=true` and an unquoted `true` in YAML arrive as a bool, which
+    # means 'true' here.
+    Param('heading_reference', compass.MAGNETIC, 'magnetic or true', check=_reference_value,
+          bool_as_text=True, change=GUARDED),
+    Param('magnetic_variation_deg', 0.0,
+          'variation, east positive, deg; used when the sentence has none',
+          low=-180.0, high=180.0, change=GUARDED),
+    Param('heading_stddev_deg', 1.0, 'heading standard deviation, deg', low=0.0, high=180.0,
+          change=GUARDED),
+    Param('frame_id', topics.FRAME_COMPASS, 'frame of compass/imu', change=GUARDED),
+    Param('sentences', 'HDG,HDM,HDT',
+          'comma-separated sentence types to publish (others ignored)', check=_sentence_set,
+          change=GUARDED),
+    Param('read_timeout_s', 0.1, 'serial read timeout, s', low=0.0, high=10.0, low_open=True,
+          change=STARTUP),
+    Param('reconnect_max_s', 1.0, 'longest wait between reopen attempts, s',
+          low=0.0, high=3600.0, low_open=True, change=STARTUP),
+))
 
 
 class HeadingNode(Node):
@@ -66,7 +95,8 @@ class HeadingNode(Node):
         Device state (ERROR when absent or lost, naming the fault), sentence rate, age of
         the last sentence, counts of every kind of rejected input.
 
-    Parameters
+    Parameters (``PARAMETERS``; all read only while running unless ``allow_runtime_changes``,
+    which lets the guarded ones below port and baud change)
     ----------
     port : str ('/dev/ttyUSB0'), read only
     baud : int (4800), read only; 8N1
@@ -86,37 +116,15 @@ class HeadingNode(Node):
     reconnect_max_s : float (1.0), read only: the longest wait between two attempts to open.
     """
 
-    def __init__(self, **kwargs):
-        super().__init__('heading_node', **kwargs)
-        self._declare('port', '/dev/ttyUSB0', 'serial device of the compass (or a pty link)',
-                      read_only=True)
-        self._declare('baud', 4800, 'baud rate, 8N1 (KVH 4800, HMR3000 19200)',
-                      read_only=True)
-        self._declare('timeout_s', 1.5, 'a heading older than this is stale, in s')
-        # Dynamically typed: `-p heading_reference:=true` and an unquoted `true` in YAML
-        # arrive as a bool, which means 'true' here.
-        self._declare('heading_reference', compass.MAGNETIC, 'magnetic or true',
-                      dynamic_typing=True)
-        self._declare('magnetic_variation_deg', 0.0,
-                      'variation, east positive, deg; used when the sentence has none')
-        self._declare('heading_stddev_deg', 1.0, 'heading standard deviation, deg')
-        self._declare('frame_id', topics.FRAME_COMPASS, 'frame of compass/imu')
-        self._declare('sentences', 'HDG,HDM,HDT',
-                      'comma-separated sentence types to publish (others ignored)')
-        self._declare('read_timeout_s', 0.1, 'serial read timeout, s', read_only=True)
-        self._declare('reconnect_max_s', 1.0, 'longest wait between reopen attempts, s',
-                      read_only=True)
+    PARAMETERS = PARAMETERS
 
-        get = self.get_parameter
-        self._port = get('port').value
-        self._baud = int(get('baud').value)
-        self._reference = _reference_value(get('heading_reference').value)
-        self._variation = float(get('magnetic_variation_deg').value)
-        self._filter = compass.HeadingFilter(float(get('timeout_s').value))
-        self._stddev = float(get('heading_stddev_deg').value)
-        self._frame_id = get('frame_id').value
-        self._sentences = _sentence_set(get('sentences').value)
-        self.add_on_set_parameters_callback(self._parameters_callback)
+    def __init__(self, **kwargs):
+        super().__init__(PARAMETERS.node, **kwargs)
+        self.params = p = PARAMETERS.declare(self, apply=self._apply_parameters)
+        self._port = p['port']
+        self._baud = p['baud']
+        self._filter = compass.HeadingFilter(p['timeout_s'])
+        self._apply_parameters(p, frozenset(p))
 
         self._heading_pub = self.create_publisher(Float64, topics.HEADING_DEG, RELIABLE_SENSOR_QOS)
         self._imu_pub = self.create_publisher(Imu, topics.COMPASS_IMU, RELIABLE_SENSOR_QOS)
@@ -135,45 +143,23 @@ class HeadingNode(Node):
         self._guard = self.create_guard_condition(self._drain_callback)
         self._decoder = nmea.HeadingDecoder(on_reject=self._reject)
         self._reader = serial_lines.SerialLineReader(
-            serial_lines.serial_opener(self._port, self._baud,
-                                       float(get('read_timeout_s').value)),
+            serial_lines.serial_opener(self._port, self._baud, p['read_timeout_s']),
             on_line=self._sentence_received, on_state=self._state_changed,
             splitter=self._decoder, backoff_s=0.1,
-            max_backoff_s=float(get('reconnect_max_s').value), clock=self._now_s,
+            max_backoff_s=p['reconnect_max_s'], clock=self._now_s,
             name='heading-serial')
         self._diag_timer = self.create_timer(1.0, self._diagnostics_callback)
         self._reader.start()
 
     # -- parameters
-    def _declare(self, name, default, description, read_only=False, dynamic_typing=False):
-        self.declare_parameter(name, default, ParameterDescriptor(
-            description=description, read_only=read_only, dynamic_typing=dynamic_typing))
-
-    def _parameters_callback(self, params):
-        updates = {}
-        for param in params:
-            try:
-                if param.name == 'heading_reference':
-                    updates['_reference'] = _reference_value(param.value)
-                elif param.name == 'magnetic_variation_deg':
-                    updates['_variation'] = float(param.value)
-                elif param.name == 'timeout_s':
-                    updates['_filter_timeout'] = compass.HeadingFilter(
-                        float(param.value)).timeout_s
-                elif param.name == 'heading_stddev_deg':
-                    updates['_stddev'] = float(param.value)
-                elif param.name == 'frame_id':
-                    updates['_frame_id'] = str(param.value)
-                elif param.name == 'sentences':
-                    updates['_sentences'] = _sentence_set(param.value)
-            except (TypeError, ValueError) as exc:
-                return SetParametersResult(successful=False, reason=str(exc))
-        timeout = updates.pop('_filter_timeout', None)
-        if timeout is not None:
-            self._filter.timeout_s = timeout
-        for attribute, value in updates.items():
-            setattr(self, attribute, value)
-        return SetParametersResult(successful=True)
+    def _apply_parameters(self, values, changed):
+        # Validated already (params.py): nothing here can fail half-way.
+        self._reference = values['heading_reference']
+        self._variation = values['magnetic_variation_deg']
+        self._filter.timeout_s = values['timeout_s']
+        self._stddev = values['heading_stddev_deg']
+        self._frame_id = values['frame_id']
+        self._sentences = values['sentences']
 
     # -- reader thread side (must not block)
     def _now_s(self):
