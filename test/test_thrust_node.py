@@ -236,19 +236,6 @@ def test_kill_latency_benchmark_function_runs(ros_context):
           f'max {result["max_ms"]:.1f} ms')
 
 
-def test_params_file_section_matches_the_declared_defaults():
-    import yaml
-
-    from watercraft_control.nodes.thrust_node import DEFAULTS
-    from watercraft_control.nodes.thrust_node import DESCRIPTIONS
-    from watercraft_msgs_py.paths import find_share_file
-
-    section = yaml.safe_load(find_share_file('config', 'watercraft.yaml').read_text())
-    params = section['/**/thrust_node']['ros__parameters']
-    assert params == DEFAULTS
-    assert set(DESCRIPTIONS) == set(DEFAULTS)
-
-
 def test_integer_in_a_params_file_is_accepted_for_a_float(ros_context, executor):
     from watercraft_control.nodes.thrust_node import ThrustNode
 

@@ -12,7 +12,6 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
@@ -35,52 +34,60 @@ from watercraft_msgs_py.diagnostics import ErrorCounter
 from watercraft_msgs_py.diagnostics import HealthReport
 from watercraft_msgs_py.diagnostics import to_diagnostic_array
 from watercraft_msgs_py.node_main import node_main_for
+from watercraft_msgs_py.params import GUARDED
+from watercraft_msgs_py.params import NodeParameters
+from watercraft_msgs_py.params import Param
+from watercraft_msgs_py.params import STARTUP
 from watercraft_msgs_py.qos import COMMAND_QOS
 from watercraft_msgs_py.qos import LATCHED_QOS
 from watercraft_msgs_py.qos import RELIABLE_SENSOR_QOS
 
-DEFAULTS = {
-    'port': '/dev/ttyUSB0',
-    'baud': 57600,
-    'calibration_file': '',
-    'max_surge_speed': 1.5,
-    'max_yaw_rate': 0.6,
-    'steering_throttle_mix': 0.5,
-    'thrust_asymmetry': 2.5,
-    'cmd_timeout_s': 0.5,
-    'kill_timeout_s': 0.5,
-    'detent_interval_s': 0.25,
-    'reverse_delay_s': 1.0,
-    'hysteresis': 0.2,
-    'update_period_s': 0.05,
-    'poll_period_s': 0.2,
-    'reply_timeout_s': 0.1,
-    'retries': 2,
-    'diagnostics_period_s': 1.0,
-}
+def _below_half(value):
+    if value >= 0.5:
+        raise ValueError(f'hysteresis must be below 0.5 detent, got {value!r}')
+    return value
 
-DESCRIPTIONS = {
-    'port': 'serial port of the stepper controller (KTA-290 style, port axis 1, starboard 2)',
-    'baud': 'baud rate of the stepper controller, 8N1',
-    'calibration_file': 'rotary switch calibration YAML; empty = the installed '
-                        'config/rotary_switches.yaml',
-    'max_surge_speed': 'cmd_vel linear.x (m/s) that means full throttle',
-    'max_yaw_rate': 'cmd_vel angular.z (rad/s, left positive) that means full steering',
-    'steering_throttle_mix': 'priority on saturation, 0..1: 0.5 fair, 1 steering first, '
-                             '0 throttle first (as ArduPilot MOT_STR_THR_MIX)',
-    'thrust_asymmetry': 'ahead over astern thrust at full command (MOT_THST_ASYM); 5 ahead '
-                        'and 2 astern detents give 2.5',
-    'cmd_timeout_s': 'commands older than this stop both switches (s)',
-    'kill_timeout_s': 'a kill state not heard for this long stops both switches (s)',
-    'detent_interval_s': 'at most one detent step per switch per this interval (s)',
-    'reverse_delay_s': 'rest at off before reversing (s), as ArduPilot MOT_REV_DELAY',
-    'hysteresis': 'extra band, in detents, before the quantiser leaves a detent (0..0.5)',
-    'update_period_s': 'period of the control update (slew, timeouts), steady clock (s)',
-    'poll_period_s': 'period of the PSTT position poll, also the liveness check (s)',
-    'reply_timeout_s': 'wait for one reply line from the controller (s)',
-    'retries': 'retries of a command before the controller counts as lost',
-    'diagnostics_period_s': 'period of the diagnostics on /diagnostics (s)',
-}
+
+# Everything the controller and the serial drive are built from is read only (held by them
+# from the start); the cmd_vel scaling and mixing are guarded (read per command).
+PARAMETERS = NodeParameters('thrust_node', (
+    Param('port', '/dev/ttyUSB0',
+          'serial port of the stepper controller (KTA-290 style, port axis 1, starboard 2)',
+          change=STARTUP),
+    Param('baud', 57600, 'baud rate of the stepper controller, 8N1', low=50, high=4_000_000,
+          change=STARTUP),
+    Param('calibration_file', '', 'rotary switch calibration YAML; empty = the installed '
+          'config/rotary_switches.yaml', change=STARTUP),
+    Param('max_surge_speed', 1.5, 'cmd_vel linear.x (m/s) that means full throttle',
+          low=0.0, high=20.0, low_open=True, change=GUARDED),
+    Param('max_yaw_rate', 0.6, 'cmd_vel angular.z (rad/s, left positive) that means full '
+          'steering', low=0.0, high=10.0, low_open=True, change=GUARDED),
+    Param('steering_throttle_mix', 0.5, 'priority on saturation, 0..1: 0.5 fair, 1 steering '
+          'first, 0 throttle first (as ArduPilot MOT_STR_THR_MIX)', low=0.0, high=1.0,
+          change=GUARDED),
+    Param('thrust_asymmetry', 2.5, 'ahead over astern thrust at full command (MOT_THST_ASYM); '
+          '5 ahead and 2 astern detents give 2.5', low=0.1, high=10.0, change=GUARDED),
+    Param('cmd_timeout_s', 0.5, 'commands older than this stop both switches (s)',
+          low=0.0, high=10.0, low_open=True, change=STARTUP),
+    Param('kill_timeout_s', 0.5, 'a kill state not heard for this long stops both switches (s)',
+          low=0.0, high=10.0, low_open=True, change=STARTUP),
+    Param('detent_interval_s', 0.25, 'at most one detent step per switch per this interval (s)',
+          low=0.0, high=10.0, change=STARTUP),
+    Param('reverse_delay_s', 1.0, 'rest at off before reversing (s), as ArduPilot '
+          'MOT_REV_DELAY', low=0.0, high=60.0, change=STARTUP),
+    Param('hysteresis', 0.2, 'extra band, in detents, before the quantiser leaves a detent '
+          '(0..0.5)', low=0.0, high=0.5, check=_below_half, change=STARTUP),
+    Param('update_period_s', 0.05, 'period of the control update (slew, timeouts), steady '
+          'clock (s)', low=0.0, high=1.0, low_open=True, change=STARTUP),
+    Param('poll_period_s', 0.2, 'period of the PSTT position poll, also the liveness check (s)',
+          low=0.0, high=10.0, low_open=True, change=STARTUP),
+    Param('reply_timeout_s', 0.1, 'wait for one reply line from the controller (s)',
+          low=0.0, high=10.0, low_open=True, change=STARTUP),
+    Param('retries', 2, 'retries of a command before the controller counts as lost',
+          low=0, high=100, change=STARTUP),
+    Param('diagnostics_period_s', 1.0, 'period of the diagnostics on /diagnostics (s)',
+          low=0.0, high=60.0, low_open=True, change=STARTUP),
+))
 
 
 class ThrustNode(Node):
@@ -100,12 +107,14 @@ class ThrustNode(Node):
         ``starboard_rotary_switch``, positions = shaft angles in rad from the controller's
         step count; RELIABLE_SENSOR_QOS) after each poll; ``/diagnostics`` at ~1 Hz.
     Parameters
-        See ``DEFAULTS`` / ``DESCRIPTIONS``: ``port``, ``baud`` (57600),
+        See ``PARAMETERS``: ``port``, ``baud`` (57600),
         ``calibration_file``, ``max_surge_speed``, ``max_yaw_rate``,
         ``steering_throttle_mix``, ``thrust_asymmetry``, ``cmd_timeout_s`` (0.5),
         ``kill_timeout_s`` (0.5), ``detent_interval_s``, ``reverse_delay_s``, ``hysteresis``,
         ``update_period_s``, ``poll_period_s``, ``reply_timeout_s``, ``retries``,
-        ``diagnostics_period_s`` (read at start).
+        ``diagnostics_period_s``: read only; ``max_surge_speed``, ``max_yaw_rate``,
+        ``steering_throttle_mix`` and ``thrust_asymmetry`` also, unless
+        ``allow_runtime_changes``.
 
     Safety: starts stopped and killed until a ``safety/kill`` false is heard; stops at once
     (overriding the slew) on a kill, on a kill state unheard for ``kill_timeout_s``, on a
@@ -114,21 +123,11 @@ class ThrustNode(Node):
     the serial thread from the subscription callback itself (not the next timer tick).
     """
 
+    PARAMETERS = PARAMETERS
+
     def __init__(self, open_port=None, **kwargs):
-        super().__init__('thrust_node', **kwargs)
-        for name, default in DEFAULTS.items():
-            # dynamic typing: a params file may write 2 for 2.0; values are cast on use
-            self.declare_parameter(name, default, ParameterDescriptor(
-                description=DESCRIPTIONS[name], read_only=True, dynamic_typing=True))
-        p = {name: self.get_parameter(name).value for name in DEFAULTS}
-        for name, default in DEFAULTS.items():
-            if isinstance(default, float):
-                p[name] = float(p[name])
-            elif isinstance(default, int):
-                p[name] = int(p[name])
-            else:
-                p[name] = str(p[name])
-        self.params = p
+        super().__init__(PARAMETERS.node, **kwargs)
+        self.params = p = PARAMETERS.declare(self)
         self._lock = threading.Lock()
         self._events = []           # drive events from the serial thread, handled in ticks
         self._positions = None
