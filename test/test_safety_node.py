@@ -320,30 +320,17 @@ def test_stalled_node_kills_before_publishing_again(executor, ros_context, shore
     probe.spin_until_killed(False)
 
 
-def test_bad_parameters_fall_back_safely(executor, ros_context):
-    node = make_safety_node(executor, ros_context, heartbeat_timeout_s=-1.0,
-                            relay_port='loop://', relay_pin='ri')
-    assert node.latch.config.heartbeat_timeout_s == 0.5
-    assert node.relay_monitor is None
-    assert node.errors.counts['bad_parameter'] == 2
-    assert 'relay_pin' in node.health().message
+def test_bad_parameters_refuse_the_node(executor, ros_context):
+    from watercraft_control.nodes.safety_node import SafetyNode
+    from watercraft_msgs_py.params import ParameterError
 
-
-def test_params_file_section_matches_the_declared_defaults():
-    import yaml
-
-    from watercraft_control.nodes.safety_node import DEFAULTS
-    from watercraft_control.nodes.safety_node import DESCRIPTIONS
-    from watercraft_msgs_py.paths import find_share_file
-
-    section = yaml.safe_load(find_share_file('config', 'watercraft.yaml').read_text())
-    assert section['/**/safety_node']['ros__parameters'] == DEFAULTS
-    assert set(DESCRIPTIONS) == set(DEFAULTS)
+    for name, value in (('heartbeat_timeout_s', -1.0), ('relay_pin', 'ri'),
+                        ('relay_required', 'yes')):
+        with pytest.raises(ParameterError, match=name):
+            SafetyNode(context=ros_context, parameter_overrides=[Parameter(name, value=value)])
 
 
 def test_integer_in_a_params_file_is_accepted_for_a_float(executor, ros_context):
-    node = make_safety_node(executor, ros_context, heartbeat_timeout_s=1,
-                            relay_required='yes')
+    node = make_safety_node(executor, ros_context, heartbeat_timeout_s=1)
     assert node.latch.config.heartbeat_timeout_s == 1.0
-    assert node.latch.config.relay_required is True     # bad value -> the safe default
-    assert node.errors.counts['bad_parameter'] == 1
+    assert not node.errors.total

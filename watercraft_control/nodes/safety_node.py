@@ -7,7 +7,6 @@ Thin ROS glue around ``watercraft_control.core.safety.SafetyLatch`` (the logic) 
 
 import threading
 
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock
 from rclpy.clock import ClockType
@@ -31,58 +30,56 @@ from watercraft_msgs_py.diagnostics import OK
 from watercraft_msgs_py.diagnostics import to_diagnostic_array
 from watercraft_msgs_py.diagnostics import WARN
 from watercraft_msgs_py.node_main import node_main_for
+from watercraft_msgs_py.params import NodeParameters
+from watercraft_msgs_py.params import Param
+from watercraft_msgs_py.params import STARTUP
 from watercraft_msgs_py.qos import heartbeat_qos
 from watercraft_msgs_py.qos import LATCHED_QOS
 
-DEFAULTS = {
-    'heartbeat_timeout_s': 0.5,
-    'heartbeat_qos_deadline': True,
-    'relay_port': '',
-    'relay_pin': 'cts',
-    'relay_invert': False,
-    'relay_poll_period_s': 0.01,
-    'relay_reopen_period_s': 1.0,
-    'relay_input_timeout_s': 0.0,
-    'relay_required': True,
-    'kill_on_thrust_failure': False,
-    'thrust_diagnostic_name': 'thrust_node',
-    'thrust_diagnostic_timeout_s': 3.0,
-    'watchdog_period_s': 0.02,
-    'stall_kill_s': 0.5,
-    'rearm_holdoff_s': 0.3,
-    'kill_publish_period_s': 0.1,
-    'diagnostics_period_s': 1.0,
-}
-
-DESCRIPTIONS = {
-    'heartbeat_timeout_s': 'kill when no safety/heartbeat arrived for this long (s)',
-    'heartbeat_qos_deadline': 'request a DDS deadline of heartbeat_timeout_s on the heartbeat '
-                              'subscription (the shore publisher must offer one no longer); '
-                              'false accepts any reliable publisher (the watchdog still runs)',
-    'relay_port': 'serial port whose modem-status pin senses the shore relay; empty = the '
-                  'relay state comes from safety/relay_input',
-    'relay_pin': 'modem-status pin of relay_port: cts, dsr or cd (asserted = relay closed)',
-    'relay_invert': 'true when the sense pin is asserted while the relay is open',
-    'relay_poll_period_s': 'polling period of the relay pin (s), in a thread of its own',
-    'relay_reopen_period_s': 'wait between attempts to reopen a lost relay port (s)',
-    'relay_input_timeout_s': 'a safety/relay_input reading older than this counts as open '
-                             '(s); 0 = the last reading holds (latched topic)',
-    'relay_required': 'a re-arm needs the relay known closed; false for a boat without relay '
-                      'sensing (a reading that says open still kills)',
-    'kill_on_thrust_failure': 'kill when the thrust node reports ERROR (or goes silent) on '
-                              '/diagnostics',
-    'thrust_diagnostic_name': 'substring of the thrust node status name on /diagnostics',
-    'thrust_diagnostic_timeout_s': 'thrust diagnostics older than this count as a failure (s)',
-    'watchdog_period_s': 'period of the heartbeat watchdog timer (s, steady clock)',
-    'stall_kill_s': 'kill when this node itself was stalled (its watchdog did not run) for '
-                    'longer than this (s): a hung and resumed safety node must not let the '
-                    'boat move again without a re-arm; keep it <= thrust_node kill_timeout_s',
-    'rearm_holdoff_s': 'a re-arm is refused until the kill is this old (s), so every node has '
-                       'heard the kill (republished) before it can be cleared',
-    'kill_publish_period_s': 'the kill state is republished this often (s) so the thrust '
-                             'node can tell a dead safety node (its kill_timeout_s)',
-    'diagnostics_period_s': 'period of the diagnostics on /diagnostics (s)',
-}
+# All read only: the latch, the subscriptions' QoS, the relay thread and the timers are
+# built from them at start, and nothing on the network may loosen the kill switch.
+PARAMETERS = NodeParameters('safety_node', (
+    Param('heartbeat_timeout_s', 0.5, 'kill when no safety/heartbeat arrived for this long (s)',
+          low=0.0, high=60.0, low_open=True, change=STARTUP),
+    Param('heartbeat_qos_deadline', True, 'request a DDS deadline of heartbeat_timeout_s on '
+          'the heartbeat subscription (the shore publisher must offer one no longer); false '
+          'accepts any reliable publisher (the watchdog still runs)', change=STARTUP),
+    Param('relay_port', '', 'serial port whose modem-status pin senses the shore relay; '
+          'empty = the relay state comes from safety/relay_input', change=STARTUP),
+    Param('relay_pin', 'cts', 'modem-status pin of relay_port: cts, dsr or cd (asserted = '
+          'relay closed)', check=check_pin, change=STARTUP),
+    Param('relay_invert', False, 'true when the sense pin is asserted while the relay is open',
+          change=STARTUP),
+    Param('relay_poll_period_s', 0.01, 'polling period of the relay pin (s), in a thread of '
+          'its own', low=0.0, high=10.0, low_open=True, change=STARTUP),
+    Param('relay_reopen_period_s', 1.0, 'wait between attempts to reopen a lost relay port (s)',
+          low=0.0, high=3600.0, low_open=True, change=STARTUP),
+    Param('relay_input_timeout_s', 0.0, 'a safety/relay_input reading older than this counts '
+          'as open (s); 0 = the last reading holds (latched topic)', low=0.0, high=3600.0,
+          change=STARTUP),
+    Param('relay_required', True, 'a re-arm needs the relay known closed; false for a boat '
+          'without relay sensing (a reading that says open still kills)', change=STARTUP),
+    Param('kill_on_thrust_failure', False, 'kill when the thrust node reports ERROR (or goes '
+          'silent) on /diagnostics', change=STARTUP),
+    Param('thrust_diagnostic_name', 'thrust_node', 'substring of the thrust node status name '
+          'on /diagnostics', change=STARTUP),
+    Param('thrust_diagnostic_timeout_s', 3.0, 'thrust diagnostics older than this count as a '
+          'failure (s)', low=0.0, high=3600.0, low_open=True, change=STARTUP),
+    Param('watchdog_period_s', 0.02, 'period of the heartbeat watchdog timer (s, steady clock)',
+          low=0.0, high=10.0, low_open=True, change=STARTUP),
+    Param('stall_kill_s', 0.5, 'kill when this node itself was stalled (its watchdog did not '
+          'run) for longer than this (s): a hung and resumed safety node must not let the '
+          'boat move again without a re-arm; keep it <= thrust_node kill_timeout_s',
+          low=0.0, high=60.0, low_open=True, change=STARTUP),
+    Param('rearm_holdoff_s', 0.3, 'a re-arm is refused until the kill is this old (s), so '
+          'every node has heard the kill (republished) before it can be cleared',
+          low=0.0, high=60.0, change=STARTUP),
+    Param('kill_publish_period_s', 0.1, 'the kill state is republished this often (s) so the '
+          'thrust node can tell a dead safety node (its kill_timeout_s)',
+          low=0.0, high=10.0, low_open=True, change=STARTUP),
+    Param('diagnostics_period_s', 1.0, 'period of the diagnostics on /diagnostics (s)',
+          low=0.0, high=60.0, low_open=True, change=STARTUP),
+))
 
 
 class SafetyNode(Node):
@@ -108,7 +105,7 @@ class SafetyNode(Node):
         message says why).  A re-arm never starts motion: the thrust node waits for a
         command newer than it.
     Parameters
-        See ``DEFAULTS`` / ``DESCRIPTIONS`` (all read-only): ``heartbeat_timeout_s`` (0.5),
+        See ``PARAMETERS`` (all read-only): ``heartbeat_timeout_s`` (0.5),
         ``heartbeat_qos_deadline``, ``relay_port`` (''), ``relay_pin`` ('cts'),
         ``relay_invert``, ``relay_poll_period_s``, ``relay_reopen_period_s``,
         ``relay_input_timeout_s``, ``relay_required``, ``kill_on_thrust_failure``,
@@ -121,17 +118,14 @@ class SafetyNode(Node):
     on its own meanwhile (kill_timeout_s) and must not restart without a re-arm.
     """
 
+    PARAMETERS = PARAMETERS
+
     def __init__(self, **kwargs):
-        super().__init__('safety_node', **kwargs)
-        for name, default in DEFAULTS.items():
-            # dynamic typing: a params file may write 1 for 1.0; values are cast below
-            self.declare_parameter(name, default, ParameterDescriptor(
-                description=DESCRIPTIONS[name], read_only=True, dynamic_typing=True))
+        super().__init__(PARAMETERS.node, **kwargs)
         self.errors = ErrorCounter()
         self._lock = threading.RLock()
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        p = self._validated({name: self.get_parameter(name).value for name in DEFAULTS})
-        self.params = p
+        self.params = p = PARAMETERS.declare(self)
 
         self.latch = SafetyLatch(SafetyConfig(
             heartbeat_timeout_s=p['heartbeat_timeout_s'],
@@ -206,56 +200,6 @@ class SafetyNode(Node):
             f'killed at start-up; relay from {source}, heartbeat timeout '
             f'{p["heartbeat_timeout_s"]:.2f} s; call {topics.SAFETY_REARM} to arm')
 
-    # -- parameters ----------------------------------------------------------------------
-    def _validated(self, p):
-        for name, default in DEFAULTS.items():
-            value = p[name]
-            try:
-                if isinstance(default, bool):
-                    if not isinstance(value, bool):
-                        raise TypeError('not a boolean')
-                elif isinstance(default, float):
-                    value = float(value)
-                else:
-                    value = str(value)
-            except (TypeError, ValueError) as exc:
-                self.get_logger().error(f'{name}={value!r}: {exc}; using {default!r}')
-                self.errors.add('bad_parameter')
-                value = default
-            p[name] = value
-
-        def positive(name):
-            value = p[name]
-            if not isinstance(value, (int, float)) or not value > 0.0 or value == float('inf'):
-                self.get_logger().error(
-                    f'{name}={value!r} is not a positive number; using {DEFAULTS[name]}')
-                self.errors.add('bad_parameter')
-                p[name] = DEFAULTS[name]
-            p[name] = float(p[name])
-
-        for name in ('heartbeat_timeout_s', 'relay_poll_period_s', 'relay_reopen_period_s',
-                     'thrust_diagnostic_timeout_s', 'watchdog_period_s', 'stall_kill_s',
-                     'kill_publish_period_s', 'diagnostics_period_s'):
-            positive(name)
-        for name in ('relay_input_timeout_s', 'rearm_holdoff_s'):
-            if not 0.0 <= p[name] < float('inf'):
-                self.get_logger().error(f'{name}={p[name]!r} must be >= 0; using '
-                                        f'{DEFAULTS[name]}')
-                self.errors.add('bad_parameter')
-                p[name] = DEFAULTS[name]
-        if p['relay_port']:
-            try:
-                p['relay_pin'] = check_pin(p['relay_pin'])
-            except ValueError as exc:
-                # A bad pin name must not arm anything, and falling back to the topic would
-                # silently change the safety wiring: the relay stays unknown (no re-arm).
-                self.get_logger().error(f'{exc}; the relay stays unknown (no re-arm)')
-                self.errors.add('bad_parameter')
-                p['relay_port'] = ''
-                p['relay_required'] = True
-                p['_relay_disabled'] = True
-        return p
-
     # -- time ----------------------------------------------------------------------------
     def _now(self):
         # The watchdog runs on the steady clock: a paused simulated clock must not stop it.
@@ -287,7 +231,7 @@ class SafetyNode(Node):
 
     def _relay_input_callback(self, msg):
         with self._lock:
-            if self.relay_monitor is not None or self.params.get('_relay_disabled'):
+            if self.relay_monitor is not None:
                 self.relay_input_ignored += 1
                 return
             now = self._now()
@@ -428,8 +372,6 @@ class SafetyNode(Node):
                 report.escalate(OK, 'armed')
             if self.relay_monitor is not None and not self.relay_monitor.port_open:
                 report.escalate(ERROR, f'relay sense port not open ({self.relay_monitor.reason})')
-            if self.params.get('_relay_disabled'):
-                report.escalate(ERROR, 'relay_pin invalid: relay not sensed')
             if self.errors.counts.get('incompatible_qos'):
                 report.escalate(ERROR, 'publisher with incompatible QoS')
             return report
