@@ -2,7 +2,9 @@
 # Use: `watercraft run --params-file config/watercraft.yaml` or
 #      `ros2 run watercraft psi_node --ros-args --params-file config/watercraft.yaml`.
 # Each node's section is kept by that node's owner; names and units follow interfaces.md
-# (SI units, seconds, radians, `_deg` where the name says so).
+# (SI units, seconds, radians, `_deg` where the name says so).  A wrong type or a value out
+# of range stops the node at start-up with one line; what the boat sees or does is read only
+# while running unless the node's allow_runtime_changes is true (README, "Parameters").
 /**:
   ros__parameters: {}
 
@@ -11,6 +13,7 @@
     wavelength_nm: 415.0        # nm, PSI wavelength (400..695 in 5 nm steps); 0 = automatic
     auto_interval_s: 10.0       # s, automatic wavelength chosen again after this long
     stale_after_s: 2.0          # s without a camera frame: WARN in diagnostics
+    allow_runtime_changes: false  # true: the wavelength may change while running
 
 /**/horizon_node:
   ros__parameters:
@@ -19,6 +22,7 @@
     variant: improved           # improved | faithful (Algorithm 2 as written)
     temporal: true              # previous horizon as a prior (improved variant)
     stale_after_s: 2.0          # s without a PSI frame: WARN in diagnostics
+    allow_runtime_changes: false  # true: the detector settings may change while running
 
 /**/obstacle_node:
   ros__parameters:
@@ -34,6 +38,7 @@
     scan_beams: 181             # beams of vision/obstacle_scan across the field of view
     frame_buffer: 5             # PSI frames waiting for their horizon (matched by stamp)
     heading_timeout_s: 2.0      # s; an older compass heading gives no vision/obstacles_enu
+    allow_runtime_changes: false  # true: all but frame_buffer may change while running
 
 /**/overlay_node:
   ros__parameters:
@@ -58,6 +63,7 @@
     sentences: HDG,HDM,HDT        # types to publish; pick one if the device sends several
     read_timeout_s: 0.1           # s, one serial read (bounds shutdown latency)
     reconnect_max_s: 1.0          # s, longest wait between attempts to reopen the port
+    allow_runtime_changes: false  # true: all but port, baud and the serial timing may change
 
 /**/thrust_node:
   ros__parameters:
@@ -82,6 +88,7 @@
     reply_timeout_s: 0.1          # s to wait for one reply line
     retries: 2                    # retries before the controller counts as lost
     diagnostics_period_s: 1.0     # s
+    allow_runtime_changes: false  # true: the cmd_vel scaling and mixing may change running
 
 /**/safety_node:
   ros__parameters:

@@ -93,6 +93,22 @@ def _prepare_out(out):
     return out
 
 
+def check_node_params(params_file, node_names, namespace):
+    """Refuse a params file the node processes would refuse, before any is started."""
+    from watercraft_msgs_py.cli import CommandError
+    from watercraft_msgs_py.params import check_params_files
+    from watercraft_msgs_py.params import ParameterError
+    from watercraft_msgs_py.paths import find_share_file
+    from watercraft_vision.tools.node_table import load_node_class
+
+    path = params_file or str(find_share_file('config', 'watercraft.yaml'))
+    try:
+        check_params_files([path], [load_node_class(name).PARAMETERS for name in node_names],
+                           namespace)
+    except ParameterError as exc:
+        raise CommandError(str(exc)) from None
+
+
 def replay_command(args):
     from watercraft_msgs_py.bag import bag_info
     from watercraft_msgs_py.bag import BagError
@@ -110,6 +126,7 @@ def replay_command(args):
     if camera_topic not in names:
         raise CommandError(f'{args.bag} has no {camera_topic} topic (topics: '
                            f'{", ".join(names) or "none"})')
+    check_node_params(args.params_file, VISION_PROCESSES, namespace)
     out = _prepare_out(args.out or default_out_dir(args.bag))
     truth = truth_sidecar(args.bag)
     result = run_replay(args.bag, out, namespace=namespace, rate=args.rate,
