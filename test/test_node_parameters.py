@@ -143,6 +143,17 @@ def test_overrides_are_checked_and_named(tmp_path):
         check_params_files([zero], tables)
 
 
+def test_precedence_is_rcl_s_a_node_section_beats_a_plain_override():
+    # rcl applies one entry per node pattern in the order each first appears, and a plain
+    # -p joins the '/**' entry: the shipped file's '/**' comes before its node sections, so
+    # they win over -p (as the README says), and the -p value is never used.
+    tables = [table('thrust_node')]
+    check_arguments(['x', '--ros-args', '--params-file', CONFIG, '-p', 'max_surge_speed:=0'],
+                    tables, '/watercraft')
+    with pytest.raises(ParameterError, match='max_surge_speed'):
+        check_arguments(['x', '--ros-args', '-p', 'max_surge_speed:=0'], tables, '/watercraft')
+
+
 def test_node_patterns_match_as_rcl_does():
     assert node_pattern_matches('/**', '/watercraft/psi_node')
     assert node_pattern_matches('/**/psi_node', '/watercraft/psi_node')

@@ -429,7 +429,7 @@ def _override_value(rule):
 def check_arguments(argv, tables, namespace='/'):
     """Check the params files and ``-p`` overrides of ``argv`` against node tables.
 
-    Each node's effective start-up values (later sources win, as in rcl) are validated
+    Each node's effective start-up values (resolved as rcl resolves them) are validated
     with the table's own checks.  Raises ``ParameterError`` of one line naming the file or
     the override, the node, the parameter and what it expects.
     """
@@ -444,21 +444,25 @@ def check_arguments(argv, tables, namespace='/'):
             key, _, target = value.partition(':=')
             if key.split(':')[-1] == '__ns':
                 namespace = target
-    files = {value: load_params_file(value) for kind, value in items if kind == 'file'}
+    # rcl keeps one entry per node pattern, in the order each pattern first appears (files
+    # and -p alike; a -p without a node is '/**'); a later value in an entry replaces an
+    # earlier one, and the entries are applied in order, so a later entry wins.
+    entries = {}
+    for kind, value in items:
+        if kind == 'file':
+            for pattern, section in load_params_file(value):
+                entry = entries.setdefault(pattern, {})
+                entry.update({name: (v, f'{value} [{pattern}]') for name, v in section.items()})
+        elif kind == 'param':
+            name, v = _override_value(value)
+            target, _, name = name.rpartition(':')
+            entries.setdefault(target or '/**', {})[name] = (v, f'-p {value}')
     for table in tables:
         full_name = f'{namespace.rstrip("/")}/{table.node}'
         chosen = {}     # parameter -> (value, source)
-        for kind, value in items:
-            if kind == 'file':
-                for pattern, section in files[value]:
-                    if node_pattern_matches(pattern, full_name):
-                        for name, v in section.items():
-                            chosen[name] = (v, f'{value} [{pattern}]')
-            elif kind == 'param':
-                name, v = _override_value(value)
-                target, _, name = name.rpartition(':')
-                if not target or target == table.node:
-                    chosen[name] = (v, f'-p {value}')
+        for pattern, entry in entries.items():
+            if node_pattern_matches(pattern, full_name):
+                chosen.update(entry)
         values = table.defaults()
         for name, (value, source) in chosen.items():
             if name in table.by_name:
