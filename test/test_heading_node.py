@@ -43,8 +43,10 @@ class Probe:
         self.node = rclpy.create_node('heading_probe', context=context, namespace=namespace)
         self.headings, self.imus, self.diagnostics = [], [], []
         self.node.create_subscription(Float64, topics.HEADING_DEG,
-                                      lambda m: self.headings.append(m.data), RELIABLE_SENSOR_QOS)
-        self.node.create_subscription(Imu, topics.COMPASS_IMU, self.imus.append, RELIABLE_SENSOR_QOS)
+                                      lambda m: self.headings.append(m.data),
+                                      RELIABLE_SENSOR_QOS)
+        self.node.create_subscription(Imu, topics.COMPASS_IMU, self.imus.append,
+                                      RELIABLE_SENSOR_QOS)
         self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS,
                                       self._diagnostics, 10)
         executor.add_node(self.node)
@@ -332,7 +334,8 @@ def test_benchmark_latency_and_recovery(executor, tmp_path, sims):
     received = []
     probe = Probe(executor, executor.context)
     probe.node.create_subscription(Float64, topics.HEADING_DEG,
-                                   lambda m: received.append(time.monotonic()), RELIABLE_SENSOR_QOS)
+                                   lambda m: received.append(time.monotonic()),
+                                   RELIABLE_SENSOR_QOS)
     spin_until(executor, lambda: _state(node) == serial_lines.OPEN, 5.0, 'open')
     sim.start()
     spin_until(executor, lambda: len(sim.sent) >= 60, 10.0, '60 sent')
