@@ -18,7 +18,7 @@ import pytest
 
 from watercraft_control.core.mixer import mix_skid_steer
 from watercraft_control.core.mixer import twist_to_throttle_steering
-from watercraft_control.nodes.thrust_node import DEFAULTS as THRUST_DEFAULTS
+from watercraft_control.nodes.thrust_node import PARAMETERS as THRUST_PARAMETERS
 from watercraft_control.sim.compass_sim import RecordedProfile
 from watercraft_control.sim.world import SimWorld
 from watercraft_control.core.thrust_logic import ThrustConfig
@@ -33,7 +33,7 @@ NS = '/watercraft'
 
 def model_detents(commands, t_end_s, step_s=0.01):
     """Detents the pure controller gives for ``commands`` [(t_s, linear_x, angular_z)]."""
-    p = THRUST_DEFAULTS
+    p = THRUST_PARAMETERS.defaults()
     controller = ThrustController(ThrustConfig(
         detent_interval_s=p['detent_interval_s'], reverse_delay_s=p['reverse_delay_s'],
         cmd_timeout_s=p['cmd_timeout_s'], kill_timeout_s=p['kill_timeout_s'],
