@@ -129,8 +129,8 @@ class Param:
 
     def validate(self, value):
         """Return the value to use, or raise ``ValueError`` saying what is expected."""
-        value = self.coerce(value)
         wrong = ValueError(f'expected {self.expected()}, got {value!r}')
+        value = self.coerce(value)
         if self.kind is bool:
             if not isinstance(value, bool):
                 raise wrong
