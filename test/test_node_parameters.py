@@ -92,6 +92,22 @@ def test_a_bad_start_up_value_refuses_the_node_in_process(ros_context, node, nam
     assert node in text and name in text and expected in text and repr(value) in text
 
 
+def test_descriptors_are_read_only_by_change_class_and_opt_in(ros_context):
+    cls = load_node_class('obstacle_node')
+    for allow in (False, True):
+        node = cls(context=ros_context,
+                   parameter_overrides=[Parameter(ALLOW_RUNTIME_CHANGES, value=allow)])
+        try:
+            assert node.describe_parameter('frame_buffer').read_only
+            assert node.describe_parameter(ALLOW_RUNTIME_CHANGES).read_only
+            height = node.describe_parameter('camera_height_m')
+            assert height.read_only is not allow
+            assert height.floating_point_range[0].to_value == 100.0
+            assert node.describe_parameter('bins').integer_range[0].to_value == 4096
+        finally:
+            node.destroy_node()
+
+
 def test_cross_parameter_check_refuses_at_start_up(ros_context):
     cls = load_node_class('obstacle_node')
     with pytest.raises(ParameterError, match='persistence_k'):
@@ -172,12 +188,12 @@ def console(name):
 def run_refused(argv, timeout_s=60.0):
     proc = subprocess.run(argv, capture_output=True, text=True, timeout=timeout_s)
     lines = [line for line in proc.stderr.splitlines() if line.strip()]
-    return proc.returncode, lines
+    return proc.returncode, lines, proc.stdout
 
 
 @pytest.mark.graph
 def test_console_script_refuses_a_wrong_override_with_one_line():
-    status, lines = run_refused([console('thrust_node'), '--ros-args', '-p', 'baud:=abc'])
+    status, lines, _ = run_refused([console('thrust_node'), '--ros-args', '-p', 'baud:=abc'])
     assert status == 2
     assert len(lines) == 1, lines
     assert lines[0] == ('thrust_node: error: -p baud:=abc: thrust_node: parameter baud: '
@@ -187,7 +203,7 @@ def test_console_script_refuses_a_wrong_override_with_one_line():
 @pytest.mark.graph
 def test_console_script_refuses_a_malformed_params_file_with_one_line(tmp_path):
     bad = write(tmp_path, 'bad.yaml', '/**/psi_node:\n  ros__parameters:\n    x: [1\n')
-    status, lines = run_refused([console('psi_node'), '--ros-args', '--params-file', bad])
+    status, lines, _ = run_refused([console('psi_node'), '--ros-args', '--params-file', bad])
     assert status == 2
     assert len(lines) == 1, lines
     assert lines[0].startswith(f'psi_node: error: params file {bad} line ')
@@ -197,12 +213,13 @@ def test_console_script_refuses_a_malformed_params_file_with_one_line(tmp_path):
 def test_watercraft_run_refuses_a_wrong_type_in_a_params_file(tmp_path):
     typed = write(tmp_path, 'typed.yaml',
                   '/**/psi_node:\n  ros__parameters:\n    wavelength_nm: "blue"\n')
-    status, lines = run_refused([console('watercraft'), 'run', 'psi_node',
-                                 '--params-file', typed])
+    status, lines, out = run_refused([console('watercraft'), 'run', '--sim', 'psi_node',
+                                      '--params-file', typed])
     assert status == 2
     assert len(lines) == 1, lines
     assert 'wavelength_nm' in lines[0] and typed in lines[0]
     assert 'expected float in [0, 695]' in lines[0]
+    assert out == ''     # refused before the simulators were started
 
 
 @pytest.mark.graph
@@ -212,10 +229,10 @@ def test_watercraft_replay_refuses_a_bad_params_file_before_starting_nodes(tmp_p
         pytest.skip('bags/calm_clear is not in this checkout')
     typed = write(tmp_path, 'typed.yaml',
                   '/**/obstacle_node:\n  ros__parameters:\n    bins: "x"\n')
-    out = tmp_path / 'replay_out'
-    status, lines = run_refused([console('watercraft'), 'replay', bag, '--out', str(out),
-                                 '--params-file', typed])
+    out_dir = tmp_path / 'replay_out'
+    status, lines, _ = run_refused([console('watercraft'), 'replay', bag, '--out', str(out_dir),
+                                    '--params-file', typed])
     assert status == 2
     assert len(lines) == 1, lines
     assert 'bins' in lines[0] and typed in lines[0] and 'expected integer' in lines[0]
-    assert not out.exists()
+    assert not out_dir.exists()

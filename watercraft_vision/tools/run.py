@@ -56,6 +56,8 @@ def _params_file(path):
 def run_command(args):
     from watercraft_msgs_py.cli import CommandError
     from watercraft_msgs_py.node_main import spin_nodes
+    from watercraft_msgs_py.params import check_arguments
+    from watercraft_msgs_py.params import ParameterError
 
     names = list(args.nodes) or list(DEFAULT_NODES)
     try:
@@ -70,6 +72,11 @@ def run_command(args):
     ros_args += ['--ros-args']
     if params:
         ros_args += ['--params-file', params]
+    try:
+        # before any simulator starts: a refused parameter must leave nothing running
+        check_arguments(ros_args + extra, [cls.PARAMETERS for cls in classes], args.namespace)
+    except ParameterError as exc:
+        raise CommandError(str(exc)) from None
     if args.sim:
         from watercraft_control.sim.world import SimWorld
         with SimWorld(bag=args.bag, rate=args.rate, namespace=args.namespace,
