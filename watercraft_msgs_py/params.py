@@ -41,7 +41,6 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import ParameterException
-from rclpy.exceptions import ParameterUninitializedException
 from rclpy.parameter import Parameter
 
 STARTUP = 'startup'
@@ -218,6 +217,7 @@ class NodeParameters:
                                  name) from None
 
     def read_only(self, param, allow_runtime_changes):
+        """Whether ``param`` is declared read only, given the node's opt-in."""
         if param.change == STARTUP:
             return True
         return param.change == GUARDED and not allow_runtime_changes
@@ -234,8 +234,9 @@ class NodeParameters:
         """
         # rclpy offers no public view of the overrides (params files, -p): read them to
         # validate before declaring and to take an integer for a float, as a params file
-        # written by hand often has it (``2`` for ``2.0``).
-        overrides = getattr(node, '_parameter_overrides', {})
+        # written by hand often has it (``2`` for ``2.0``).  Plain attribute access: if
+        # rclpy renamed it, this must fail loudly, not run on defaults.
+        overrides = node._parameter_overrides
         values = {}
         allow = False
         for spec in sorted(self.params, key=lambda p: p.name != ALLOW_RUNTIME_CHANGES):
@@ -247,7 +248,7 @@ class NodeParameters:
                 node.declare_parameter(spec.name, raw,
                                        spec.descriptor(self.read_only(spec, allow)),
                                        ignore_override=True)
-            except (ParameterException, ParameterUninitializedException) as exc:
+            except ParameterException as exc:
                 raise ParameterError(f'{self.node}: parameter {spec.name}: {exc}', self.node,
                                      spec.name) from None
             if spec.name == ALLOW_RUNTIME_CHANGES:
