@@ -95,9 +95,11 @@ class HeadingNode(Node):
         Device state (ERROR when absent or lost, naming the fault), sentence rate, age of
         the last sentence, counts of every kind of rejected input.
 
-    Parameters (``PARAMETERS``; all read only while running unless ``allow_runtime_changes``,
-    which lets the guarded ones below port and baud change)
+    Parameters
     ----------
+    From ``PARAMETERS``; read only while running, but ``allow_runtime_changes`` lets the
+    ones not marked read only below change.
+
     port : str ('/dev/ttyUSB0'), read only
     baud : int (4800), read only; 8N1
     timeout_s : float (1.5)

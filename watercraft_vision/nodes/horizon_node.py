@@ -61,8 +61,10 @@ class HorizonNode(Node):
         polygon when none is found; reliable, depth 5).
     /diagnostics : diagnostic_msgs/DiagnosticArray, ~1 Hz (found share, confidence, roll).
 
-    Parameters (``PARAMETERS``; read only while running unless ``allow_runtime_changes``)
+    Parameters
     ----------
+    From ``PARAMETERS``; read only while running unless ``allow_runtime_changes``.
+
     blur_sigma : float (1.0)
         Gaussian standard deviation before the gradient, px.
     candidates : int (10)

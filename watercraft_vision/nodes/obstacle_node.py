@@ -112,8 +112,9 @@ class ObstacleNode(Node):
     /diagnostics : diagnostic_msgs/DiagnosticArray (1 Hz)
     (outputs reliable, depth 5)
 
-    Parameters (``PARAMETERS``)
+    Parameters
     ----------
+    From ``PARAMETERS``:
     camera_height_m (1.5), horizontal_fov_deg (60.0, used without CameraInfo), variant
     ('improved'), scale_min / scale_max / scale_step (variance t, px^2; 0 = the variant's
     default), bins (0 = the variant's), persistence_k / persistence_n (2 / 3),

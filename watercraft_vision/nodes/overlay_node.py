@@ -100,8 +100,10 @@ class OverlayNode(Node):
         IMAGE_RELIABLE_QOS (reliable, depth 5: viewers and recorders of either kind).
         ``/diagnostics`` (diagnostic_msgs/DiagnosticArray), 1 Hz.
 
-    Parameters (``PARAMETERS``; all may change while running but ``buffer_size``)
+    Parameters
     ----------
+    From ``PARAMETERS``; all may change while running but ``buffer_size``.
+
     camera_height_m : float (1.5)
         Camera height above the water, m (foot row of an obstacle from its range).
     horizontal_fov_deg : float (60.0)

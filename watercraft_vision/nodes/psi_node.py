@@ -52,8 +52,10 @@ class PsiNode(Node):
     vision/psi : sensor_msgs/Image, published (mono8, same header; reliable, depth 1).
     /diagnostics : diagnostic_msgs/DiagnosticArray, ~1 Hz.
 
-    Parameters (``PARAMETERS``; read only while running unless ``allow_runtime_changes``)
+    Parameters
     ----------
+    From ``PARAMETERS``; read only while running unless ``allow_runtime_changes``.
+
     wavelength_nm : float (415.0)
         PSI wavelength, a basis wavelength 400 to 695 nm in 5 nm steps; 0 = automatic
         (chosen from a colour frame by ``psi.auto_wavelength`` at start and every
