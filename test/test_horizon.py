@@ -8,7 +8,6 @@ import pytest
 
 from watercraft_vision.core.camera import CameraModel
 from watercraft_vision.core import horizon as hz
-from watercraft_vision.core.horizon.faithful import otsu_threshold
 from watercraft_vision.evaluation.baselines import hough_horizon
 
 
@@ -86,12 +85,6 @@ def test_opencv_moments_match_the_direct_sums():
     direct = hz.moment_ellipse(xs, ys)
     for name in ('m00', 'cx', 'cy', 'dxx', 'dyy', 'dxy', 'theta', 'horizon_measure'):
         assert getattr(m, name) == pytest.approx(getattr(direct, name), rel=1e-6, abs=1e-6)
-
-
-def test_otsu_threshold_splits_two_modes():
-    values = np.concatenate([np.full(900, 10.0), np.full(100, 50.0)])
-    t = otsu_threshold(values)
-    assert 10.0 <= t < 50.0
 
 
 # --- the detectors on synthetic horizons ---------------------------------------------
@@ -223,8 +216,8 @@ def test_prior_breaks_a_tie_towards_the_last_horizon():
     img[70:] = 120.0
     img[170:] = 180.0
     img = (img + np.random.default_rng(0).normal(0, 1, img.shape)).astype(np.uint8)
-    near_low = hz.detect_improved(img, prior=(169.5, 0.0, 1.0))
-    near_high = hz.detect_improved(img, prior=(69.5, 0.0, 1.0))
+    near_low = hz.detect_improved(img, prior=(169.5, 1.0))
+    near_high = hz.detect_improved(img, prior=(69.5, 1.0))
     assert abs(near_low.row_at(160.0) - 169.5) < 1.0
     assert abs(near_high.row_at(160.0) - 69.5) < 1.0
 
@@ -238,9 +231,9 @@ def test_detector_keeps_and_resets_state():
     assert det._last is None
     # Losing the horizon fades the prior instead of holding it.
     det.detect(img)
-    conf = det._last[2]
+    conf = det._last[1]
     det.detect(np.full_like(img, 128))
-    assert det._last is None or det._last[2] < conf
+    assert det._last is None or det._last[1] < conf
     faithful = hz.HorizonDetector(hz.HorizonParams.faithful())
     faithful.detect(img)
     assert faithful._last is None

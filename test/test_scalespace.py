@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from watercraft_vision.core import scalespace as ss
+from watercraft_vision.core.otsu import threshold_otsu
 def texture(shape, seed, sigma=1.5, mean=110.0, std=12.0):
     """A continuous random texture (blurred white noise), like water or grass."""
     rng = np.random.default_rng(seed)
@@ -78,7 +79,7 @@ def test_theorems2to4_values_of_a_gaussian_are_bimodal_and_unbalanced():
     assert hist[-1] >= hist[len(hist) // 2]
     assert share[-1] < 0.01
     # Otsu's threshold is pulled to the outliers: it splits off the peak's class.
-    thr = ss.otsu_threshold(grad, bins=255)
+    thr = threshold_otsu(grad, 255)
     assert thr > 0.2 * grad.max()
 
 

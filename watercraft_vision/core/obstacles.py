@@ -12,6 +12,9 @@ import math
 import cv2
 import numpy as np
 
+from watercraft_vision.core.components import component_stats
+from watercraft_vision.core.otsu import threshold_otsu
+
 
 @dataclass
 class Obstacle:
@@ -192,36 +195,6 @@ def row_normalised(gradient, region, band_px=16, floor=1e-3):
     return gradient / mean[:, None]
 
 
-def component_stats(binary, connectivity=8):
-    """Connected components of a binary image with their boxes and areas.
-
-    The same as ``cv2.connectedComponentsWithStats`` (count, labels, stats with columns
-    x, y, w, h, area; label 0 = background) without the centroids; the statistics come
-    from the foreground pixels only, several times faster on the sparse masks here.
-    """
-    src = np.ascontiguousarray(binary, dtype=np.uint8)
-    count, labels = cv2.connectedComponents(src, connectivity=connectivity)
-    stats = np.zeros((count, 5), np.int64)
-    if count <= 1:
-        stats[0] = (0, 0, src.shape[1], src.shape[0], src.size)
-        return count, labels, stats
-    rows = np.flatnonzero(src.any(axis=1))
-    ys, xs = np.nonzero(labels[rows[0]:rows[-1] + 1])
-    lab = labels[rows[0]:rows[-1] + 1][ys, xs]
-    ys += rows[0]
-    order = np.argsort(lab, kind='stable')
-    lab, ys, xs = lab[order], ys[order], xs[order]
-    starts = np.flatnonzero(np.r_[True, lab[1:] != lab[:-1]])
-    ids = lab[starts]
-    x0, x1 = np.minimum.reduceat(xs, starts), np.maximum.reduceat(xs, starts)
-    y0, y1 = np.minimum.reduceat(ys, starts), np.maximum.reduceat(ys, starts)
-    stats[ids, 0], stats[ids, 1] = x0, y0
-    stats[ids, 2], stats[ids, 3] = x1 - x0 + 1, y1 - y0 + 1
-    stats[ids, 4] = np.diff(np.r_[starts, lab.size])
-    stats[0] = (0, 0, src.shape[1], src.shape[0], src.size - lab.size)
-    return count, labels, stats
-
-
 class ObstacleDetector:
     """Obstacles in water by Otsu's threshold across scale-space (Algorithm 3 and beyond).
 
@@ -400,7 +373,7 @@ class ObstacleDetector:
             keep &= seeded
         if p['rethreshold']:
             # Threshold the interface edges again: Otsu over the mask's own values.
-            t2 = ss.otsu_threshold(values[mask], bins=int(p['bins']))
+            t2 = threshold_otsu(values[mask], int(p['bins']))
             if t2 is not None:
                 peak = np.zeros(count, np.float32)
                 np.maximum.at(peak, labels[mask], values[mask])

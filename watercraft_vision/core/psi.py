@@ -379,23 +379,6 @@ def select_wavelength(image, encoding, sky_mask, water_mask, wavelengths_nm=WAVE
     return float(np.asarray(wavelengths_nm)[int(np.argmax(scores))])
 
 
-def masks_from_horizon_rows(rows, height, margin_px=3):
-    """Sky and water masks from a horizon row per column (above / below, ``margin_px`` away).
-
-    Parameters
-    ----------
-    rows : (W,) float ndarray
-        Horizon row at every column.
-    height : int
-        Image height.
-    margin_px : int
-        Pixels on each side of the line left out (the blurred edge itself).
-    """
-    rr = np.arange(height)[:, None]
-    rows = np.asarray(rows, float)[None, :]
-    return rr < rows - margin_px, rr > rows + margin_px
-
-
 AUTO_SEED_FRACTION = 1.0 / 3.0
 
 

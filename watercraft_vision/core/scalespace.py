@@ -32,6 +32,9 @@ import math
 import cv2
 import numpy as np
 
+from watercraft_vision.core.otsu import otsu_split
+from watercraft_vision.core.otsu import otsu_split_rows
+
 # The thesis's sweep: t = 0.1 .. 12 in steps of 0.1, 255 bins.
 THESIS_SCALES = np.round(np.arange(1, 121) * 0.1, 10)
 THESIS_BINS = 255
@@ -160,54 +163,6 @@ def gaussian_blur(image, t):
     return cv2.sepFilter2D(image, cv2.CV_32F, kernel, kernel, borderType=cv2.BORDER_REFLECT)
 
 
-def otsu_from_histogram(hist):
-    """Index of Otsu's split of a histogram.
-
-    Parameters
-    ----------
-    hist : (B,) array of counts
-
-    Returns
-    -------
-    int or None
-        k such that class 0 = bins 0..k maximises the between-class variance
-        (first maximum on ties); None when fewer than two bins are occupied.
-    """
-    h = np.asarray(hist, dtype=np.float64).ravel()
-    total = h.sum()
-    if total <= 0 or np.count_nonzero(h) < 2:
-        return None
-    p = h / total
-    centres = np.arange(h.size, dtype=np.float64)
-    omega = np.cumsum(p)[:-1]
-    mu = np.cumsum(p * centres)[:-1]
-    mu_t = mu[-1] + p[-1] * centres[-1]
-    with np.errstate(divide='ignore', invalid='ignore'):
-        between = (mu_t * omega - mu) ** 2 / (omega * (1.0 - omega))
-    between[~np.isfinite(between)] = -1.0
-    return int(np.argmax(between))
-
-
-def otsu_threshold(values, bins=THESIS_BINS, value_range=None):
-    """Otsu's threshold of an array of values (gradient units).
-
-    Returns the upper edge of the last bin of the lower class, or None when the values do
-    not occupy two bins.
-    """
-    values = np.asarray(values, dtype=np.float64).ravel()
-    values = values[np.isfinite(values)]
-    if values.size == 0:
-        return None
-    if value_range is None:
-        value_range = (float(values.min()), float(values.max()))
-    lo, hi = value_range
-    if not hi > lo:
-        return None
-    hist, _ = np.histogram(values, bins=bins, range=(lo, hi))
-    k = otsu_from_histogram(hist)
-    return None if k is None else lo + (k + 1) * (hi - lo) / bins
-
-
 def upper_inflection(thresholds, min_rise=0.0):
     """Index of the upper point of inflection of an OT trace, or None if it never rises.
 
@@ -316,7 +271,7 @@ def reference_sweep(gradient, mask=None, scales=THESIS_SCALES, bins=THESIS_BINS,
     for t in scales:
         blurred = gaussian_blur(grad, float(t))
         hist, _ = np.histogram(blurred[m], bins=bins, range=rng)
-        k = otsu_from_histogram(hist)
+        k = otsu_split(hist)
         values_thr.append(rng[0] if k is None else rng[0] + (k + 1) * (rng[1] - rng[0]) / bins)
     return _result(scales, values_thr, rng, bins, min_rise)
 
@@ -404,10 +359,10 @@ def fast_sweep(gradient, mask=None, scales=THESIS_SCALES, bins=THESIS_BINS,
             k = None
         elif use_cv_hist:
             hist = _histogram_u8(current, mask_u8, lo, inv_width, bins, buffer)
-            k = otsu_from_histogram(hist)
+            k = otsu_split(hist)
         else:
             hist, _ = np.histogram(current[level_mask], bins=bins, range=rng)
-            k = otsu_from_histogram(hist)
+            k = otsu_split(hist)
         thr = lo if k is None else lo + (k + 1) / inv_width
         done_scales.append(float(t))
         if done_thr:
@@ -625,7 +580,7 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
         hist = np.bincount(offsets + q, minlength=ntiles * bins).reshape(ntiles, bins)
         k = np.full(ntiles, -1)
         sub_hist = hist[active_ids]
-        k_act = _otsu_split_rows(sub_hist)
+        k_act = otsu_split_rows(sub_hist)
         k[active_ids] = k_act
         traces[:, j] = np.where(k >= 0, (k + 1) / np.maximum(inv_w, 1e-300), np.nan)
         cum = np.cumsum(sub_hist, axis=1)
@@ -710,21 +665,3 @@ def column_quantile(values, q):
     hi = min(lo + 1, v.shape[0] - 1)
     frac = pos - lo
     return v[lo] + frac * (v[hi] - v[lo])
-
-
-def _otsu_split_rows(hist):
-    """Otsu split index per row of a (T, B) histogram array (-1 where undefined)."""
-    hf = hist.astype(np.float32)
-    total = hf.sum(axis=1, keepdims=True)
-    occupied = np.count_nonzero(hist, axis=1)
-    centres = np.arange(hf.shape[1], dtype=np.float32)
-    with np.errstate(divide='ignore', invalid='ignore'):
-        p = hf / total
-        omega = np.cumsum(p, axis=1)[:, :-1]
-        mu = np.cumsum(p * centres, axis=1)[:, :-1]
-        mu_t = (p * centres).sum(axis=1, keepdims=True)
-        between = (mu_t * omega - mu) ** 2 / (omega * (1.0 - omega))
-    between[~np.isfinite(between)] = -1.0
-    k = np.argmax(between, axis=1)
-    k[(occupied < 2) | (total[:, 0] <= 0)] = -1
-    return k

@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 
 from watercraft_vision.core.camera import CameraModel
+from watercraft_vision.core.components import boxes_from_mask
 from watercraft_msgs_py.frames import bearing_from_north_deg
 from watercraft_msgs_py.frames import enu_yaw_to_heading_deg
 from watercraft_vision.core.horizon import horizon_from_points
@@ -35,49 +36,6 @@ WATER_EDGE_BGR = (255, 255, 0)
 BOX_BGR = (0, 0, 255)
 MASK_BGR = (255, 0, 255)
 TEXT_BGR = (255, 255, 255)
-
-
-def boxes_from_mask(mask, merge_px=3, min_area_px=3):
-    """Pixel boxes of the connected groups of boundary-edge pixels in ``mask``.
-
-    Parameters
-    ----------
-    mask : (H, W) uint8 ndarray
-        255 (any non-zero) = boundary edge.
-    merge_px : int
-        Edge pixels closer than this are one group (a dilation before labelling).
-    min_area_px : int
-        Groups with fewer edge pixels are ignored.
-
-    Returns
-    -------
-    list of (x, y, w, h, area)
-        Boxes of the edge pixels themselves (not of the dilation), left to right.
-    """
-    mask = np.asarray(mask)
-    if mask.ndim != 2:
-        raise ValueError(f'mask must be (H, W), got shape {mask.shape}')
-    binary = (mask > 0).astype(np.uint8)
-    if not binary.any():
-        return []
-    grouped = cv2.dilate(binary, np.ones((2 * merge_px + 1,) * 2, np.uint8)) if merge_px \
-        else binary
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(grouped, connectivity=8)
-    ys, xs = np.nonzero(binary)
-    owner = labels[ys, xs]
-    # one pass over the edge pixels: per group count and extremes of the edge pixels
-    area = np.bincount(owner, minlength=count)
-    x0 = np.full(count, np.iinfo(np.int64).max)
-    y0 = np.full(count, np.iinfo(np.int64).max)
-    x1 = np.full(count, -1)
-    y1 = np.full(count, -1)
-    np.minimum.at(x0, owner, xs)
-    np.minimum.at(y0, owner, ys)
-    np.maximum.at(x1, owner, xs)
-    np.maximum.at(y1, owner, ys)
-    boxes = [(int(x0[k]), int(y0[k]), int(x1[k] - x0[k] + 1), int(y1[k] - y0[k] + 1),
-              int(area[k])) for k in range(1, count) if area[k] >= min_area_px]
-    return sorted(boxes)
 
 
 def _distorted_column(camera, column_ideal, row):

@@ -18,7 +18,7 @@ from watercraft_vision.core.images import require_grey
 from watercraft_vision.core.obstacles import ObstacleDetector
 from watercraft_vision.core.obstacles import ObstacleResult
 from watercraft_vision.core.obstacles import water_mask_below
-from watercraft_vision.core.scalespace import otsu_threshold
+from watercraft_vision.core.otsu import threshold_otsu
 from watercraft_vision.core.scalespace import reference_sweep
 from watercraft_vision.core.scalespace import sobel_magnitude
 
@@ -96,7 +96,7 @@ def plain_otsu_mask(grey, horizon, margin_px=2.0, bins=255):
     grad[~region] = 0.0
     if not region.any():
         return np.zeros((h, w), bool)
-    t = otsu_threshold(grad[region], bins=bins, value_range=(0.0, float(grad[region].max())))
+    t = threshold_otsu(grad[region], bins, value_range=(0.0, float(grad[region].max())))
     if t is None:
         return np.zeros((h, w), bool)
     return (grad > t) & region

@@ -24,44 +24,10 @@ from watercraft_vision.core.horizon.params import HorizonParams
 from watercraft_vision.core.horizon.result import HorizonResult
 from watercraft_vision.core.horizon.result import line_points
 from watercraft_vision.core.images import require_grey
+from watercraft_vision.core.otsu import threshold_otsu
 
 FAITHFUL = HorizonParams.faithful()
 MIN_SIZE_PX = 8
-
-
-def otsu_threshold(values, bins=256, value_range=None):
-    """Otsu's threshold of float values (between-class variance maximised over a histogram).
-
-    Parameters
-    ----------
-    values : ndarray
-        Any shape, finite floats.
-    bins : int
-        Histogram bins.
-    value_range : (float, float), optional
-        Histogram range; defaults to (min, max) of ``values``.
-
-    Returns
-    -------
-    float
-        The threshold (upper edge of the last bin of the lower class); values strictly
-        above it are the upper class.
-    """
-    v = np.asarray(values, dtype=np.float64).ravel()
-    lo, hi = value_range if value_range is not None else (float(v.min()), float(v.max()))
-    if not hi > lo:
-        return float(hi)
-    hist, edges = np.histogram(v, bins=bins, range=(lo, hi))
-    hist = hist.astype(np.float64)
-    centres = 0.5 * (edges[:-1] + edges[1:])
-    w0 = np.cumsum(hist)
-    w1 = w0[-1] - w0
-    s0 = np.cumsum(hist * centres)
-    mu0 = s0 / np.maximum(w0, 1e-12)
-    mu1 = (s0[-1] - s0) / np.maximum(w1, 1e-12)
-    between = w0 * w1 * (mu0 - mu1) ** 2
-    k = int(np.argmax(between[:-1])) if bins > 1 else 0
-    return float(edges[k + 1])
 
 
 def gradient(grey: np.ndarray,
@@ -138,7 +104,9 @@ def detect_faithful(grey: ArrayLike, params: HorizonParams = FAITHFUL) -> Horizo
     h, w = grey.shape
     _, gx, gy = gradient(grey, params.blur_sigma)
     mag = cv2.magnitude(gx, gy)
-    t = otsu_threshold(mag)
+    t = threshold_otsu(mag, 256)
+    if t is None:                 # a flat image: no edge at all
+        return HorizonResult.none(w, h, 'faithful')
     binary = (mag > t).astype(np.uint8)
     labels, stats, order = _largest_components(binary, params.candidates)
     if not order:

@@ -48,7 +48,7 @@ MIN_SIZE_PX = 8
 # keeps a fifth of its score and a clearly better interface still wins.
 PRIOR_WEIGHT = 0.8
 
-Prior = Tuple[float, float, float]
+Prior = Tuple[float, float]
 
 
 def _column_sums(img: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
@@ -254,11 +254,11 @@ def detect_improved(grey: ArrayLike, params: HorizonParams = IMPROVED, *,
     params : HorizonParams
         The improved variant's fields (``HorizonParams`` documents each); ``variant`` and
         ``temporal`` are not used here.
-    prior : (float, float, float) or None
-        (row at the centre column in px, slope in rows per column, confidence) of the
-        previous horizon: candidate scores are multiplied by (1 - c) + c exp(-d^2 / 2),
-        d = row distance / (prior_sigma H), c = 0.8 confidence (temporal consistency; the
-        search stays global, so a wrong prior cannot lock the detector).
+    prior : (float, float) or None
+        (row at the centre column in px, confidence) of the previous horizon: candidate
+        scores are multiplied by (1 - c) + c exp(-d^2 / 2), d = row distance /
+        (prior_sigma H), c = 0.8 confidence (temporal consistency; the search stays global,
+        so a wrong prior cannot lock the detector).
 
     Returns
     -------
@@ -328,7 +328,7 @@ def detect_improved(grey: ArrayLike, params: HorizonParams = IMPROVED, *,
     cand_slopes = slopes[best_slope[keep]] * rc / (ws / float(wc))
     cand_scores = row_score[keep].copy()
     if prior is not None:
-        p_row, p_slope, p_conf = prior
+        p_row, p_conf = prior
         c = PRIOR_WEIGHT * float(np.clip(p_conf, 0.0, 1.0))
         # Candidate rows in full-resolution pixels at the centre column.
         d = (cand_rows * sy - 0.5 - p_row) / (params.prior_sigma * H)

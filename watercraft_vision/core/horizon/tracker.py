@@ -5,7 +5,6 @@ Pure numpy/OpenCV: no ROS, no clock.
 
 from __future__ import annotations
 
-import math
 from typing import Optional
 from typing import Tuple
 
@@ -56,8 +55,8 @@ class HorizonDetector:
 
     def __init__(self, params: Optional[HorizonParams] = None):
         self.params = params if params is not None else HorizonParams.improved()
-        # (centre row px, slope, confidence, image shape) of the last horizon, or None.
-        self._last: Optional[Tuple[float, float, float, Tuple[int, int]]] = None
+        # (centre row px, confidence, image shape) of the last horizon, or None.
+        self._last: Optional[Tuple[float, float, Tuple[int, int]]] = None
 
     @property
     def variant(self) -> str:
@@ -89,14 +88,13 @@ class HorizonDetector:
         if self.params.variant == 'faithful':
             return detect_faithful(grey, self.params)
         prior = None
-        if self.params.temporal and self._last is not None and self._last[3] == grey.shape:
-            prior = self._last[:3]
+        if self.params.temporal and self._last is not None and self._last[2] == grey.shape:
+            prior = self._last[:2]
         result = detect_improved(grey, self.params, prior=prior)
         if result.found:
-            self._last = (result.centre_row(), math.tan(result.angle_rad), result.confidence,
-                          grey.shape)
+            self._last = (result.centre_row(), result.confidence, grey.shape)
         elif self._last is not None:
             # Fade the prior while the horizon is lost, so an old one cannot hold on.
-            row, slope, conf, shape = self._last
-            self._last = (row, slope, conf * 0.5, shape) if conf > PRIOR_FORGET_BELOW else None
+            row, conf, shape = self._last
+            self._last = (row, conf * 0.5, shape) if conf > PRIOR_FORGET_BELOW else None
         return result

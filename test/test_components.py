@@ -1,0 +1,38 @@
+"""Connected-component statistics and grouped edge boxes, against OpenCV's own."""
+
+import cv2
+import numpy as np
+import pytest
+
+from watercraft_vision.core.components import boxes_from_mask
+from watercraft_vision.core.components import component_stats
+
+
+@pytest.mark.parametrize('connectivity', [4, 8])
+@pytest.mark.parametrize('density', [0.02, 0.3])
+def test_stats_match_opencv(connectivity, density):
+    rng = np.random.default_rng(int(density * 100) + connectivity)
+    mask = (rng.random((60, 80)) < density).astype(np.uint8)
+    count, labels, stats = component_stats(mask, connectivity)
+    ref_count, ref_labels, ref_stats, _ = cv2.connectedComponentsWithStats(
+        mask, connectivity=connectivity)
+    assert count == ref_count > 2
+    np.testing.assert_array_equal(labels, ref_labels)
+    np.testing.assert_array_equal(stats, ref_stats)
+
+
+def test_stats_of_an_empty_mask_are_the_background():
+    count, labels, stats = component_stats(np.zeros((5, 6), np.uint8))
+    assert count == 1 and not labels.any()
+    assert list(stats[0]) == [0, 0, 6, 5, 30]
+
+
+def test_boxes_group_close_pixels_and_shrink_to_them():
+    mask = np.zeros((40, 60), np.uint8)
+    mask[10, 10] = mask[10, 13] = mask[12, 11] = 255     # one group at merge_px 2
+    mask[30, 50] = 255                                   # a speck alone
+    assert boxes_from_mask(mask, merge_px=2, min_area_px=2) == [(10, 10, 4, 3, 3)]
+    assert boxes_from_mask(mask, merge_px=0, min_area_px=1) == [
+        (10, 10, 1, 1, 1), (11, 12, 1, 1, 1), (13, 10, 1, 1, 1), (50, 30, 1, 1, 1)]
+    with pytest.raises(ValueError):
+        boxes_from_mask(np.zeros((4, 4, 3), np.uint8))

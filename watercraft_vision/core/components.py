@@ -1,0 +1,105 @@
+"""Connected components of binary masks: labels, boxes and areas, and grouped edge boxes.
+
+The obstacle detector, the horizon's Algorithm 2 and the overlay all label masks of sparse
+edge pixels; ``component_stats`` gives OpenCV's statistics from the foreground pixels only,
+which on those masks is several times faster than ``cv2.connectedComponentsWithStats``.
+"""
+
+from __future__ import annotations
+
+from typing import List
+from typing import Tuple
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike
+
+Box = Tuple[int, int, int, int, int]
+
+
+def component_stats(binary: ArrayLike,
+                    connectivity: int = 8) -> Tuple[int, np.ndarray, np.ndarray]:
+    """Connected components of a binary image with their boxes and areas.
+
+    Parameters
+    ----------
+    binary : (H, W) array_like
+        Non-zero = foreground.
+    connectivity : {4, 8}
+
+    Returns
+    -------
+    (count, labels, stats)
+        As ``cv2.connectedComponentsWithStats`` without the centroids: ``count`` labels
+        including the background 0, (H, W) int32 ``labels``, (count, 5) int64 ``stats``
+        with columns x, y, width, height, area (px).
+    """
+    src = np.ascontiguousarray(binary, dtype=np.uint8)
+    count, labels = cv2.connectedComponents(src, connectivity=connectivity)
+    stats = np.zeros((count, 5), np.int64)
+    if count <= 1:
+        stats[0] = (0, 0, src.shape[1], src.shape[0], src.size)
+        return count, labels, stats
+    rows = np.flatnonzero(src.any(axis=1))
+    ys, xs = np.nonzero(labels[rows[0]:rows[-1] + 1])
+    lab = labels[rows[0]:rows[-1] + 1][ys, xs]
+    ys += rows[0]
+    order = np.argsort(lab, kind='stable')
+    lab, ys, xs = lab[order], ys[order], xs[order]
+    starts = np.flatnonzero(np.r_[True, lab[1:] != lab[:-1]])
+    ids = lab[starts]
+    x0, x1 = np.minimum.reduceat(xs, starts), np.maximum.reduceat(xs, starts)
+    y0, y1 = np.minimum.reduceat(ys, starts), np.maximum.reduceat(ys, starts)
+    stats[ids, 0], stats[ids, 1] = x0, y0
+    stats[ids, 2], stats[ids, 3] = x1 - x0 + 1, y1 - y0 + 1
+    stats[ids, 4] = np.diff(np.r_[starts, lab.size])
+    stats[0] = (0, 0, src.shape[1], src.shape[0], src.size - lab.size)
+    return count, labels, stats
+
+
+def boxes_from_mask(mask: ArrayLike, merge_px: int = 3, min_area_px: int = 3) -> List[Box]:
+    """Pixel boxes of the connected groups of edge pixels in ``mask``.
+
+    Parameters
+    ----------
+    mask : (H, W) ndarray
+        Non-zero = edge pixel.
+    merge_px : int
+        Edge pixels closer than this are one group (a dilation before labelling), px.
+    min_area_px : int
+        Groups with fewer edge pixels are ignored.
+
+    Returns
+    -------
+    list of (x, y, w, h, area)
+        Boxes of the edge pixels themselves (not of the dilation), left to right.
+
+    Raises
+    ------
+    ValueError
+        A mask that is not two-dimensional.
+    """
+    mask = np.asarray(mask)
+    if mask.ndim != 2:
+        raise ValueError(f'mask must be (H, W), got shape {mask.shape}')
+    binary = (mask > 0).astype(np.uint8)
+    if not binary.any():
+        return []
+    grouped = cv2.dilate(binary, np.ones((2 * merge_px + 1,) * 2, np.uint8)) if merge_px \
+        else binary
+    count, labels, _ = component_stats(grouped, connectivity=8)
+    ys, xs = np.nonzero(binary)
+    owner = labels[ys, xs]
+    # One pass over the edge pixels: per group the count and extremes of its edge pixels.
+    area = np.bincount(owner, minlength=count)
+    x0 = np.full(count, np.iinfo(np.int64).max)
+    y0 = np.full(count, np.iinfo(np.int64).max)
+    x1 = np.full(count, -1)
+    y1 = np.full(count, -1)
+    np.minimum.at(x0, owner, xs)
+    np.minimum.at(y0, owner, ys)
+    np.maximum.at(x1, owner, xs)
+    np.maximum.at(y1, owner, ys)
+    boxes = [(int(x0[k]), int(y0[k]), int(x1[k] - x0[k] + 1), int(y1[k] - y0[k] + 1),
+              int(area[k])) for k in range(1, count) if area[k] >= min_area_px]
+    return sorted(boxes)
