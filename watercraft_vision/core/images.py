@@ -25,7 +25,7 @@ def require_grey(image: ArrayLike, *, user: str = 'the vision core', min_size: i
     min_size : int
         Least height and width, px.
     dtype : numpy dtype or None
-        Required dtype (uint8, the mono8 PSI); None accepts any real dtype.
+        Required dtype (uint8, the mono8 PSI); None accepts any numeric or bool dtype.
 
     Returns
     -------
@@ -48,6 +48,6 @@ def require_grey(image: ArrayLike, *, user: str = 'the vision core', min_size: i
     if dtype is not None and grey.dtype != dtype:
         raise ValueError(f'{user} needs {np.dtype(dtype).name} (the mono8 PSI), got '
                          f'{grey.dtype}')
-    if dtype is None and not np.issubdtype(grey.dtype, np.number):
+    if dtype is None and not (np.issubdtype(grey.dtype, np.number) or grey.dtype == bool):
         raise ValueError(f'{user} needs a numeric image, got {grey.dtype}')
     return grey

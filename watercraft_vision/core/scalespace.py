@@ -32,6 +32,7 @@ import math
 import cv2
 import numpy as np
 
+from watercraft_vision.core.images import require_grey
 from watercraft_vision.core.otsu import otsu_split
 from watercraft_vision.core.otsu import otsu_split_rows
 
@@ -98,11 +99,9 @@ def sobel_magnitude(grey):
     Raises
     ------
     ValueError
-        When ``grey`` is not 2-D.
+        When ``grey`` is not (H, W) (or (H, W, 1)) and numeric.
     """
-    grey = np.asarray(grey)
-    if grey.ndim != 2:
-        raise ValueError(f'grey image must be 2-D, got shape {grey.shape}')
+    grey = require_grey(grey, user='sobel_magnitude', dtype=None)
     img = grey.astype(np.float32, copy=False)
     if not np.all(np.isfinite(img)):
         img = np.nan_to_num(img, nan=0.0, posinf=0.0, neginf=0.0)
@@ -197,9 +196,7 @@ def upper_inflection(thresholds, min_rise=0.0):
 
 
 def _prepare(gradient, mask):
-    gradient = np.asarray(gradient)
-    if gradient.ndim != 2:
-        raise ValueError(f'gradient must be 2-D, got shape {gradient.shape}')
+    gradient = require_grey(gradient, user='the scale-space sweep', dtype=None)
     grad = gradient.astype(np.float32, copy=False)
     if not np.all(np.isfinite(grad)):
         grad = np.nan_to_num(grad, nan=0.0, posinf=0.0, neginf=0.0)

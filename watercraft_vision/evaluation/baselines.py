@@ -87,9 +87,7 @@ def plain_otsu_mask(grey, horizon, margin_px=2.0, bins=255):
     (H, W) bool ndarray
         Pixels whose Sobel magnitude exceeds Otsu's threshold of the region.
     """
-    grey = np.asarray(grey)
-    if grey.ndim != 2:
-        raise ValueError(f'grey image must be 2-D, got shape {grey.shape}')
+    grey = require_grey(grey, user='the plain Otsu baseline', dtype=None)
     h, w = grey.shape
     region = water_mask_below(horizon, w, h, margin_px)
     grad = sobel_magnitude(grey)
