@@ -7,7 +7,11 @@ import sys
 
 import pytest
 
-from watercraft_vision.tools import bench
+from watercraft_vision.tools.bench.memory import peak_rss_mb
+from watercraft_vision.tools.bench.memory import proc_cpu_s
+from watercraft_vision.tools.bench.report import format_table
+from watercraft_vision.tools.bench.stages import stage_timings
+
 STAGES = ('psi', 'horizon', 'horizon_hough', 'obstacles', 'obstacles_plain_otsu',
           'sweep_fast', 'sweep_reference')
 RATIOS = {'horizon_vs_hough': ('horizon', 'horizon_hough'),
@@ -16,12 +20,11 @@ RATIOS = {'horizon_vs_hough': ('horizon', 'horizon_hough'),
 
 
 def test_stage_timings_report_every_stage_and_ratios():
-    result = bench.stage_timings(sizes=[(320, 240)], n_scenes=1, repeats=1,
-                                 include_faithful=False)
+    result = stage_timings(sizes=[(320, 240)], n_scenes=1, repeats=1, include_faithful=False)
     part = result['320x240']
+    assert set(part['stages']) == set(STAGES)
     for name in STAGES:
-        assert part['stages'][name]['ms'] > 0, name
-        assert part['stages'][name]['n'] == 1
+        assert part['stages'][name]['n'] == 1, name
     for label, (ours, base) in RATIOS.items():
         r = part['ratios'][label]
         assert (r['ours'], r['baseline']) == (ours, base)
@@ -30,7 +33,7 @@ def test_stage_timings_report_every_stage_and_ratios():
     # the horizon is judged against the scene's truth beside its time
     assert part['accuracy']['horizon_max_error_px'] >= 0
     assert part['accuracy']['obstacles_found'].endswith('/2')
-    table = bench.format_table({'stages': result})
+    table = format_table({'stages': result})
     assert 'stages at 320x240' in table
     for label in RATIOS:
         assert label in table
@@ -39,17 +42,17 @@ def test_stage_timings_report_every_stage_and_ratios():
 
 def test_cpu_seconds_and_peak_rss_of_this_process():
     pid = os.getpid()
-    assert bench.peak_rss_mb(pid) > 10.0
-    assert bench._proc_stat_cpu_s(pid) > 0.0
-    assert bench.peak_rss_mb(2 ** 22 + 12345) is None      # no such process
+    assert peak_rss_mb(pid) > 10.0
+    assert proc_cpu_s(pid) > 0.0
+    assert peak_rss_mb(2 ** 22 + 12345) is None      # no such process
 
 
-def test_missing_graph_and_kill_parts_are_reported_not_hidden():
-    table = bench.format_table({
-        'graph': {'available': False, 'reason': 'node module(s) missing: psi_node'},
-        'kill': {'available': False, 'reason': 'watercraft_control.tools.kill_bench not present'}})
-    assert 'graph over DDS: not run (node module(s) missing: psi_node)' in table
-    assert 'kill latency: not run' in table
+def test_parts_that_could_not_run_are_reported_with_the_reason():
+    table = format_table({
+        'graph': {'available': False, 'reason': 'TimeoutError: no output of vision/psi'},
+        'kill': {'available': False, 'reason': 'kill_bench did not finish in 300.0 s'}})
+    assert 'graph over DDS: not run (TimeoutError: no output of vision/psi)' in table
+    assert 'kill latency: not run (kill_bench did not finish in 300.0 s)' in table
 
 
 def test_bad_sizes_are_a_user_error():
@@ -71,19 +74,15 @@ def test_bench_command_quick_prints_and_writes_json(tmp_path):
     assert set(STAGES) <= set(data['stages']['320x240']['stages'])
     assert 'stages at 320x240' in proc.stdout
     graph = data['graph']
-    if graph['available']:
-        assert graph['frames_sent'] == 30
-        assert set(graph['topics']) >= {'vision/psi', 'vision/horizon', 'vision/obstacles'}
-        assert set(graph['drops']) == {'psi_node', 'horizon_node', 'obstacle_node'}
-        for name, node in graph['nodes'].items():
-            assert node['peak_rss_mb'] > 10.0, name
-            assert node['cpu_percent'] is not None
-        assert graph['end_to_end_ms']['median'] is not None
-        assert 'end to end (image stamp -> vision/obstacles)' in proc.stdout
-    else:
-        # only a node that is not written yet may keep the graph part from running
-        assert graph['reason'].startswith('node module(s) missing'), graph['reason']
-        assert 'graph over DDS: not run' in proc.stdout
+    assert graph['available'], graph.get('reason')
+    assert graph['frames_sent'] == 30
+    assert set(graph['topics']) >= {'vision/psi', 'vision/horizon', 'vision/obstacles'}
+    assert set(graph['drops']) == {'psi_node', 'horizon_node', 'obstacle_node'}
+    for name, node in graph['nodes'].items():
+        assert node['peak_rss_mb'] > 10.0, name
+        assert node['cpu_percent'] is not None
+    assert graph['end_to_end_ms']['median'] is not None
+    assert 'end to end (image stamp -> vision/obstacles)' in proc.stdout
     kill = data['kill']
     assert kill['available'], kill.get('reason')
     assert set(kill['kill_latency']) == {'trigger', 'relay', 'heartbeat'}

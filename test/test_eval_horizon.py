@@ -106,7 +106,7 @@ def test_bad_files(tmp_path):
 def test_real_infrared_horizon():
     """horizon/infml_hdd_ir as a sequence (the detector's temporal prior on), all frames."""
     folder = shared_data_or_skip('horizon', 'infml_hdd_ir')
-    from watercraft_vision.tools.vision_cli import read_image
+    from watercraft_vision.tools.detect import read_image
     from watercraft_vision.core.horizon import HorizonDetector
     from watercraft_vision.core.psi import grey_for_vision
 

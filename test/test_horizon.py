@@ -8,7 +8,9 @@ import pytest
 
 from watercraft_vision.core.camera import CameraModel
 from watercraft_vision.core import horizon as hz
+from watercraft_vision.core.psi import grey_for_vision
 from watercraft_vision.evaluation.baselines import hough_horizon
+from watercraft_vision.scenes import make_scene
 
 
 def line_pixels(length, angle_deg, thickness=1):
@@ -283,31 +285,11 @@ def test_hough_baseline_finds_a_clean_line():
 
 
 def test_synthetic_scenes_improved_within_half_a_pixel():
-    scenes = pytest.importorskip('watercraft_vision.scenes')
     worst = []
     for seed in range(4):
-        sc = scenes.make_scene(seed, width=320, height=240, roll_deg=2.0 * (seed - 1.5),
+        sc = make_scene(seed, width=320, height=240, roll_deg=2.0 * (seed - 1.5),
                                water='sea' if seed % 2 else 'lake')
-        from watercraft_vision.core.psi import grey_for_vision
         r = hz.HorizonDetector().detect(grey_for_vision(sc.image_rgb, 'rgb8'))
         truth = np.asarray(sc.truth['horizon'], float)
         worst.append(np.abs(r.row_at(truth[:, 0]) - truth[:, 1]).max())
     assert max(worst) < 0.5
-
-
-def test_benchmark_horizon_640x480(capsys):
-    """Prints improved, faithful and Hough times at 640x480 (figures, not asserts)."""
-    import time
-
-    img = scene(lambda x: 230.0 + 0.02 * x, width=640, height=480, noise=4.0)
-    figures = {}
-    for name, fn in (('improved', hz.detect_improved), ('faithful', hz.detect_faithful),
-                     ('hough', hough_horizon)):
-        fn(img)
-        t0 = time.perf_counter()
-        for _ in range(10):
-            r = fn(img)
-        figures[name] = (time.perf_counter() - t0) / 10 * 1e3
-        assert r.found
-    with capsys.disabled():
-        print('\nhorizon 640x480: ' + ', '.join(f'{k} {v:.2f} ms' for k, v in figures.items()))

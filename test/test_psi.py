@@ -230,18 +230,3 @@ def test_seed_masks():
     top, bottom = psi.seed_masks(9, 4)
     assert top[:3].all() and not top[3:].any()
     assert bottom[6:].all() and not bottom[:6].any()
-
-
-def test_benchmark_psi_640x480(capsys):
-    """Prints the PSI time at 640x480 (a figure, not an assertion of speed)."""
-    import time
-
-    rgb = np.random.default_rng(5).integers(0, 256, (480, 640, 3), dtype=np.uint8)
-    psi.grey_for_vision(rgb, 'rgb8')
-    t0 = time.perf_counter()
-    for _ in range(10):
-        out = psi.grey_for_vision(rgb, 'rgb8')
-    ms = (time.perf_counter() - t0) / 10 * 1e3
-    with capsys.disabled():
-        print(f'\nPSI 640x480 rgb8 -> mono8: {ms:.2f} ms')
-    assert out.shape == (480, 640)

@@ -10,17 +10,19 @@ from watercraft_control.tools import cli as control_cli
 from watercraft_msgs_py import bag_cli
 from watercraft_msgs_py.cli import build_parser as _build_parser
 from watercraft_msgs_py.cli import run
-from watercraft_vision.tools import bench_cli
+from watercraft_vision.tools import bench
+from watercraft_vision.tools import detect
+from watercraft_vision.tools import evaluate
 from watercraft_vision.tools import replay
 from watercraft_vision.tools import run as run_cli
-from watercraft_vision.tools import vision_cli
 
 COMMAND_MODULES = (
     bag_cli,        # bag info | play | record | recover
     run_cli,        # run
-    vision_cli,     # detect, eval
+    detect,         # detect
+    evaluate,       # eval
     replay,         # replay
-    bench_cli,      # bench
+    bench,          # bench
     control_cli,    # sim compass | steppers | shore, calibrate, teleop
 )
 

@@ -1,4 +1,10 @@
-"""Registers ``watercraft bench`` (``watercraft replay`` is registered by its own module)."""
+"""``watercraft bench``: stage timings against baselines, the graph over DDS, memory, kill latency.
+
+``stages``: per-stage times on one core against the baselines, on synthetic scenes with
+their truth beside the times; ``graph``: the vision nodes as processes over DDS at 30 Hz
+(drops, latencies, CPU); ``memory``: CPU time and peak memory from /proc; ``report``: the
+tables; ``command``: everything in one run, the JSON document and the handler.
+"""
 
 
 def register(subparsers):
@@ -20,7 +26,8 @@ def register(subparsers):
     parser.add_argument('--no-kill', action='store_true', help='skip the kill latency part')
 
     def handler(args):
-        from watercraft_vision.tools.bench import bench_command
+        # Imported when run: the graph part loads rclpy, which no other command needs.
+        from watercraft_vision.tools.bench.command import bench_command
         return bench_command(args)
 
     parser.set_defaults(handler=handler)

@@ -1,8 +1,9 @@
-"""``watercraft detect`` and ``watercraft eval`` (interfaces.md, Command line).
+"""``watercraft detect``: the vision pipeline without ROS middleware, one JSON line per image.
 
-detect: run the vision pipeline, without ROS middleware, on image files, folders of images
-or the camera topic of a bag; one JSON line per image.  eval: score such predictions
-against a labels.jsonl dataset (horizon, water mask or boxes).
+Inputs are image files, folders of images or the camera topic of a bag.  Each line holds
+``image, width, height, horizon, water_edge, obstacles [{bbox, bearing_rad, range_m}],
+scale, threshold, ms`` (``core.pipeline.analysis_to_record``); ``watercraft eval`` scores
+the file against a dataset.
 """
 
 import json
@@ -19,7 +20,7 @@ AUTO_INTERVAL_FRAMES = 100     # bag frames between two automatic wavelength cho
 
 
 def register(subparsers):
-    """Add ``detect`` and ``eval`` to the ``watercraft`` command."""
+    """Add ``detect`` to the ``watercraft`` command."""
     p = subparsers.add_parser(
         'detect', help='run the vision pipeline on images, folders or a bag',
         description='Run PSI, horizon and obstacles on image files, folders of images or '
@@ -46,15 +47,6 @@ def register(subparsers):
                    help='treat every image alone (no horizon prior from the previous one)')
     p.add_argument('--quiet', action='store_true', help='no progress bar')
     p.set_defaults(handler=run_detect)
-
-    e = subparsers.add_parser(
-        'eval', help='score predictions against a labelled dataset',
-        description='Horizon error (position, angle, success), water-edge RMSE, or boxes.')
-    e.add_argument('dataset', metavar='DATASET', help='dataset folder (labels.jsonl) or file')
-    e.add_argument('predictions', metavar='PREDICTIONS', help='output of watercraft detect')
-    e.add_argument('--json', metavar='FILE', help='also write the full report as JSON')
-    e.set_defaults(handler=run_eval)
-
 
 # --- inputs -----------------------------------------------------------------------------
 
@@ -143,18 +135,16 @@ def bag_frames(path, topic=None):
         topics = {t.name: t.msgtype for t in info.topics}
     except BagError as exc:
         raise CommandError(str(exc)) from None
-    except AttributeError:
-        topics = None
     if topic is None:
-        names = [n for n, t in (topics or {}).items()
+        names = [n for n, t in topics.items()
                  if n.endswith(CAMERA_TOPIC_SUFFIX) and t.endswith('Image')]
         if not names:
             raise CommandError(f'{path}: no {CAMERA_TOPIC_SUFFIX} image topic in the bag '
-                               f'(topics: {", ".join(sorted(topics or {})) or "none"})')
+                               f'(topics: {", ".join(sorted(topics)) or "none"})')
         topic = names[0]
-    elif topics is not None and topic not in topics:
+    elif topic not in topics:
         raise CommandError(f'{path}: no topic {topic} in the bag')
-    info_topics = [n for n in (topics or {}) if n.endswith(CAMERA_INFO_SUFFIX)]
+    info_topics = [n for n in topics if n.endswith(CAMERA_INFO_SUFFIX)]
     camera = None
     try:
         for name, msgtype, stamp, msg in read_messages(path, [topic] + info_topics[:1],
@@ -256,41 +246,3 @@ def _write_overlay(folder, name, image, encoding, analysis, index):
     if '#' in name:
         base = f'{base}_{index:06d}'
     cv2.imwrite(os.path.join(folder, base + '.png'), picture)
-
-
-# --- eval -------------------------------------------------------------------------------
-
-
-def run_eval(args):
-    """Handler of ``watercraft eval``."""
-    from watercraft_vision.evaluation import horizon as eval_horizon
-    labels_path = eval_horizon.labels_path_of(args.dataset)
-    if not os.path.isfile(labels_path):
-        raise CommandError(f'{args.dataset}: no labels.jsonl')
-    if not os.path.isfile(args.predictions):
-        raise CommandError(f'{args.predictions}: no such file')
-    try:
-        labels = eval_horizon.read_jsonl(labels_path)
-        kind = eval_horizon.dataset_kind(labels)
-    except ValueError as exc:
-        raise CommandError(str(exc)) from None
-    try:
-        if kind == 'boxes':
-            try:
-                from watercraft_vision.evaluation.boxes import evaluate_boxes
-                from watercraft_vision.evaluation.boxes import format_box_report
-            except ImportError:
-                raise CommandError('box datasets need watercraft_vision.evaluation.boxes, '
-                                   'which is not installed') from None
-            report = evaluate_boxes(labels_path, args.predictions)
-            text = format_box_report(report)
-        else:
-            report = eval_horizon.evaluate(args.dataset, args.predictions)
-            text = eval_horizon.format_report(report)
-    except (ValueError, OSError) as exc:
-        raise CommandError(str(exc)) from None
-    print(text)
-    if args.json:
-        with open(args.json, 'w', encoding='utf-8') as f:
-            json.dump(report, f, indent=1, default=float)
-    return 0
