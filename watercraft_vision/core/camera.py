@@ -1,14 +1,21 @@
-"""Pinhole camera geometry from sensor_msgs/CameraInfo (pure: numpy and OpenCV only).
+"""Pinhole camera geometry: intrinsics, bearings, ranges on the sea (numpy and OpenCV only).
 
 Image coordinates: x = column u, y = row v, origin top-left, v pointing down.  Bearings
 follow REP 103 in the camera body frame (x forward, y left, z up): positive to the left of
-the optical axis, ``bearing = -atan((u_undistorted - cx) / fx)`` (interfaces.md).
+the optical axis, ``bearing = -atan((u_undistorted - cx) / fx)``.  The intrinsics come from
+and go to sensor_msgs/CameraInfo through ``watercraft_msgs_py.camera_info``.
 """
+
+from __future__ import annotations
 
 from dataclasses import dataclass
 import math
 
+import cv2
 import numpy as np
+
+from watercraft_msgs_py.camera_info import fill_camera_info
+from watercraft_msgs_py.camera_info import read_camera_info
 
 
 @dataclass(frozen=True)
@@ -66,7 +73,7 @@ class CameraModel:
         return cls(int(width), int(height), K, np.zeros(0), '')
 
     @classmethod
-    def from_camera_info(cls, msg):
+    def from_camera_info(cls, msg) -> CameraModel:
         """Build from a sensor_msgs/CameraInfo (or any object with its fields).
 
         Raises
@@ -74,31 +81,20 @@ class CameraModel:
         ValueError
             When the size is zero or K has no focal length (an uncalibrated camera).
         """
-        K = np.asarray(msg.k, dtype=float).reshape(3, 3)
-        if msg.width <= 0 or msg.height <= 0:
-            raise ValueError(f'CameraInfo has zero size ({msg.width}x{msg.height})')
-        if not (K[0, 0] > 0 and K[1, 1] > 0) or not np.all(np.isfinite(K)):
-            raise ValueError('CameraInfo has no valid focal length in K (uncalibrated?)')
-        D = np.asarray(msg.d, dtype=float)
-        return cls(int(msg.width), int(msg.height), K, D, str(msg.distortion_model))
+        info = read_camera_info(msg)
+        return cls(info.width, info.height, np.asarray(info.k, dtype=float).reshape(3, 3),
+                   np.asarray(info.d, dtype=float), info.distortion_model)
 
     def fill_camera_info(self, msg):
         """Write this model into a CameraInfo message (P = [K | 0], R = identity)."""
-        msg.width, msg.height = self.width, self.height
-        msg.distortion_model = self.distortion_model or 'plumb_bob'
-        msg.d = [float(x) for x in self.D] if len(self.D) else [0.0] * 5
-        msg.k = [float(x) for x in self.K.reshape(-1)]
-        msg.r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
-        P = np.hstack([self.K, np.zeros((3, 1))])
-        msg.p = [float(x) for x in P.reshape(-1)]
-        return msg
+        return fill_camera_info(msg, self.width, self.height, self.K.reshape(-1), self.D,
+                                self.distortion_model)
 
     def undistort_points(self, points):
         """Undistort pixel points (N, 2) [u, v]; returns ideal pixel coordinates (N, 2)."""
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
         if len(self.D) == 0 or not np.any(self.D):
             return pts.copy()
-        import cv2
         src = pts.reshape(-1, 1, 2)
         if self.distortion_model == 'equidistant':
             out = cv2.fisheye.undistortPoints(src, self.K, self.D[:4], P=self.K)
