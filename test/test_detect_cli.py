@@ -1,12 +1,15 @@
 """``watercraft detect`` and ``watercraft eval`` end to end (in process, no ROS graph)."""
 
 import json
+import math
 import os
 
 import cv2
 import numpy as np
 import pytest
 
+from watercraft_vision.scenes import make_scene
+from watercraft_vision.scenes import ObstacleSpec
 from watercraft_vision.tools.cli import main
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -69,16 +72,51 @@ def test_detect_then_eval(tmp_path, capsys):
 
 
 def test_eval_dispatches_box_datasets(tmp_path, capsys):
-    pytest.importorskip('watercraft_vision.evaluation.boxes')
     labels = [{'image': 'images/a.png', 'width': 100, 'height': 80,
                'boxes': [{'class': 'watercraft', 'bbox': [10.0, 20.0, 8.0, 6.0]}]}]
     (tmp_path / 'labels.jsonl').write_text(json.dumps(labels[0]) + '\n')
     pred = {'image': 'images/a.png', 'width': 100, 'height': 80, 'horizon': [],
             'water_edge': [], 'obstacles': [{'bbox': [10, 20, 8, 6], 'bearing_rad': 0.0,
+                                             'range_m': None},
+                                            {'bbox': [60, 50, 5, 5], 'bearing_rad': -0.2,
                                              'range_m': None}]}
     (tmp_path / 'p.jsonl').write_text(json.dumps(pred) + '\n')
-    assert main(['eval', str(tmp_path), str(tmp_path / 'p.jsonl')]) == 0
-    assert capsys.readouterr().out.strip()
+    report_path = tmp_path / 'boxes.json'
+    assert main(['eval', str(tmp_path), str(tmp_path / 'p.jsonl'), '--json',
+                 str(report_path)]) == 0
+    text = capsys.readouterr().out
+    assert 'watercraft: 1 labelled, 1 found' in text
+    report = json.loads(report_path.read_text())
+    assert (report['targets'], report['found'], report['false_positives']) == (1, 1, 1)
+    assert report['recall'] == 1.0 and report['precision'] == 0.5
+
+
+def test_detect_json_against_a_synthetic_scene(tmp_path):
+    scene = make_scene(2, 320, 240, k1=0.0, sun_glint=0.0, camera_height_m=1.5, obstacles=[
+        ObstacleSpec('boat', math.radians(8.0), 35.0),
+        ObstacleSpec('buoy', math.radians(-10.0), 20.0)])
+    image = tmp_path / 'scene.png'
+    cv2.imwrite(str(image), scene.image_rgb[:, :, ::-1])
+    out = tmp_path / 'pred.jsonl'
+    assert main(['detect', str(image), '--out', str(out), '--camera-height-m', '1.5',
+                 '--horizontal-fov-deg', '60', '--quiet']) == 0
+    (record,) = read_lines(out)
+    assert set(record) == {'image', 'width', 'height', 'horizon', 'water_edge', 'obstacles',
+                           'scale', 'threshold', 'ms'}
+    assert record['image'] == str(image) and (record['width'], record['height']) == (320, 240)
+    assert set(record['ms']) == {'psi', 'horizon', 'obstacles'}
+    truth = np.asarray(scene.truth['horizon'], float)
+    horizon = np.asarray(record['horizon'], float)
+    assert horizon[0, 0] == 0 and horizon[-1, 0] == 319
+    assert np.abs(np.interp(truth[:, 0], *horizon.T) - truth[:, 1]).max() < 0.5
+    assert [c for c, _ in record['water_edge']] == [c for c, _ in scene.truth['water_edge']]
+    bearings = sorted(o['bearing_rad'] for o in record['obstacles'])
+    expected = sorted(o['bearing_rad'] for o in scene.truth['obstacles'])
+    assert np.allclose(bearings, expected, atol=math.radians(0.5))
+    for ob in record['obstacles']:
+        assert len(ob['bbox']) == 4 and all(isinstance(v, int) for v in ob['bbox'])
+        assert 5.0 < ob['range_m'] < 50.0
+    assert record['scale'] > 0 and record['threshold'] > 0
 
 
 def test_detect_bag_camera_topic(tmp_path):

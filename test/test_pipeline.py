@@ -1,6 +1,7 @@
 """Pipeline: stages, the detect JSON record, the water edge."""
 
 import json
+import math
 import types
 
 import numpy as np
@@ -13,6 +14,8 @@ from watercraft_vision.core.pipeline import FrameAnalysis
 from watercraft_vision.core.pipeline import Pipeline
 from watercraft_vision.core.pipeline import water_edge
 from watercraft_vision.core.pipeline import water_edge_columns
+from watercraft_vision.scenes import make_scene
+from watercraft_vision.scenes import ObstacleSpec
 
 RECORD_KEYS = {'image', 'width', 'height', 'horizon', 'water_edge', 'obstacles', 'scale',
                'threshold', 'ms'}
@@ -63,16 +66,36 @@ def test_pipeline_on_a_synthetic_frame(encoding):
     assert record['horizon'][0][0] == 0.0 and record['horizon'][-1][0] == 319.0
 
 
-def test_pipeline_with_the_obstacle_stage():
-    pytest.importorskip('watercraft_vision.core.obstacles')
-    from watercraft_vision.core.obstacles import ObstacleDetector  # noqa: F401 - must exist
-
-    analysis = Pipeline().process(sky_sea_rgb(), 'rgb8')
-    assert 'obstacles' in analysis.ms and analysis.obstacles is not None
+def test_pipeline_with_the_obstacle_stage_reports_the_scene_obstacles():
+    # A boat and a buoy on a calm synthetic sea (a seed on which the first frame already
+    # shows both): every reported obstacle is one of them, in the record's schema.
+    scene = make_scene(2, 320, 240, k1=0.0, sun_glint=0.0, camera_height_m=1.5, obstacles=[
+        ObstacleSpec('boat', math.radians(8.0), 35.0),
+        ObstacleSpec('buoy', math.radians(-10.0), 20.0)])
+    analysis = Pipeline({'camera_height_m': 1.5}).process(scene.image_rgb, 'rgb8',
+                                                          scene.camera)
+    assert set(analysis.ms) == {'psi', 'horizon', 'obstacles'}
     record = analysis_to_record('x', analysis)
     assert set(record) == RECORD_KEYS
+    json.dumps(record)
+    truth = scene.truth['obstacles']
+    assert len(record['obstacles']) == len(truth) == 2
+    assert record['scale'] > 0 and record['threshold'] > 0
     for ob in record['obstacles']:
         assert set(ob) == {'bbox', 'bearing_rad', 'range_m'} and len(ob['bbox']) == 4
+        x, y, w, h = ob['bbox']
+        assert 0 <= x and x + w <= 320 and 0 <= y and y + h <= 240 and w > 0 and h > 0
+        match = min(truth, key=lambda t: abs(t['bearing_rad'] - ob['bearing_rad']))
+        assert abs(match['bearing_rad'] - ob['bearing_rad']) < math.radians(0.5)
+        tx, _, tw, _ = match['bbox']
+        assert x < tx + tw and tx < x + w                 # the columns overlap the truth's
+        assert ob['range_m'] == pytest.approx(match['range_m'], rel=0.2)
+        # The water edge drops to the obstacle's foot inside its box.
+        edge = dict((c, r) for c, r in record['water_edge'])
+        inside = [c for c in edge if x <= c < x + w]
+        assert inside and all(edge[c] >= analysis.horizon.row_at(float(c)) - 1e-3
+                              for c in inside)
+        assert max(edge[c] for c in inside) > analysis.horizon.row_at(float(x)) + 1.0
 
 
 def test_pipeline_keeps_temporal_state_and_resets():
