@@ -1,4 +1,4 @@
-# Rotary speed switch calibration of the two trolling motors (interfaces.md).
+# Rotary speed switch calibration of the two trolling motors (README, "Propulsion").
 # A PLAUSIBLE EXAMPLE ONLY: every boat's switches, couplings and steppers differ, and the two
 # switches differ from each other and per approach direction.  Measure yours with
 # `watercraft calibrate --port /dev/ttyUSB0` (the wizard writes this file) before trusting it.

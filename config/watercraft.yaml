@@ -1,10 +1,10 @@
 # Parameters of every watercraft node, with their defaults (ROS 2 params file).
 # Use: `watercraft run --params-file config/watercraft.yaml` or
 #      `ros2 run watercraft psi_node --ros-args --params-file config/watercraft.yaml`.
-# Each node's section is kept by that node's owner; names and units follow interfaces.md
-# (SI units, seconds, radians, `_deg` where the name says so).  A wrong type or a value out
-# of range stops the node at start-up with one line; what the boat sees or does is read only
-# while running unless the node's allow_runtime_changes is true (README, "Parameters").
+# One section per node; units are SI (seconds, radians; `_deg` where the name says so).  A
+# wrong type or a value out of range stops the node at start-up with one line; what the boat
+# sees or does is read only while running unless the node's allow_runtime_changes is true
+# (README, "Parameters").
 /**:
   ros__parameters: {}
 
@@ -51,7 +51,7 @@
 
 /**/heading_node:
   ros__parameters:
-    # Fluxgate compass, NMEA 0183 HDG/HDM/HDT (interfaces.md "Compass over serial").
+    # Fluxgate compass, NMEA 0183 HDG/HDM/HDT (README, "Compass").
     port: /dev/ttyUSB0            # serial device or pty link (`watercraft sim compass`:
                                   # /tmp/watercraft/compass); absent at start is fine
     baud: 4800                    # 8N1; KVH 4800, Honeywell HMR3000 19200
@@ -68,7 +68,7 @@
 /**/thrust_node:
   ros__parameters:
     # Two rotary speed switches turned by a KTA-290 style stepper controller
-    # (interfaces.md "Stepper controllers over serial"; port axis 1, starboard axis 2).
+    # (README, "Propulsion"; port axis 1, starboard axis 2).
     port: /dev/ttyUSB0            # serial device or pty link (`watercraft sim steppers`:
                                   # /tmp/watercraft_steppers); absent at start is fine
     baud: 57600                   # 8N1
@@ -92,7 +92,7 @@
 
 /**/safety_node:
   ros__parameters:
-    # The shore kill switch (method.md section 4): the relay in both power circuits, the
+    # The shore kill switch (thesis appendix A): the relay in both power circuits, the
     # shore heartbeat, software triggers.  Starts killed; `safety/rearm` clears the kill only
     # when every source is clear.
     heartbeat_timeout_s: 0.5      # s without safety/heartbeat -> kill

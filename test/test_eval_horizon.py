@@ -123,7 +123,7 @@ def test_real_infrared_horizon():
           f'{report["position_pct"]["median"]:.2f} %, median angle '
           f'{report["angle_deg"]["median"]:.2f} deg')
     # Measured when written: 97.4 % success, medians 0.23 % of height and 0.24 deg; the
-    # issue's targets are 95 %, 0.5 % and 0.3 deg.
+    # targets are 95 %, 0.5 % and 0.3 deg.
     assert report['detection_rate'] == 1.0
     assert report['success_rate'] >= 0.95
     assert report['position_pct']['median'] <= 0.5

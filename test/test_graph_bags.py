@@ -1,4 +1,4 @@
-"""Graph tests: each bundled bag through the real vision node processes (issue 6).
+"""Graph tests: each bundled bag through the real vision node processes.
 
 The nodes run as their console scripts in this run's isolated domain; `watercraft replay`'s
 own machinery plays the bag, records every output and compares it with the bag's

@@ -2,7 +2,7 @@
 
 The compass simulator plays the bag's heading profile (from its sidecar) on a pty read by
 heading_node; the bag's cmd_vel is played into thrust_node, which drives the stepper
-simulator; the shore station keeps the heartbeat and re-arms. Checked (issue 6): every
+simulator; the shore station keeps the heartbeat and re-arms. Checked: every
 published heading within 0.5 degrees of the sentence the compass sent, and the detents
 those of the pure controller fed the same commands (the node adds only timing).
 """

@@ -1,4 +1,4 @@
-"""sensor_msgs/Image <-> numpy: bit-exact round trips and clear errors (issue 2)."""
+"""sensor_msgs/Image <-> numpy: bit-exact round trips and clear errors."""
 
 from types import SimpleNamespace
 

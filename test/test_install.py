@@ -1,4 +1,4 @@
-"""The package installs as a robotics engineer expects: pip into a fresh venv, and colcon.
+"""The package installs the two usual ways: pip into a fresh venv, and colcon.
 
 Both run offline (the suite may run in a private network namespace): the fresh venv reaches
 the project venv's already-installed dependencies through a .pth file, and the package
@@ -63,7 +63,7 @@ def fresh_venv(tmp_path_factory):
 def _env_for(venv):
     # The fresh venv loads the ROS libraries of the project venv (through the .pth file), so
     # the bootstrap flag and LD_LIBRARY_PATH of this process are right for it: keep both
-    # (platform.md: never pass the flag without the library path).
+    # (the flag without the library path would load the wrong libraries).
     env = isolated_ros_env()
     env['PATH'] = f'{venv / "bin"}{os.pathsep}{env.get("PATH", "")}'
     env['AMENT_PREFIX_PATH'] = str(venv)

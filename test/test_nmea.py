@@ -6,7 +6,7 @@ from hypothesis import strategies as st
 import pytest
 
 from watercraft_control.core import nmea
-# interfaces.md, from the Honeywell HMR3000 manual.
+# From the Honeywell HMR3000 manual.
 HMR3000_VECTORS = [
     ('$HCHDG,85.8,0.0,E,0.0,E*77', 'HDG', 85.8, 0.0, 0.0),
     ('$HCHDG,271.1,10.7,E,12.2,W*52', 'HDG', 271.1, 10.7, -12.2),

@@ -97,7 +97,7 @@ def test_obstacle_truth_agrees_with_camera_geometry():
     horizon_row = scene.truth['horizon_row_center']
     for ob in obs:
         x, y, w, hgt = ob['bbox']
-        # bearing of the foot column (interfaces.md formula) is the camera-frame bearing,
+        # bearing of the foot column (-atan((u - cx) / fx)) is the camera-frame bearing,
         # which at zero roll and pitch is the level bearing
         assert cam.bearing_of_column(ob['foot_col']) == pytest.approx(ob['bearing_rad'],
                                                                       abs=1e-9)

@@ -1,8 +1,8 @@
 """Process entry points for the nodes: one node per process, or several in one.
 
 Every node's console script is ``main = node_main_for(NodeClass)``; the table of nodes
-(names, classes, groups) is ``watercraft_vision.tools.node_table``.  Shutdown follows
-platform.md: SIGINT and SIGTERM end the spin cleanly (so Fast DDS removes its shared-memory
+(names, classes, groups) is ``watercraft_vision.tools.node_table``.  On shutdown
+SIGINT and SIGTERM end the spin cleanly (so Fast DDS removes its shared-memory
 files) and ``rclpy.try_shutdown()`` is always called.
 
 A bad start-up parameter (wrong type, out of range, a missing or malformed params file)
@@ -45,7 +45,7 @@ def spin_nodes(node_classes, args=None, namespace=None, multithreaded=True):
     args : list of str, optional
         Command-line arguments for ``rclpy.init`` (``--ros-args`` and the rest).
     namespace : str, optional
-        Namespace for every node; default ``/watercraft`` (interfaces.md).  A
+        Namespace for every node; default ``/watercraft``.  A
         ``--ros-args -r __ns:=/boat1`` remap in ``args`` overrides it, as ROS does.
 
     Returns

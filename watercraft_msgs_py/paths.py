@@ -1,6 +1,6 @@
 """Find the package's own files (config, launch, bags) wherever it is installed.
 
-One helper, three places, in order (platform.md): the ament index (a colcon install or a
+One helper, three places, in order: the ament index (a colcon install or a
 sourced ROS workspace), ``sys.prefix/share/watercraft`` (``pip install .``), then the source
 tree (``pip install -e .`` installs no data files).
 """

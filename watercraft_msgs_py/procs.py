@@ -5,7 +5,7 @@
 only the parent, which then stops its children in order), with the isolated ROS environment
 of ``ros_env`` (localhost discovery, this run's domain), and its stderr (where ROS logs go)
 captured to a file. ``stop()`` sends SIGINT to the child's own PID, then SIGTERM: never
-SIGKILL, which would leave Fast DDS shared-memory files behind (platform.md).
+SIGKILL, which would leave Fast DDS shared-memory files behind.
 
 The ``wait_for_*`` helpers poll rclpy's graph API with a deadline; they need a node but no
 spinning (the graph cache is filled by the middleware's own threads).

@@ -1,4 +1,4 @@
-"""QoS profiles of the watercraft graph, chosen on purpose (style.md).
+"""QoS profiles of the watercraft graph, chosen on purpose.
 
 - Camera-rate images: best effort, depth 1, so a slow node drops stale frames instead of
   lagging behind the camera.

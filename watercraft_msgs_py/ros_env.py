@@ -1,6 +1,6 @@
 """The environment every test, CI run and demo uses, so DDS stays on this machine.
 
-``isolated_ros_env()`` returns the variables to set (platform.md): discovery limited to
+``isolated_ros_env()`` returns the variables to set: discovery limited to
 localhost, a ROS_DOMAIN_ID of the run's own, the Fast DDS profile for large images, a
 temporary ROS_LOG_DIR and AMENT_PREFIX_PATH that includes the running venv.
 """

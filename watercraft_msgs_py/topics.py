@@ -1,4 +1,4 @@
-"""Topic, service and frame names of the watercraft graph (interfaces.md).
+"""Topic, service and frame names of the watercraft graph.
 
 The one place for names: nodes, tools, tests and bags import them from here.  Names are
 relative so the whole graph can be pushed into a namespace; the default namespace is
@@ -36,7 +36,7 @@ SAFETY_KILL = 'safety/kill'
 # Relay state as sensed by the safety node: true = relay closed (power on the motors and
 # the stepper controllers).  Reliable, transient local.  When it goes from false to true
 # the stepper controllers have been power-cycled, so their positions must be re-established
-# before any motion (thrust_node listens).  An addition to interfaces.md, not a change.
+# before any motion (thrust_node listens).
 SAFETY_RELAY = 'safety/relay'
 # The relay line given as a topic by other hardware (std_msgs/Bool, true = closed), used
 # when no serial modem-status pin is wired; also what `watercraft sim shore` drives.

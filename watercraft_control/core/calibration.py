@@ -2,10 +2,10 @@
 
 Pure (PyYAML only).  Each switch is spring-loaded and engages a position only within an
 angular range, which differs between the two switches and between clockwise and
-anticlockwise approach (method.md section 4).  The stepper must aim at the **midpoint of the
+anticlockwise approach (thesis appendix A).  The stepper must aim at the **midpoint of the
 overlap** of the two ranges, so that the position holds from either direction.
 
-File format (interfaces.md), positions in motor steps (``steps_per_rev`` per turn, cw =
+File format, positions in motor steps (``steps_per_rev`` per turn, cw =
 increasing steps)::
 
     steps_per_rev: 400

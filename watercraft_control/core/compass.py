@@ -1,7 +1,7 @@
 """Heading logic of the fluxgate compass (pure, no ROS, time injected).
 
 From a parsed sentence (``watercraft_control.core.nmea.HeadingSentence``) to the heading the
-boat publishes (method.md section 4; interfaces.md "Compass over serial"):
+boat publishes (thesis appendix A; sentences as ``nmea`` parses them):
 
 - HDG carries the magnetic *sensor* heading; magnetic heading = sensor + deviation, true
   heading = magnetic + variation (deviation and variation east positive).  Fields the

@@ -1,7 +1,7 @@
 """Thrust to rotary-switch detents: quantisation with hysteresis, and a slew limiter.
 
 Pure, time injected.  Each trolling motor's speed switch has 5 ahead speeds (detents 1..5),
-off (0) and 2 astern speeds (-1, -2) (method.md section 4).  A normalised thrust in [-1, 1]
+off (0) and 2 astern speeds (-1, -2) (thesis appendix A).  A normalised thrust in [-1, 1]
 (the mixer's output, -1 full astern) maps linearly onto ``[-2, 5]`` with the two halves
 scaled separately: ``level = 5 t`` ahead, ``level = 2 t`` astern.
 """

@@ -1,6 +1,6 @@
 """KTA-290 style stepper controller: the ASCII protocol, a driver, and a reconnecting drive.
 
-The protocol (interfaces.md): lines ``@<axis> <MNEMONIC>[ <integer>]`` ended by CR LF, upper
+The protocol: lines ``@<axis> <MNEMONIC>[ <integer>]`` ended by CR LF, upper
 case, axis 1 to 4.  The reply format is not public, so everything the driver assumes about
 replies sits in one place, :class:`ProtocolConfig`, and is applied by :func:`parse_reply`
 only.  The default assumption: each command is answered by one line; a line containing

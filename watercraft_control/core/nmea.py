@@ -1,6 +1,6 @@
 """NMEA 0183 heading sentences: framing, checksum and table-driven parsing (pure, no ROS).
 
-The compass protocol of interfaces.md ("Compass over serial"):
+The compass protocol (the Honeywell HMR3000 manual's sentences):
 
 - ``$--HDG,heading,deviation,E/W,variation,E/W*hh`` magnetic sensor heading, with the
   deviation and variation the device has been programmed with (empty = not programmed);

@@ -1,7 +1,7 @@
 """Sensing the shore relay: a serial port's modem-status pin, or the ``safety/relay_input`` topic.
 
-No rclpy here.  The relay in both power circuits is held closed from shore (method.md,
-section 4).  An auxiliary contact of the relay loops one of the port's output lines (DTR or
+No rclpy here.  The relay in both power circuits is held closed from shore (thesis
+appendix A).  An auxiliary contact of the relay loops one of the port's output lines (DTR or
 RTS, asserted by ``open_relay_port``) back into an input pin (CTS, DSR or CD): the pin reads
 asserted while the relay is closed.  A broken wire, an unplugged adapter or a port that
 cannot be opened reads as an open relay, so every failure of the sensing kills the boat.

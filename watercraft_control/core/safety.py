@@ -2,7 +2,7 @@
 
 On the boat a 12 V relay in both power circuits (motors on 12 V, stepper controllers on 24 V)
 is held closed from shore through the umbilical; opening it cuts the propellers' power
-(method.md, section 4).  ``SafetyLatch`` is the software's model of that cut-off and of the
+(thesis appendix A).  ``SafetyLatch`` is the software's model of that cut-off and of the
 other kill sources:
 
 - ``relay``: the shore relay is open (or its state is unknown, or its sense line is lost);

@@ -1,6 +1,6 @@
 """A reconnecting serial line reader: one thread that opens, reads, frames and hands over.
 
-Opening, losing and reopening the device are normal events (style.md): the reader starts
+Opening, losing and reopening the device are normal events: the reader starts
 whether or not the device is there, retries with a backoff, and reports every change of
 state through ``on_state(state, detail)``; it never raises into its owner.  The port is
 opened through an injected callable, so tests pass a pty, ``loop://`` or a fake.

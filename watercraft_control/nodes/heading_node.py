@@ -1,4 +1,4 @@
-"""heading_node: the fluxgate compass over serial (interfaces.md, "Compass over serial")."""
+"""heading_node: the fluxgate compass over serial (NMEA 0183, see ``core.nmea``)."""
 
 from collections import deque
 

@@ -1,4 +1,4 @@
-"""thrust_node: differential thrust onto the two rotary speed switches (interfaces.md).
+"""thrust_node: differential thrust onto the two rotary speed switches.
 
 Thin glue: messages and parameters go into the pure ``ThrustController`` (thrust_logic) and
 mixer; the serial work happens in ``SwitchDrive``'s own thread (kta290), never on the

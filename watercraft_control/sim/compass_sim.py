@@ -1,6 +1,6 @@
 """A simulated fluxgate compass on a pseudo-terminal: ``watercraft sim compass``.
 
-It emits HDG, HDT and/or HDM sentences (interfaces.md "Compass over serial") at a chosen
+It emits HDG, HDT and/or HDM sentences (``core.nmea``) at a chosen
 rate, paced as the chosen baud rate would pace them (10 bits per byte, 8N1), from a heading
 profile (constant, steady turn, or a recorded file), with faults injected on demand: bad
 checksums, truncated lines, garbage bytes, binary bytes inside a sentence, overlong lines,

@@ -5,7 +5,7 @@ symlink ``link``) with pyserial like any /dev/ttyUSB*.  ``unplug()`` closes the 
 the program sees what it would see when a USB adapter is pulled (reads and writes raise
 ``serial.SerialException``); ``plug()`` makes a new pty behind the same link name.
 
-Baud rate is not emulated by a pty (platform.md), so ``write_paced`` sleeps as a real line
+Baud rate is not emulated by a pty, so ``write_paced`` sleeps as a real line
 would: 10 bits per byte (8N1).
 """
 

@@ -1,6 +1,6 @@
 """Simulated KTA-290 style stepper controller turning two spring-loaded rotary switches.
 
-``watercraft sim steppers --link /tmp/steppers`` serves the protocol of interfaces.md on a
+``watercraft sim steppers --link /tmp/steppers`` serves the protocol of ``core.kta290`` on a
 pseudo-terminal; ``StepperSimulator`` is the same thing as a Python object for tests and
 ``watercraft run --sim``.
 

@@ -3,8 +3,8 @@
 ``ThrustRig`` puts a ``ThrustNode`` on an rclpy executor against a ``StepperSimulator`` on a
 pty (the simulator time-stamps every line it receives).  ``measure_kill_latency`` repeats:
 re-arm, drive both switches ahead, kill, and measures the time until the simulator has
-received ``AMOV`` to the off target on both axes.  Engineer E's benchmark across
-safety_node and thrust_node passes its own ``trigger`` and ``rearm`` callables.
+received ``AMOV`` to the off target on both axes.  The kill benchmark across
+safety_node and thrust_node (``kill_bench``) passes its own ``trigger`` and ``rearm`` callables.
 
 Run: ``python -m watercraft_control.tools.thrust_bench --trials 20``.
 """

@@ -16,6 +16,7 @@ from watercraft_vision.core.camera import CameraModel
 from watercraft_vision.core.horizon import HorizonDetector
 from watercraft_vision.core.horizon import HorizonParams
 from watercraft_vision.core.horizon import HorizonResult
+from watercraft_vision.core.obstacles import ObstacleDetector
 from watercraft_vision.core.psi import DEFAULT_WAVELENGTH_NM
 from watercraft_vision.core.psi import grey_for_vision
 
@@ -44,7 +45,7 @@ class FrameAnalysis:
         The mono8 PSI all stages used.
     horizon : HorizonResult
     obstacles : ObstacleResult or None
-        None when the obstacle stage is off or not installed.
+        None when the obstacle stage is off (``detect_obstacles`` False).
     water_edge : list of [int, float]
         [column, row] every 8 px and at the last column: the horizon row, lowered to an
         obstacle's foot row inside its box ([] when there is no horizon).
@@ -132,12 +133,7 @@ class Pipeline:
         self.horizon_detector = HorizonDetector(HorizonParams(**self.config['horizon']))
         self.obstacle_detector = None
         if self.config['detect_obstacles']:
-            try:
-                from watercraft_vision.core.obstacles import ObstacleDetector
-            except ImportError:
-                ObstacleDetector = None
-            if ObstacleDetector is not None:
-                self.obstacle_detector = ObstacleDetector(**self.config['obstacles'])
+            self.obstacle_detector = ObstacleDetector(**self.config['obstacles'])
 
     def choose_wavelength_again(self):
         """With wavelength 0: choose on the next colour frame (e.g. an unrelated picture)."""
@@ -161,7 +157,7 @@ class Pipeline:
         """Forget temporal state (a new sequence)."""
         self.choose_wavelength_again()
         self.horizon_detector.reset()
-        if self.obstacle_detector is not None and hasattr(self.obstacle_detector, 'reset'):
+        if self.obstacle_detector is not None:
             self.obstacle_detector.reset()
 
     def process(self, image, encoding, camera=None):
@@ -193,7 +189,6 @@ class Pipeline:
             if camera is None:
                 camera = CameraModel.from_fov(width, height,
                                               self.config['horizontal_fov_deg'])
-            # Obstacle stage (engineer B's).
             obstacles = self.obstacle_detector.detect(
                 grey, horizon, camera, self.config['camera_height_m'])
             ms['obstacles'] = (time.perf_counter() - t2) * 1e3
@@ -210,7 +205,7 @@ def _num(value, digits=3):
 
 
 def analysis_to_record(image_name, analysis):
-    """The JSON line of ``watercraft detect`` (interfaces.md) for one analysed frame.
+    """The JSON line of ``watercraft detect`` for one analysed frame.
 
     Returns
     -------

@@ -420,9 +420,8 @@ def auto_wavelength(image, encoding, fallback_nm=DEFAULT_WAVELENGTH_NM,
     Notes
     -----
     The scores are computed on a 4 x 4 area-averaged copy (the criterion only needs means
-    and covariances).  Measured on ../shared/data (water-edge RMSE median, improved
-    horizon): intcatch_lake 15.6 % of the height at 415 nm, 2.0 % with this choice;
-    usvinland_river 37.8 % and 20.2 %.
+    and covariances).  docs/decisions/0002-automatic-wavelength.md records what the choice
+    changed on labelled water scenes.
     """
     if encoding in GREY_ENCODINGS:
         return float(fallback_nm)

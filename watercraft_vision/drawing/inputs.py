@@ -28,7 +28,7 @@ from watercraft_vision.core.obstacles import Obstacle
 from watercraft_vision.core.obstacles import ObstacleResult
 from watercraft_vision.core.pipeline import water_edge
 
-# A pose at exactly unit distance means "range unknown" (interfaces.md).
+# A pose at exactly unit distance means "range unknown" (as obstacle_node publishes it).
 UNIT_RANGE_TOLERANCE = 1e-6
 
 HORIZON_BGR = (0, 255, 255)
@@ -55,7 +55,7 @@ def obstacles_from_poses(poses, camera, horizon, mask=None, camera_height_m=1.5)
     ----------
     poses : iterable of (x, y, yaw_rad)
         Camera body frame (x forward, y left); yaw is the bearing (REP 103).  A pose at
-        unit distance has no range (interfaces.md).
+        unit distance has no range (as obstacle_node publishes it).
     camera : CameraModel
     horizon : HorizonResult
         Where the water starts, to place the foot of an obstacle from its range.

@@ -2,9 +2,9 @@
 
 Pure (json and numpy).  Labels: ``labels.jsonl`` of a box dataset (one object per image with
 ``image`` and ``boxes`` [{``class``, ``bbox`` [x, y, w, h]}]).  Predictions: the JSONL of
-`watercraft detect` (``image`` and ``obstacles`` [{``bbox``}], interfaces.md).
+`watercraft detect` (``image`` and ``obstacles`` [{``bbox``}]).
 
-Matching rules (issue 8):
+Matching rules:
 - a labelled watercraft is *found* when a predicted box has IoU >= 0.15 with it, or the
   predicted box's centre lies inside it grown by 4 px on every side;
 - a prediction that matches a labelled person or land vehicle (same rule) and no watercraft

@@ -1,6 +1,6 @@
 """Horizon and water-edge metrics for the labels.jsonl datasets (``watercraft eval``).
 
-Datasets (../shared/data/README.md): a folder with ``labels.jsonl``, one object per image:
+Datasets: a folder with ``labels.jsonl``, one object per image:
 ``{"image": ..., "width": ..., "height": ..., "horizon": [[x, y], ...]}`` (horizon
 datasets) or ``{"image": ..., "mask": ..., ...}`` (water masks, 1 = water).  Predictions
 are the JSON lines of ``watercraft detect``.

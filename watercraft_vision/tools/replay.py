@@ -480,15 +480,12 @@ def _otsu_trace_pictures(out, namespace, pictures_dir, how_many=3):
     import cv2
     import numpy as np
 
-    try:
-        from watercraft_vision.core.horizon import horizon_from_points
-        from watercraft_vision.drawing.plots import plot_otsu_trace
-        from watercraft_vision.core.obstacles import ObstacleDetector
-    except ImportError:
-        return []
     from watercraft_msgs_py.bag import read_messages
-    from watercraft_vision.core.camera import CameraModel
     from watercraft_msgs_py.image import image_to_array
+    from watercraft_vision.core.camera import CameraModel
+    from watercraft_vision.core.horizon import horizon_from_points
+    from watercraft_vision.core.obstacles import ObstacleDetector
+    from watercraft_vision.drawing.plots import plot_otsu_trace
 
     psi, horizons, camera = {}, {}, None
     wanted = [_join(namespace, t) for t in (T.PSI, T.HORIZON, T.CAMERA_INFO)]
