@@ -10,9 +10,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
+from typing import Optional
 
 import cv2
 import numpy as np
+from numpy.typing import ArrayLike
 
 from watercraft_msgs_py.camera_info import fill_camera_info
 from watercraft_msgs_py.camera_info import read_camera_info
@@ -41,27 +43,32 @@ class CameraModel:
     distortion_model: str = 'plumb_bob'
 
     @property
-    def fx(self):
+    def fx(self) -> float:
+        """Focal length along columns, px."""
         return float(self.K[0, 0])
 
     @property
-    def fy(self):
+    def fy(self) -> float:
+        """Focal length along rows, px."""
         return float(self.K[1, 1])
 
     @property
-    def cx(self):
+    def cx(self) -> float:
+        """Principal point's column, px."""
         return float(self.K[0, 2])
 
     @property
-    def cy(self):
+    def cy(self) -> float:
+        """Principal point's row, px."""
         return float(self.K[1, 2])
 
     @property
-    def horizontal_fov_rad(self):
+    def horizontal_fov_rad(self) -> float:
+        """Horizontal field of view 2 atan(W / (2 fx)), rad."""
         return 2.0 * math.atan(self.width / (2.0 * self.fx))
 
     @classmethod
-    def from_fov(cls, width, height, horizontal_fov_deg):
+    def from_fov(cls, width: int, height: int, horizontal_fov_deg: float) -> CameraModel:
         """An ideal camera (square pixels, centred, no distortion) of a given field of view."""
         if width <= 0 or height <= 0:
             raise ValueError(f'image size must be positive, got {width}x{height}')
@@ -90,7 +97,7 @@ class CameraModel:
         return fill_camera_info(msg, self.width, self.height, self.K.reshape(-1), self.D,
                                 self.distortion_model)
 
-    def undistort_points(self, points):
+    def undistort_points(self, points: ArrayLike) -> np.ndarray:
         """Undistort pixel points (N, 2) [u, v]; returns ideal pixel coordinates (N, 2)."""
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
         if len(self.D) == 0 or not np.any(self.D):
@@ -102,7 +109,7 @@ class CameraModel:
             out = cv2.undistortPoints(src, self.K, self.D, P=self.K)
         return out.reshape(-1, 2)
 
-    def bearing_of_column(self, u, v=None):
+    def bearing_of_column(self, u: ArrayLike, v: Optional[ArrayLike] = None):
         """Bearing in radians (left positive, REP 103) of pixel column(s) ``u``.
 
         ``v`` (row) matters only with distortion; it defaults to the principal point's row.
@@ -114,16 +121,17 @@ class CameraModel:
         bearing = -np.arctan((ideal[:, 0] - self.cx) / self.fx)
         return bearing.reshape(u.shape) if u.shape else float(bearing[0])
 
-    def column_of_bearing(self, bearing_rad):
+    def column_of_bearing(self, bearing_rad: ArrayLike) -> np.ndarray:
         """Ideal (undistorted) pixel column of a bearing; inverse of bearing_of_column."""
         return self.cx - self.fx * np.tan(np.asarray(bearing_rad, dtype=float))
 
-    def depression_rad(self, v, v_horizon):
+    def depression_rad(self, v: ArrayLike, v_horizon: ArrayLike) -> np.ndarray:
         """Angle below the horizon of row ``v``, given the horizon's row at that column."""
         return np.arctan((np.asarray(v, dtype=float) - v_horizon) / self.fy)
 
 
-def range_on_flat_sea(depression_rad, camera_height_m, max_range_m=None):
+def range_on_flat_sea(depression_rad: ArrayLike, camera_height_m: float,
+                      max_range_m: Optional[float] = None):
     """Distance along the water to a point seen ``depression_rad`` below the horizon.
 
     range = h / tan(depression).  Points at or above the horizon get ``inf`` (or
@@ -140,7 +148,7 @@ def range_on_flat_sea(depression_rad, camera_height_m, max_range_m=None):
 EARTH_RADIUS_M = 6371000.0
 
 
-def horizon_distance_m(camera_height_m):
+def horizon_distance_m(camera_height_m: float) -> float:
     """Distance to the geometric sea horizon for an eye ``camera_height_m`` above the water.
 
     d = sqrt(2 R h + h^2); about 3.57 km * sqrt(h / 1 m).

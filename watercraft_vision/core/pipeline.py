@@ -5,10 +5,17 @@ Pure (numpy/OpenCV); the only clock read is ``time.perf_counter`` for the per-st
 figures, which are reported, never used in a decision.
 """
 
+from __future__ import annotations
+
 from dataclasses import dataclass
 from dataclasses import field
 import math
 import time
+from typing import Any
+from typing import Dict
+from typing import List
+from typing import Optional
+from typing import Sequence
 
 import numpy as np
 
@@ -62,7 +69,7 @@ class FrameAnalysis:
     ms: dict = field(default_factory=dict)
 
 
-def water_edge_columns(width, step=WATER_EDGE_STEP_PX):
+def water_edge_columns(width: int, step: int = WATER_EDGE_STEP_PX) -> List[int]:
     """Columns 0, step, 2 step, ... and the last column."""
     cols = list(range(0, int(width), step))
     if cols[-1] != width - 1:
@@ -70,7 +77,8 @@ def water_edge_columns(width, step=WATER_EDGE_STEP_PX):
     return cols
 
 
-def water_edge(horizon, obstacles, width, step=WATER_EDGE_STEP_PX):
+def water_edge(horizon: HorizonResult, obstacles: Optional[Sequence[Any]], width: int,
+               step: int = WATER_EDGE_STEP_PX) -> List[list]:
     """The water edge: the horizon row per sampled column, lowered to obstacle feet.
 
     Parameters
@@ -125,7 +133,7 @@ class Pipeline:
         ``horizontal_fov_deg`` (camera used when none is given), ``detect_obstacles``.
     """
 
-    def __init__(self, config=None):
+    def __init__(self, config: Optional[Dict[str, Any]] = None):
         self.config = _merged(config)
         self.wavelength_in_use = self.config['wavelength_nm'] or None
         self.wavelengths_chosen = []     # every automatic choice, for reports
@@ -135,7 +143,7 @@ class Pipeline:
         if self.config['detect_obstacles']:
             self.obstacle_detector = ObstacleDetector(**self.config['obstacles'])
 
-    def choose_wavelength_again(self):
+    def choose_wavelength_again(self) -> None:
         """With wavelength 0: choose on the next colour frame (e.g. an unrelated picture)."""
         self._frames_since_choice = None
 
@@ -153,14 +161,15 @@ class Pipeline:
         self._frames_since_choice += 1
         return self.wavelength_in_use
 
-    def reset(self):
+    def reset(self) -> None:
         """Forget temporal state (a new sequence)."""
         self.choose_wavelength_again()
         self.horizon_detector.reset()
         if self.obstacle_detector is not None:
             self.obstacle_detector.reset()
 
-    def process(self, image, encoding, camera=None):
+    def process(self, image: np.ndarray, encoding: str,
+                camera: Optional[CameraModel] = None) -> FrameAnalysis:
         """Analyse one frame.
 
         Parameters
@@ -204,7 +213,7 @@ def _num(value, digits=3):
     return round(value, digits) if math.isfinite(value) else None
 
 
-def analysis_to_record(image_name, analysis):
+def analysis_to_record(image_name: str, analysis: FrameAnalysis) -> Dict[str, Any]:
     """The JSON line of ``watercraft detect`` for one analysed frame.
 
     Returns

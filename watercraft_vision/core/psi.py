@@ -15,11 +15,17 @@ Everything here is pure numpy: no ROS, no clock.  Image coordinates: (H, W) arra
 the top.
 """
 
+from __future__ import annotations
+
 from functools import lru_cache
 import os
+from typing import Optional
+from typing import Sequence
+from typing import Tuple
 
 import cv2
 import numpy as np
+from numpy.typing import ArrayLike
 
 # RGB to XYZ (OpenCV's matrix, transposed for X = R M; thesis 4.12).
 M_RGB_TO_XYZ = np.array([
@@ -46,7 +52,7 @@ COLOUR_ORDERS = {'rgb8': (0, 1, 2), 'rgba8': (0, 1, 2), 'bgr8': (2, 1, 0),
 
 
 @lru_cache(maxsize=1)
-def cie1964_10deg_cmf():
+def cie1964_10deg_cmf() -> np.ndarray:
     """The CIE 1964 10-degree colour matching functions at 5 nm, as shipped with the package.
 
     Returns
@@ -65,7 +71,7 @@ def cie1964_10deg_cmf():
     return table
 
 
-def cmf_at(wavelength_nm):
+def cmf_at(wavelength_nm: float) -> np.ndarray:
     """Return [x_bar, y_bar, z_bar] of the CIE 1964 10-degree observer at a 5 nm wavelength.
 
     Raises
@@ -81,7 +87,7 @@ def cmf_at(wavelength_nm):
     return table[index[0], 1:].copy()
 
 
-def wavelength_basis(wavelength_nm):
+def wavelength_basis(wavelength_nm: float) -> Tuple[int, int, int]:
     """Return the wavelength triple (lu, lv, lw) of Algorithm 1 for ``lv = wavelength_nm``.
 
     Parameters
@@ -118,7 +124,7 @@ def wavelength_basis(wavelength_nm):
             BASIS_START_NM + BASIS_STEP_NM * w)
 
 
-def cmf_matrix(wavelength_nm):
+def cmf_matrix(wavelength_nm: float) -> np.ndarray:
     """C of (4.4): rows [x, y, z] at (lu, lv, lw) of ``wavelength_basis(wavelength_nm)``."""
     return np.array([cmf_at(lam) for lam in wavelength_basis(wavelength_nm)])
 
@@ -130,7 +136,7 @@ def _psi_vector_cached(wavelength_nm):
     return T
 
 
-def psi_vector(wavelength_nm=DEFAULT_WAVELENGTH_NM):
+def psi_vector(wavelength_nm: float = DEFAULT_WAVELENGTH_NM) -> np.ndarray:
     """T of (4.10): the weights of R, G, B giving the PSI at ``wavelength_nm``.
 
     Parameters
@@ -184,7 +190,8 @@ def _check_image(image, encoding):
     return image
 
 
-def pseudo_spectra_image(image, encoding='rgb8', wavelength_nm=DEFAULT_WAVELENGTH_NM):
+def pseudo_spectra_image(image: ArrayLike, encoding: str = 'rgb8',
+                         wavelength_nm: float = DEFAULT_WAVELENGTH_NM) -> np.ndarray:
     """The PSI P = R . T at one wavelength, as float (Algorithm 1).
 
     Parameters
@@ -220,7 +227,8 @@ def pseudo_spectra_image(image, encoding='rgb8', wavelength_nm=DEFAULT_WAVELENGT
     return cv2.transform(image.astype(np.float32), weights.astype(np.float32)[None, :])
 
 
-def psi_difference(image, encoding, wavelength_a_nm, wavelength_b_nm):
+def psi_difference(image: ArrayLike, encoding: str, wavelength_a_nm: float,
+                   wavelength_b_nm: float) -> np.ndarray:
     """PSI(a) - PSI(b), float32 (H, W): e.g. PSI(415) - PSI(475) shows detail under the sky.
 
     T is linear, so this is one dot product with T(a) - T(b).  A grey image gives zeros.
@@ -234,7 +242,8 @@ def psi_difference(image, encoding, wavelength_a_nm, wavelength_b_nm):
         (wa - wb).astype(np.float32)).reshape(image.shape[:2])
 
 
-def psi_to_mono8(psi, lo=None, hi=None, percentiles=MONO8_PERCENTILES):
+def psi_to_mono8(psi: np.ndarray, lo: Optional[float] = None, hi: Optional[float] = None,
+                 percentiles: Tuple[float, float] = MONO8_PERCENTILES) -> np.ndarray:
     """Map a float PSI to uint8 by an explicit linear stretch with clipping.
 
     Parameters
@@ -278,7 +287,8 @@ def psi_to_mono8(psi, lo=None, hi=None, percentiles=MONO8_PERCENTILES):
     return np.rint(out).astype(np.uint8)
 
 
-def grey_for_vision(image, encoding, wavelength_nm=DEFAULT_WAVELENGTH_NM):
+def grey_for_vision(image: ArrayLike, encoding: str,
+                    wavelength_nm: float = DEFAULT_WAVELENGTH_NM) -> np.ndarray:
     """The mono8 PSI that psi_node publishes and every later stage consumes.
 
     Parameters
@@ -320,7 +330,9 @@ def grey_for_vision(image, encoding, wavelength_nm=DEFAULT_WAVELENGTH_NM):
 # --- Automatic wavelength selection (the thesis's future work) -------------------------
 
 
-def wavelength_scores(image, encoding, sky_mask, water_mask, wavelengths_nm=WAVELENGTHS_NM):
+def wavelength_scores(image: ArrayLike, encoding: str, sky_mask: np.ndarray,
+                      water_mask: np.ndarray,
+                      wavelengths_nm: Sequence[float] = WAVELENGTHS_NM) -> np.ndarray:
     """Sky/water contrast over sky inhomogeneity, for every basis wavelength at once.
 
     Parameters
@@ -367,7 +379,9 @@ def wavelength_scores(image, encoding, sky_mask, water_mask, wavelengths_nm=WAVE
     return np.array(scores)
 
 
-def select_wavelength(image, encoding, sky_mask, water_mask, wavelengths_nm=WAVELENGTHS_NM):
+def select_wavelength(image: ArrayLike, encoding: str, sky_mask: np.ndarray,
+                      water_mask: np.ndarray,
+                      wavelengths_nm: Sequence[float] = WAVELENGTHS_NM) -> float:
     """The basis wavelength maximising ``wavelength_scores`` (automatic selection).
 
     Returns
@@ -382,7 +396,8 @@ def select_wavelength(image, encoding, sky_mask, water_mask, wavelengths_nm=WAVE
 AUTO_SEED_FRACTION = 1.0 / 3.0
 
 
-def seed_masks(height, width, fraction=AUTO_SEED_FRACTION):
+def seed_masks(height: int, width: int,
+               fraction: float = AUTO_SEED_FRACTION) -> Tuple[np.ndarray, np.ndarray]:
     """Seed regions for the automatic wavelength: the top and bottom ``fraction`` of rows.
 
     A boat's forward camera sees water in the bottom of its image and sky (or whatever is
@@ -396,8 +411,8 @@ def seed_masks(height, width, fraction=AUTO_SEED_FRACTION):
     return top, bottom
 
 
-def auto_wavelength(image, encoding, fallback_nm=DEFAULT_WAVELENGTH_NM,
-                    fraction=AUTO_SEED_FRACTION):
+def auto_wavelength(image: ArrayLike, encoding: str, fallback_nm: float = DEFAULT_WAVELENGTH_NM,
+                    fraction: float = AUTO_SEED_FRACTION) -> float:
     """Automatic PSI wavelength for a colour frame (``wavelength_nm = 0``).
 
     Parameters

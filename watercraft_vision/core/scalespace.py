@@ -26,11 +26,17 @@ delta(t) = sqrt(-t ln(2 pi t e^2 / A^2)) (eq. 5.36).  More bins or a narrower ra
 and lengthen the scale life; they also make the trace noisier (fewer samples per bin).
 """
 
+from __future__ import annotations
+
 from dataclasses import dataclass
 import math
+from typing import Optional
+from typing import Sequence
+from typing import Tuple
 
 import cv2
 import numpy as np
+from numpy.typing import ArrayLike
 
 from watercraft_vision.core.images import require_grey
 from watercraft_vision.core.otsu import otsu_split
@@ -75,14 +81,15 @@ class SweepResult:
     value_range: tuple
 
     @classmethod
-    def flat(cls, value_range=(0.0, 1.0), bins=THESIS_BINS):
+    def flat(cls, value_range: Tuple[float, float] = (0.0, 1.0),
+             bins: int = THESIS_BINS) -> SweepResult:
         """A sweep that found nothing (empty mask, constant image)."""
         lo, hi = value_range
         return cls(np.zeros(0), np.zeros(0), False, None, None, None, (hi - lo) / bins,
                    (float(lo), float(hi)))
 
 
-def sobel_magnitude(grey):
+def sobel_magnitude(grey: ArrayLike) -> np.ndarray:
     """Gradient magnitude of a grey image by the 3x3 Sobel operator.
 
     Parameters
@@ -113,7 +120,7 @@ def sobel_magnitude(grey):
 _kernel_cache = {}
 
 
-def discrete_gaussian_kernel(t):
+def discrete_gaussian_kernel(t: float) -> np.ndarray:
     """1-D discrete Gaussian kernel T(n; t) = exp(-t) I_n(t), truncated where it is < 1e-5.
 
     Parameters
@@ -154,7 +161,7 @@ def discrete_gaussian_kernel(t):
     return kernel
 
 
-def gaussian_blur(image, t):
+def gaussian_blur(image: np.ndarray, t: float) -> np.ndarray:
     """Blur ``image`` (float32) with the discrete Gaussian of variance ``t`` (reflect border)."""
     kernel = discrete_gaussian_kernel(t)
     if kernel.size == 1:
@@ -162,7 +169,7 @@ def gaussian_blur(image, t):
     return cv2.sepFilter2D(image, cv2.CV_32F, kernel, kernel, borderType=cv2.BORDER_REFLECT)
 
 
-def upper_inflection(thresholds, min_rise=0.0):
+def upper_inflection(thresholds: ArrayLike, min_rise: float = 0.0) -> Optional[int]:
     """Index of the upper point of inflection of an OT trace, or None if it never rises.
 
     Parameters
@@ -231,8 +238,10 @@ def _result(scales, thresholds, value_range, bins, min_rise):
                        float(thresholds[idx]), (hi - lo) / bins, value_range)
 
 
-def reference_sweep(gradient, mask=None, scales=THESIS_SCALES, bins=THESIS_BINS,
-                    value_range=None, min_rise=0.0):
+def reference_sweep(gradient: ArrayLike, mask: Optional[np.ndarray] = None,
+                    scales: Sequence[float] = THESIS_SCALES, bins: int = THESIS_BINS,
+                    value_range: Optional[Tuple[float, float]] = None,
+                    min_rise: float = 0.0) -> SweepResult:
     """Algorithm 3 straight: blur from scratch at every scale, histogram, Otsu.
 
     Parameters
@@ -283,9 +292,11 @@ def _histogram_u8(image, mask_u8, lo, inv_width, bins, buffer):
     return hist
 
 
-def fast_sweep(gradient, mask=None, scales=THESIS_SCALES, bins=THESIS_BINS,
-               value_range=None, min_rise=0.0, early_stop=True, downsample_at=4.0,
-               stop_after=3):
+def fast_sweep(gradient: ArrayLike, mask: Optional[np.ndarray] = None,
+               scales: Sequence[float] = THESIS_SCALES, bins: int = THESIS_BINS,
+               value_range: Optional[Tuple[float, float]] = None, min_rise: float = 0.0,
+               early_stop: bool = True, downsample_at: Optional[float] = 4.0,
+               stop_after: int = 3) -> SweepResult:
     """The same sweep as ``reference_sweep``, fast.
 
     Parameters
@@ -374,13 +385,13 @@ def fast_sweep(gradient, mask=None, scales=THESIS_SCALES, bins=THESIS_BINS,
     return _result(done_scales, done_thr, rng, bins, min_rise)
 
 
-def blurred_at(gradient, t):
+def blurred_at(gradient: ArrayLike, t: float) -> np.ndarray:
     """The gradient blurred at scale ``t`` (discrete Gaussian), full resolution, float32."""
     grad, _ = _prepare(gradient, None)
     return gaussian_blur(grad, float(t))
 
 
-def scale_life(step_height, bin_width):
+def scale_life(step_height: float, bin_width: float) -> float:
     """Largest scale at which a step of height A stays detectable (Theorem 5, eq. 5.35).
 
     Parameters
@@ -398,7 +409,7 @@ def scale_life(step_height, bin_width):
     return step_height ** 2 / (2.0 * math.pi * bin_width ** 2)
 
 
-def interface_half_width(t, step_height, bin_width):
+def interface_half_width(t: float, step_height: float, bin_width: float) -> float:
     """Half-width delta(t) of the interface class at scale t (eq. 5.36); 0 past the life."""
     arg = 2.0 * math.pi * t * bin_width ** 2 / step_height ** 2
     return math.sqrt(-t * math.log(arg)) if 0 < arg < 1 else 0.0
@@ -650,7 +661,7 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
     return TiledSweep(scales, traces, index, boxes, bin_width, out, upper_share)
 
 
-def column_quantile(values, q):
+def column_quantile(values: ArrayLike, q: float) -> np.ndarray:
     """``np.quantile(values, q, axis=0)`` (linear interpolation) of a small 2-D array, fast.
 
     The tile sweep takes one per tile row and frame; numpy's general quantile costs about
