@@ -435,7 +435,7 @@ def auto_wavelength(image: ArrayLike, encoding: str, fallback_nm: float = DEFAUL
     Notes
     -----
     The scores are computed on a 4 x 4 area-averaged copy (the criterion only needs means
-    and covariances).  docs/decisions/0002-automatic-wavelength.md records what the choice
+    and covariances).  docs/decisions/0006-automatic-wavelength.md records what the choice
     changed on labelled water scenes.
     """
     if encoding in GREY_ENCODINGS:
