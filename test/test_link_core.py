@@ -254,6 +254,19 @@ def test_long_statustext_is_chunked_and_joined_again():
     assert len(view.kill_causes) == 6
 
 
+def test_statustext_with_a_lost_chunk_is_marked_and_not_read_for_causes():
+    boat = SignedLink(KEY, 1, 1)
+    station = SignedLink(KEY, 255, 190)
+    text = 'KILLED: ' + '; '.join(f'cause number {i} with words' for i in range(6))
+    view = ShoreView(boat_system_id=1)
+    for msg in statustext_messages(boat.mav, 4, text, text_id=3)[:1] + \
+            statustext_messages(boat.mav, 4, text, text_id=3)[2:]:
+        for got in station.receive(boat.pack(msg)):
+            view.on_message(got, 1.0)
+    assert '[...]' in view.statustext[-1][2]
+    assert view.kill_causes == ()
+
+
 def test_relay_reports_by_named_value_and_by_set_relay_command():
     shore, _, proto = protocol()
     m = shore.mav

@@ -10,6 +10,8 @@ imports (rclpy, OpenCV) happen inside the handlers.
 import argparse
 import sys
 
+from watercraft_msgs_py.ros_env import apply_discovery_default
+
 
 class CommandError(Exception):
     """A user-facing failure: printed as ``watercraft: error: <message>``, exit status 2."""
@@ -32,6 +34,7 @@ def register_all(command_modules, subparsers):
 def run(parser, argv=None):
     """Parse ``argv`` and run the chosen handler; return the process exit status."""
     args = parser.parse_args(argv)
+    apply_discovery_default()   # every DDS tool of the command stays on this host by default
     if not getattr(args, 'handler', None):
         parser.print_help()
         return 0 if args.command is None else 2

@@ -16,6 +16,7 @@ import sys
 
 from watercraft_msgs_py.params import check_arguments
 from watercraft_msgs_py.params import ParameterError
+from watercraft_msgs_py.ros_env import apply_discovery_default
 from watercraft_msgs_py.topics import DEFAULT_NAMESPACE
 
 START_UP_REFUSED = 2    # exit status of a process that refused its parameters
@@ -78,6 +79,8 @@ def spin_nodes(node_classes, args=None, namespace=None, multithreaded=True):
     # leaves the spin at its next wake-up (every node has timers) and runs the hooks.
     signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
     signal.signal(signal.SIGINT, _sigterm_as_interrupt)
+    # before the middleware reads it: DDS stays on this host by default
+    apply_discovery_default()
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except rclpy_implementation.RCLError as exc:

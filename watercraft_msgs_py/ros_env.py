@@ -11,6 +11,26 @@ import sys
 import tempfile
 
 
+LAN_OPT_IN = 'WATERCRAFT_DDS_LAN'
+DISCOVERY_RANGE = 'ROS_AUTOMATIC_DISCOVERY_RANGE'
+
+
+def apply_discovery_default(environ=None):
+    """Keep DDS on this host unless the user chose otherwise; returns the range in force.
+
+    The boat's graph must not be reachable from its LAN (DDS has no authentication here:
+    the PyPI Fast DDS has no security plugins), so every node process and ``watercraft``
+    command sets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` before rclpy starts, unless the
+    variable is already set (an explicit choice) or ``WATERCRAFT_DDS_LAN=1`` opts in to
+    ROS's own default (the subnet: only on a trusted LAN).
+    """
+    env = os.environ if environ is None else environ
+    if env.get(LAN_OPT_IN) == '1' or env.get(DISCOVERY_RANGE):
+        return env.get(DISCOVERY_RANGE) or 'SUBNET'
+    env[DISCOVERY_RANGE] = 'LOCALHOST'
+    return 'LOCALHOST'
+
+
 def isolated_ros_env(base=None, domain_id=None, log_dir=None):
     """Return a copy of ``base`` (default ``os.environ``) with the isolation variables set.
 

@@ -60,6 +60,8 @@ from watercraft_msgs_py.qos import COMMAND_QOS
 from watercraft_msgs_py.qos import LATCHED_QOS
 from watercraft_msgs_py.qos import TOLERANT_SUB_QOS
 
+STATUS_REPEAT_S = 3.0
+
 DEFAULTS = {
     'port': 14550,
     'bind_address': '0.0.0.0',
@@ -153,6 +155,7 @@ class LinkNode(Node):
         self._rearm_in_flight = None
         self._safety_causes = None
         self._safety_blockers = None
+        self._texts_sent_s = -float('inf')
         self.link = None
         self.sock = None
         self.error = ''
@@ -240,11 +243,15 @@ class LinkNode(Node):
             if not msgs:
                 return
             self._peers[address] = time.monotonic()
+            gate = self.protocol.gate.state
             actions = []
             for msg in msgs:
                 actions += self.protocol.handle(msg, now_ns=time.monotonic_ns())
+            gate_changed = gate != self.protocol.gate.state
         for action in actions:
             self._act(action, address)
+        if gate_changed:
+            self._telemetry()       # the station learns at once that the stick is live
 
     def _act(self, action, address):
         if isinstance(action, ShoreHeartbeat):
@@ -340,6 +347,7 @@ class LinkNode(Node):
             return
         with self._lock:
             self.status.link_counts = self.link.counts()
+            self.status.drive_gate = self.protocol.gate.code
             boot_ms = int((time.monotonic() - self._started_s) * 1000)
             msgs = telemetry_messages(self.link.mav, self.status, boot_ms)
         self._send(msgs)
@@ -395,12 +403,18 @@ class LinkNode(Node):
                 return
             causes = values.get('causes', '')
             blockers = values.get('rearm_blockers', '')
-            if causes != self._safety_causes:
+            # on a change, and again now and then: a text sent while the link was down is
+            # lost, and a station that comes later must learn why the boat is killed
+            now = time.monotonic()
+            repeat = now - self._texts_sent_s > STATUS_REPEAT_S
+            if causes != self._safety_causes or repeat:
                 self._safety_causes = causes
                 self._statustext(mavlink.MAV_SEVERITY_CRITICAL, KILLED_PREFIX + causes)
-            if blockers != self._safety_blockers:
+            if blockers != self._safety_blockers or repeat:
                 self._safety_blockers = blockers
                 self._statustext(mavlink.MAV_SEVERITY_WARNING, BLOCKED_PREFIX + blockers)
+            if repeat:
+                self._texts_sent_s = now
 
     # -- health --------------------------------------------------------------------------
     def health(self):

@@ -365,7 +365,8 @@ class ShoreStation:
         kind = msg.get_type()
         if kind == 'COMMAND_ACK':
             for pending in self._pending:
-                if pending.command == msg.command and not pending.done.is_set():
+                if (pending.command == msg.command and not pending.done.is_set()
+                        and msg.result_param2 == int(round(pending.param1))):
                     pending.result = msg.result
                     pending.done.set()
                     self._awaiting_text = pending

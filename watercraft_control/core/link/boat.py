@@ -6,7 +6,8 @@ into actions the link node carries out on the boat's graph:
 - HEARTBEAT from a ground station (``MAV_TYPE_GCS``) -> ``ShoreHeartbeat``;
 - ``MAV_CMD_COMPONENT_ARM_DISARM``: arm -> ``RearmRequest`` (answered later with
   ``rearm_result``: COMMAND_ACK accepted or denied and a STATUSTEXT naming the blockers),
-  disarm -> ``KillRequest``; ``MAV_CMD_DO_FLIGHTTERMINATION`` -> ``KillRequest``;
+  disarm -> ``KillRequest`` (the ACK's ``result_param2`` repeats param1: 1 arm, 0 disarm);
+  ``MAV_CMD_DO_FLIGHTTERMINATION`` -> ``KillRequest``;
 - MANUAL_CONTROL (x = surge, r = yaw, each -1000..1000; r positive turns right as in
   MAVLink, so the REP 103 yaw is -r) -> ``DriveCommand`` through the ``DriveGate``;
 - the shore relay: NAMED_VALUE_INT ``RELAY`` (0 open, 1 closed) or ``MAV_CMD_DO_SET_RELAY``
@@ -118,6 +119,11 @@ class DriveGate:
         elif self.state == self.KILLED:
             self.state = self.WAIT_NEUTRAL
 
+    @property
+    def code(self):
+        """0 killed, 1 waiting for neutral, 2 open (telemetry's DRV_GATE)."""
+        return (self.KILLED, self.WAIT_NEUTRAL, self.OPEN).index(self.state)
+
     def is_neutral(self, surge, yaw):
         return abs(surge) <= self.neutral_band and abs(yaw) <= self.neutral_band
 
@@ -181,9 +187,11 @@ class BoatProtocol:
         return component_id is None or int(component_id) in (0, self.config.component_id)
 
     def _ack(self, msg, command, result):
+        # result_param2 echoes the request's param1 (1 arm, 0 disarm): an ACK carries no
+        # request id, and a late ACK of a repeated disarm must not read as the arm's
         return Reply(self.mav.command_ack_encode(
-            command, result, target_system=msg.get_srcSystem(),
-            target_component=msg.get_srcComponent()))
+            command, result, result_param2=int(round(msg.param1)),
+            target_system=msg.get_srcSystem(), target_component=msg.get_srcComponent()))
 
     def handle(self, msg, now_ns=0):
         """Actions for one accepted message; ``now_ns`` is this host's clock (TIMESYNC)."""
@@ -230,7 +238,7 @@ class BoatProtocol:
     def rearm_result(self, request, ok, message):
         """COMMAND_ACK (accepted or denied) and a STATUSTEXT with the outcome's words."""
         result = mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_DENIED
-        ack = self.mav.command_ack_encode(request.command, result,
+        ack = self.mav.command_ack_encode(request.command, result, result_param2=1,
                                           target_system=request.system_id,
                                           target_component=request.component_id)
         severity = mavlink.MAV_SEVERITY_INFO if ok else mavlink.MAV_SEVERITY_WARNING

@@ -18,6 +18,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from watercraft_control.core.link.boat import STATUSTEXT_CHARS
 from watercraft_control.core.link.telemetry import DETENT_NAMES
+from watercraft_control.core.link.telemetry import GATE_NAME
+from watercraft_control.core.link.telemetry import GATE_STATES
 from watercraft_control.core.link.telemetry import sectors_to_bearings
 
 KILLED_PREFIX = 'KILLED: '
@@ -33,9 +35,10 @@ class ShoreSnapshot:
 
     ``armed`` is None until the first HEARTBEAT; ``obstacle_sectors`` is a tuple of
     ``(bearing_deg clockwise from ahead, distance_m or inf)``; ``statustext`` a tuple of
-    ``(age_s, severity, text)``, oldest first; ``loss`` the fraction of the boat's frames
-    missing (sequence gaps) over the last window, ``latency_s`` half the last TIMESYNC
-    round trip.
+    ``(age_s, severity, text)``, oldest first; ``drive_gate`` the boat's neutral-first
+    state (``GATE_STATES``: 'killed', 'waiting for neutral', 'open'); ``loss`` the
+    fraction of the boat's frames missing (sequence gaps) over the last window,
+    ``latency_s`` half the last TIMESYNC round trip.
     """
 
     time_s: float
@@ -60,6 +63,7 @@ class ShoreSnapshot:
     relay_closed: bool
     driving: tuple
     statustext: tuple
+    drive_gate: str = None
 
     @property
     def killed(self):
@@ -96,6 +100,7 @@ class ShoreView:
         self.attitude_s = None
         self.detents = [None, None]
         self.detents_s = None
+        self.drive_gate = None
         self.sectors = ()
         self.sectors_s = None
         self.last_message_s = None
@@ -136,6 +141,8 @@ class ShoreView:
             if name in DETENT_NAMES:
                 self.detents[DETENT_NAMES.index(name)] = int(msg.value)
                 self.detents_s = now_s
+            elif name == GATE_NAME and 0 <= msg.value < len(GATE_STATES):
+                self.drive_gate = GATE_STATES[msg.value]
         elif kind == 'OBSTACLE_DISTANCE':
             self.sectors = tuple(sectors_to_bearings({
                 'distances': list(msg.distances), 'increment_f': msg.increment_f,
@@ -176,8 +183,16 @@ class ShoreView:
             parts[getattr(msg, 'chunk_seq', 0)] = text
             if len(text) == STATUSTEXT_CHARS:
                 return          # more chunks to come
-            text = ''.join(parts[i] for i in sorted(parts))
+            last = max(parts)
+            complete = all(i in parts for i in range(last + 1))
+            text = ''.join(parts.get(i, ' [...] ') for i in range(last + 1))
             del self._chunks[text_id]
+            if not complete:
+                # a chunk lost on the link: logged as such, not read for causes (the boat
+                # repeats them)
+                self.statustext.append((now_s, int(msg.severity), text))
+                self.texts_total += 1
+                return
         self.statustext.append((now_s, int(msg.severity), text))
         self.texts_total += 1
         if text.startswith(KILLED_PREFIX):
@@ -208,5 +223,5 @@ class ShoreView:
             last_message_age_s=_age(now_s, self.last_message_s),
             frames_received=self.frames_received, frames_lost=self.frames_lost,
             boat_refused_frames=self.refused, relay_closed=relay_closed,
-            driving=tuple(driving),
+            driving=tuple(driving), drive_gate=self.drive_gate,
             statustext=tuple((now_s - t, sev, text) for t, sev, text in self.statustext))

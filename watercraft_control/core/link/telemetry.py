@@ -8,7 +8,9 @@
   stale.
 - ATTITUDE (roll and pitch from the horizon, yaw from the compass, FRD, rad) and VFR_HUD
   (heading in degrees, throttle = the mean commanded detent as a percentage of full ahead).
-- NAMED_VALUE_INT ``DET_PORT`` / ``DET_STBD``: the detents commanded (-2..5).
+- NAMED_VALUE_INT ``DET_PORT`` / ``DET_STBD``: the detents commanded (-2..5);
+  ``DRV_GATE``: the neutral-first rule's state (0 killed, 1 waiting for a neutral command
+  after the re-arm, 2 open), so a station can tell its operator why the stick does nothing.
 - OBSTACLE_DISTANCE: the obstacle scan as 72 sectors, clockwise from the leftmost bearing.
 """
 
@@ -21,6 +23,8 @@ from pymavlink.dialects.v20 import common as mavlink
 OBSTACLE_SECTORS = 72
 UNKNOWN_DISTANCE = 65535          # MAVLink: no reading for this sector
 DETENT_NAMES = ('DET_PORT', 'DET_STBD')
+GATE_NAME = 'DRV_GATE'
+GATE_STATES = ('killed', 'waiting for neutral', 'open')
 FULL_AHEAD_DETENT = 5
 
 
@@ -34,6 +38,7 @@ class BoatStatus:
     pitch_rad: float = None
     detents: tuple = None
     scan: dict = None               # obstacle_distance fields, from scan_to_sectors
+    drive_gate: int = 0             # index in GATE_STATES
     link_counts: dict = field(default_factory=dict)
 
 
@@ -157,6 +162,8 @@ def telemetry_messages(mav, status, boot_ms):
         for name, value in zip(DETENT_NAMES, status.detents):
             msgs.append(mav.named_value_int_encode(int(boot_ms) & 0xFFFFFFFF,
                                                    name.encode('ascii'), int(value)))
+    msgs.append(mav.named_value_int_encode(int(boot_ms) & 0xFFFFFFFF, GATE_NAME.encode('ascii'),
+                                           int(status.drive_gate)))
     if status.scan is not None:
         s = status.scan
         msgs.append(mav.obstacle_distance_encode(
