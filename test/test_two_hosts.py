@@ -183,10 +183,16 @@ def test_mavproxy_ground_station_sees_the_boat_arms_and_disarms_it():
             rig.wait(lambda: said('Mode MANUAL'), 10.0, 'the mode')
             send_until('relay set 0 1', 'DO_SET_RELAY: ACCEPTED')
             send_until('arm throttle', 'ARMED')
-            send_until('status VFR_HUD', 'VFR_HUD {')
-            hud = [line for line in lines if 'VFR_HUD {' in line][-1]
-            heading = int(hud.split('heading :')[1].split(',')[0])
-            assert 0 < heading < 360       # the simulated compass turns from 40 degrees
+            # the heading as MAVProxy shows it (0 until the compass has been read; the
+            # simulated compass turns from 40 degrees)
+            def headings():
+                return [int(line.split('heading :')[1].split(',')[0]) for line in lines
+                        if 'VFR_HUD {' in line]
+
+            deadline = time.monotonic() + 20.0
+            while not any(0 < h < 360 for h in headings()):
+                assert time.monotonic() < deadline, f'no heading: {headings()}'
+                send_until('status VFR_HUD', 'VFR_HUD {')
             since = len(lines)
             send_until('disarm', 'DISARMED')
             rig.wait(lambda: said('AP: KILLED: trigger', since), 10.0, 'the kill cause')
