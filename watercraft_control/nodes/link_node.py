@@ -17,7 +17,6 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PolygonStamped
 from geometry_msgs.msg import Twist
 from pymavlink.dialects.v20 import common as mavlink
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo
 from sensor_msgs.msg import LaserScan
@@ -55,55 +54,15 @@ from watercraft_msgs_py.diagnostics import HealthReport
 from watercraft_msgs_py.diagnostics import to_diagnostic_array
 from watercraft_msgs_py.diagnostics import WARN
 from watercraft_msgs_py.node_main import node_main_for
+from watercraft_msgs_py.params import NodeParameters
+from watercraft_msgs_py.params import Param
+from watercraft_msgs_py.params import STARTUP
 from watercraft_msgs_py.qos import CAMERA_INFO_SUB_QOS
 from watercraft_msgs_py.qos import COMMAND_QOS
 from watercraft_msgs_py.qos import LATCHED_QOS
 from watercraft_msgs_py.qos import TOLERANT_SUB_QOS
 
 STATUS_REPEAT_S = 3.0
-
-DEFAULTS = {
-    'port': 14550,
-    'bind_address': '0.0.0.0',
-    'peers': '',
-    'key_file': DEFAULT_KEY_FILE,
-    'timestamp_file': '',
-    'system_id': 1,
-    'link_id': 0,
-    'max_delay_s': 1.0,
-    'peer_timeout_s': 5.0,
-    'telemetry_period_s': 0.2,
-    'heartbeat_deadline_s': 0.5,
-    'max_surge_speed': 1.5,
-    'max_yaw_rate': 0.6,
-    'neutral_band': 0.05,
-    'safety_diagnostic_name': 'safety_node',
-    'diagnostics_period_s': 1.0,
-}
-
-DESCRIPTIONS = {
-    'port': 'UDP port the boat listens on for the shore (MAVLink 2, signed)',
-    'bind_address': 'local address to bind (0.0.0.0 = every interface of the boat)',
-    'peers': 'comma-separated host:port the telemetry always goes to (e.g. a ground '
-             'station listening on 14550); senders of signed frames are added by themselves',
-    'key_file': 'the shared passphrase file (mode 0600; `watercraft shore keygen`)',
-    'timestamp_file': 'where the signing timestamps persist; empty = key_file + '
-                      '".timestamps"',
-    'system_id': "the boat's MAVLink system id",
-    'link_id': "the boat's MAVLink signing link id",
-    'max_delay_s': 'a frame held back longer than this beyond the best transit time is stale',
-    'peer_timeout_s': 'a sender that sent no signed frame for this long gets no telemetry',
-    'telemetry_period_s': 'period of HEARTBEAT, SYS_STATUS, ATTITUDE, VFR_HUD, detents, '
-                          'OBSTACLE_DISTANCE to the shore (s)',
-    'heartbeat_deadline_s': 'deadline offered on safety/heartbeat (<= safety_node '
-                            'heartbeat_timeout_s)',
-    'max_surge_speed': 'cmd_vel linear.x (m/s) of a full MANUAL_CONTROL x (as thrust_node)',
-    'max_yaw_rate': 'cmd_vel angular.z (rad/s) of a full MANUAL_CONTROL r (as thrust_node)',
-    'neutral_band': 'MANUAL_CONTROL within this fraction of full scale is neutral',
-    'safety_diagnostic_name': 'substring of the safety node status name on /diagnostics',
-    'diagnostics_period_s': 'period of the diagnostics on /diagnostics (s)',
-}
-
 
 def parse_peers(text):
     """``'10.0.0.2:14550, shore:14551'`` -> ``[('10.0.0.2', 14550), ('shore', 14551)]``."""
@@ -114,6 +73,52 @@ def parse_peers(text):
             raise ValueError(f'peer {item!r} is not host:port')
         peers.append((host, int(port)))
     return peers
+
+
+def _check_peers(text):
+    parse_peers(text)
+    return text
+
+
+# Everything here is built once at start (the socket, the key, the timers) and decides who
+# may command the boat: all read only.
+PARAMETERS = NodeParameters('link_node', (
+    Param('port', 14550, 'UDP port the boat listens on for the shore (MAVLink 2, signed)',
+          low=1, high=65535, change=STARTUP),
+    Param('bind_address', '0.0.0.0', 'local address to bind (0.0.0.0 = every interface of '
+          'the boat)', change=STARTUP),
+    Param('peers', '', 'comma-separated host:port the telemetry always goes to (e.g. a ground '
+          'station listening on 14550); senders of signed frames are added by themselves',
+          check=_check_peers, change=STARTUP),
+    Param('key_file', DEFAULT_KEY_FILE, 'the shared passphrase file (mode 0600; `watercraft '
+          'shore keygen`)', change=STARTUP),
+    Param('timestamp_file', '', 'where the signing timestamps persist; empty = key_file + '
+          '".timestamps"', change=STARTUP),
+    Param('system_id', 1, "the boat's MAVLink system id", low=1, high=255, change=STARTUP),
+    Param('link_id', 0, "the boat's MAVLink signing link id", low=0, high=255,
+          change=STARTUP),
+    Param('max_delay_s', 1.0, 'a frame held back longer than this beyond the best transit '
+          'time of its stream is stale (s)', low=0.0, high=60.0, low_open=True,
+          change=STARTUP),
+    Param('peer_timeout_s', 5.0, 'a sender that sent no signed frame for this long gets no '
+          'telemetry (s)', low=0.0, high=3600.0, low_open=True, change=STARTUP),
+    Param('telemetry_period_s', 0.2, 'period of HEARTBEAT, SYS_STATUS, ATTITUDE, VFR_HUD, '
+          'detents, OBSTACLE_DISTANCE to the shore (s)', low=0.0, high=10.0, low_open=True,
+          change=STARTUP),
+    Param('heartbeat_deadline_s', 0.5, 'deadline offered on safety/heartbeat (s; at most '
+          'safety_node heartbeat_timeout_s)', low=0.0, high=60.0, low_open=True,
+          change=STARTUP),
+    Param('max_surge_speed', 1.5, 'cmd_vel linear.x (m/s) of a full MANUAL_CONTROL x (as '
+          'thrust_node)', low=0.0, high=20.0, low_open=True, change=STARTUP),
+    Param('max_yaw_rate', 0.6, 'cmd_vel angular.z (rad/s) of a full MANUAL_CONTROL r (as '
+          'thrust_node)', low=0.0, high=10.0, low_open=True, change=STARTUP),
+    Param('neutral_band', 0.05, 'MANUAL_CONTROL within this fraction of full scale is '
+          'neutral', low=0.0, high=0.5, change=STARTUP),
+    Param('safety_diagnostic_name', 'safety_node', 'substring of the safety node status name '
+          'on /diagnostics', change=STARTUP),
+    Param('diagnostics_period_s', 1.0, 'period of the diagnostics on /diagnostics (s)',
+          low=0.0, high=60.0, low_open=True, change=STARTUP),
+))
 
 
 class LinkNode(Node):
@@ -133,17 +138,18 @@ class LinkNode(Node):
         ``safety/rearm`` on a signed arm command (COMMAND_ACK and STATUSTEXT answer it);
         ``safety/trigger_kill`` on a signed disarm or termination.
     Parameters
-        See ``DEFAULTS`` / ``DESCRIPTIONS`` (read at start).
+        See ``PARAMETERS`` (all read only): ``port`` (14550), ``bind_address``, ``peers``,
+        ``key_file``, ``timestamp_file``, ``system_id`` (1), ``link_id``, ``max_delay_s``,
+        ``peer_timeout_s``, ``telemetry_period_s``, ``heartbeat_deadline_s``,
+        ``max_surge_speed``, ``max_yaw_rate``, ``neutral_band``, ``safety_diagnostic_name``,
+        ``diagnostics_period_s``.
     """
 
+    PARAMETERS = PARAMETERS
+
     def __init__(self, **kwargs):
-        super().__init__('link_node', **kwargs)
-        for name, default in DEFAULTS.items():
-            self.declare_parameter(name, default, ParameterDescriptor(
-                description=DESCRIPTIONS[name], read_only=True, dynamic_typing=True))
-        p = {name: type(default)(self.get_parameter(name).value)
-             for name, default in DEFAULTS.items()}
-        self.params = p
+        super().__init__(PARAMETERS.node, **kwargs)
+        self.params = p = PARAMETERS.declare(self)
         self.errors = ErrorCounter()
         self._lock = threading.RLock()
         self.status = BoatStatus()
@@ -160,11 +166,7 @@ class LinkNode(Node):
         self.sock = None
         self.error = ''
 
-        try:
-            self.fixed_peers = parse_peers(p['peers'])
-        except ValueError as exc:
-            self.fixed_peers = []
-            self._fail(f'peers: {exc}')
+        self.fixed_peers = parse_peers(p['peers'])
         try:
             key = load_key(p['key_file'])
             stamps = p['timestamp_file'] or os.path.expanduser(p['key_file']) + '.timestamps'

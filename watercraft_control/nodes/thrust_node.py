@@ -17,6 +17,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_msgs.msg import Float32MultiArray
 from std_msgs.msg import Int8MultiArray
+from std_srvs.srv import Trigger
 
 from watercraft_control.core.calibration import CalibrationError
 from watercraft_control.core.calibration import load_calibration
@@ -121,6 +122,9 @@ class ThrustNode(Node):
     command older than ``cmd_timeout_s`` and when the controller is lost; after any of the
     first and the last it moves only on a command newer than the clear.  A kill is handed to
     the serial thread from the subscription callback itself (not the next timer tick).
+    ``safety/kill`` is the safety node's alone: while the graph shows more than one
+    publisher on it the boat is killed (whatever they say) and ``safety/trigger_kill`` is
+    called, so the kill stays latched until a re-arm.
     """
 
     PARAMETERS = PARAMETERS
@@ -165,6 +169,9 @@ class ThrustNode(Node):
         self.create_subscription(Float32MultiArray, topics.THRUST_DIFFERENTIAL,
                                  self._differential_callback, COMMAND_QOS)
         self.create_subscription(Bool, topics.SAFETY_KILL, self._kill_callback, LATCHED_QOS)
+        self._kill_topic = self.resolve_topic_name(topics.SAFETY_KILL)
+        self.kill_publisher_problem = ''
+        self.trigger_client = self.create_client(Trigger, topics.SAFETY_TRIGGER_KILL)
         self.create_subscription(Bool, topics.SAFETY_RELAY, self._relay_callback, LATCHED_QOS)
 
         if self.calibration is not None:
@@ -217,10 +224,14 @@ class ThrustNode(Node):
         self._command(msg.data[0], msg.data[1], 'bad differential')
 
     def _kill_callback(self, msg):
+        problem = self._check_kill_publishers()
+        self._kill_state(bool(msg.data) or bool(problem))
+
+    def _kill_state(self, killed):
         now = self._now()
         was_killed = self.controller.killed
-        self.controller.on_kill_state(now, bool(msg.data))
-        if msg.data and (not was_killed or self._sent != (0, 0)):
+        self.controller.on_kill_state(now, killed)
+        if killed and (not was_killed or self._sent != (0, 0)):
             # straight to the serial thread: a kill must not wait for the next tick (the
             # state is republished periodically; only a change or motion needs the wire)
             if self.drive is not None:
@@ -228,6 +239,27 @@ class ThrustNode(Node):
             self._sent = (0, 0)
             self._publish_detents((0, 0))
         self._apply(self.controller.update(now))
+
+    def _check_kill_publishers(self):
+        """'' while safety/kill has at most one publisher; else why that is a kill.
+
+        Only the safety node may say whether the boat is killed: a second publisher (a
+        second safety node, or anything saying "not killed") is a kill, latched boat-wide
+        through safety/trigger_kill, until it is gone and the boat is re-armed.
+        """
+        infos = self.get_publishers_info_by_topic(self._kill_topic)
+        problem = ''
+        if len(infos) > 1:
+            names = sorted(f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in infos)
+            problem = (f'{len(infos)} publishers on {self._kill_topic} ({", ".join(names)}): '
+                       'only the safety node may publish it')
+        if problem and problem != self.kill_publisher_problem:
+            self.errors.add('second safety/kill publisher')
+            self.get_logger().error(f'killed: {problem}')
+            if self.trigger_client.service_is_ready():
+                self.trigger_client.call_async(Trigger.Request())
+        self.kill_publisher_problem = problem
+        return problem
 
     def _relay_callback(self, msg):
         closed = bool(msg.data)
@@ -265,6 +297,8 @@ class ThrustNode(Node):
         self.detents_pub.publish(Int8MultiArray(data=list(detents)))
 
     def _update_callback(self):
+        if self._check_kill_publishers() and not self.controller.killed:
+            self._kill_state(True)      # a second publisher that says nothing kills too
         now = self._now()
         with self._lock:
             events, self._events = self._events, []
@@ -297,8 +331,11 @@ class ThrustNode(Node):
         report.values.update({
             'detents': list(c.detents), 'killed': c.killed,
             'stopped_reason': c.stopped_reason or 'moving allowed',
-            'rejected_commands': c.rejected, 'calibration_file': self.calibration_path})
+            'rejected_commands': c.rejected, 'calibration_file': self.calibration_path,
+            'kill_publishers': self.kill_publisher_problem or 'one'})
         report.values.update(self.errors.as_values())
+        if self.kill_publisher_problem:
+            report.escalate(diagnostics.ERROR, self.kill_publisher_problem)
         if self.calibration is None:
             report.escalate(diagnostics.ERROR, f'calibration unusable: {self.calibration_error}')
             return report

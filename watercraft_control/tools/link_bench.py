@@ -101,6 +101,7 @@ def run_link_bench(minutes=10.0, kills=30, cuts=5, loss=5.0, delay=50.0, jitter=
                  f'{moved}')
         unasked, counts = soak(rig, minutes, progress) if minutes > 0 else ([], {})
         return {
+            'kills_while_arming': rig.kills_while_arming,
             'link': link, 'heartbeat_timeout_s': heartbeat_timeout_s,
             'kill_from_shore': _summary(kill, KILL_TARGET_MS),
             'cut_link': dict(_summary(cut, cut_target), moved_or_armed_after_return=moved),

@@ -83,6 +83,7 @@ class TwoHostRig:
         self.domain_id = random.SystemRandom().randint(101, 200)
         self.relay = None
         self.impairment = 'none'
+        self.kills_while_arming = []
 
     # -- set-up --------------------------------------------------------------------------
     def __enter__(self):
@@ -259,12 +260,29 @@ class TwoHostRig:
         raise TimeoutError(f'no re-arm within {timeout_s:.0f} s: {message}')
 
     def arm_and_drive(self, surge=0.6, timeout_s=30.0):
-        """Armed and both switches commanded ahead; returns the time motion was on the wire."""
-        self.arm(timeout_s)
-        start = time.monotonic()
-        self.station.neutral()
-        # the neutral-first rule: drive once the boat has taken a neutral command
-        if not self.station.wait_for(lambda s: s.armed and s.drive_gate == 'open', 10.0):
-            raise TimeoutError(f'drive gate not open: {self.station.state().drive_gate}')
-        self.station.drive(surge, 0.0)
-        return self.wait(lambda: self.motion_since(start), 10.0, 'motion after the re-arm')
+        """Armed and both switches commanded ahead; returns the time motion was on the wire.
+
+        A kill between the re-arm and the motion (a starved machine can stall a node past
+        its watchdog) is recorded in ``self.kills_while_arming`` with its causes, and the
+        boat is re-armed.
+        """
+        deadline = time.monotonic() + timeout_s
+        while True:
+            self.arm(max(1.0, deadline - time.monotonic()))
+            start = time.monotonic()
+            self.station.neutral()
+            # the neutral-first rule: drive once the boat has taken a neutral command
+            snap = self.station.wait_for(
+                lambda s: s.armed is False or (s.armed and s.drive_gate == 'open'), 10.0)
+            if snap is not None and snap.armed:
+                self.station.drive(surge, 0.0)
+                moving = self.wait(lambda: self.motion_since(start) or
+                                   self.station.state().armed is False, 10.0,
+                                   'motion after the re-arm')
+                if self.station.state().armed is not False:
+                    return moving
+            causes = self.station.wait_for(lambda s: s.kill_causes, 4.0)
+            self.kills_while_arming.append(
+                list(causes.kill_causes) if causes else ['unknown (no cause heard)'])
+            if time.monotonic() > deadline:
+                raise TimeoutError(f'killed again after each re-arm: {self.kills_while_arming}')
