@@ -242,6 +242,20 @@ def test_refused_rearm_is_a_denied_ack_and_a_statustext_naming_the_blockers():
     assert view.rearm_blockers == (why[len('rearm refused: '):],)
 
 
+def test_loss_is_counted_from_sequence_gaps():
+    boat = SignedLink(KEY, 1, 1)
+    station = SignedLink(KEY, 255, 190)
+    view = ShoreView(boat_system_id=1)
+    for i in range(300):            # across the 8-bit sequence wrap
+        frame = boat.pack(boat.mav.heartbeat_encode(11, 0, 0, 0, 0))
+        if i % 10 == 5:
+            continue                # 10 % lost on the way
+        for got in station.receive(frame):
+            view.on_message(got, float(i))
+    assert view.frames_lost == 30
+    assert view.snapshot(300.0).loss == pytest.approx(0.1, abs=0.02)
+
+
 def test_long_statustext_is_chunked_and_joined_again():
     boat = SignedLink(KEY, 1, 1)
     station = SignedLink(KEY, 255, 190)

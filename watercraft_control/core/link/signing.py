@@ -208,7 +208,13 @@ class SignedLink:
         # Tie our timestamp to the wall clock (pymavlink only adds 1 per frame), so the
         # other end's staleness check sees real transit times.
         signing.timestamp = max(signing.timestamp, mavlink_timestamp(self.wall_clock()))
-        return bytes(msg.pack(self.mav))
+        frame = bytes(msg.pack(self.mav))
+        # as pymavlink's own send() does: the next frame gets the next sequence number (the
+        # receiver counts losses by its gaps)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        self.mav.total_packets_sent += 1
+        self.mav.total_bytes_sent += len(frame)
+        return frame
 
     # -- in ------------------------------------------------------------------------------
     def receive(self, datagram):
