@@ -95,7 +95,9 @@
     # The shore kill switch (thesis appendix A): the relay in both power circuits, the
     # shore heartbeat, software triggers.  Starts killed; `safety/rearm` clears the kill only
     # when every source is clear.
-    heartbeat_timeout_s: 0.5      # s without safety/heartbeat -> kill
+    heartbeat_timeout_s: 0.5      # s without safety/heartbeat -> kill (10 Hz shore
+                                  # heartbeat; a 1 Hz ground station such as MAVProxy
+                                  # needs 3.0, or `set heartbeat 10` there)
     heartbeat_qos_deadline: true  # request a DDS deadline of heartbeat_timeout_s (the shore
                                   # publisher must offer <= it; `watercraft sim shore` does)
     relay_port: ''                # serial port sensing the relay on a modem-status pin;
@@ -116,4 +118,27 @@
     rearm_holdoff_s: 0.3          # s; no re-arm until the kill is this old (every node has
                                   # heard it)
     kill_publish_period_s: 0.1    # s, kill state republished (thrust_node kill_timeout_s)
+    diagnostics_period_s: 1.0     # s
+
+/**/link_node:
+  ros__parameters:
+    # The boat's end of the shore link: signed MAVLink 2 over UDP, the only thing on the LAN.
+    # Unsigned, wrongly signed, replayed and stale frames are dropped and counted.
+    port: 14550                   # UDP port the boat listens on
+    bind_address: 0.0.0.0         # every interface of the boat
+    peers: ''                     # host:port,... that always get telemetry (senders of
+                                  # signed frames get it anyway)
+    key_file: ~/.config/watercraft/shore_link.key   # 0600; `watercraft shore keygen`
+    timestamp_file: ''            # '' = key_file + .timestamps (replay protection)
+    system_id: 1                  # the boat's MAVLink system id
+    link_id: 0                    # its signing link id
+    max_delay_s: 1.0              # s a frame may be held back beyond its best transit time
+    peer_timeout_s: 5.0           # s; a silent sender gets no more telemetry
+    telemetry_period_s: 0.2       # s, HEARTBEAT, SYS_STATUS, ATTITUDE, VFR_HUD, detents, ...
+    heartbeat_deadline_s: 0.5     # s, deadline offered on safety/heartbeat (<= safety_node's
+                                  # heartbeat_timeout_s)
+    max_surge_speed: 1.5          # m/s of a full MANUAL_CONTROL x (as thrust_node)
+    max_yaw_rate: 0.6             # rad/s of a full MANUAL_CONTROL r (as thrust_node)
+    neutral_band: 0.05            # MANUAL_CONTROL within this fraction of full scale = neutral
+    safety_diagnostic_name: safety_node   # its status on /diagnostics (kill causes)
     diagnostics_period_s: 1.0     # s
