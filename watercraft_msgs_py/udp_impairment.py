@@ -41,7 +41,7 @@ class UdpImpairment:
         self.listen, self.target = listen, target
         self.loss, self.delay_s, self.jitter_s = float(loss), float(delay_s), float(jitter_s)
         self.random = random.Random(seed)
-        self.forwarded = self.dropped = 0
+        self.received = self.forwarded = self.dropped = 0
         self._queue = []
         self._cond = threading.Condition()
         self._running = False
@@ -73,6 +73,7 @@ class UdpImpairment:
         self.back.close()
 
     def _schedule(self, data, sock, address):
+        self.received += 1
         if self.random.random() < self.loss:
             self.dropped += 1
             return

@@ -49,7 +49,10 @@ def status_line(snap):
         parts.append(f'detents {snap.detents[0]:+d}/{snap.detents[1]:+d}')
     relay = {None: 'not sensed', True: 'closed', False: 'OPEN'}[snap.relay_closed]
     parts.append(f'relay {relay}')
-    parts.append(f'drive {snap.driving[0]:+.1f}/{snap.driving[1]:+.1f}')
+    drive = f'drive {snap.driving[0]:+.1f}/{snap.driving[1]:+.1f}'
+    if snap.armed and snap.drive_gate == 'waiting for neutral':
+        drive += ' (held: neutral first, press space)'
+    parts.append(drive)
     loss = '?' if snap.loss is None else f'{100 * snap.loss:.0f} %'
     latency = '?' if snap.latency_s is None else f'{1000 * snap.latency_s:.0f} ms'
     parts.append(f'link loss {loss}, latency {latency}')
