@@ -329,15 +329,17 @@ class LinkNode(Node):
     def _send(self, msgs, destinations=None):
         if self.sock is None:
             return
+        # packed and sent under one lock: frames of two threads (the receiver's replies,
+        # the telemetry timer) must leave in timestamp order, or the shore refuses the
+        # older ones as replays
         with self._lock:
             frames = [self.link.pack(msg) for msg in msgs]
-            destinations = destinations or self._destinations()
-        for address in destinations:
-            for frame in frames:
-                try:
-                    self.sock.sendto(frame, address)
-                except OSError:
-                    self.errors.add('send')
+            for address in destinations or self._destinations():
+                for frame in frames:
+                    try:
+                        self.sock.sendto(frame, address)
+                    except OSError:
+                        self.errors.add('send')
 
     def _statustext(self, severity, text):
         with self._lock:
