@@ -327,17 +327,18 @@ class LinkNode(Node):
         return list(dict.fromkeys(self.fixed_peers + list(self._peers)))
 
     def _send(self, msgs, destinations=None):
-        if self.sock is None:
-            return
         # packed and sent under one lock: frames of two threads (the receiver's replies,
         # the telemetry timer) must leave in timestamp order, or the shore refuses the
         # older ones as replays
         with self._lock:
+            sock = self.sock
+            if sock is None:
+                return
             frames = [self.link.pack(msg) for msg in msgs]
             for address in destinations or self._destinations():
                 for frame in frames:
                     try:
-                        self.sock.sendto(frame, address)
+                        sock.sendto(frame, address)
                     except OSError:
                         self.errors.add('send')
 
@@ -457,9 +458,10 @@ class LinkNode(Node):
                 self.link.flush()
             except OSError as exc:
                 self.get_logger().error(f'signing timestamps not saved: {exc}')
-        if self.sock is not None:
-            self.sock.close()
-            self.sock = None
+        with self._lock:
+            if self.sock is not None:
+                self.sock.close()
+                self.sock = None
 
     def destroy_node(self):
         self.on_shutdown()
