@@ -72,11 +72,12 @@ def test_bag_headings_and_commands_through_the_control_nodes(ros_context, execut
     commands = [((c['stamp_ns'] - truth['cmd_vel'][0]['stamp_ns']) / 1e9, c['linear_x'],
                  c['angular_z']) for c in truth['cmd_vel']]
 
-    with SimWorld(camera=False, compass_profile=RecordedProfile(profile_file, loop=True)) \
-            as world:
+    # the shore station arms over the link but does not drive: the bag's cmd_vel does
+    with SimWorld(camera=False, compass_profile=RecordedProfile(profile_file, loop=True),
+                  shore_drives=False) as world:
         procs = [NodeProcess([name, '--ros-args', '-r', f'__ns:={NS}', '--params-file',
                               world.params_file], name=name, log_dir=tmp_path).start()
-                 for name in ('heading_node', 'thrust_node', 'safety_node')]
+                 for name in ('heading_node', 'thrust_node', 'safety_node', 'link_node')]
         try:
             node = rclpy.create_node('control_probe', namespace=NS, context=ros_context)
             executor.add_node(node)

@@ -91,11 +91,15 @@ class ShoreStation:
         Where the signing timestamps persist (None: memory only).
     relay_closed : bool, optional
         The sensed relay state to report from the start (None: not reported).
+    drives : bool
+        Send MANUAL_CONTROL (False: a station that only watches, arms and kills, while
+        something on the boat commands the motion).
     """
 
     def __init__(self, boat, key, bind=('0.0.0.0', 0), boat_system_id=1,
                  system_id=SHORE_SYSTEM_ID, component_id=SHORE_COMPONENT_ID, link_id=1,
-                 heartbeat_hz=10.0, drive_hz=10.0, timestamp_file=None, relay_closed=None):
+                 heartbeat_hz=10.0, drive_hz=10.0, timestamp_file=None, relay_closed=None,
+                 drives=True):
         for name, rate in (('heartbeat_hz', heartbeat_hz), ('drive_hz', drive_hz)):
             if not math.isfinite(rate) or rate <= 0:
                 raise ValueError(f'{name} must be > 0, got {rate!r}')
@@ -109,6 +113,7 @@ class ShoreStation:
         self.view = ShoreView(boat_system_id)
         self._lock = threading.RLock()
         self._relay = relay_closed
+        self.drives = bool(drives)
         self._drive = (0.0, 0.0)
         self._heartbeat_on = True
         self._pending = []
@@ -267,6 +272,8 @@ class ShoreStation:
                                            pending.param1, 0, 0, 0, 0, 0, 0))
 
     def _send_manual(self):
+        if not self.drives:
+            return
         surge, yaw = self._drive
         self._send(self.link.mav.manual_control_encode(
             self.boat_system_id, int(round(surge * MANUAL_FULL_SCALE)), 0, 500,

@@ -56,13 +56,17 @@ class SimWorld:
         The simulated compass's profile: a steady turn from ``heading_deg``.
     camera, shore : bool
         Play the camera bag; run the shore station (heartbeat, relay closed).
+    shore_drives : bool
+        The shore station sends MANUAL_CONTROL (False: it only heartbeats, arms and kills,
+        for a test that commands cmd_vel itself).
     compass_profile : callable, optional
         ``profile(t_s) -> heading_deg`` for the compass instead of the steady turn (e.g. a
         ``RecordedProfile`` of a bag's headings).
     """
 
     def __init__(self, bag=None, rate=1.0, namespace=T.DEFAULT_NAMESPACE, heading_deg=40.0,
-                 turn_rate_deg_s=1.0, camera=True, shore=True, compass_profile=None):
+                 turn_rate_deg_s=1.0, camera=True, shore=True, compass_profile=None,
+                 shore_drives=True):
         self.bag = bag
         self.rate = rate
         self.namespace = namespace
@@ -70,6 +74,7 @@ class SimWorld:
         self.turn_rate_deg_s = turn_rate_deg_s
         self.camera = camera
         self.with_shore = shore
+        self.shore_drives = shore_drives
         self.compass_profile = compass_profile
         self.dir = Path(tempfile.mkdtemp(prefix='watercraft_sim_'))
         self.compass = self.steppers = self.shore = None
@@ -121,7 +126,8 @@ class SimWorld:
         Path(self.params_file).write_text(yaml.safe_dump(params, sort_keys=False))
         if self.with_shore:
             self.shore = ShoreStation(('127.0.0.1', self.link_port), key,
-                                      bind=('127.0.0.1', 0), relay_closed=True).start()
+                                      bind=('127.0.0.1', 0), relay_closed=True,
+                                      drives=self.shore_drives).start()
         if self.camera:
             self._start_camera()
         return self
