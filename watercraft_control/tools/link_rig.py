@@ -272,8 +272,11 @@ class TwoHostRig:
             start = time.monotonic()
             self.station.neutral()
             # the neutral-first rule: drive once the boat has taken a neutral command
-            snap = self.station.wait_for(
-                lambda s: s.armed is False or (s.armed and s.drive_gate == 'open'), 10.0)
+            # the boat's heartbeat says armed first (the snapshot may still hold the kill)
+            snap = self.station.wait_for(lambda s: s.armed, 5.0)
+            if snap is not None:
+                snap = self.station.wait_for(
+                    lambda s: s.armed is False or s.drive_gate == 'open', 10.0)
             if snap is not None and snap.armed:
                 self.station.drive(surge, 0.0)
                 moving = self.wait(lambda: self.motion_since(start) or
