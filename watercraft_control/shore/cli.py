@@ -14,13 +14,10 @@ import sys
 import threading
 import time
 
-from watercraft_control.core.link.keys import default_key_path
-from watercraft_control.core.link.keys import KeyFileError
-from watercraft_control.core.link.keys import load_key
-from watercraft_control.core.link.keys import write_key_file
-from watercraft_control.shore.station import DEFAULT_BOAT_PORT
-from watercraft_control.shore.station import parse_address
-from watercraft_control.shore.station import ShoreStation
+# Registration stays cheap (the command table imports this module): pymavlink is imported
+# by the handlers.
+DEFAULT_BOAT_PORT = 14550
+DEFAULT_KEY_HELP = '$WATERCRAFT_LINK_KEY or ~/.config/watercraft/shore_link.key'
 
 KEYS = {'k': 'kill', 'r': 'rearm', 'o': 'open', 'c': 'close', 'w': 'faster', 's': 'slower',
         'a': 'left', 'd': 'right', ' ': 'neutral', 'x': 'neutral', 'h': 'heartbeat',
@@ -182,6 +179,9 @@ def run_operator(station, steps=None, stream=None, out=print, status_period_s=2.
 
 
 def keygen_command(args):
+    from watercraft_control.core.link.keys import default_key_path
+    from watercraft_control.core.link.keys import KeyFileError
+    from watercraft_control.core.link.keys import write_key_file
     from watercraft_msgs_py.cli import CommandError
 
     path = args.key_file or default_key_path()
@@ -195,6 +195,11 @@ def keygen_command(args):
 
 
 def station_command(args):
+    from watercraft_control.core.link.keys import default_key_path
+    from watercraft_control.core.link.keys import KeyFileError
+    from watercraft_control.core.link.keys import load_key
+    from watercraft_control.shore.station import parse_address
+    from watercraft_control.shore.station import ShoreStation
     from watercraft_msgs_py.cli import CommandError
 
     try:
@@ -230,8 +235,7 @@ def register(subparsers):
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--boat', default=f'127.0.0.1:{DEFAULT_BOAT_PORT}',
                         help='the boat link node host:port (default: %(default)s)')
-    parser.add_argument('--key-file', help='the passphrase file (default: '
-                        '$WATERCRAFT_LINK_KEY or ~/.config/watercraft/shore_link.key)')
+    parser.add_argument('--key-file', help=f'the passphrase file (default: {DEFAULT_KEY_HELP})')
     parser.add_argument('--system-id', type=int, default=1, help="the boat's MAVLink system id")
     parser.add_argument('--rate', type=float, default=10.0, help='heartbeat Hz (default 10)')
     parser.add_argument('--relay', choices=('closed', 'open', 'none'), default='none',
@@ -243,7 +247,6 @@ def register(subparsers):
     parser.set_defaults(handler=station_command)
     sub = parser.add_subparsers(dest='shore_command', metavar='keygen')
     keygen = sub.add_parser('keygen', help='write a new key file (mode 0600)')
-    keygen.add_argument('--key-file', help='where (default: $WATERCRAFT_LINK_KEY or '
-                        '~/.config/watercraft/shore_link.key)')
+    keygen.add_argument('--key-file', help=f'where (default: {DEFAULT_KEY_HELP})')
     keygen.add_argument('--force', action='store_true', help='replace an existing key file')
     keygen.set_defaults(handler=keygen_command)

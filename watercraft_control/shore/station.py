@@ -39,7 +39,7 @@ from watercraft_control.core.link.shore_view import ShoreView
 from watercraft_control.core.link.signing import SignedLink
 from watercraft_control.core.link.signing import TimestampStore
 
-DEFAULT_BOAT_PORT = 14550
+DEFAULT_BOAT_PORT = 14550                               # as watercraft_control.shore.cli
 SHORE_SYSTEM_ID = 255                                   # ground stations' usual id
 SHORE_COMPONENT_ID = mavlink.MAV_COMP_ID_MISSIONPLANNER
 KILL_RETRY_S = 0.05          # a kill is repeated fast until acknowledged
