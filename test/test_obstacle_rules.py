@@ -252,4 +252,4 @@ def test_merge_boxes_joins_overlapping_boxes_and_keeps_the_rest():
 
 def test_the_faithful_variant_has_neither_rule():
     det = ObstacleDetector('faithful')
-    assert det.params['dark_bodies'] is False and det.params['glint_max_share'] == 0.0
+    assert det.params.dark_bodies is False and det.params.glint_max_share == 0.0

@@ -15,6 +15,7 @@ from watercraft_vision.core.obstacles import Obstacle
 from watercraft_vision.core.obstacles import obstacle_position
 from watercraft_vision.core.obstacles import obstacle_scan_ranges
 from watercraft_vision.core.obstacles import ObstacleDetector
+from watercraft_vision.core.obstacles import ObstacleParams
 from watercraft_vision.core.obstacles import water_mask_below
 
 W, H, HORIZON_ROW = 640, 480, 200.0
@@ -247,6 +248,8 @@ def test_bad_inputs():
     with pytest.raises(ValueError):
         ObstacleDetector(persistence_k=3, persistence_n=2)
     with pytest.raises(ValueError):
+        ObstacleDetector(ObstacleParams.faithful(), bins=1)
+    with pytest.raises(ValueError):
         det.detect(as_u8(sea(1)), None, water_mask=np.ones((5, 5), bool))
 
 
@@ -258,40 +261,12 @@ def test_water_mask_below_follows_a_tilted_horizon():
     assert water_mask_below(None, W, H).all()
 
 
-# --- optional filters (off by default; measured in the issue note) -------------------------
-
-
-def test_outside_water_range_keeps_boats_and_drops_water_coloured_clusters():
-    from watercraft_vision.core.obstacles import outside_water_range
-    grey = as_u8(with_boat(sea(12), 100, 300, 40, 20, value=5.0))
-    region = water_mask_below(flat_horizon(), W, H, 3)
-    boat = (100, 300, 40, 20, 100)
-    water_patch = (400, 350, 40, 20, 100)
-    kept = outside_water_range([boat, water_patch], grey, region, min_share=0.05)
-    assert kept == [boat]
-    assert outside_water_range([boat], grey, np.zeros_like(region)) == [boat]
-
-
-def test_feet_on_water_drops_a_box_standing_on_a_bright_beach():
-    from watercraft_vision.core.obstacles import feet_on_water
-    img = sea(13)
-    img[400:, :] = 230.0                       # a beach in the foreground
-    grey = as_u8(img)
-    region = water_mask_below(flat_horizon(), W, H, 3)
-    on_water = (200, 300, 30, 20, 80)          # foot rows 320..325: water
-    on_beach = (200, 390, 30, 15, 80)          # foot rows 405..410: sand
-    at_bottom = (300, 470, 30, 10, 80)         # no strip below: kept
-    kept = feet_on_water([on_water, on_beach, at_bottom], grey, region)
-    assert kept == [on_water, at_bottom]
-
-
-def test_water_region_stops_at_a_beach_and_keeps_a_boat_inside():
-    from watercraft_vision.core.obstacles import water_region
-    img = with_boat(sea(14), 300, 280, 24, 16, value=10.0)
-    img[380:, :] = 230.0
-    grey = as_u8(img)
-    below = water_mask_below(flat_horizon(), W, H, 3)
-    water = water_region(grey, below)
-    assert water[250:360, 50:600].mean() > 0.95
-    assert water[300, 310]                      # the boat is a hole in the water: kept
-    assert water[400:, :].mean() < 0.05
+def test_presets_are_frozen_and_the_faithful_one_is_the_thesis_sweep():
+    faithful = ObstacleParams.faithful()
+    assert faithful.variant == 'faithful' and faithful.bins == 255
+    assert faithful.scales[0] == pytest.approx(0.1) and faithful.scales[-1] == pytest.approx(12)
+    assert len(faithful.scales) == 120
+    with pytest.raises(AttributeError):
+        faithful.bins = 128
+    assert ObstacleDetector(faithful).variant == 'faithful'
+    assert ObstacleDetector('improved', merge_px=4).params == ObstacleParams.improved(merge_px=4)

@@ -1,6 +1,6 @@
 """The issue note's figures for the obstacle step, on ../shared/data.
 
-Run ``python -m watercraft_vision.obstacle_study [--limit N] [--json FILE] [--synthetic N]``.
+Run ``python tools/obstacle_study.py [--limit N] [--json FILE] [--synthetic N]``.
 For each image of ``obstacles/shore_livecams``: PSI (``grey_for_vision``), reduced to 1280 px wide,
 horizon by ``detect_horizon`` (improved), then the obstacle step in three forms (plain Otsu
 at zero scale, the faithful Algorithm 3, the improved variant), scored with the box rules of

@@ -16,6 +16,7 @@ from watercraft_vision.core.camera import CameraModel
 from watercraft_vision.core.horizon import HorizonDetector
 from watercraft_vision.core.horizon import HorizonParams
 from watercraft_vision.core.horizon import HorizonResult
+from watercraft_vision.core.obstacles import ObstacleDetector
 from watercraft_vision.core.psi import DEFAULT_WAVELENGTH_NM
 from watercraft_vision.core.psi import grey_for_vision
 
@@ -132,12 +133,7 @@ class Pipeline:
         self.horizon_detector = HorizonDetector(HorizonParams(**self.config['horizon']))
         self.obstacle_detector = None
         if self.config['detect_obstacles']:
-            try:
-                from watercraft_vision.core.obstacles import ObstacleDetector
-            except ImportError:
-                ObstacleDetector = None
-            if ObstacleDetector is not None:
-                self.obstacle_detector = ObstacleDetector(**self.config['obstacles'])
+            self.obstacle_detector = ObstacleDetector(**self.config['obstacles'])
 
     def choose_wavelength_again(self):
         """With wavelength 0: choose on the next colour frame (e.g. an unrelated picture)."""
@@ -193,7 +189,6 @@ class Pipeline:
             if camera is None:
                 camera = CameraModel.from_fov(width, height,
                                               self.config['horizontal_fov_deg'])
-            # Obstacle stage (engineer B's).
             obstacles = self.obstacle_detector.detect(
                 grey, horizon, camera, self.config['camera_height_m'])
             ms['obstacles'] = (time.perf_counter() - t2) * 1e3

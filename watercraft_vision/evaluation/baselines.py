@@ -12,10 +12,12 @@ import math
 import cv2
 import numpy as np
 
+from watercraft_vision.core.camera import CameraModel
 from watercraft_vision.core.horizon import HorizonResult
 from watercraft_vision.core.horizon import line_points
 from watercraft_vision.core.images import require_grey
-from watercraft_vision.core.obstacles import ObstacleDetector
+from watercraft_vision.core.obstacles import boxes_of_mask
+from watercraft_vision.core.obstacles import obstacle_from_box
 from watercraft_vision.core.obstacles import ObstacleResult
 from watercraft_vision.core.obstacles import water_mask_below
 from watercraft_vision.core.scalespace import otsu_threshold
@@ -115,10 +117,9 @@ def plain_otsu_obstacles(grey, horizon, camera=None, camera_height_m=1.0):
     if grey.ndim != 2 or h < 8 or w < 8:
         return ObstacleResult.empty(w, h)
     mask = plain_otsu_mask(grey, horizon)
-    det = ObstacleDetector('faithful')
-    boxes = det._components(mask)
+    boxes = boxes_of_mask(mask)
     if camera is None:
-        from watercraft_vision.core.camera import CameraModel
         camera = CameraModel.from_fov(w, h, 60.0)
-    obstacles = [det._locate(b, 1.0, horizon, camera, camera_height_m, w, h) for b in boxes]
+    obstacles = [obstacle_from_box(b, 1.0, horizon, camera, camera_height_m, w, h)
+                 for b in boxes]
     return ObstacleResult(obstacles, mask.astype(np.uint8) * 255, 0.0, None)

@@ -1,0 +1,93 @@
+"""Boxes from masks: connected components with their boxes, and merging boxes that overlap."""
+
+import cv2
+import numpy as np
+
+
+def component_stats(binary, connectivity=8):
+    """Connected components of a binary image with their boxes and areas.
+
+    The same as ``cv2.connectedComponentsWithStats`` (count, labels, stats with columns
+    x, y, w, h, area; label 0 = background) without the centroids; the statistics come
+    from the foreground pixels only, several times faster on the sparse masks here.
+    """
+    src = np.ascontiguousarray(binary, dtype=np.uint8)
+    count, labels = cv2.connectedComponents(src, connectivity=connectivity)
+    stats = np.zeros((count, 5), np.int64)
+    if count <= 1:
+        stats[0] = (0, 0, src.shape[1], src.shape[0], src.size)
+        return count, labels, stats
+    rows = np.flatnonzero(src.any(axis=1))
+    ys, xs = np.nonzero(labels[rows[0]:rows[-1] + 1])
+    lab = labels[rows[0]:rows[-1] + 1][ys, xs]
+    ys += rows[0]
+    order = np.argsort(lab, kind='stable')
+    lab, ys, xs = lab[order], ys[order], xs[order]
+    starts = np.flatnonzero(np.r_[True, lab[1:] != lab[:-1]])
+    ids = lab[starts]
+    x0, x1 = np.minimum.reduceat(xs, starts), np.maximum.reduceat(xs, starts)
+    y0, y1 = np.minimum.reduceat(ys, starts), np.maximum.reduceat(ys, starts)
+    stats[ids, 0], stats[ids, 1] = x0, y0
+    stats[ids, 2], stats[ids, 3] = x1 - x0 + 1, y1 - y0 + 1
+    stats[ids, 4] = np.diff(np.r_[starts, lab.size])
+    stats[0] = (0, 0, src.shape[1], src.shape[0], src.size - lab.size)
+    return count, labels, stats
+
+
+def merge_boxes(boxes, extra, gap_px=0):
+    """Boxes of ``extra`` merged into ``boxes`` where they overlap (within ``gap_px``).
+
+    Each (x, y, w, h, area); a merged box is the union of the two, areas added.
+    """
+    out = [tuple(b) for b in boxes]
+    for e in extra:
+        ex, ey, ew, eh, ea = e
+        for i, b in enumerate(out):
+            x, y, bw, bh, a = b
+            if ex - gap_px < x + bw and x < ex + ew + gap_px and \
+                    ey - gap_px < y + bh and y < ey + eh + gap_px:
+                x0, y0 = min(x, ex), min(y, ey)
+                x1, y1 = max(x + bw, ex + ew), max(y + bh, ey + eh)
+                out[i] = (x0, y0, x1 - x0, y1 - y0, a + ea)
+                break
+        else:
+            out.append(tuple(e))
+    return out
+
+
+def boxes_of_mask(mask, merge_px=0, min_area_px=1):
+    """One box per group of edge pixels, (x, y, w, h, area) at the mask's resolution.
+
+    Parameters
+    ----------
+    mask : (H, W) bool ndarray
+        Boundary-edge pixels.
+    merge_px : int
+        Pieces closer than this (a dilation by a square of side 2 merge_px + 1) are one
+        group: an obstacle's outline often breaks into several pieces.
+    min_area_px : int
+        Groups of fewer edge pixels are dropped.
+
+    Returns
+    -------
+    list of (x, y, w, h, area)
+        Each box is shrunk back to the edge pixels it was grown from; ``area`` counts them.
+    """
+    if not mask.any():
+        return []
+    grow = int(merge_px)
+    src = mask.astype(np.uint8)
+    if grow > 0:
+        src = cv2.dilate(src, cv2.getStructuringElement(
+            cv2.MORPH_RECT, (2 * grow + 1, 2 * grow + 1)))
+    count, labels, stats = component_stats(src, connectivity=8)
+    areas = np.bincount(labels[mask], minlength=count)
+    boxes = []
+    for k in range(1, count):
+        if areas[k] < min_area_px:
+            continue
+        x, y, bw, bh = (int(v) for v in stats[k, :4])
+        ys, xs = np.nonzero((labels[y:y + bh, x:x + bw] == k) & mask[y:y + bh, x:x + bw])
+        boxes.append((x + int(xs.min()), y + int(ys.min()), int(np.ptp(xs)) + 1,
+                      int(np.ptp(ys)) + 1, int(areas[k])))
+    return boxes

@@ -1,0 +1,289 @@
+"""Obstacles in water: boundary edges by Otsu's threshold across scale-space (Algorithm 3).
+
+Pure core (numpy and OpenCV, no rclpy).  The scale-space sweeps themselves (Theorems 1 to
+5, Algorithm 3) are in ``scalespace``; the intensity rules in ``rules``; where a box lies
+(foot row, bearing, range) in ``geometry``.
+"""
+
+import cv2
+import numpy as np
+
+from watercraft_vision.core import scalespace as ss
+from watercraft_vision.core.camera import CameraModel
+from watercraft_vision.core.obstacles.boxes import boxes_of_mask
+from watercraft_vision.core.obstacles.boxes import merge_boxes
+from watercraft_vision.core.obstacles.geometry import obstacle_from_box
+from watercraft_vision.core.obstacles.geometry import water_mask_below
+from watercraft_vision.core.obstacles.params import ObstacleParams
+from watercraft_vision.core.obstacles.result import ObstacleResult
+from watercraft_vision.core.obstacles.rules import dark_bodies
+from watercraft_vision.core.obstacles.rules import is_glint_field
+from watercraft_vision.core.obstacles.rules import water_range
+
+
+def row_normalised(gradient, region, band_px=16, floor=1e-3):
+    """Gradient divided by the mean water-texture gradient of its row band.
+
+    Parameters
+    ----------
+    gradient : (H, W) float32 ndarray
+        Gradient magnitude, zero outside ``region``.
+    region : (H, W) bool ndarray
+        The water region.
+    band_px : int
+        Height of the row band (a box filter over rows) the mean is taken over.
+    floor : float
+        Lower bound of the mean (grey levels per pixel): a flat band does not blow up.
+
+    Returns
+    -------
+    (H, W) float32 ndarray
+        |grad| in units of the local mean texture gradient.
+
+    Notes
+    -----
+    Perspective shrinks water texture towards the horizon, so its gradient statistics
+    change with the row; in units of the row's own mean the texture is (nearly) stationary,
+    the continuous texture of Theorem 10, and an obstacle's boundary is the rare, strong
+    class of Theorems 2 to 4 wherever it stands.
+    """
+    sums = (gradient * region).sum(axis=1, dtype=np.float64)
+    counts = region.sum(axis=1).astype(np.float64)
+    k = np.ones(max(int(band_px), 1)) / max(int(band_px), 1)
+    sums_s = np.convolve(sums, k, mode='same')
+    counts_s = np.convolve(counts, k, mode='same')
+    with np.errstate(divide='ignore', invalid='ignore'):
+        mean = np.where(counts_s > 0, sums_s / np.maximum(counts_s, 1e-9), 1.0)
+    mean = np.maximum(mean, floor).astype(np.float32)
+    return gradient / mean[:, None]
+
+
+def _empty_sweep(bins):
+    return ss.SweepResult.flat(bins=bins)
+
+
+class ObstacleDetector:
+    """Obstacles in water by Otsu's threshold across scale-space (Algorithm 3 and beyond).
+
+    Parameters
+    ----------
+    variant : {'improved', 'faithful'} or ObstacleParams
+        A preset by name (``ObstacleParams.faithful()`` / ``ObstacleParams.improved()``) or
+        the parameters themselves.
+        ``'faithful'``: Algorithm 3 as written over the whole water region (raw Sobel
+        magnitude, t = 0.1 .. 12 step 0.1, 255 bins over 0 .. max, the first rise followed
+        to its maximum; the mask is every pixel over the OT at that scale), computed by
+        ``fast_sweep`` (same decision as ``reference_sweep``).
+        ``'improved'`` (measured on ../shared/data): the gradient in units of its row's
+        mean water texture (``row_normalised``); the region cut into 32 px tiles, one OT
+        trace per tile (``tiled_sweep``: the boundary is rare in a tile while it is lost
+        among all the water's and shore's edges over the whole region); a tile holds an
+        interface when its trace reaches ``tile_contrast`` (3) times the background trace
+        (median trace of the tiles of its row band) at some scale of t = 1, 2, 4, 6, 8 (a
+        strong boundary is split off by Otsu at the first scale already, so its own trace
+        only falls and the faithful "rise" misses it; against the texture's trace it stands
+        out); hysteresis in space from those tiles (``tile_grow_contrast`` 2.5); components
+        merged within 8 px and of at least 40 edge pixels.  Then the intensity rules
+        (``rules``): glint fields dropped, dark bodies ringed by water added; k-of-n
+        persistence of the candidates that passed them.
+    **overrides
+        Fields of ``ObstacleParams`` replacing the preset's.
+
+    Raises
+    ------
+    ValueError
+        An unknown variant or parameter, or a bad value.
+    """
+
+    def __init__(self, variant='improved', **overrides):
+        if isinstance(variant, ObstacleParams):
+            self.params = variant.replace(**overrides) if overrides else variant
+        else:
+            self.params = ObstacleParams.preset(variant, **overrides)
+        self._history = []
+
+    @property
+    def variant(self):
+        """'improved' or 'faithful'."""
+        return self.params.variant
+
+    def reset(self):
+        """Forget the frames kept for persistence."""
+        self._history = []
+
+    # -- the steps -------------------------------------------------------------------------
+
+    def _working(self, grey, region):
+        h, w = grey.shape
+        max_width = self.params.max_width
+        if max_width and w > max_width:
+            f = max_width / float(w)
+            size = (int(round(w * f)), max(int(round(h * f)), 1))
+            grey = cv2.resize(grey, size, interpolation=cv2.INTER_AREA)
+            region = cv2.resize(region.astype(np.uint8), size,
+                                interpolation=cv2.INTER_NEAREST).astype(bool)
+            return grey, region, f
+        return grey, region, 1.0
+
+    def boundary_mask(self, grey, region):
+        """Boundary mask at working resolution and the sweep it came from.
+
+        Returns
+        -------
+        mask : (h, w) bool ndarray
+        sweep : SweepResult
+        """
+        p = self.params
+        grad = ss.sobel_magnitude(grey)
+        grad[~region] = 0.0
+        if p.variant == 'improved':
+            grad = row_normalised(grad, region, p.row_band_px)
+        bins = int(p.bins)
+        hi = float(grad[region].max()) if region.any() else 0.0
+        if not hi > 0:
+            return np.zeros(grey.shape, bool), _empty_sweep(bins)
+        if p.variant == 'improved':
+            return self._tiled(grad, region)
+        bin_width = hi / bins
+        min_rise = max(float(p.min_rise_bins) - 0.5, 0.0) * bin_width
+        sweep = ss.fast_sweep(grad, region, scales=p.scales, bins=bins, value_range=(0.0, hi),
+                              min_rise=min_rise)
+        if not sweep.rose:
+            return np.zeros(grey.shape, bool), sweep
+        values = ss.blurred_at(grad, sweep.scale)
+        return (values > sweep.threshold) & region, sweep
+
+    def _tiled(self, grad, region):
+        p = self.params
+        ts = ss.tiled_sweep(grad, region, int(p.tile_px), p.scales, int(p.bins),
+                            float(p.min_rise_bins), float(p.tile_min_fill),
+                            contrast=p.tile_contrast, grow_contrast=p.tile_grow_contrast)
+        scales = np.asarray(ts.scales)
+        rising = np.flatnonzero(ts.index >= 0)
+        if rising.size == 0:
+            finite = np.isfinite(ts.thresholds).all(axis=1)
+            trace = np.nanmedian(ts.thresholds[finite], axis=0) if finite.any() else \
+                np.zeros(scales.size)
+            return np.zeros(grad.shape, bool), ss.SweepResult(
+                scales, trace, False, None, None, None, float('nan'), (0.0, 0.0))
+        # Report the tile whose inflection is highest in threshold (the strongest edge).
+        best = rising[np.argmax(ts.thresholds[rising, ts.index[rising]])]
+        k = int(ts.index[best])
+        sweep = ss.SweepResult(scales, ts.thresholds[best], True, k, float(scales[k]),
+                               float(ts.thresholds[best, k]), float(ts.bin_width[best]),
+                               (0.0, float(ts.bin_width[best] * int(p.bins))))
+        return ts.mask & region, sweep
+
+    def _apply_rules(self, small, region, mask, boxes, horizon, f, camera_height_m):
+        """Glint fields out, dark bodies in (the improved variant's intensity rules)."""
+        p = self.params
+        grey_u8 = small if small.dtype == np.uint8 else \
+            np.clip(np.round(small), 0, 255).astype(np.uint8)
+        candidates = np.zeros(region.shape, bool)
+        for x, y, bw, bh, _ in boxes:
+            candidates[y:y + bh, x:x + bw] = True
+        lo, hi = water_range(grey_u8, region, p.range_band_px, p.range_tail, p.range_margin,
+                             exclude=candidates)
+        if p.glint_max_share > 0 and boxes:
+            boxes = [b for b in boxes if not is_glint_field(
+                b, grey_u8, region, hi, p.glint_max_share, p.glint_min_px,
+                p.glint_context_px)]
+        if p.dark_bodies:
+            horizon_rows = None
+            if horizon is not None and getattr(horizon, 'found', False):
+                cols = np.arange(region.shape[1], dtype=float) / f
+                horizon_rows = np.asarray(horizon.row_at(cols), dtype=float) * f
+            bodies, outline = dark_bodies(grey_u8, region, lo, hi, p.body_open_px,
+                                          p.body_min_area_px, p.body_ring_px,
+                                          p.body_ring_water, p.body_min_size_m,
+                                          camera_height_m, horizon_rows)
+            if bodies:
+                boxes = merge_boxes(boxes, bodies, int(p.merge_px))
+                mask = mask | outline
+        return mask, boxes
+
+    def detect(self, grey, horizon=None, camera=None, camera_height_m=1.0, water_mask=None):
+        """Find the obstacles below the horizon in one frame.
+
+        Parameters
+        ----------
+        grey : (H, W) uint8 (or float) ndarray
+            The PSI (mono8).  NaN / inf are treated as 0.
+        horizon : HorizonResult or None
+            The water region is below it; None or not found: the whole image.
+        camera : CameraModel or None
+            For bearings; None: an ideal camera of ``horizontal_fov_deg``.
+        camera_height_m : float
+            Camera height above the water (m), for ranges on a flat sea.
+        water_mask : (H, W) bool ndarray, optional
+            Further restricts the region (e.g. a water segmentation).
+
+        Returns
+        -------
+        ObstacleResult
+            Boxes at full resolution, the boundary mask (255 = edge), the chosen scale
+            (variance t in working-resolution pixels^2) and threshold, and the trace.
+
+        Raises
+        ------
+        ValueError
+            When ``grey`` is not a 2-D image, or ``water_mask`` is not of its size.
+        """
+        grey = np.asarray(grey)
+        if grey.ndim == 3 and grey.shape[2] == 1:
+            grey = grey[:, :, 0]
+        if grey.ndim != 2:
+            raise ValueError(f'obstacle detection needs a grey (H, W) image, got {grey.shape}')
+        h, w = grey.shape
+        if h < 8 or w < 8:
+            return ObstacleResult.empty(w, h)
+        if grey.dtype != np.uint8:
+            grey = np.nan_to_num(grey.astype(np.float32), nan=0.0, posinf=0.0, neginf=0.0)
+        p = self.params
+        region = water_mask_below(horizon, w, h, p.horizon_margin_px)
+        if water_mask is not None:
+            wm = np.asarray(water_mask).astype(bool)
+            if wm.shape != region.shape:
+                raise ValueError(f'water_mask shape {wm.shape} != image shape {region.shape}')
+            region &= wm
+        small, region_s, f = self._working(grey, region)
+        mask, sweep = self.boundary_mask(small, region_s)
+        boxes = boxes_of_mask(mask, p.merge_px, p.min_area_px)
+        if p.glint_max_share > 0 or p.dark_bodies:
+            mask, boxes = self._apply_rules(small, region_s, mask, boxes, horizon, f,
+                                            camera_height_m)
+        boxes = self._persistent(mask, boxes)
+        if camera is None:
+            camera = CameraModel.from_fov(w, h, p.horizontal_fov_deg)
+        obstacles = [obstacle_from_box(b, f, horizon, camera, camera_height_m, w, h)
+                     for b in boxes]
+        kept = np.zeros(mask.shape, bool)
+        for x, y, bw, bh, _ in boxes:
+            kept[y:y + bh, x:x + bw] |= mask[y:y + bh, x:x + bw]
+        full = kept.astype(np.uint8) * 255
+        if f != 1.0:
+            full = cv2.resize(full, (w, h), interpolation=cv2.INTER_NEAREST)
+        return ObstacleResult(obstacles, full, sweep.scale, sweep.threshold,
+                              sweep.scales, sweep.thresholds)
+
+    def _persistent(self, mask, boxes):
+        k, n = int(self.params.persistence_k), int(self.params.persistence_n)
+        if n <= 1:
+            return boxes
+        seen = mask
+        if self.params.persistence_of == 'candidates':
+            # What was seen is what passed the rules, not every edge pixel: a glint speck
+            # dropped as part of a field last frame does not confirm one kept now.
+            seen = np.zeros(mask.shape, bool)
+            for x, y, bw, bh, _ in boxes:
+                seen[y:y + bh, x:x + bw] |= mask[y:y + bh, x:x + bw]
+        grown = cv2.dilate(seen.astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool)
+        history = [m for m in self._history if m.shape == mask.shape][-(n - 1):]
+        self._history = history + [grown]
+        kept = []
+        for box in boxes:
+            x, y, bw, bh, _ = box
+            seen = 1 + sum(bool(m[y:y + bh, x:x + bw].any()) for m in history)
+            if seen >= k:
+                kept.append(box)
+        return kept
