@@ -41,8 +41,13 @@ def test_evaluate_image_counts_neutral_and_false():
              [305, 12, 20, 10],      # on a vehicle: neutral
              [500, 500, 10, 10]]     # on nothing: false
     c = eb.evaluate_image(preds, labels)
-    assert c == {'targets': 2, 'found': 1, 'predictions': 5, 'true_predictions': 2,
-                 'neutral': 2, 'false_positives': 1}
+    assert {k: c[k] for k in ('targets', 'found', 'predictions', 'true_predictions', 'neutral',
+                              'false_positives')} == {
+        'targets': 2, 'found': 1, 'predictions': 5, 'true_predictions': 2, 'neutral': 2,
+        'false_positives': 1}
+    assert c['false_boxes'] == [[500, 500, 10, 10]]
+    assert c['found_by_size'] == {'under_16px': [0, 0], '16_to_64px': [1, 2],
+                                  'over_64px': [0, 0]}
 
 
 def test_prediction_on_watercraft_and_person_counts_as_true():
@@ -110,3 +115,33 @@ def test_match_matrix_empty_inputs():
     assert eb.match_matrix([[0, 0, 1, 1]], []).shape == (1, 0)
     assert eb.evaluate_image([], [])['false_positives'] == 0
     assert np.all(eb.iou_matrix([[0, 0, 0, 0]], [[0, 0, 0, 0]]) == 0)
+
+
+def test_recall_by_size_and_false_positives_by_place(tmp_path):
+    labels = write_jsonl(tmp_path / 'labels.jsonl', [
+        {'image': 'images/a.jpeg', 'width': 400, 'height': 300,
+         'boxes': [{'class': 'watercraft', 'bbox': [10, 100, 20, 10]},     # 10 px high
+                   {'class': 'watercraft', 'bbox': [100, 100, 40, 30]},    # 30 px
+                   {'class': 'watercraft', 'bbox': [200, 150, 90, 80]}]},  # 80 px
+        {'image': 'images/b.jpeg', 'width': 400, 'height': 300,
+         'boxes': [{'class': 'watercraft', 'bbox': [300, 100, 30, 12]}]},
+    ])
+    horizon = [[0, 100], [399, 100]]
+    edge = [[0, 100], [199, 100], [200, 200], [399, 200]]   # right half: a shore to row 200
+    preds = write_jsonl(tmp_path / 'pred.jsonl', [
+        {'image': 'images/a.jpeg', 'horizon': horizon, 'water_edge': edge, 'obstacles': [
+            {'bbox': [102, 102, 36, 26]},     # on the 30 px boat
+            {'bbox': [50, 20, 10, 10]},       # foot at 30, above the horizon: sky
+            {'bbox': [330, 140, 20, 20]},     # foot at 160, above the shore's edge: shore
+            {'bbox': [20, 250, 20, 20]}]},    # foot at 270, on the water
+        {'image': 'images/b.jpeg', 'obstacles': [{'bbox': [10, 10, 5, 5]}]},
+    ])
+    r = eb.evaluate_boxes(labels, preds)
+    assert r['recall_by_size']['under_16px'] == {'found': 0, 'labelled': 2, 'recall': 0.0}
+    assert r['recall_by_size']['16_to_64px'] == {'found': 1, 'labelled': 1, 'recall': 1.0}
+    assert r['recall_by_size']['over_64px']['labelled'] == 1
+    assert r['false_by_place'] == {'sky': 1, 'shore': 1, 'water': 1, 'unknown': 1}
+    text = eb.format_box_report(r)
+    assert '16_to_64px 1.000 (1/1)' in text and 'shore 1' in text
+    half = eb.evaluate_boxes(labels, preds, images=['images/b.jpeg'])
+    assert half['images'] == 1 and half['targets'] == 1 and half['false_positives'] == 1

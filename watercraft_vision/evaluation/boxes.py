@@ -1,10 +1,14 @@
 """`watercraft eval` for box datasets: recall, precision, F1 and false positives per image.
 
+Also recall by the labelled box's height (``SIZE_BINS``: under 16 px, 16 to 64, over 64) and
+false positives by where they fall (``where_box_falls``: sky, shore or water, from the
+prediction line's own ``horizon`` and ``water_edge``), so that a user sees where it fails.
+
 Pure (json and numpy).  Labels: ``labels.jsonl`` of a box dataset (one object per image with
 ``image`` and ``boxes`` [{``class``, ``bbox`` [x, y, w, h]}]).  Predictions: the JSONL of
 `watercraft detect` (``image`` and ``obstacles`` [{``bbox``}], interfaces.md).
 
-Matching rules (issue 8):
+Matching rules:
 - a labelled watercraft is *found* when a predicted box has IoU >= 0.15 with it, or the
   predicted box's centre lies inside it grown by 4 px on every side;
 - a prediction that matches a labelled person or land vehicle (same rule) and no watercraft
@@ -23,6 +27,10 @@ IOU_MIN = 0.15
 CENTRE_GROW_PX = 4.0
 TARGET_CLASSES = ('watercraft',)
 NEUTRAL_CLASSES = ('person', 'land_vehicle')
+SIZE_BINS = (('under_16px', 0.0, 16.0), ('16_to_64px', 16.0, 64.0),
+             ('over_64px', 64.0, float('inf')))
+PLACES = ('sky', 'shore', 'water', 'unknown')
+PLACE_TOLERANCE_PX = 3.0
 
 
 class BoxEvalError(ValueError):
@@ -83,6 +91,62 @@ def match_matrix(pred, truth, iou_min=IOU_MIN, grow_px=CENTRE_GROW_PX):
     return inside | (iou_matrix(pred, truth) >= iou_min)
 
 
+def size_bin(height):
+    """Name of the ``SIZE_BINS`` bin of a box height (px): [0, 16), [16, 64], (64, inf)."""
+    if height < 16.0:
+        return SIZE_BINS[0][0]
+    return SIZE_BINS[1][0] if height <= 64.0 else SIZE_BINS[2][0]
+
+
+def _row_at(points, x):
+    """Row of a polyline [[x, y], ...] at column x (linear, held flat beyond its ends)."""
+    pts = [(float(p[0]), float(p[1])) for p in points or []
+           if p[0] is not None and p[1] is not None]
+    if len(pts) < 2:
+        return None
+    pts.sort()
+    xs, ys = zip(*pts)
+    return float(np.interp(x, xs, ys))
+
+
+def where_box_falls(bbox, horizon=None, water_edge=None, tolerance_px=PLACE_TOLERANCE_PX):
+    """'sky', 'shore', 'water' or 'unknown': where a (false) box lies in its image.
+
+    Parameters
+    ----------
+    bbox : [x, y, w, h]
+    horizon : list of [x, y], optional
+        The prediction's horizon polyline.
+    water_edge : list of [x, y], optional
+        The prediction's water edge (top of the free water per column).
+    tolerance_px : float
+
+    Returns
+    -------
+    str
+        'sky' when the box's foot lies above the horizon by more than ``tolerance_px``;
+        'shore' when it lies above the water edge by more than that (below the horizon,
+        not on the free water); 'water' otherwise; 'unknown' without either line.
+
+    Notes
+    -----
+    The box's foot (bottom row) at its centre column decides: an object stands where its
+    foot is.  With a water edge that is only the horizon lowered to the obstacles' own feet,
+    no box is ever 'shore'; a water model's edge makes the distinction.
+    """
+    x, y, w, h = (float(v) for v in bbox)
+    cx, foot = x + w / 2.0, y + h
+    h_row = _row_at(horizon, cx)
+    e_row = _row_at(water_edge, cx)
+    if h_row is None and e_row is None:
+        return 'unknown'
+    if h_row is not None and foot < h_row - tolerance_px:
+        return 'sky'
+    if e_row is not None and foot < e_row - tolerance_px:
+        return 'shore'
+    return 'water'
+
+
 def evaluate_image(pred_boxes, label_boxes):
     """Counts for one image.
 
@@ -95,7 +159,8 @@ def evaluate_image(pred_boxes, label_boxes):
     -------
     dict
         ``targets``, ``found``, ``predictions``, ``true_predictions``, ``false_positives``,
-        ``neutral`` (predictions on people/vehicles only).
+        ``neutral`` (predictions on people/vehicles only), ``found_by_size`` ({bin: [found,
+        labelled]} by ``SIZE_BINS``), ``false_boxes`` (the false predictions' boxes).
     """
     targets = [b['bbox'] for b in label_boxes if b.get('class') in TARGET_CLASSES]
     neutral = [b['bbox'] for b in label_boxes if b.get('class') in NEUTRAL_CLASSES]
@@ -103,7 +168,14 @@ def evaluate_image(pred_boxes, label_boxes):
     match_n = match_matrix(pred_boxes, neutral)
     on_target = match_t.any(axis=1) if len(targets) else np.zeros(len(pred_boxes), bool)
     on_neutral = match_n.any(axis=1) if len(neutral) else np.zeros(len(pred_boxes), bool)
-    found = int(match_t.any(axis=0).sum()) if len(pred_boxes) else 0
+    found_each = match_t.any(axis=0) if len(pred_boxes) else np.zeros(len(targets), bool)
+    found = int(found_each.sum())
+    by_size = {name: [0, 0] for name, _, _ in SIZE_BINS}
+    for box, hit in zip(targets, found_each):
+        by_size[size_bin(float(box[3]))][0] += int(hit)
+        by_size[size_bin(float(box[3]))][1] += 1
+    false_boxes = [list(b) for b, t, n in zip(pred_boxes, on_target, on_neutral)
+                   if not t and not n]
     return {
         'targets': len(targets),
         'found': found,
@@ -111,10 +183,12 @@ def evaluate_image(pred_boxes, label_boxes):
         'true_predictions': int(on_target.sum()),
         'neutral': int((~on_target & on_neutral).sum()),
         'false_positives': int((~on_target & ~on_neutral).sum()),
+        'found_by_size': by_size,
+        'false_boxes': false_boxes,
     }
 
 
-def evaluate_boxes(labels_path, predictions_path):
+def evaluate_boxes(labels_path, predictions_path, images=None):
     """Evaluate `watercraft detect` predictions against a box dataset.
 
     Parameters
@@ -123,6 +197,9 @@ def evaluate_boxes(labels_path, predictions_path):
         The dataset's ``labels.jsonl`` (or its folder).
     predictions_path : str or path
         JSONL of `watercraft detect`.
+    images : collection of str, optional
+        Only these labelled images (paths as in labels.jsonl, e.g. one half of
+        ``halves.json``); default all.
 
     Returns
     -------
@@ -130,7 +207,9 @@ def evaluate_boxes(labels_path, predictions_path):
         ``images`` (labelled images evaluated), ``missing_predictions`` (labelled images with
         no prediction line: counted with no detection), ``targets``, ``found``,
         ``true_predictions``, ``false_positives``, ``neutral``, ``recall``, ``precision``,
-        ``f1``, ``fp_per_image``, and ``per_image`` (list of per-image dicts).
+        ``f1``, ``fp_per_image``, ``recall_by_size`` ({bin: {found, labelled, recall}}),
+        ``false_by_place`` ({sky, shore, water, unknown: count}), and ``per_image`` (list of
+        per-image dicts).
 
     Raises
     ------
@@ -143,34 +222,53 @@ def evaluate_boxes(labels_path, predictions_path):
     labels = _read_jsonl(labels_path, 'labels')
     if not labels or not any('boxes' in row for row in labels):
         raise BoxEvalError(f'{labels_path} is not a box dataset (no "boxes" field)')
+    if images is not None:
+        wanted = {_key(i) for i in images}
+        labels = [row for row in labels if _key(row['image']) in wanted]
     predictions, by_name = {}, {}
     for row in _read_jsonl(predictions_path, 'predictions'):
         if 'image' not in row:
             raise BoxEvalError(f'{predictions_path}: a line has no "image" field')
         boxes = [o['bbox'] for o in row.get('obstacles') or [] if 'bbox' in o]
-        predictions[_key(row['image'])] = boxes
-        by_name.setdefault(os.path.basename(str(row['image'])), boxes)
+        entry = (boxes, row.get('horizon'), row.get('water_edge'))
+        predictions[_key(row['image'])] = entry
+        by_name.setdefault(os.path.basename(str(row['image'])), entry)
     totals = dict(targets=0, found=0, predictions=0, true_predictions=0, false_positives=0,
                   neutral=0)
     per_image = []
     missing = 0
+    by_size = {name: [0, 0] for name, _, _ in SIZE_BINS}
+    by_place = {place: 0 for place in PLACES}
     for row in labels:
         key = _key(row['image'])
-        boxes = predictions.get(key, by_name.get(os.path.basename(str(row['image']))))
-        if boxes is None:
+        entry = predictions.get(key, by_name.get(os.path.basename(str(row['image']))))
+        if entry is None:
             missing += 1
-        counts = evaluate_image(boxes or [], row.get('boxes', []))
+            entry = ([], None, None)
+        boxes, horizon, edge = entry
+        counts = evaluate_image(boxes, row.get('boxes', []))
         counts['image'] = row['image']
+        counts['false_places'] = [where_box_falls(b, horizon, edge)
+                                  for b in counts['false_boxes']]
         per_image.append(counts)
         for name in totals:
             totals[name] += counts[name]
+        for name, (hit, labelled) in counts['found_by_size'].items():
+            by_size[name][0] += hit
+            by_size[name][1] += labelled
+        for place in counts['false_places']:
+            by_place[place] += 1
     n = len(labels)
     recall = totals['found'] / totals['targets'] if totals['targets'] else 0.0
     judged = totals['true_predictions'] + totals['false_positives']
     precision = totals['true_predictions'] / judged if judged else 0.0
     f1 = 2 * recall * precision / (recall + precision) if recall + precision > 0 else 0.0
+    recall_by_size = {name: dict(found=hit, labelled=labelled,
+                                 recall=hit / labelled if labelled else None)
+                      for name, (hit, labelled) in by_size.items()}
     return dict(images=n, missing_predictions=missing, recall=recall, precision=precision,
                 f1=f1, fp_per_image=totals['false_positives'] / n if n else 0.0,
+                recall_by_size=recall_by_size, false_by_place=by_place,
                 per_image=per_image, **totals)
 
 
@@ -184,4 +282,14 @@ def format_box_report(report):
         f'recall {report["recall"]:.3f}  precision {report["precision"]:.3f}  '
         f'F1 {report["f1"]:.3f}  false positives/image {report["fp_per_image"]:.2f}',
     ]
+    if 'recall_by_size' in report:
+        parts = []
+        for name, r in report['recall_by_size'].items():
+            rec = '-' if r['recall'] is None else f'{r["recall"]:.3f}'
+            parts.append(f'{name} {rec} ({r["found"]}/{r["labelled"]})')
+        lines.append('recall by box height: ' + ', '.join(parts))
+    if 'false_by_place' in report:
+        lines.append('false positives by place: ' + ', '.join(
+            f'{place} {count}' for place, count in report['false_by_place'].items()
+            if count or place != 'unknown'))
     return '\n'.join(lines)

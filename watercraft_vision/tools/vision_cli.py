@@ -53,6 +53,9 @@ def register(subparsers):
     e.add_argument('dataset', metavar='DATASET', help='dataset folder (labels.jsonl) or file')
     e.add_argument('predictions', metavar='PREDICTIONS', help='output of watercraft detect')
     e.add_argument('--json', metavar='FILE', help='also write the full report as JSON')
+    e.add_argument('--half', choices=('a', 'b'), default=None,
+                   help="box datasets: only the images of this half of the dataset's "
+                        'halves.json')
     e.set_defaults(handler=run_eval)
 
 
@@ -261,6 +264,18 @@ def _write_overlay(folder, name, image, encoding, analysis, index):
 # --- eval -------------------------------------------------------------------------------
 
 
+def _half_images(labels_path, half):
+    """Image paths of one half of the dataset's halves.json (None = all images)."""
+    if half is None:
+        return None
+    path = os.path.join(os.path.dirname(os.path.abspath(labels_path)), 'halves.json')
+    try:
+        with open(path, encoding='utf-8') as f:
+            return list(json.load(f)[half])
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise CommandError(f'--half {half}: cannot read {path}: {exc}') from None
+
+
 def run_eval(args):
     """Handler of ``watercraft eval``."""
     from watercraft_vision.evaluation import horizon as eval_horizon
@@ -282,7 +297,8 @@ def run_eval(args):
             except ImportError:
                 raise CommandError('box datasets need watercraft_vision.evaluation.boxes, '
                                    'which is not installed') from None
-            report = evaluate_boxes(labels_path, args.predictions)
+            report = evaluate_boxes(labels_path, args.predictions,
+                                    _half_images(labels_path, args.half))
             text = format_box_report(report)
         else:
             report = eval_horizon.evaluate(args.dataset, args.predictions)
