@@ -11,9 +11,12 @@ import numpy as np
 from watercraft_vision.core import scalespace as ss
 from watercraft_vision.core.camera import CameraModel
 from watercraft_vision.core.obstacles.boxes import boxes_of_mask
+from watercraft_vision.core.obstacles.boxes import component_stats
 from watercraft_vision.core.obstacles.boxes import merge_boxes
 from watercraft_vision.core.obstacles.geometry import obstacle_from_box
+from watercraft_vision.core.obstacles.geometry import polygon_mask
 from watercraft_vision.core.obstacles.geometry import water_mask_below
+from watercraft_vision.core.obstacles.horizon_band import horizon_objects
 from watercraft_vision.core.obstacles.params import ObstacleParams
 from watercraft_vision.core.obstacles.result import ObstacleResult
 from watercraft_vision.core.obstacles.rules import dark_bodies
@@ -60,6 +63,25 @@ def row_normalised(gradient, region, band_px=16, floor=1e-3):
 
 def _empty_sweep(bins):
     return ss.SweepResult.flat(bins=bins)
+
+
+def water_with_holes(water):
+    """The water mask with the non-water blobs it encloses filled in (bool, same shape).
+
+    An obstacle standing in the water is a hole in the water mask; the boundary test must
+    see it and the water around it together.  Holes touching the image border are not
+    enclosed and stay out.
+    """
+    water = np.asarray(water).astype(bool)
+    holes = (~water).astype(np.uint8)
+    count, labels, stats = component_stats(holes, connectivity=4)
+    h, w = water.shape
+    out = water.copy()
+    for k in range(1, count):
+        x, y, bw, bh, _ = (int(v) for v in stats[k])
+        if x > 0 and y > 0 and x + bw < w and y + bh < h:
+            out[y:y + bh, x:x + bw] |= labels[y:y + bh, x:x + bw] == k
+    return out
 
 
 class ObstacleDetector:
@@ -202,21 +224,28 @@ class ObstacleDetector:
                 mask = mask | outline
         return mask, boxes
 
-    def detect(self, grey, horizon=None, camera=None, camera_height_m=1.0, water_mask=None):
-        """Find the obstacles below the horizon in one frame.
+    def detect(self, grey, horizon=None, camera=None, camera_height_m=1.0, water_mask=None,
+               water_blobs=()):
+        """Find the obstacles in the water of one frame.
 
         Parameters
         ----------
         grey : (H, W) uint8 (or float) ndarray
             The PSI (mono8).  NaN / inf are treated as 0.
         horizon : HorizonResult or None
-            The water region is below it; None or not found: the whole image.
+            Without ``water_mask`` the water region is below it (None or not found: the
+            whole image); objects rising above it are searched along it.
         camera : CameraModel or None
             For bearings; None: an ideal camera of ``horizontal_fov_deg``.
         camera_height_m : float
             Camera height above the water (m), for ranges on a flat sea.
         water_mask : (H, W) bool ndarray, optional
-            Further restricts the region (e.g. a water segmentation).
+            The free water (e.g. a water model's mask, non-zero = water): the boundary
+            test searches it and the blobs it encloses instead of everything below the
+            horizon.
+        water_blobs : sequence of (x, y, w, h), optional
+            Non-water blobs inside the water (full-resolution boxes, e.g. a water model's):
+            obstacle candidates, judged by the same rules.
 
         Returns
         -------
@@ -235,28 +264,35 @@ class ObstacleDetector:
         if grey.ndim != 2:
             raise ValueError(f'obstacle detection needs a grey (H, W) image, got {grey.shape}')
         h, w = grey.shape
+        if water_mask is not None and np.shape(water_mask) != (h, w):
+            raise ValueError(f'water_mask shape {np.shape(water_mask)} != image shape {(h, w)}')
         if h < 8 or w < 8:
             return ObstacleResult.empty(w, h)
         if grey.dtype != np.uint8:
             grey = np.nan_to_num(grey.astype(np.float32), nan=0.0, posinf=0.0, neginf=0.0)
         p = self.params
-        region = water_mask_below(horizon, w, h, p.horizon_margin_px)
-        if water_mask is not None:
-            wm = np.asarray(water_mask).astype(bool)
-            if wm.shape != region.shape:
-                raise ValueError(f'water_mask shape {wm.shape} != image shape {region.shape}')
-            region &= wm
+        if water_mask is None:
+            region = water_mask_below(horizon, w, h, p.horizon_margin_px)
+        else:
+            region = water_with_holes(water_mask)
+        hull = polygon_mask(p.hull_polygon, w, h) if p.hull_polygon else None
+        if hull is not None:
+            region &= ~hull
         small, region_s, f = self._working(grey, region)
         mask, sweep = self.boundary_mask(small, region_s)
         boxes = boxes_of_mask(mask, p.merge_px, p.min_area_px)
+        boxes = merge_boxes(boxes, self._blob_boxes(water_blobs, f, small.shape),
+                            int(p.merge_px))
         if p.glint_max_share > 0 or p.dark_bodies:
             mask, boxes = self._apply_rules(small, region_s, mask, boxes, horizon, f,
                                             camera_height_m)
+        if p.horizon_objects and horizon is not None and getattr(horizon, 'found', False):
+            mask, boxes = self._add_horizon_objects(small, mask, boxes, horizon, f, hull)
         boxes = self._persistent(mask, boxes)
         if camera is None:
             camera = CameraModel.from_fov(w, h, p.horizontal_fov_deg)
-        obstacles = [obstacle_from_box(b, f, horizon, camera, camera_height_m, w, h)
-                     for b in boxes]
+        obstacles = [obstacle_from_box(b, f, horizon, camera, camera_height_m, w, h,
+                                       p.danger_range_m) for b in boxes]
         kept = np.zeros(mask.shape, bool)
         for x, y, bw, bh, _ in boxes:
             kept[y:y + bh, x:x + bw] |= mask[y:y + bh, x:x + bw]
@@ -265,6 +301,40 @@ class ObstacleDetector:
             full = cv2.resize(full, (w, h), interpolation=cv2.INTER_NEAREST)
         return ObstacleResult(obstacles, full, sweep.scale, sweep.threshold,
                               sweep.scales, sweep.thresholds)
+
+    @staticmethod
+    def _blob_boxes(blobs, f, shape):
+        h, w = shape
+        out = []
+        for blob in blobs or ():
+            x, y, bw, bh = (float(v) for v in blob[:4])
+            x0, y0 = max(int(x * f), 0), max(int(y * f), 0)
+            x1, y1 = min(int(np.ceil((x + bw) * f)), w), min(int(np.ceil((y + bh) * f)), h)
+            if x1 > x0 and y1 > y0:
+                out.append((x0, y0, x1 - x0, y1 - y0, 2 * (x1 - x0 + y1 - y0)))
+        return out
+
+    def _add_horizon_objects(self, small, mask, boxes, horizon, f, hull):
+        p = self.params
+        grey_u8 = small if small.dtype == np.uint8 else \
+            np.clip(np.round(small), 0, 255).astype(np.uint8)
+        cols = np.arange(small.shape[1], dtype=float) / f
+        rows = np.asarray(horizon.row_at(cols), dtype=float) * f
+        rows = np.where(np.isfinite(rows), rows, -1e6)
+        found, on_line = horizon_objects(
+            grey_u8, rows, p.band_up, p.band_down, p.band_k_sigma, p.band_min_contrast,
+            p.band_window, p.band_foot_above, p.band_max_width, p.band_min_area_px,
+            p.band_min_height_px, clutter_max=p.band_clutter_max, merge_px=p.merge_px,
+            clutter_count=p.band_clutter_count)
+        if hull is not None and found:
+            hull_s = cv2.resize(hull.astype(np.uint8), (small.shape[1], small.shape[0]),
+                                interpolation=cv2.INTER_NEAREST) > 0
+            found = [b for b in found if not hull_s[b[1] + b[3] // 2, b[0] + b[2] // 2]]
+        if not found:
+            return mask, boxes
+        edges = on_line & ~cv2.erode(on_line.astype(np.uint8), np.ones((3, 3), np.uint8),
+                                     borderType=cv2.BORDER_CONSTANT, borderValue=0).astype(bool)
+        return mask | edges, merge_boxes(boxes, found, int(p.merge_px))
 
     def _persistent(self, mask, boxes):
         k, n = int(self.params.persistence_k), int(self.params.persistence_n)

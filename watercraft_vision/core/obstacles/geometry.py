@@ -6,11 +6,21 @@ frame, left of the optical axis positive).
 
 import math
 
+import cv2
 import numpy as np
 
 from watercraft_vision.core.camera import horizon_distance_m
 from watercraft_vision.core.camera import range_on_flat_sea
 from watercraft_vision.core.obstacles.result import Obstacle
+
+
+def polygon_mask(polygon, width, height):
+    """(H, W) bool: inside a polygon given in fractions (0..1) of the image size."""
+    out = np.zeros((int(height), int(width)), np.uint8)
+    if len(polygon) >= 3:
+        pts = np.array([[x * (width - 1), y * (height - 1)] for x, y in polygon])
+        cv2.fillPoly(out, [np.round(pts).astype(np.int32)], 1)
+    return out.astype(bool)
 
 
 def water_mask_below(horizon, width, height, margin_px=2.0):
@@ -74,11 +84,13 @@ def locate_box(bbox, horizon, camera, camera_height_m):
     return bearing, range_m, foot
 
 
-def obstacle_from_box(box, scale, horizon, camera, camera_height_m, width, height):
+def obstacle_from_box(box, scale, horizon, camera, camera_height_m, width, height,
+                      danger_range_m=0.0):
     """The Obstacle of a working-resolution box (x, y, w, h, area), at full resolution.
 
     ``scale`` is working / full resolution; the box is mapped back, clipped to the image of
-    ``width`` x ``height``, and located by ``locate_box``.
+    ``width`` x ``height``, and located by ``locate_box``; ``danger`` when its range is
+    known and at most ``danger_range_m``.
     """
     x, y, bw, bh, area = box
     inv = 1.0 / scale
@@ -87,7 +99,8 @@ def obstacle_from_box(box, scale, horizon, camera, camera_height_m, width, heigh
     fy1 = min(int(round((y + bh) * inv)), height)
     bbox = (fx0, fy0, max(fx1 - fx0, 1), max(fy1 - fy0, 1))
     bearing, range_m, foot = locate_box(bbox, horizon, camera, camera_height_m)
-    return Obstacle(bbox, foot, bearing, range_m, int(round(area * inv * inv)))
+    danger = range_m is not None and range_m <= danger_range_m
+    return Obstacle(bbox, foot, bearing, range_m, int(round(area * inv * inv)), danger)
 
 
 def scan_angles(camera, n_beams):

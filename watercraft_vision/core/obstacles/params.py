@@ -4,11 +4,26 @@ from dataclasses import dataclass
 from dataclasses import fields
 from dataclasses import replace
 
+import numpy as np
+
 VARIANTS = ('improved', 'faithful')
 PERSISTENCE_OF = ('mask', 'candidates')
 
 # Algorithm 3 as the thesis ran it: scale increments of 0.1 (t = 0.1 .. 12) and 255 bins.
 THESIS_SCALES = tuple(round(0.1 * k, 10) for k in range(1, 121))
+
+
+def _polygon(points):
+    """((x, y), ...) of floats in 0..1 from pairs or a flat list; () or >= 3 vertices."""
+    values = [float(v) for v in np.asarray(points, dtype=float).ravel()]
+    if not values:
+        return ()
+    if len(values) % 2 or len(values) < 6:
+        raise ValueError('hull_polygon needs at least 3 (x, y) vertices, got '
+                         f'{len(values)} numbers')
+    if any(not 0.0 <= v <= 1.0 for v in values):
+        raise ValueError('hull_polygon vertices are fractions of the image size (0..1)')
+    return tuple(zip(values[0::2], values[1::2]))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -67,6 +82,19 @@ class ObstacleParams:
         See ``rules.is_glint_field``.
     range_band_px, range_tail, range_margin
         The water's grey-level range per row band (``rules.water_range``).
+    horizon_objects : bool
+        Also search a band along the horizon for hulls and sails rising above it
+        (``horizon_band.horizon_objects``).
+    band_up, band_down, band_k_sigma, band_min_contrast, band_window, band_foot_above,
+    band_max_width, band_min_area_px, band_min_height_px, band_clutter_max,
+    band_clutter_count
+        See ``horizon_band.horizon_objects`` (its ``up``, ``down``, ``k_sigma``, ...).
+    hull_polygon : tuple of (x, y)
+        The boat's own hull (or anything fixed in view) as a polygon in fractions of the
+        image width and height (0..1, origin top-left); nothing inside it is an obstacle.
+        Empty = no mask.
+    danger_range_m : float
+        Obstacles nearer than this (flat-water range) are flagged ``danger``.
     """
 
     variant: str = 'improved'
@@ -98,9 +126,24 @@ class ObstacleParams:
     range_band_px: int = 16
     range_tail: float = 0.05
     range_margin: float = 0.7
+    horizon_objects: bool = True
+    band_up: float = 0.12
+    band_down: float = 0.02
+    band_k_sigma: float = 4.0
+    band_min_contrast: float = 5.0
+    band_window: float = 0.08
+    band_foot_above: float = 0.05
+    band_max_width: float = 0.3
+    band_min_area_px: int = 60
+    band_min_height_px: int = 5
+    band_clutter_max: float = 0.05
+    band_clutter_count: int = 0
+    hull_polygon: tuple = ()
+    danger_range_m: float = 30.0
 
     def __post_init__(self):
         object.__setattr__(self, 'scales', tuple(float(t) for t in self.scales))
+        object.__setattr__(self, 'hull_polygon', _polygon(self.hull_polygon))
         if self.variant not in VARIANTS:
             raise ValueError(f'variant must be one of {VARIANTS}, got {self.variant!r}')
         if not self.scales or any(t <= 0 for t in self.scales) or \
@@ -114,6 +157,8 @@ class ObstacleParams:
         if self.persistence_of not in PERSISTENCE_OF:
             raise ValueError(f'persistence_of must be one of {PERSISTENCE_OF}, '
                              f'got {self.persistence_of!r}')
+        if not self.danger_range_m >= 0:
+            raise ValueError(f'danger_range_m must be >= 0, got {self.danger_range_m}')
         if int(self.tile_px) < 4:
             raise ValueError(f'tile_px must be at least 4, got {self.tile_px}')
 
@@ -127,7 +172,8 @@ class ObstacleParams:
         """Algorithm 3 as the thesis ran it: t = 0.1 .. 12 step 0.1, 255 bins, no rules."""
         preset = dict(variant='faithful', scales=THESIS_SCALES, bins=255, max_width=None,
                       horizon_margin_px=2.0, min_rise_bins=0.0, min_area_px=1, merge_px=0,
-                      persistence_of='mask', dark_bodies=False, glint_max_share=0.0)
+                      persistence_of='mask', dark_bodies=False, glint_max_share=0.0,
+                      horizon_objects=False)
         preset.update(overrides)
         return cls(**preset)
 

@@ -22,6 +22,9 @@ class Obstacle:
         None when it cannot be estimated (foot at or above the horizon, no horizon).
     area_px : int
         Boundary-edge pixels in the component(s) of this obstacle.
+    danger : bool
+        Within the danger range (``ObstacleParams.danger_range_m``): in reach within the
+        next seconds.  False when the range is unknown.
     """
 
     bbox: tuple
@@ -29,6 +32,7 @@ class Obstacle:
     bearing_rad: float
     range_m: float | None
     area_px: int
+    danger: bool = False
 
 
 @dataclass
