@@ -1,15 +1,13 @@
-"""The issue note's figures for the obstacle step, on ../shared/data.
+"""Figures of the obstacle step on ../shared/data, by halves, against the baselines.
 
-Run ``python tools/obstacle_study.py [--limit N] [--json FILE] [--synthetic N]``.
-For each image of ``obstacles/shore_livecams``: PSI (``grey_for_vision``), reduced to 1280 px wide,
-horizon by ``detect_horizon`` (improved), then the obstacle step in three forms (plain Otsu
-at zero scale, the faithful Algorithm 3, the improved variant), scored with the box rules of
-`watercraft eval` and with the thesis's figure of merit: false-positive boundary pixels
-(mask pixels outside every labelled box) as a share of the image, and how many of them a
-variant removes against plain Otsu.  Then the infrared sea (``horizon/infml_hdd_ir``, no
-obstacles, ground-truth horizon): frames with an alarm, single frame and 2 of 3 frames.
+Run ``python tools/obstacle_study.py [--sets udlm_sea shore_livecams] [--water] [--json FILE]
+[--synthetic N]``.  For both halves of each box set under ``obstacles/`` (``study_boxes``):
+the pipeline of ``watercraft detect`` (PSI, horizon), then plain Otsu at zero scale, the
+faithful Algorithm 3, the improved variant below the horizon only and the improved variant,
+scored with the rules of `watercraft eval`.  Then the infrared sea (``horizon/infml_hdd_ir``,
+no obstacles, ground-truth horizon): frames with an alarm, single frame and 2 of 3 frames.
 With ``--synthetic N``: N rendered sequences of seeds the bags were not made from, scored
-as the graph tests score a bag (``study_synthetic``).
+as the graph tests score a bag, with the recall within 30 m (``study_synthetic``).
 """
 
 import argparse
@@ -23,26 +21,6 @@ import numpy as np
 from watercraft_vision.evaluation.boxes import evaluate_image
 
 
-def fp_pixel_share(mask, label_boxes, scale=1.0):
-    """Share of the image's pixels that are boundary pixels outside every labelled box.
-
-    Parameters
-    ----------
-    mask : (H, W) array
-        Boundary mask (non-zero = edge) at the working resolution.
-    label_boxes : list of dict
-        The image's labelled boxes (any class), [x, y, w, h] at full resolution.
-    scale : float
-        Working / full resolution.
-    """
-    on = np.asarray(mask) > 0
-    inside = np.zeros(on.shape, bool)
-    for b in label_boxes:
-        x, y, w, h = (float(v) * scale for v in b['bbox'])
-        inside[int(y):int(np.ceil(y + h)) + 1, int(x):int(np.ceil(x + w)) + 1] = True
-    return float((on & ~inside).sum()) / on.size
-
-
 def _score(totals):
     rec = totals['found'] / totals['targets'] if totals['targets'] else 0.0
     judged = totals['true'] + totals['fp']
@@ -51,55 +29,60 @@ def _score(totals):
     return rec, prec, f1
 
 
-def study_shore(folder, limit=None, max_width=1280):
-    """Box scores and pixel figures of merit per variant (dict of dicts)."""
-    from watercraft_vision.core.horizon import detect_horizon
+def study_boxes(folder, half=None, use_water=False):
+    """Box scores per variant on one half of a box set (dict of dicts).
+
+    Every image goes through the pipeline of ``watercraft detect`` (PSI at 415 nm, the
+    improved horizon with its temporal prior, images in name order, the water model when
+    ``use_water``); then the obstacle step in four forms on the same grey image and horizon:
+    plain Otsu at zero scale, the faithful Algorithm 3, the improved variant searching below
+    the horizon only, and the improved variant (also along the horizon; with the water mask
+    and blobs when ``use_water``).  Scored with the rules of `watercraft eval`.
+    """
+    from watercraft_vision.core.pipeline import obstacle_water_inputs
+    from watercraft_vision.core.pipeline import Pipeline
     from watercraft_vision.evaluation.baselines import plain_otsu_obstacles
     from watercraft_vision.core.obstacles import ObstacleDetector
-    from watercraft_vision.core.psi import grey_for_vision
     rows = [json.loads(line) for line in open(folder / 'labels.jsonl', encoding='utf-8')
             if line.strip()]
-    rows = rows[:limit] if limit else rows
-    detectors = {'improved': ObstacleDetector('improved'),
-                 'faithful': ObstacleDetector('faithful', max_width=max_width)}
-    names = ('plain_otsu', 'faithful', 'improved')
-    totals = {n: dict(found=0, targets=0, fp=0, true=0, rose=0, fp_px=[], ms=[])
-              for n in names}
+    if half:
+        wanted = set(json.load(open(folder / 'halves.json', encoding='utf-8'))[half])
+        rows = [r for r in rows if r['image'] in wanted]
+    rows.sort(key=lambda r: r['image'])
+    pipe = Pipeline({'detect_obstacles': False,
+                     'water': {'variant': 'improved' if use_water else 'thesis'}})
+    detectors = {'faithful': ObstacleDetector('faithful', max_width=1280),
+                 'below_horizon': ObstacleDetector(horizon_objects=False),
+                 'improved': ObstacleDetector()}
+    names = ('plain_otsu', 'faithful', 'below_horizon', 'improved')
+    totals = {n: dict(found=0, targets=0, fp=0, true=0, ms=[]) for n in names}
     for row in rows:
         bgr = cv2.imread(str(folder / row['image']))
-        grey = grey_for_vision(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), 'rgb8')
-        f = min(1.0, max_width / grey.shape[1])
-        if f < 1.0:
-            grey = cv2.resize(grey, None, fx=f, fy=f, interpolation=cv2.INTER_AREA)
-        horizon = detect_horizon(grey)
+        analysis = pipe.process(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), 'rgb8')
+        grey, horizon = analysis.grey, analysis.horizon
         for name in names:
             t0 = time.perf_counter()
             if name == 'plain_otsu':
                 result = plain_otsu_obstacles(grey, horizon)
+            elif name == 'improved':
+                result = detectors[name].detect(grey, horizon,
+                                                **obstacle_water_inputs(analysis.water))
             else:
                 result = detectors[name].detect(grey, horizon)
             t = totals[name]
             t['ms'].append((time.perf_counter() - t0) * 1e3)
-            t['rose'] += result.scale is not None
-            boxes = [[v / f for v in o.bbox] for o in result.obstacles]
-            c = evaluate_image(boxes, row['boxes'])
+            c = evaluate_image([list(o.bbox) for o in result.obstacles], row['boxes'])
             t['found'] += c['found']
             t['targets'] += c['targets']
             t['fp'] += c['false_positives']
             t['true'] += c['true_predictions']
-            t['fp_px'].append(fp_pixel_share(result.mask, row['boxes'], f))
-    n = len(rows)
+    n = max(len(rows), 1)
     out = {}
-    plain_px = np.array(totals['plain_otsu']['fp_px'])
     for name in names:
         t = totals[name]
         rec, prec, f1 = _score(t)
-        px = np.array(t['fp_px'])
-        out[name] = dict(images=n, recall=rec, precision=prec, f1=f1,
-                         fp_per_image=t['fp'] / n, rose=t['rose'],
-                         fp_pixel_share=float(px.mean()),
-                         fp_pixels_removed_vs_plain=float((plain_px - px).mean()),
-                         ms_median=float(np.median(t['ms'])))
+        out[name] = dict(images=len(rows), recall=rec, precision=prec, f1=f1,
+                         fp_per_image=t['fp'] / n, ms_median=float(np.median(t['ms'])))
     return out
 
 
@@ -129,7 +112,8 @@ SYNTHETIC_KINDS = (('sea', 'calm', 0.3), ('sea', 'rough', 0.3), ('lake', 'calm',
                    ('sea', 'rough', 0.0), ('lake', 'rough', 0.35), ('sea', 'calm', 0.6))
 
 
-def study_synthetic(first_seed=3000, sequences=18, frames=4, variants=None):
+def study_synthetic(first_seed=3000, sequences=18, frames=4, variants=None,
+                    danger_range_m=30.0):
     """Misses and false obstacles on rendered sequences the bags were not made from.
 
     Sequence j: ``scenes.make_sequence(first_seed + j, frames, 5 fps, 0.5 m/s)`` of water,
@@ -144,7 +128,9 @@ def study_synthetic(first_seed=3000, sequences=18, frames=4, variants=None):
     Returns
     -------
     dict
-        Per variant: ``targets``, ``missed``, ``false``, ``frames`` (scored frames).
+        Per variant: ``targets``, ``missed``, ``false``, ``frames`` (scored frames), and
+        ``danger_targets``, ``danger_missed``: those within ``danger_range_m`` (exact
+        ranges of the rendered world).
     """
     from watercraft_vision import scenes
     from watercraft_vision.core.pipeline import Pipeline
@@ -158,7 +144,8 @@ def study_synthetic(first_seed=3000, sequences=18, frames=4, variants=None):
             sea_state=state, sun_glint=glint, obstacles=j % 4, clouds=0.5))
     out = {}
     for name, params in variants.items():
-        tally = dict(targets=0, missed=0, false=0, frames=0)
+        tally = dict(targets=0, missed=0, false=0, frames=0, danger_targets=0,
+                     danger_missed=0)
         for seq in sequences_out:
             pipe = Pipeline({'obstacles': dict(variant='improved', persistence_k=2,
                                                persistence_n=3, **params)})
@@ -172,12 +159,15 @@ def study_synthetic(first_seed=3000, sequences=18, frames=4, variants=None):
                     if ob.get('visible_fraction', 1.0) < 0.5:
                         continue
                     tally['targets'] += 1
+                    danger = ob['range_m'] <= danger_range_m
+                    tally['danger_targets'] += danger
                     errors = [abs(np.degrees(b - ob['bearing_rad'])) for b in bearings]
                     best = int(np.argmin(errors)) if errors else None
                     if best is not None and errors[best] <= 2.0 and best not in used:
                         used.add(best)
                     else:
                         tally['missed'] += 1
+                        tally['danger_missed'] += danger
                 tally['false'] += len(bearings) - len(used)
                 tally['frames'] += 1
         out[name] = tally
@@ -187,37 +177,46 @@ def study_synthetic(first_seed=3000, sequences=18, frames=4, variants=None):
 def main(argv=None):
     from watercraft_msgs_py.paths import shared_data_dir
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--limit', type=int, default=None, help='first N shore images only')
+    parser.add_argument('--sets', nargs='*', default=['udlm_sea', 'shore_livecams'],
+                        help='box sets under obstacles/ (both halves of each)')
+    parser.add_argument('--water', action='store_true',
+                        help='run the water model and give its mask and blobs to the '
+                             'improved obstacle step')
     parser.add_argument('--json', default=None, help='also write the figures as JSON')
     parser.add_argument('--synthetic', type=int, default=0, metavar='N',
                         help='also N rendered sequences of unseen seeds (about 2 s each)')
     args = parser.parse_args(argv)
     base = shared_data_dir()
-    if base is None or not (base / 'obstacles' / 'shore_livecams').exists():
+    if base is None or not (base / 'obstacles').exists():
         print('../shared/data not found', file=sys.stderr)
         return 2
     cv2.setNumThreads(1)
-    shore = study_shore(base / 'obstacles' / 'shore_livecams', args.limit)
-    print('obstacles/shore_livecams (horizon: detect_horizon, 1280 px wide)')
-    print(f'{"variant":12s} {"recall":>7s} {"prec":>7s} {"F1":>6s} {"FP/img":>8s} '
-          f'{"rose":>5s} {"FPpx%":>7s} {"removed%":>9s} {"ms":>6s}')
-    for name, r in shore.items():
-        print(f'{name:12s} {r["recall"]:7.3f} {r["precision"]:7.3f} {r["f1"]:6.3f} '
-              f'{r["fp_per_image"]:8.1f} {r["rose"]:5d} {100 * r["fp_pixel_share"]:7.3f} '
-              f'{100 * r["fp_pixels_removed_vs_plain"]:9.3f} {r["ms_median"]:6.0f}')
+    figures = {}
+    print(f'{"set":16s} {"half":4s} {"variant":14s} {"recall":>7s} {"prec":>7s} {"F1":>6s} '
+          f'{"FP/img":>7s} {"ms":>6s}')
+    for name in args.sets:
+        folder = base / 'obstacles' / name
+        for half in ('a', 'b'):
+            result = study_boxes(folder, half, args.water)
+            figures[f'{name}/{half}'] = result
+            for variant, r in result.items():
+                print(f'{name:16s} {half:4s} {variant:14s} {r["recall"]:7.3f} '
+                      f'{r["precision"]:7.3f} {r["f1"]:6.3f} {r["fp_per_image"]:7.2f} '
+                      f'{r["ms_median"]:6.0f}', flush=True)
     infrared = study_infrared(base / 'horizon' / 'infml_hdd_ir')
     print('horizon/infml_hdd_ir (no obstacles; ground-truth horizon)')
     for name, r in infrared.items():
         print(f'{name:14s} frames with obstacles {r["frames_with_obstacles"]}/{r["frames"]}'
               f'  trace rose {r["trace_rose"]}/{r["frames"]}')
-    figures = {'shore_livecams': shore, 'infml_hdd_ir': infrared}
+    figures['infml_hdd_ir'] = infrared
     if args.synthetic > 0:
         synthetic = study_synthetic(sequences=args.synthetic)
         figures['synthetic'] = synthetic
         print(f'synthetic sequences (seeds 3000..{3000 + args.synthetic - 1}, 2 of 3 frames)')
         for name, r in synthetic.items():
             print(f'{name:14s} missed {r["missed"]}/{r["targets"]}  false {r["false"]} in '
-                  f'{r["frames"]} frames')
+                  f'{r["frames"]} frames; within 30 m missed '
+                  f'{r["danger_missed"]}/{r["danger_targets"]}')
     if args.json:
         with open(args.json, 'w', encoding='utf-8') as handle:
             json.dump(figures, handle, indent=2)

@@ -215,7 +215,8 @@ class Pipeline:
                 camera = CameraModel.from_fov(width, height,
                                               self.config['horizontal_fov_deg'])
             obstacles = self.obstacle_detector.detect(
-                grey, horizon, camera, self.config['camera_height_m'])
+                grey, horizon, camera, self.config['camera_height_m'],
+                **obstacle_water_inputs(water))
             ms['obstacles'] = (time.perf_counter() - t2) * 1e3
         if water is not None:
             edge = water.edge_points(WATER_EDGE_STEP_PX)
@@ -223,6 +224,17 @@ class Pipeline:
             edge = water_edge(horizon, obstacles.obstacles if obstacles is not None else [],
                               width)
         return FrameAnalysis(width, height, grey, horizon, obstacles, edge, ms, water)
+
+
+def obstacle_water_inputs(water):
+    """The obstacle step's water arguments from a WaterResult (none without one).
+
+    The water mask replaces the below-horizon region of the boundary test, the blobs it
+    encloses are candidates; a frame where the model found no water keeps the horizon's.
+    """
+    if water is None or not water.found:
+        return {}
+    return {'water_mask': water.mask > 0, 'water_blobs': [b.bbox for b in water.blobs]}
 
 
 def water_model_for(config):

@@ -134,10 +134,10 @@ class ObstacleParams:
     band_window: float = 0.08
     band_foot_above: float = 0.05
     band_max_width: float = 0.3
-    band_min_area_px: int = 60
+    band_min_area_px: int = 100
     band_min_height_px: int = 5
-    band_clutter_max: float = 0.05
-    band_clutter_count: int = 0
+    band_clutter_max: float = 0.1
+    band_clutter_count: int = 3
     hull_polygon: tuple = ()
     danger_range_m: float = 30.0
 
