@@ -86,6 +86,61 @@ def study_boxes(folder, half=None, use_water=False):
     return out
 
 
+def save_pictures(folder, out_dir, prefix, count=2, width=400):
+    """Small PNGs of the improved step's hits and misses on a box set (half b).
+
+    Drawn on the PSI: labelled watercraft found (green), missed (red), detections on a
+    watercraft (cyan), false detections (magenta), the horizon (yellow dots).  The first
+    ``count`` images where at least half the watercraft are found and nothing is false
+    ('hit') and the first ``count`` others ('miss').
+    """
+    from watercraft_vision.core.obstacles import ObstacleDetector
+    from watercraft_vision.core.pipeline import Pipeline
+    from watercraft_vision.evaluation.boxes import match_matrix
+    rows = [json.loads(line) for line in open(folder / 'labels.jsonl', encoding='utf-8')
+            if line.strip()]
+    wanted = set(json.load(open(folder / 'halves.json', encoding='utf-8'))['b'])
+    rows = sorted((r for r in rows if r['image'] in wanted), key=lambda r: r['image'])
+    pipe = Pipeline({'detect_obstacles': False, 'water': {'variant': 'thesis'}})
+    det = ObstacleDetector()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    kinds = {'hit': 0, 'miss': 0}
+    written = []
+    for row in rows:
+        bgr = cv2.imread(str(folder / row['image']))
+        a = pipe.process(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), 'rgb8')
+        pred = [list(o.bbox) for o in det.detect(a.grey, a.horizon).obstacles]
+        truth = [b['bbox'] for b in row['boxes'] if b['class'] == 'watercraft']
+        m = match_matrix(pred, truth)
+        on = m.any(axis=1) if truth else np.zeros(len(pred), bool)
+        found = m.any(axis=0) if pred else np.zeros(len(truth), bool)
+        if not truth:
+            continue
+        kind = 'hit' if found.mean() >= 0.5 and on.all() else 'miss'
+        if kinds[kind] >= count:
+            continue
+        kinds[kind] += 1
+        img = cv2.cvtColor(a.grey, cv2.COLOR_GRAY2BGR)
+        t = max(int(round(img.shape[1] / width)), 1)
+        if a.horizon.found:
+            for x in range(0, img.shape[1], 8 * t):
+                cv2.circle(img, (x, int(a.horizon.row_at(np.array([float(x)]))[0])), t,
+                           (0, 220, 255), -1)
+        for boxes, flags, colours in ((truth, found, ((0, 0, 255), (0, 200, 0))),
+                                      (pred, on, ((255, 0, 255), (255, 200, 0)))):
+            for b, flag in zip(boxes, flags):
+                x, y, w, h = (int(round(v)) for v in b)
+                cv2.rectangle(img, (x, y), (x + w, y + h), colours[int(bool(flag))], 2 * t)
+        small = cv2.resize(img, (width, int(round(width * img.shape[0] / img.shape[1]))),
+                           interpolation=cv2.INTER_AREA)
+        path = out_dir / f'{prefix}_{kind}_{kinds[kind]}.png'
+        cv2.imwrite(str(path), small, [cv2.IMWRITE_PNG_COMPRESSION, 9])
+        written.append(path)
+        if all(v >= count for v in kinds.values()):
+            break
+    return written
+
+
 def study_infrared(folder, step=1):
     """Frames of the infrared sea (no obstacles) with an alarm, per variant."""
     from watercraft_vision.core.horizon import horizon_from_points
@@ -185,12 +240,20 @@ def main(argv=None):
     parser.add_argument('--json', default=None, help='also write the figures as JSON')
     parser.add_argument('--synthetic', type=int, default=0, metavar='N',
                         help='also N rendered sequences of unseen seeds (about 2 s each)')
+    parser.add_argument('--pictures', default=None, metavar='DIR',
+                        help='only write pictures of hits and misses (half b) to DIR')
     args = parser.parse_args(argv)
     base = shared_data_dir()
     if base is None or not (base / 'obstacles').exists():
         print('../shared/data not found', file=sys.stderr)
         return 2
     cv2.setNumThreads(1)
+    if args.pictures:
+        from pathlib import Path
+        for name in args.sets:
+            for path in save_pictures(base / 'obstacles' / name, Path(args.pictures), name):
+                print(path)
+        return 0
     figures = {}
     print(f'{"set":16s} {"half":4s} {"variant":14s} {"recall":>7s} {"prec":>7s} {"F1":>6s} '
           f'{"FP/img":>7s} {"ms":>6s}')

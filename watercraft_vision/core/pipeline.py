@@ -37,6 +37,10 @@ DEFAULT_CONFIG = {
     'horizontal_fov_deg': 60.0,
     'detect_obstacles': True,
     'water': {'variant': 'improved'},          # improved | faithful | thesis (+ WaterParams)
+    # The obstacle step searches the water model's mask (and takes its blobs) instead of
+    # everything below the horizon.  Off: measured worse on both box sets' half a
+    # (docs/decisions/0005-obstacles-on-real-water.md).
+    'obstacles_in_water': False,
 }
 WATER_VARIANTS = ('improved', 'faithful', 'thesis')
 
@@ -137,7 +141,8 @@ class Pipeline:
         ``obstacles`` (kwargs of ObstacleDetector), ``camera_height_m``,
         ``horizontal_fov_deg`` (camera used when none is given), ``detect_obstacles``,
         ``water`` (``variant``: improved, faithful or thesis; other keys are
-        ``WaterParams`` options of that preset).
+        ``WaterParams`` options of that preset), ``obstacles_in_water`` (the obstacle step
+        searches the water model's mask and takes its blobs).
     """
 
     def __init__(self, config=None):
@@ -216,7 +221,7 @@ class Pipeline:
                                               self.config['horizontal_fov_deg'])
             obstacles = self.obstacle_detector.detect(
                 grey, horizon, camera, self.config['camera_height_m'],
-                **obstacle_water_inputs(water))
+                **(obstacle_water_inputs(water) if self.config['obstacles_in_water'] else {}))
             ms['obstacles'] = (time.perf_counter() - t2) * 1e3
         if water is not None:
             edge = water.edge_points(WATER_EDGE_STEP_PX)
@@ -276,7 +281,7 @@ def analysis_to_record(image_name, analysis):
     -------
     dict
         ``image, width, height, horizon, water_edge, obstacles [{bbox, bearing_rad,
-        range_m}], scale, threshold, ms``; numbers rounded to 3 decimals (ms to 2),
+        range_m, danger}], scale, threshold, ms``; numbers rounded to 3 decimals (ms to 2),
         non-finite values as null.
     """
     horizon = analysis.horizon
@@ -287,7 +292,8 @@ def analysis_to_record(image_name, analysis):
         for ob in result.obstacles:
             obstacles.append({'bbox': [int(v) for v in ob.bbox],
                               'bearing_rad': _num(ob.bearing_rad, 4),
-                              'range_m': _num(ob.range_m, 2)})
+                              'range_m': _num(ob.range_m, 2),
+                              'danger': bool(ob.danger)})
         scale, threshold = _num(result.scale), _num(result.threshold)
     return {
         'image': str(image_name),

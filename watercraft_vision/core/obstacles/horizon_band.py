@@ -98,7 +98,8 @@ def horizon_objects(grey, horizon_rows, up=0.12, down=0.02, k_sigma=4.0, min_con
     max_width : float
         Wider components (share of W) are the shore or a coast on the horizon, not a vessel.
     min_area_px, min_height_px : int
-        Smallest object (pixels, rows).
+        Smallest object (pixels, rows).  Components touching the image's left or right
+        side are not judged.
     clutter_window, clutter_max : float
         A component whose neighbourhood (``clutter_window`` W on each side, the whole band)
         holds more than ``clutter_max`` of other off-background pixels stands in clutter: a
@@ -136,6 +137,10 @@ def horizon_objects(grey, horizon_rows, up=0.12, down=0.02, k_sigma=4.0, min_con
     for k in range(1, count):
         x, y, bw, bh, area = (int(v) for v in stats[k])
         if area < min_area_px or bh < min_height_px or bw > max_width * w:
+            continue
+        if x == 0 or x + bw == w:
+            # Cut by the image's side: its row background is one-sided there, and a
+            # camera's border columns (a dark or bright strip) look exactly like a mast.
             continue
         if y + bh - 1 < lowest_allowed:
             continue
