@@ -104,7 +104,7 @@ def test_detect_json_against_a_synthetic_scene(tmp_path):
     assert set(record) == {'image', 'width', 'height', 'horizon', 'water_edge', 'obstacles',
                            'scale', 'threshold', 'ms'}
     assert record['image'] == str(image) and (record['width'], record['height']) == (320, 240)
-    assert set(record['ms']) == {'psi', 'horizon', 'obstacles'}
+    assert set(record['ms']) == {'psi', 'horizon', 'water', 'obstacles'}
     truth = np.asarray(scene.truth['horizon'], float)
     horizon = np.asarray(record['horizon'], float)
     assert horizon[0, 0] == 0 and horizon[-1, 0] == 319

@@ -57,8 +57,12 @@ def test_pipeline_on_a_synthetic_frame(encoding):
     assert analysis.grey.dtype == np.uint8 and analysis.grey.shape == (240, 320)
     assert analysis.horizon.found
     assert abs(analysis.horizon.row_at(160.0) - 100.0) < 1.0
-    assert set(analysis.ms) == {'psi', 'horizon'}
+    assert set(analysis.ms) == {'psi', 'horizon', 'water'}
     assert analysis.water_edge[0][0] == 0 and analysis.water_edge[-1][0] == 319
+    # The water edge is the water model's: the sea meets the sky at the horizon.
+    assert analysis.water is not None and analysis.water.mask.shape == (240, 320)
+    rows = np.array([r for _, r in analysis.water_edge])
+    assert np.median(np.abs(rows - 100.0)) <= 3.0
     record = analysis_to_record('frame.png', analysis)
     assert set(record) == RECORD_KEYS
     json.dumps(record)      # serialisable as is
@@ -74,7 +78,7 @@ def test_pipeline_with_the_obstacle_stage_reports_the_scene_obstacles():
         ObstacleSpec('buoy', math.radians(-10.0), 20.0)])
     analysis = Pipeline({'camera_height_m': 1.5}).process(scene.image_rgb, 'rgb8',
                                                           scene.camera)
-    assert set(analysis.ms) == {'psi', 'horizon', 'obstacles'}
+    assert set(analysis.ms) == {'psi', 'horizon', 'water', 'obstacles'}
     record = analysis_to_record('x', analysis)
     assert set(record) == RECORD_KEYS
     json.dumps(record)
@@ -82,7 +86,7 @@ def test_pipeline_with_the_obstacle_stage_reports_the_scene_obstacles():
     assert len(record['obstacles']) == len(truth) == 2
     assert record['scale'] > 0 and record['threshold'] > 0
     for ob in record['obstacles']:
-        assert set(ob) == {'bbox', 'bearing_rad', 'range_m'} and len(ob['bbox']) == 4
+        assert set(ob) == {'bbox', 'bearing_rad', 'range_m', 'danger'} and len(ob['bbox']) == 4
         x, y, w, h = ob['bbox']
         assert 0 <= x and x + w <= 320 and 0 <= y and y + h <= 240 and w > 0 and h > 0
         match = min(truth, key=lambda t: abs(t['bearing_rad'] - ob['bearing_rad']))
@@ -90,6 +94,7 @@ def test_pipeline_with_the_obstacle_stage_reports_the_scene_obstacles():
         tx, _, tw, _ = match['bbox']
         assert x < tx + tw and tx < x + w                 # the columns overlap the truth's
         assert ob['range_m'] == pytest.approx(match['range_m'], rel=0.2)
+        assert ob['danger'] == (ob['range_m'] <= 30.0)      # the default danger range
         # The water edge drops to the obstacle's foot inside its box.
         edge = dict((c, r) for c, r in record['water_edge'])
         inside = [c for c in edge if x <= c < x + w]
@@ -108,9 +113,30 @@ def test_pipeline_keeps_temporal_state_and_resets():
 
 def test_record_without_horizon():
     grey = np.full((48, 64), 128, np.uint8)
-    analysis = Pipeline({'detect_obstacles': False}).process(grey, 'mono8')
+    analysis = Pipeline({'detect_obstacles': False,
+                         'water': {'variant': 'thesis'}}).process(grey, 'mono8')
     record = analysis_to_record('flat.png', analysis)
     assert record['horizon'] == [] and record['water_edge'] == []
+    assert analysis.water is None and 'water' not in analysis.ms
+
+
+def test_water_variants_and_bad_water_options():
+    faithful = Pipeline({'detect_obstacles': False, 'water': {'variant': 'faithful'}})
+    assert faithful.water_model.params.variant == 'faithful'
+    tuned = Pipeline({'detect_obstacles': False, 'water': {'grid_cols': 32}})
+    assert tuned.water_model.params.grid_cols == 32
+    with pytest.raises(ValueError, match='water variant'):
+        Pipeline({'water': {'variant': 'best'}})
+    with pytest.raises(ValueError, match='water option'):
+        Pipeline({'water': {'variant': 'improved', 'grid': 3}})
+
+
+def test_reset_forgets_the_water_warm_start():
+    pipeline = Pipeline({'detect_obstacles': False})
+    pipeline.process(sky_sea_rgb(), 'rgb8')
+    assert pipeline.process(sky_sea_rgb(), 'rgb8').water.warm
+    pipeline.reset()
+    assert not pipeline.process(sky_sea_rgb(), 'rgb8').water.warm
 
 
 def test_bad_input_raises():

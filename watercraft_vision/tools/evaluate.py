@@ -21,7 +21,21 @@ def register(subparsers):
     e.add_argument('dataset', metavar='DATASET', help='dataset folder (labels.jsonl) or file')
     e.add_argument('predictions', metavar='PREDICTIONS', help='output of watercraft detect')
     e.add_argument('--json', metavar='FILE', help='also write the full report as JSON')
+    e.add_argument('--half', choices=('a', 'b'),
+                   help="only the images of this half of the dataset's halves.json")
     e.set_defaults(handler=run_eval)
+
+
+def _half_images(labels_path, half):
+    """Image paths of one half of the dataset's halves.json (None = all images)."""
+    if half is None:
+        return None
+    path = os.path.join(os.path.dirname(os.path.abspath(labels_path)), 'halves.json')
+    try:
+        with open(path, encoding='utf-8') as f:
+            return list(json.load(f)[half])
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise CommandError(f'--half {half}: cannot read {path}: {exc}') from None
 
 
 def run_eval(args):
@@ -38,7 +52,8 @@ def run_eval(args):
         raise CommandError(str(exc)) from None
     try:
         if kind == 'boxes':
-            report = evaluate_boxes(labels_path, args.predictions)
+            report = evaluate_boxes(labels_path, args.predictions,
+                                    _half_images(labels_path, args.half))
             text = format_box_report(report)
         else:
             report = eval_horizon.evaluate(args.dataset, args.predictions)
