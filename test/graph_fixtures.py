@@ -79,7 +79,7 @@ def bag_player(ros_context):
 
     ``player.wait(timeout)`` waits for the end; players are stopped and closed at teardown.
     """
-    from watercraft_msgs_py.bag_play import BagPlayer
+    from watercraft_msgs_py.bag.play import BagPlayer
 
     players = []
 
@@ -100,7 +100,7 @@ def topic_recorder(ros_context):
     ``recorder.stop()`` closes the bag and returns the message count; teardown stops the
     rest.
     """
-    from watercraft_msgs_py.bag_record import BagRecorder
+    from watercraft_msgs_py.bag.record import BagRecorder
 
     recorders = []
 

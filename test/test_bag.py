@@ -481,7 +481,7 @@ def test_recover_truncated_bag_keeps_complete_prefix(tmp_path):
     with pytest.raises(BagError, match='truncated'):
         bag_info(src)
     result = recover_bag(src, tmp_path / 'fixed')
-    assert result.stopped_by is not None
+    assert result.lost_anything and result.damage
     got = list(read_messages(tmp_path / 'fixed'))
     assert 0 < len(got) < 16 and len(got) == result.message_count
     expected = []
@@ -502,7 +502,7 @@ def test_recover_complete_bag_copies_everything(sample_bag, tmp_path):
 
     path, msgs = sample_bag
     result = recover_bag(path, tmp_path / 'copy')
-    assert result.stopped_by is None and result.message_count == len(msgs)
+    assert not result.lost_anything and result.message_count == len(msgs)
     assert [m for _, _, _, m in read_messages(tmp_path / 'copy')] == [m for _, _, m in msgs]
 
 
@@ -510,5 +510,6 @@ def test_recover_refuses_non_mcap(tmp_path):
     from watercraft_msgs_py.bag import recover_bag
 
     (tmp_path / 'x.mcap').write_bytes(b'nope' * 10)
-    with pytest.raises(BagError, match='not an MCAP file'):
+    with pytest.raises(BagError, match='not a bag'):
         recover_bag(tmp_path / 'x.mcap', tmp_path / 'out')
+    assert not (tmp_path / 'out').exists()

@@ -62,7 +62,7 @@ def test_bag_headings_and_commands_through_the_control_nodes(ros_context, execut
     from std_msgs.msg import Float64
     from std_msgs.msg import Int8MultiArray
 
-    from watercraft_msgs_py.bag_play import BagPlayer
+    from watercraft_msgs_py.bag.play import BagPlayer
 
     truth = json.loads((BAG.parent / f'{BAG.name}.truth.json').read_text())
     t0 = truth['compass'][0]['stamp_ns']

@@ -239,7 +239,7 @@ def test_output_pacer_feeds_a_slow_best_effort_node_without_loss(
     from std_msgs.msg import String
 
     from watercraft_msgs_py.bag import BagWriter
-    from watercraft_msgs_py.bag_play import OutputPacer
+    from watercraft_msgs_py.bag.play import OutputPacer
 
     src = tmp_path / 'in'
     with BagWriter(src) as bag:

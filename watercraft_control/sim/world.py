@@ -137,7 +137,7 @@ class SimWorld:
         from rclpy.context import Context
 
         from watercraft_msgs_py.bag import bag_info
-        from watercraft_msgs_py.bag_play import BagPlayer
+        from watercraft_msgs_py.bag.play import BagPlayer
 
         bag = self.bag or default_sample_bag()
         info = bag_info(bag)

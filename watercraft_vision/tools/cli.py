@@ -7,7 +7,7 @@ Each subcommand lives in the module that owns it and is added by that module's
 import sys
 
 from watercraft_control.tools import cli as control_cli
-from watercraft_msgs_py import bag_cli
+from watercraft_msgs_py.bag import cli as bag_cli
 from watercraft_msgs_py.cli import build_parser as _build_parser
 from watercraft_msgs_py.cli import run
 from watercraft_vision.tools import bench
@@ -17,7 +17,7 @@ from watercraft_vision.tools import replay
 from watercraft_vision.tools import run as run_cli
 
 COMMAND_MODULES = (
-    bag_cli,        # bag info | play | record | recover
+    bag_cli,        # bag info | play | record | recover | bench
     run_cli,        # run
     detect,         # detect
     evaluate,       # eval

@@ -182,9 +182,9 @@ def run_replay(bag, out, namespace, rate=1.0, params_file=None, timeout_s=60.0,
     from tqdm import tqdm
 
     from watercraft_msgs_py.bag import bag_info
-    from watercraft_msgs_py.bag_play import BagPlayer
-    from watercraft_msgs_py.bag_play import OutputPacer
-    from watercraft_msgs_py.bag_record import BagRecorder
+    from watercraft_msgs_py.bag.play import BagPlayer
+    from watercraft_msgs_py.bag.play import OutputPacer
+    from watercraft_msgs_py.bag.record import BagRecorder
     from watercraft_msgs_py.paths import find_share_file
     from watercraft_msgs_py.procs import NodeProcess
     from watercraft_msgs_py.procs import wait_for_node

@@ -24,9 +24,9 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import ReliabilityPolicy
 
-from watercraft_msgs_py.bag import BagError
-from watercraft_msgs_py.bag import BagReader
-from watercraft_msgs_py.bag import message_class
+from watercraft_msgs_py.bag.errors import BagError
+from watercraft_msgs_py.bag.msgtypes import message_class
+from watercraft_msgs_py.bag.reader import BagReader
 from watercraft_msgs_py.qos import CLOCK_QOS
 from watercraft_msgs_py.qos import republish_qos
 

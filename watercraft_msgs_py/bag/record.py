@@ -9,7 +9,10 @@ metadata, so ``ros2 bag play`` offers them again.
 
 A message counts as recorded ("acknowledged") once it is handed to the bag writer; ``stop()``
 first takes what the middleware has already delivered, then closes the bag properly, so
-every acknowledged message is in the file.
+every acknowledged message is in the file. Without a ``stop()`` (SIGKILL, power cut) the
+file holds every chunk written: the writer completes a chunk once its oldest message is
+``policy.max_chunk_interval_s`` old, checked on every message and by a timer at a tenth of
+that interval, so at most that interval (plus a tenth) of messages is lost.
 """
 
 import re
@@ -18,10 +21,11 @@ import time
 
 from rclpy.executors import SingleThreadedExecutor
 
-from watercraft_msgs_py.bag import BagError
-from watercraft_msgs_py.bag import BagWriter
-from watercraft_msgs_py.bag import message_class
-from watercraft_msgs_py.bag_play import node_for
+from watercraft_msgs_py.bag.errors import BagError
+from watercraft_msgs_py.bag.msgtypes import message_class
+from watercraft_msgs_py.bag.play import node_for
+from watercraft_msgs_py.bag.writer import BagWriter
+from watercraft_msgs_py.bag.writer import FlushPolicy
 from watercraft_msgs_py.qos import recording_qos
 
 RECORD_DEPTH = 100  # subscription queue: generous so a burst is not overwritten
@@ -58,6 +62,8 @@ class BagRecorder:
         How often the graph is looked at for new topics.
     on_message : callable, optional
         ``on_message(topic, timestamp_ns, data)`` after each recorded message.
+    policy : FlushPolicy, optional
+        Chunk interval and size cap, fsync, compression (default ``FlushPolicy.boat()``).
 
     Notes
     -----
@@ -67,7 +73,7 @@ class BagRecorder:
 
     def __init__(self, out_path, topics=(), all_topics=False, node_or_context=None,
                  exclude=None, discovery_period_s=0.2, on_message=None,
-                 node_name='watercraft_bag_recorder'):
+                 node_name='watercraft_bag_recorder', policy=None):
         self.topics = [absolute_topic(t) for t in topics]
         self.all_topics = bool(all_topics)
         if not self.topics and not self.all_topics:
@@ -80,7 +86,8 @@ class BagRecorder:
         self._lock = threading.Lock()
         self._subs = {}
         self._warned = set()
-        self._writer = BagWriter(out_path).open()
+        self.policy = FlushPolicy.boat() if policy is None else policy
+        self._writer = BagWriter(out_path, policy=self.policy).open()
         self.path = self._writer.path
         self.node, self._own_node = node_for(node_or_context, node_name)
         self._executor = None
@@ -88,7 +95,17 @@ class BagRecorder:
         self._stop = threading.Event()
         self._closed = False
         self._timer = self.node.create_timer(discovery_period_s, self.discover)
+        self._flush_timer = None
+        if self.policy.max_chunk_interval_s is not None:
+            # Messages stop coming, or come slowly: the chunk still goes out in time.
+            self._flush_timer = self.node.create_timer(
+                self.policy.max_chunk_interval_s / 10, self._flush_if_due)
         self.discover()
+
+    def _flush_if_due(self):
+        with self._lock:
+            if not self._closed:
+                self._writer.flush_if_due()
 
     # discovery -----------------------------------------------------------------------
     def _wanted(self, topic):
@@ -228,6 +245,9 @@ class BagRecorder:
         if self._timer is not None:
             self.node.destroy_timer(self._timer)  # no new subscriptions while closing
             self._timer = None
+        if self._flush_timer is not None:
+            self.node.destroy_timer(self._flush_timer)
+            self._flush_timer = None
         try:
             if self._own_node and self.node.context.ok():
                 self.drain()

@@ -1,8 +1,11 @@
-"""``watercraft bag info | play | record``: inspect, play and record rosbag2 MCAP bags.
+"""``watercraft bag info | play | record | recover | bench``: rosbag2 MCAP bags.
 
 The bags are Jazzy rosbag2 bags (metadata version 9, MCAP, CDR): on a ROS install
 ``ros2 bag info`` and ``ros2 bag play`` take them too, and this command takes theirs.
 Registration stays cheap: rclpy is imported inside the handlers only.
+
+Exit status: 0 done; 1 ``info --check`` found damage, or ``recover`` lost something (a
+damaged region, an unfinished file, a topic it could not copy); 2 an error (one line).
 """
 
 import json
@@ -10,6 +13,12 @@ import signal
 import sys
 import threading
 
+from watercraft_msgs_py.bag.bench import bench_lines
+from watercraft_msgs_py.bag.errors import BagError
+from watercraft_msgs_py.bag.info import bag_info
+from watercraft_msgs_py.bag.info import check_bag
+from watercraft_msgs_py.bag.recover import recover_bag
+from watercraft_msgs_py.bag.writer import FlushPolicy
 from watercraft_msgs_py.cli import CommandError
 
 
@@ -26,6 +35,10 @@ def register(subparsers):
     info.add_argument('--json', action='store_true', help='print the summary as JSON')
     info.add_argument('--no-scan', action='store_true',
                       help='use the index only (faster; topic rates over the whole bag)')
+    info.add_argument('--check', action='store_true',
+                      help='verify every chunk, the data section and the index by their '
+                           'CRCs; report each damaged chunk (offset, time range, messages '
+                           'lost); exit status 1 when anything is damaged')
     info.set_defaults(handler=info_command)
 
     play = sub.add_parser(
@@ -67,42 +80,65 @@ def register(subparsers):
     record.add_argument('--duration', type=float, metavar='S', help='stop after S seconds')
     record.add_argument('--max-messages', type=int, metavar='N',
                         help='stop after N messages')
+    record.add_argument('--max-chunk-interval', type=float, default=1.0, metavar='S',
+                        help='write a chunk once its oldest message is S seconds old: what '
+                             'a SIGKILL or power cut loses at most (default 1.0)')
+    record.add_argument('--max-chunk-size', type=float, default=1.0, metavar='MIB',
+                        help='write a chunk once it holds MIB mebibytes (default 1)')
+    record.add_argument('--no-fsync', action='store_true',
+                        help='do not fsync after each chunk (faster; a power cut may then '
+                             'lose what the OS had not yet written)')
+    record.add_argument('--compression', choices=('none', 'zstd', 'lz4'), default='none',
+                        help='chunk compression (default none, as Jazzy records)')
     record.set_defaults(handler=record_command)
 
     recover = sub.add_parser(
-        'recover', help='copy the complete messages of a truncated bag into a new bag',
+        'recover', help='copy every good message of a damaged or unfinished bag into a new bag',
         description='A recorder killed without closing (power loss, SIGKILL) leaves an MCAP '
-                    'file without its index; this copies every complete message into a new, '
-                    'properly closed bag.')
+                    'file without its index, and a flipped bit damages a chunk. This verifies '
+                    'every chunk by its CRC, skips damaged ones and goes on with the next '
+                    'valid one, copies every good message into a new, properly closed bag, '
+                    'and reports what was lost (time ranges, messages per topic). Exit '
+                    'status 1 when anything was lost, 2 when nothing could be recovered.')
     recover.add_argument('bag', metavar='BAG', help='damaged bag directory or .mcap file')
     recover.add_argument('out', metavar='OUT', help='bag directory to create')
     recover.set_defaults(handler=recover_command)
 
+    bench = sub.add_parser(
+        'bench', help='read throughput with and without verification; cost of the flush policy')
+    bench.add_argument('--seconds', type=float, default=3.0, metavar='S',
+                       help='length of each measured stream (default 3)')
+    bench.set_defaults(handler=bench_command)
+
 
 def info_command(args):
-    from watercraft_msgs_py.bag import bag_info
-    from watercraft_msgs_py.bag import BagError
-
     try:
+        report = check_bag(args.bag) if args.check else None
+        if report is not None and not report.ok:
+            # The summary may be what is damaged: print the check only.
+            print('\n'.join(report.lines()))
+            return 1
         info = bag_info(args.bag, scan=not args.no_scan)
     except BagError as exc:
         raise CommandError(str(exc)) from None
     if args.json:
-        print(json.dumps({
+        out = {
             'path': str(info.path), 'storage': info.storage, 'version': info.version,
             'message_count': info.message_count, 'start_ns': info.start_ns,
             'end_ns': info.end_ns, 'duration_s': info.duration_s, 'rate_hz': info.rate_hz,
             'topics': [{'name': t.name, 'type': t.msgtype, 'count': t.count,
-                        'rate_hz': t.rate_hz} for t in info.topics]}, indent=2))
+                        'rate_hz': t.rate_hz} for t in info.topics]}
+        if report is not None:
+            out['integrity'] = 'ok'
+        print(json.dumps(out, indent=2))
     else:
         print(info.format())
+        if report is not None:
+            print('\n'.join(report.lines()))
     return 0
 
 
 def recover_command(args):
-    from watercraft_msgs_py.bag import BagError
-    from watercraft_msgs_py.bag import recover_bag
-
     try:
         result = recover_bag(args.bag, args.out)
     except BagError as exc:
@@ -111,9 +147,17 @@ def recover_command(args):
         print(f'  {topic}: {n}')
     for topic, why in result.skipped_topics.items():
         print(f'  skipped {topic}: {why}', file=sys.stderr)
-    end = f'stopped at a damaged record ({result.stopped_by})' if result.stopped_by \
-        else 'the file was complete'
+    for line in result.loss_lines():
+        print(f'  LOST: {line}', file=sys.stderr)
+    end = ('with losses (above)' if result.lost_anything
+           else 'the file was complete and every CRC good')
     print(f'recovered {result.message_count} messages into {result.path}; {end}')
+    return 1 if result.lost_anything else 0
+
+
+def bench_command(args):
+    for line in bench_lines(seconds=args.seconds):
+        print(line, flush=True)
     return 0
 
 
@@ -158,8 +202,6 @@ def _parse_remaps(items):
 
 
 def play_command(args):
-    from watercraft_msgs_py.bag import BagError
-
     remap = _parse_remaps(args.remap)
     if not args.rate > 0:
         raise CommandError(f'--rate must be > 0, got {args.rate}')
@@ -167,7 +209,7 @@ def play_command(args):
     player = None
     try:
         with _StopOnSignal() as stop:
-            from watercraft_msgs_py.bag_play import BagPlayer
+            from watercraft_msgs_py.bag.play import BagPlayer
 
             try:
                 player = BagPlayer(
@@ -198,19 +240,23 @@ def play_command(args):
 
 
 def record_command(args):
-    from watercraft_msgs_py.bag import BagError
-
     if not args.topics and not args.all_topics:
         raise CommandError('give the topics to record, or --all')
+    try:
+        policy = FlushPolicy(max_chunk_bytes=int(args.max_chunk_size * (1 << 20)),
+                             max_chunk_interval_s=args.max_chunk_interval,
+                             fsync=not args.no_fsync, compression=args.compression)
+    except BagError as exc:
+        raise CommandError(str(exc)) from None
     rclpy = _init_rclpy()
     recorder = None
     try:
         with _StopOnSignal() as stop:
-            from watercraft_msgs_py.bag_record import BagRecorder
+            from watercraft_msgs_py.bag.record import BagRecorder
 
             try:
                 recorder = BagRecorder(args.out, args.topics, all_topics=args.all_topics,
-                                       exclude=args.exclude)
+                                       exclude=args.exclude, policy=policy)
             except BagError as exc:
                 raise CommandError(str(exc)) from None
             print(f'recording into {recorder.path} (Ctrl-C to stop)', file=sys.stderr,
