@@ -245,30 +245,16 @@ def _qos_for(t_name):
 
 
 def _compressed_writer(path):
-    """G's BagWriter with MCAP chunk compression (zstd) switched on before opening."""
-    from rosbags.rosbag2 import CompressionFormat
-    from rosbags.rosbag2 import CompressionMode
-    from rosbags.rosbag2 import StoragePlugin
-    from rosbags.rosbag2 import Writer
+    """A BagWriter with zstd chunk compression, as Jazzy's `zstd_fast` preset writes.
 
-    from watercraft_msgs_py.bag import BAG_VERSION
+    Chunks are cut by size only (no wall-clock interval, no fsync), so that the file is the
+    same byte for byte on every run.
+    """
     from watercraft_msgs_py.bag import BagWriter
+    from watercraft_msgs_py.bag import FlushPolicy
 
-    class CompressedBagWriter(BagWriter):
-        def open(self):
-            # STORAGE mode: zstd inside the MCAP chunks, as Jazzy's `zstd_fast` preset
-            # does; metadata.yaml then reports no bag-level compression and every MCAP
-            # reader (ros2 bag play, rosbags, the mcap library) reads it as it is.
-            if self.path.exists():
-                from watercraft_msgs_py.bag import BagError
-                raise BagError(f'{self.path} exists already; a bag is never overwritten')
-            self._writer = Writer(self.path, version=BAG_VERSION,
-                                  storage_plugin=StoragePlugin.MCAP)
-            self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
-            self._writer.open()
-            return self
-
-    return CompressedBagWriter(path)
+    return BagWriter(path, policy=FlushPolicy(max_chunk_interval_s=None, fsync=False,
+                                              compression='zstd'))
 
 
 def canonical_cdr(msg, msgtype):

@@ -38,7 +38,7 @@ def counter_of(cdr):
     return struct.unpack_from('<Q', cdr, 4)[0]
 
 
-def write_stream(path, rate_hz, seconds, policy, started=None, stats=None):
+def write_stream(path, rate_hz, seconds, policy, started=None, stats=None, typestore=None):
     """Write ``rate_hz`` counter messages per second for ``seconds``, stamped with wall time.
 
     Parameters
@@ -56,7 +56,7 @@ def write_stream(path, rate_hz, seconds, policy, started=None, stats=None):
     period = 1.0 / rate_hz
     n = int(rate_hz * seconds)
     flushes = []
-    with BagWriter(path, policy=policy) as bag:
+    with BagWriter(path, policy=policy, typestore=typestore) as bag:
         bag.add_topic(STREAM_TOPIC, STREAM_TYPE)
         cpu0 = time.process_time()
         storage = bag._writer.storage
@@ -82,9 +82,20 @@ def write_stream(path, rate_hz, seconds, policy, started=None, stats=None):
     return n
 
 
+def counter_typestore():
+    """A type store with only ``std_msgs/msg/UInt64`` (quick to build, unlike Jazzy's)."""
+    from rosbags.typesys import get_typestore
+    from rosbags.typesys import get_types_from_msg
+    from rosbags.typesys import Stores
+
+    store = get_typestore(Stores.EMPTY)
+    store.register(get_types_from_msg('uint64 data', STREAM_TYPE))
+    return store
+
+
 def _stream_child(path, rate_hz, interval_s, started):
     write_stream(path, rate_hz, 3600.0, FlushPolicy(max_chunk_interval_s=interval_s),
-                 started=started)
+                 started=started, typestore=counter_typestore())
 
 
 def kill_trial(path, rate_hz=1000.0, interval_s=0.2, kill_after_s=(0.3, 1.0), rng=random):
@@ -94,6 +105,9 @@ def kill_trial(path, rate_hz=1000.0, interval_s=0.2, kill_after_s=(0.3, 1.0), rn
     with no complete chunk returns an empty list.
     """
     ctx = multiprocessing.get_context('forkserver')
+    # The fork server imports these once; each writer is then forked ready (no rclpy, no
+    # middleware threads in it, unlike a fork of the caller).
+    ctx.set_forkserver_preload(['watercraft_msgs_py.bag.bench'])
     started = ctx.Event()
     proc = ctx.Process(target=_stream_child, args=(str(path), rate_hz, interval_s, started))
     proc.start()
