@@ -24,9 +24,9 @@ import zlib
 from watercraft_msgs_py.bag.errors import BagError
 from watercraft_msgs_py.bag.msgtypes import ensure_type
 from watercraft_msgs_py.bag.msgtypes import message_class
-from watercraft_msgs_py.bag.scan import FOOTER_SIZE
-from watercraft_msgs_py.bag.scan import MAGIC as MCAP_MAGIC
-from watercraft_msgs_py.bag.scan import OP_FOOTER
+from watercraft_msgs_py.bag.mcap_records import FOOTER_SIZE
+from watercraft_msgs_py.bag.mcap_records import MAGIC as MCAP_MAGIC
+from watercraft_msgs_py.bag.mcap_records import OP_FOOTER
 from watercraft_msgs_py.bag.scan import scan_mcap
 
 if sys.version_info >= (3, 14):
@@ -112,18 +112,31 @@ def resolve_bag(path):
 
 
 def mcap_file_of(path):
-    """The one ``.mcap`` file of a bag directory or the file itself; BagError otherwise."""
-    target = resolve_bag(path)
-    if target.is_dir():
-        mcaps = sorted(target.glob('*.mcap'))
+    """The one ``.mcap`` file of a bag directory or the file itself; BagError otherwise.
+
+    A ``.mcap`` file whose magic differs from MCAP's in a bit or two is taken (a damaged
+    magic is for the scan to report), anything further from it is refused.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise BagError(f'no bag at {path}: no such file or directory')
+    target = path
+    if path.is_dir():
+        for member in path.iterdir():
+            if member.suffix == '.mcap':
+                _check_regular(member)
+        mcaps = sorted(path.glob('*.mcap'))
         if len(mcaps) != 1:
             raise BagError(f'{path} must hold exactly one .mcap file, it holds {len(mcaps)}')
         target = mcaps[0]
-    if target.suffix != '.mcap':
-        raise BagError(f'{path} is not an MCAP bag (only MCAP files can be checked or '
-                       'recovered)')
-    if _sniff(target)[:8] != MCAP_MAGIC:
-        raise BagError(f'{target} is not an MCAP file (bad magic); {RECOVER_HINT}')
+    head = _sniff(target)
+    if not head:
+        raise BagError(f'{target} is empty (0 bytes): no message to check or recover')
+    near_magic = sum(bin(a ^ b).count('1') for a, b in zip(head[:8], MCAP_MAGIC)) <= 2
+    if target.suffix != '.mcap' or len(head) < 8 or not near_magic:
+        resolve_bag(target)  # says what the file is instead
+        raise BagError(f'{target} is not an MCAP file: only MCAP bags can be checked or '
+                       'recovered')
     return target
 
 
@@ -278,18 +291,23 @@ class BagReader:
         try:
             for conn, timestamp, data in self._reader.messages(conns):
                 yield conn.topic, conn.msgtype, timestamp, data
-        except (ReaderError, ZstdError, struct.error) as exc:
-            raise self._locate(exc) from None
+        except ReaderError as exc:
+            raise self._locate(exc) or _explain(self.path, exc) from None
+        except (ZstdError, struct.error, RuntimeError) as exc:
+            # What zstd, a chunk cut short, and lz4 (RuntimeError) raise on damaged data;
+            # anything the scan does not find damaged is not a bad file, so it propagates.
+            error = self._locate(exc)
+            if error is None:
+                raise
+            raise error from None
 
     def _locate(self, exc):
-        """The one-line error for a read that failed: which chunk, when, what to do."""
+        """The one-line error naming the damaged chunk (offset, time), None if none is."""
         if self._mcap is None:
-            return _explain(self.path, exc)
+            return None
         found = scan_mcap(self._mcap, stop_at_first_damage=True)
         lost = [d for d in found.damage if d.lost_messages]
-        if not lost:
-            return _explain(self.path, exc)
-        return BagError(describe_damage(self._mcap, lost[0]))
+        return BagError(describe_damage(self._mcap, lost[0])) if lost else None
 
 
 def read_messages(path, topics=None, deserialize=True):

@@ -17,97 +17,41 @@ data section front to back, like rosbag2's ``ros2 bag reindex`` and the mcap CLI
   records after the chunk, else the neighbouring chunks), and a file that ends before its
   summary (a recorder killed or a power cut).
 
-The scan uses the schemas and channels of the summary when its CRC is good, so a damaged
-first chunk (where the writer put them) does not cost the later chunks.
+Schemas and channels are taken from the summary when its CRC is good, and from the copies
+``BagWriter`` writes outside the chunks (``CHANNEL_METADATA``), so a damaged chunk that
+introduced a channel does not cost the later chunks their channel, closed file or not.
 """
 
+import bisect
 from dataclasses import dataclass
 from dataclasses import field
 import mmap
 import struct
 import zlib
 
-MAGIC = b'\x89MCAP0\r\n'
+from watercraft_msgs_py.bag.mcap_records import Body
+from watercraft_msgs_py.bag.mcap_records import Channel
+from watercraft_msgs_py.bag.mcap_records import channel_from_metadata
+from watercraft_msgs_py.bag.mcap_records import CHANNEL_METADATA
+from watercraft_msgs_py.bag.mcap_records import FOOTER_SIZE
+from watercraft_msgs_py.bag.mcap_records import KNOWN_OPS
+from watercraft_msgs_py.bag.mcap_records import MAGIC
+from watercraft_msgs_py.bag.mcap_records import Malformed
+from watercraft_msgs_py.bag.mcap_records import OP_CHANNEL
+from watercraft_msgs_py.bag.mcap_records import OP_CHUNK
+from watercraft_msgs_py.bag.mcap_records import OP_ATTACHMENT
+from watercraft_msgs_py.bag.mcap_records import OP_CHUNK_INDEX
+from watercraft_msgs_py.bag.mcap_records import OP_DATA_END
+from watercraft_msgs_py.bag.mcap_records import OP_FOOTER
+from watercraft_msgs_py.bag.mcap_records import OP_HEADER
+from watercraft_msgs_py.bag.mcap_records import OP_MESSAGE
+from watercraft_msgs_py.bag.mcap_records import OP_MESSAGE_INDEX
+from watercraft_msgs_py.bag.mcap_records import OP_METADATA
+from watercraft_msgs_py.bag.mcap_records import OP_SCHEMA
+from watercraft_msgs_py.bag.mcap_records import parse_chunk
+from watercraft_msgs_py.bag.mcap_records import Schema
 
-OP_HEADER = 0x01
-OP_FOOTER = 0x02
-OP_SCHEMA = 0x03
-OP_CHANNEL = 0x04
-OP_MESSAGE = 0x05
-OP_CHUNK = 0x06
-OP_MESSAGE_INDEX = 0x07
-OP_CHUNK_INDEX = 0x08
-OP_DATA_END = 0x0F
-KNOWN_OPS = frozenset(range(0x01, 0x10))
-FOOTER_SIZE = 1 + 8 + 20 + len(MAGIC)
-CHUNK_FIXED = 8 + 8 + 8 + 4  # start, end, uncompressed size, CRC
 MAX_RESYNC_BYTES = 1 << 28  # give up searching for a valid chunk after this many bytes
-
-
-class Malformed(Exception):
-    """A record body that does not parse (a damaged length, string or count)."""
-
-
-class _Body:
-    """Little-endian reader over one record body; Malformed past its end."""
-
-    def __init__(self, data, pos=0, end=None):
-        self.data = data
-        self.pos = pos
-        self.end = len(data) if end is None else end
-
-    def take(self, n):
-        if n < 0 or self.pos + n > self.end:
-            raise Malformed(f'field of {n} bytes runs past the record')
-        start, self.pos = self.pos, self.pos + n
-        return self.data[start:self.pos]
-
-    def u16(self):
-        return struct.unpack('<H', self.take(2))[0]
-
-    def u32(self):
-        return struct.unpack('<I', self.take(4))[0]
-
-    def u64(self):
-        return struct.unpack('<Q', self.take(8))[0]
-
-    def string(self):
-        try:
-            return bytes(self.take(self.u32())).decode()
-        except UnicodeDecodeError:
-            raise Malformed('string is not UTF-8') from None
-
-    def blob(self):
-        return bytes(self.take(self.u32()))
-
-    def string_map(self):
-        nbytes = self.u32()
-        inner = _Body(self.data, self.pos, self.pos + nbytes)
-        if inner.end > self.end:
-            raise Malformed('map runs past the record')
-        out = {}
-        while inner.pos < inner.end:
-            key = inner.string()
-            out[key] = inner.string()
-        self.pos = inner.end
-        return out
-
-
-@dataclass
-class Schema:
-    id: int
-    name: str
-    encoding: str
-    data: bytes
-
-
-@dataclass
-class Channel:
-    id: int
-    schema_id: int
-    topic: str
-    message_encoding: str
-    metadata: dict
 
 
 @dataclass
@@ -159,116 +103,6 @@ class ScanResult:
         return not self.damage and self.complete
 
 
-def _decompress(compression, data, size):
-    if compression == '':
-        return data
-    if compression == 'zstd':
-        import zstandard
-
-        try:
-            return zstandard.ZstdDecompressor().decompressobj().decompress(bytes(data))
-        except zstandard.ZstdError as exc:
-            raise Malformed(f'zstd cannot decompress it ({exc})') from None
-    if compression == 'lz4':
-        import lz4.frame
-
-        try:
-            return lz4.frame.decompress(bytes(data))
-        except RuntimeError as exc:
-            raise Malformed(f'lz4 cannot decompress it ({exc})') from None
-    raise Malformed(f'unknown compression {compression!r}')
-
-
-def _inner_records(raw):
-    """Parse a chunk's uncompressed records into (schemas, channels, messages)."""
-    body = _Body(raw)
-    schemas, channels, messages = [], [], []
-    while body.pos < body.end:
-        op = body.take(1)[0]
-        length = body.u64()
-        rec = _Body(raw, body.pos, body.pos + length)
-        if rec.end > body.end:
-            raise Malformed('a record runs past the end of its chunk')
-        if op == OP_SCHEMA:
-            schemas.append(Schema(rec.u16(), rec.string(), rec.string(), rec.blob()))
-        elif op == OP_CHANNEL:
-            channels.append(Channel(rec.u16(), rec.u16(), rec.string(), rec.string(),
-                                    rec.string_map()))
-        elif op == OP_MESSAGE:
-            channel_id, _, log_time, _ = struct.unpack('<HIQQ', rec.take(22))
-            messages.append((channel_id, log_time, (rec.pos, rec.end)))
-        elif op not in KNOWN_OPS:
-            raise Malformed(f'unknown record type 0x{op:02x} inside a chunk')
-        body.pos = rec.end
-    return schemas, channels, messages
-
-
-@dataclass
-class _Chunk:
-    end: int  # file offset after the record
-    start_ns: int
-    end_ns: int
-    crc: int
-    compression: str
-    raw: bytes | None = None  # verified uncompressed records
-    records: tuple = ()  # their (schemas, channels, messages)
-    problem: str | None = None  # why the contents are not trusted
-    header_note: str | None = None  # a damaged header field that did not cost data
-
-
-def _parse_chunk(mm, pos, size):
-    """Parse the chunk record at ``pos``; None if it is not structurally a chunk record.
-
-    The compressed size and the record length say the same thing twice: when one of them
-    is damaged, the other (confirmed by the CRC) still delimits the chunk.
-    """
-    if pos + 9 + CHUNK_FIXED + 4 > size:
-        return None
-    length = struct.unpack_from('<Q', mm, pos + 1)[0]
-    start_ns, end_ns, usize, crc = struct.unpack_from('<QQQI', mm, pos + 9)
-    p = pos + 9 + CHUNK_FIXED
-    clen = struct.unpack_from('<I', mm, p)[0]
-    if clen > 8 or p + 4 + clen + 8 > size:
-        return None
-    try:
-        compression = bytes(mm[p + 4:p + 4 + clen]).decode()
-    except UnicodeDecodeError:
-        return None
-    p += 4 + clen
-    csize = struct.unpack_from('<Q', mm, p)[0]
-    data_start = p + 8
-    fixed = CHUNK_FIXED + 4 + clen + 8
-    candidates = []
-    for size_from, note in ((csize, None), (length - fixed, 'record length')):
-        if 0 <= size_from and data_start + size_from <= size and size_from not in candidates:
-            candidates.append(size_from)
-    if not candidates:
-        return None
-    first = None
-    for n, used in enumerate(candidates):
-        chunk = _Chunk(data_start + used, start_ns, end_ns, crc, compression)
-        if len(candidates) > 1 or csize != length - fixed:
-            chunk.header_note = ('record length' if used == csize else 'compressed size')
-        try:
-            raw = _decompress(compression, mm[data_start:data_start + used], usize)
-            if crc and zlib.crc32(raw) != crc:
-                raise Malformed('CRC mismatch')
-            if len(raw) != usize:
-                chunk.header_note = 'uncompressed size'
-                if not crc:
-                    raise Malformed('uncompressed size differs from its header')
-            chunk.records = _inner_records(raw)
-            chunk.raw = raw
-            return chunk
-        except Malformed as exc:
-            chunk.problem = str(exc)
-            if first is None:
-                first = chunk
-    if csize != length - fixed and len(candidates) > 1:
-        return None  # neither reading of the sizes gives a valid chunk: not trustworthy
-    return first
-
-
 def _read_summary(mm, size, result):
     """Schemas, channels and chunk index of a summary whose CRC is good; footer state."""
     if size < 8 + FOOTER_SIZE or bytes(mm[size - 8:]) != MAGIC:
@@ -291,7 +125,7 @@ def _read_summary(mm, size, result):
         while pos < footer:
             op = mm[pos]
             length = struct.unpack_from('<Q', mm, pos + 1)[0]
-            rec = _Body(mm, pos + 9, pos + 9 + length)
+            rec = Body(mm, pos + 9, pos + 9 + length)
             if rec.end > footer:
                 raise Malformed('summary record runs into the footer')
             if op == OP_SCHEMA:
@@ -351,7 +185,7 @@ def scan_mcap(path, on_message=None, stop_at_first_damage=False):
         every message of a verified chunk (or outside chunks); ``channel`` and ``schema``
         are None when no record of them survived.
     stop_at_first_damage : bool
-        Return at the first damaged region (to name it in an error).
+        Return at the first damaged region that costs messages (to name it in an error).
 
     Returns
     -------
@@ -374,7 +208,11 @@ def scan_mcap(path, on_message=None, stop_at_first_damage=False):
 def _scan(mm, size, result, on_message, stop_early):
     footer, index = _read_summary(mm, size, result)
     by_offset = {e.offset: e for e in index}
+    chunk_starts = sorted(by_offset)
+    # A file with chunks has every message in one (rosbag2's and the mcap library's
+    # writers): a message record outside them, covered by no CRC of its own, is damage.
     data_limit = size if footer is None else footer
+    chunked = bool(index) or _resync(mm, 8, data_limit) < data_limit
     if bytes(mm[:8]) != MAGIC:
         result.damage.append(Damage(0, 8, 'the file does not start with the MCAP magic',
                                     lost_messages=False))
@@ -383,7 +221,7 @@ def _scan(mm, size, result, on_message, stop_early):
     seen_data_end = False
     pending = None  # Damage awaiting the start of the next good chunk (its time range end)
     while pos < data_limit:
-        if stop_early and result.damage:
+        if stop_early and any(d.lost_messages for d in result.damage):
             return
         if pos + 9 > data_limit:
             result.damage.append(_truncated(pos, size, last_end_ns))
@@ -392,21 +230,20 @@ def _scan(mm, size, result, on_message, stop_early):
         length = struct.unpack_from('<Q', mm, pos + 1)[0]
         end = pos + 9 + length
         if op == OP_CHUNK or op not in KNOWN_OPS or end > data_limit:
-            chunk = _parse_chunk(mm, pos, data_limit)
+            chunk = parse_chunk(mm, pos, data_limit)
             if op != OP_CHUNK and (chunk is None or chunk.raw is None or not chunk.crc):
                 chunk = None  # only a chunk its CRC confirms stands in for another record
             if chunk is None:
-                if footer is None and op in KNOWN_OPS and op != OP_CHUNK and end > data_limit:
+                nxt = _resync(mm, pos + 1, data_limit)
+                if nxt >= data_limit and footer is None and op in KNOWN_OPS and end > size:
                     result.damage.append(_truncated(pos, size, last_end_ns))
                     return
-                nxt = _resync(mm, pos + 1, data_limit)
-                dmg = Damage(pos, nxt, f'unreadable record (type 0x{op:02x})',
-                             start_ns=last_end_ns, lost=None)
+                dmg = _skipped(pos, nxt, f'unreadable record (type 0x{op:02x})', index,
+                               last_end_ns)
                 result.damage.append(dmg)
-                pending = dmg
-                if nxt >= data_limit:
-                    if footer is None:
-                        dmg.what = 'the file ends inside a damaged or unfinished record'
+                pending = dmg if dmg.lost_messages and dmg.end_ns is None else None
+                if nxt >= data_limit and footer is None:
+                    dmg.what = 'the file ends inside a damaged or unfinished record'
                     return
                 pos = nxt
                 continue
@@ -447,40 +284,35 @@ def _scan(mm, size, result, on_message, stop_early):
             _check_index(result, pos, chunk, messages, info, entry)
             pos = after
             continue
-        # a record other than a chunk, complete within the data section
-        if op == OP_SCHEMA or op == OP_CHANNEL or op == OP_MESSAGE:
-            try:
-                rec = _Body(mm, pos + 9, end)
-                if op == OP_SCHEMA:
-                    s = Schema(rec.u16(), rec.string(), rec.string(), rec.blob())
-                    result.schemas.setdefault(s.id, s)
-                elif op == OP_CHANNEL:
-                    c = Channel(rec.u16(), rec.u16(), rec.string(), rec.string(),
-                                rec.string_map())
-                    result.channels.setdefault(c.id, c)
-                else:
-                    channel_id, _, log_time, _ = struct.unpack('<HIQQ', rec.take(22))
-                    _take(result, on_message, channel_id, log_time, mm, rec.pos, end)
-                    last_end_ns = log_time
-            except (Malformed, struct.error) as exc:
-                nxt = _resync(mm, pos + 1, data_limit)
-                result.damage.append(Damage(pos, nxt, f'damaged record: {exc}',
-                                            start_ns=last_end_ns, lost=None))
-                pos = nxt
-                continue
-        elif op == OP_MESSAGE_INDEX:
-            pass  # checked against its chunk right after the chunk
-        elif op == OP_DATA_END:
+        # a record other than a chunk, within the data section: its length is trusted only
+        # once its body parses to exactly that length
+        try:
+            if _crosses_chunk(chunk_starts, pos, end):
+                raise Malformed('it runs over a chunk the index lists')
+            message = _data_record(mm, pos, op, end, result, chunked)
+        except (Malformed, struct.error) as exc:
+            nxt = _resync(mm, pos + 1, data_limit)
+            dmg = _skipped(pos, nxt, f'damaged record (type 0x{op:02x}: {exc})', index,
+                           last_end_ns)
+            result.damage.append(dmg)
+            pending = dmg if dmg.lost_messages and dmg.end_ns is None else None
+            pos = nxt
+            continue
+        if message is not None:
+            channel_id, log_time, start = message
+            _take(result, on_message, channel_id, log_time, mm, start, end)
+            last_end_ns = log_time
+        if op == OP_DATA_END:
             seen_data_end = True
-            crc = struct.unpack_from('<I', mm, pos + 9)[0] if length >= 4 else 0
+            crc = struct.unpack_from('<I', mm, pos + 9)[0]
             if crc:
                 result.data_crc = 'good' if _crc32(mm, pos) == crc else 'bad'
             if result.data_crc == 'bad':
                 located = any(d.offset < pos for d in result.damage)
                 result.damage.append(Damage(
                     0, pos, 'data section CRC mismatch' + (
-                        '' if located else ': damage outside the chunks\' messages (an '
-                        'index or header record)'), lost_messages=False))
+                        '' if located else ': damage outside the messages (an index or '
+                        'header record)'), lost_messages=False))
             pos = end
             break
         pos = end
@@ -496,6 +328,73 @@ def _scan(mm, size, result, on_message, stop_early):
         result.damage.append(Damage(footer, size, 'summary (index) CRC mismatch: the index '
                                     'is damaged', lost_messages=False))
     result.complete = result.summary_crc != 'bad'
+
+
+def _skipped(pos, nxt, what, index, last_end_ns):
+    """Damage of a region skipped by a resync; what it cost, if a verified index says."""
+    if not index:
+        return Damage(pos, nxt, what, start_ns=last_end_ns, lost=None)
+    skipped = [e for e in index if pos <= e.offset < nxt]
+    if not skipped:
+        return Damage(pos, nxt, what + '; no chunk in it', lost={}, lost_messages=False)
+    lost = {}
+    for e in skipped:
+        for cid, n in e.counts.items():
+            lost[cid] = lost.get(cid, 0) + (n or 0)
+    return Damage(pos, nxt, what, start_ns=min(e.start_ns for e in skipped),
+                  end_ns=max(e.end_ns for e in skipped), lost=lost)
+
+
+def _crosses_chunk(chunk_starts, pos, end):
+    """True when (pos, end) covers the start of a chunk listed by a verified index."""
+    i = bisect.bisect_right(chunk_starts, pos)
+    return i < len(chunk_starts) and chunk_starts[i] < end
+
+
+def _data_record(mm, pos, op, end, result, chunked):
+    """Check a data-section record other than a chunk; a message's (channel, time, start)."""
+    rec = Body(mm, pos + 9, end)
+    message = None
+    if op == OP_HEADER:
+        if pos != len(MAGIC):
+            raise Malformed('a header record after the start')
+        rec.string()
+        rec.string()
+    elif op == OP_SCHEMA:
+        s = Schema(rec.u16(), rec.string(), rec.string(), rec.blob())
+        result.schemas.setdefault(s.id, s)
+    elif op == OP_CHANNEL:
+        c = Channel(rec.u16(), rec.u16(), rec.string(), rec.string(), rec.string_map())
+        result.channels.setdefault(c.id, c)
+    elif op == OP_MESSAGE:
+        if chunked:
+            raise Malformed('a message outside the chunks of a chunked file')
+        channel_id, _, log_time, _ = struct.unpack('<HIQQ', rec.take(22))
+        message = (channel_id, log_time, rec.pos)
+        rec.pos = end
+    elif op == OP_MESSAGE_INDEX:
+        rec.u16()
+        nbytes = rec.u32()
+        if nbytes % 16:
+            raise Malformed('a message index whose size is not whole entries')
+        rec.take(nbytes)
+    elif op == OP_METADATA:
+        name = rec.string()
+        values = rec.string_map()
+        if name == CHANNEL_METADATA:
+            schema, channel = channel_from_metadata(values)
+            result.schemas.setdefault(schema.id, schema)
+            result.channels.setdefault(channel.id, channel)
+    elif op == OP_ATTACHMENT:
+        rec.pos = end
+    elif op == OP_DATA_END:
+        rec.u32()
+    else:
+        raise Malformed('a summary record in the data section')
+    if rec.pos != end:
+        raise Malformed(f'its body is {rec.pos - pos - 9} bytes, its length says '
+                        f'{end - pos - 9}')
+    return message
 
 
 def _crc32(mm, end, step=1 << 24):
@@ -571,7 +470,7 @@ def _resync(mm, pos, limit):
         pos = mm.find(bytes([OP_CHUNK]), pos, stop)
         if pos < 0:
             break
-        chunk = _parse_chunk(mm, pos, limit)
+        chunk = parse_chunk(mm, pos, limit)
         if chunk is not None and chunk.raw is not None and chunk.crc:
             return pos
         pos += 1

@@ -22,6 +22,8 @@ from pathlib import Path
 import time
 
 from watercraft_msgs_py.bag.errors import BagError
+from watercraft_msgs_py.bag.mcap_records import CHANNEL_METADATA
+from watercraft_msgs_py.bag.mcap_records import channel_metadata
 from watercraft_msgs_py.bag.metadata import BAG_VERSION
 from watercraft_msgs_py.bag.metadata import to_bag_qos_list
 from watercraft_msgs_py.bag.msgtypes import ensure_type
@@ -102,6 +104,7 @@ class McapStorage:
                             enable_crcs=True, enable_data_crcs=True)
         self._mcap.start(profile='ros2', library='watercraft (mcap-python)')
         self._schemas = {}
+        self._schema_encoding = {}
         self._channels = {}
         self._pending_bytes = 0
         self._pending_since = None
@@ -118,13 +121,21 @@ class McapStorage:
                     else 'ros2idl')
         self._schemas[connection.msgtype] = self._mcap.register_schema(
             connection.msgtype, encoding, connection.msgdef.data.encode())
+        self._schema_encoding[connection.msgtype] = encoding
 
     def add_connection(self, connection, offered_qos_profiles):
-        self._channels[connection.id] = self._mcap.register_channel(
-            connection.topic, connection.ext.serialization_format,
-            self._schemas[connection.msgtype],
-            {'offered_qos_profiles': offered_qos_profiles,
-             'topic_type_hash': connection.digest})
+        metadata = {'offered_qos_profiles': offered_qos_profiles,
+                    'topic_type_hash': connection.digest}
+        schema_id = self._schemas[connection.msgtype]
+        channel_id = self._mcap.register_channel(
+            connection.topic, connection.ext.serialization_format, schema_id, metadata)
+        self._channels[connection.id] = channel_id
+        # The writer puts schema and channel records inside the chunk being built; this
+        # copy outside any chunk keeps later chunks readable when that chunk is damaged.
+        self._mcap.add_metadata(CHANNEL_METADATA, channel_metadata(
+            channel_id, connection.topic, connection.ext.serialization_format, schema_id,
+            connection.msgtype, self._schema_encoding[connection.msgtype],
+            connection.msgdef.data, metadata))
 
     def write(self, connection, timestamp, data):
         self._mcap.add_message(self._channels[connection.id], timestamp, bytes(data),
