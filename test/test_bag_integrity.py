@@ -100,18 +100,26 @@ def test_a_chunk_is_written_once_its_oldest_message_is_interval_old(tmp_path):
 
 
 def test_sigkill_at_random_moments_loses_only_the_last_chunk_interval(tmp_path):
-    """20 SIGKILLs of a 1 kHz writer: every message older than the interval is recovered."""
+    """20 SIGKILLs of a 1 kHz writer: every message older than the interval is recovered.
+
+    "Older" is measured from the newest message the writer had written when it was killed
+    (its stamps are shared with the test): on a loaded machine the writer may not have run
+    in the last moments before the kill, and what it never received it cannot have written
+    (the bench reports the age measured from the kill as well).
+    """
     interval = 0.2
-    slack = 0.1  # one chunk write with its fsync, and scheduling on a loaded machine
+    slack = 0.005  # the writer times a chunk on the monotonic clock, the stamps are wall time
     rng = random.Random(20)
     for trial in range(20):
-        kill_ns, got = kill_trial(tmp_path / f'kill_{trial}', rate_hz=1000.0,
-                                  interval_s=interval, kill_after_s=(0.22, 0.5), rng=rng)
-        counters = [c for _, c in got]
-        assert counters, f'trial {trial}: nothing recovered'
-        assert counters == list(range(len(counters))), f'trial {trial}: gap or disorder'
-        lost_s = (kill_ns - got[-1][0]) * 1e-9
-        assert lost_s <= interval + slack, f'trial {trial}: lost the last {lost_s:.3f} s'
+        _, written, got = kill_trial(tmp_path / f'kill_{trial}', rate_hz=1000.0,
+                                     interval_s=interval, kill_after_s=(0.22, 0.5), rng=rng)
+        where = f'trial {trial}'
+        assert got, f'{where}: nothing recovered'
+        assert [c for _, c in got] == list(range(len(got))), f'{where}: gap or disorder'
+        assert [t for t, _ in got] == written[:len(got)], f'{where}: stamps differ'
+        older = [t for t in written if t <= written[-1] - (interval + slack) * 1e9]
+        assert len(got) >= len(older), \
+            f'{where}: lost {len(older) - len(got)} messages older than {interval} s'
 
 
 def test_killed_before_any_chunk_recovers_nothing_and_writes_nothing(tmp_path, capsys):

@@ -38,13 +38,16 @@ def counter_of(cdr):
     return struct.unpack_from('<Q', cdr, 4)[0]
 
 
-def write_stream(path, rate_hz, seconds, policy, started=None, stats=None, typestore=None):
+def write_stream(path, rate_hz, seconds, policy, started=None, stats=None, typestore=None,
+                 written=None):
     """Write ``rate_hz`` counter messages per second for ``seconds``, stamped with wall time.
 
     Parameters
     ----------
     started : multiprocessing Event, optional
         Set once the first message is written.
+    written : (multiprocessing Array, multiprocessing Value), optional
+        The stamps of the messages whose ``write`` has returned, and their number.
     stats : dict, optional
         Filled with ``flush_s`` (time of each chunk write incl. fsync) and ``cpu_s``.
 
@@ -73,7 +76,11 @@ def write_stream(path, rate_hz, seconds, policy, started=None, stats=None, types
             delay = t0 + i * period - time.monotonic()
             if delay > 0:
                 time.sleep(delay)  # pacing the generated stream, not synchronising
-            bag.write(STREAM_TOPIC, time.time_ns(), counter_cdr(i))
+            stamp = time.time_ns()
+            bag.write(STREAM_TOPIC, stamp, counter_cdr(i))
+            if written is not None and i < len(written[0]):
+                written[0][i] = stamp
+                written[1].value = i + 1
             if i == 0 and started is not None:
                 started.set()
         if stats is not None:
@@ -93,23 +100,27 @@ def counter_typestore():
     return store
 
 
-def _stream_child(path, rate_hz, interval_s, started):
+def _stream_child(path, rate_hz, interval_s, started, written):
     write_stream(path, rate_hz, 3600.0, FlushPolicy(max_chunk_interval_s=interval_s),
-                 started=started, typestore=counter_typestore())
+                 started=started, typestore=counter_typestore(), written=written)
 
 
 def kill_trial(path, rate_hz=1000.0, interval_s=0.2, kill_after_s=(0.3, 1.0), rng=random):
-    """SIGKILL a stream writer at a random moment; return (kill_ns, recovered counters).
+    """SIGKILL a stream writer at a random moment; return (kill_ns, written, recovered).
 
-    The counters recovered from the killed file are returned in order; recovering a file
-    with no complete chunk returns an empty list.
+    ``written`` holds the stamps of the messages the writer had written (their ``write``
+    returned) when it was killed, by counter; ``recovered`` the ``(stamp, counter)`` of the
+    messages recovered from the killed file, in order (empty when none could be).
     """
     ctx = multiprocessing.get_context('forkserver')
     # The fork server imports these once; each writer is then forked ready (no rclpy, no
     # middleware threads in it, unlike a fork of the caller).
     ctx.set_forkserver_preload(['watercraft_msgs_py.bag.bench'])
     started = ctx.Event()
-    proc = ctx.Process(target=_stream_child, args=(str(path), rate_hz, interval_s, started))
+    written = (ctx.Array('q', int(rate_hz * (kill_after_s[1] + 60)), lock=False),
+               ctx.Value('q', 0, lock=False))
+    proc = ctx.Process(target=_stream_child,
+                       args=(str(path), rate_hz, interval_s, started, written))
     proc.start()
     try:
         if not started.wait(30):
@@ -120,14 +131,14 @@ def kill_trial(path, rate_hz=1000.0, interval_s=0.2, kill_after_s=(0.3, 1.0), rn
     finally:
         proc.join(10)
     out = Path(str(path) + '_recovered')
+    stamps = list(written[0][:written[1].value])
     try:
-        result = recover_bag(path, out)
+        recover_bag(path, out)
     except BagError:
-        return kill_ns, []
+        return kill_ns, stamps, []
     with BagReader(out) as bag:
         got = [(t, counter_of(d)) for _, _, t, d in bag.messages()]
-    _ = result
-    return kill_ns, got
+    return kill_ns, stamps, got
 
 
 def _mb_per_s(nbytes, seconds):
@@ -189,14 +200,17 @@ def flush_figures(folder, seconds):
 
 def kill_figures(folder, trials=5, interval_s=0.5):
     """Age of the newest recovered message at a SIGKILL, over ``trials`` random kills."""
-    ages = []
+    ages, oldest = [], []
     for k in range(trials):
-        kill_ns, got = kill_trial(Path(folder) / f'kill_{k}', interval_s=interval_s,
-                                  kill_after_s=(interval_s, 4 * interval_s))
+        kill_ns, written, got = kill_trial(Path(folder) / f'kill_{k}', interval_s=interval_s,
+                                           kill_after_s=(interval_s, 4 * interval_s))
         ages.append((kill_ns - got[-1][0]) * 1e-9 if got else float('inf'))
+        lost = written[len(got):]
+        oldest.append((written[-1] - lost[0]) * 1e-9 if lost else 0.0)
     return [f'SIGKILL of a 1 kHz writer, chunk interval {interval_s} s, {trials} random '
-            f'kills: lost the last {min(ages):.3f} .. {max(ages):.3f} s '
-            f'(bound: the interval plus one chunk write)']
+            f'kills: the newest recovered message was {min(ages):.3f} .. {max(ages):.3f} s '
+            f'old at the kill; the oldest message lost was {min(oldest):.3f} .. '
+            f'{max(oldest):.3f} s older than the newest written (bound: the interval)']
 
 
 def bench_lines(seconds=3.0, trials=5):
