@@ -116,7 +116,10 @@ def test_sigkill_at_random_moments_loses_only_the_last_chunk_interval(tmp_path):
         where = f'trial {trial}'
         assert got, f'{where}: nothing recovered'
         assert [c for _, c in got] == list(range(len(got))), f'{where}: gap or disorder'
-        assert [t for t, _ in got] == written[:len(got)], f'{where}: stamps differ'
+        # the kill may fall between a write that flushed and the test's copy of its stamp
+        assert len(got) <= len(written) + 1, f'{where}: more messages than were written'
+        common = min(len(got), len(written))
+        assert [t for t, _ in got[:common]] == written[:common], f'{where}: stamps differ'
         older = [t for t in written if t <= written[-1] - (interval + slack) * 1e9]
         assert len(got) >= len(older), \
             f'{where}: lost {len(older) - len(got)} messages older than {interval} s'
