@@ -299,8 +299,47 @@ def test_recover_command(tmp_path, capsys):
     path = write_chatter_bag(tmp_path / 'b', n=5)
     mcap = next(path.glob('*.mcap'))
     mcap.write_bytes(mcap.read_bytes()[:-30])  # footer gone
+    # only the summary is cut: every message is kept (exit status 0), the damage reported
     assert watercraft_main(['bag', 'recover', str(path), str(tmp_path / 'fixed')]) == 0
-    out = capsys.readouterr().out
-    assert 'recovered 5 messages' in out and 'damaged record' in out
+    captured = capsys.readouterr()
+    assert 'recovered 5 messages' in captured.out and 'damaged' in captured.out
+    assert 'DAMAGE (no message lost)' in captured.err and 'summary' in captured.err
     assert [m.data for _, _, _, m in read_messages(tmp_path / 'fixed')] == \
         [f'msg {i}' for i in range(5)]
+
+
+def test_record_killed_keeps_what_is_older_than_the_chunk_interval(
+        tmp_path, graph_node, node_processes):  # noqa: F811
+    """SIGKILL of `bag record` during a 1 kHz stream: the file holds the older messages."""
+    import time
+
+    from std_msgs.msg import UInt64
+
+    from watercraft_msgs_py.bag import recover_bag
+    from watercraft_msgs_py.qos import COMMAND_QOS
+
+    interval = 0.3
+    pub = graph_node.create_publisher(UInt64, '/wc_kill/counter', COMMAND_QOS)
+    out = tmp_path / 'killed'
+    proc = node_processes(WATERCRAFT + ['bag', 'record', str(out), '/wc_kill/counter',
+                                        '--max-chunk-interval', str(interval)],
+                          name='recorder')
+    wait_for_matched(pub, 1, timeout_s=30, processes=[proc])
+    sent_at = []
+    start = time.monotonic()
+    i = 0
+    while time.monotonic() - start < 2.0:  # a 1 kHz stream, generated in this thread
+        pub.publish(UInt64(data=i))
+        sent_at.append(time.monotonic())
+        i += 1
+        time.sleep(max(0.0, start + i * 1e-3 - time.monotonic()))
+    proc.send_signal(signal.SIGKILL)
+    killed_at = time.monotonic()
+    proc.wait(30)
+    result = recover_bag(out, tmp_path / 'recovered')
+    assert result.lost_anything  # the file was never closed
+    got = [m.data for _, _, _, m in read_messages(tmp_path / 'recovered')]
+    assert got and got == sorted(set(got))
+    # The file holds the stream up to the interval before the kill (and a second for
+    # delivery and scheduling on a loaded machine); a size-only writer keeps none of it.
+    assert sent_at[got[-1]] >= killed_at - interval - 1.0

@@ -167,7 +167,7 @@ def test_100_single_bit_flips_are_each_detected_and_recovery_keeps_the_other_chu
             assert got == original, where
 
         result = recover_bag(path, tmp_path / f'rec_{trial}')
-        assert result.lost_anything, where  # so the command exits non-zero
+        assert result.damage, where  # reported by recover too
         kept = {(t, s, d) for t, _, s, d in
                 read_messages(tmp_path / f'rec_{trial}', deserialize=False)}
         assert kept <= everything, f'{where}: a recovered message differs from the recording'
@@ -198,6 +198,7 @@ def test_damaged_chunk_is_reported_with_offset_time_range_and_counts(tmp_path, c
     captured = capsys.readouterr()
     assert f'recovered {600 - len(msgs)} messages' in captured.out
     assert f'{len(msgs)} messages lost' in captured.err and f'byte {start}' in captured.err
+    assert 'LOST: ' in captured.err
     with pytest.raises(BagError, match=f'chunk.*at byte {start}'):
         list(read_messages(src))
 

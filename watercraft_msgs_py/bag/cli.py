@@ -148,8 +148,9 @@ def recover_command(args):
     for topic, why in result.skipped_topics.items():
         print(f'  skipped {topic}: {why}', file=sys.stderr)
     for line in result.loss_lines():
-        print(f'  LOST: {line}', file=sys.stderr)
+        print(f'  {line}', file=sys.stderr)
     end = ('with losses (above)' if result.lost_anything
+           else 'every message kept, but the file was damaged (above)' if result.damage
            else 'the file was complete and every CRC good')
     print(f'recovered {result.message_count} messages into {result.path}; {end}')
     return 1 if result.lost_anything else 0

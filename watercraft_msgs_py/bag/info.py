@@ -189,9 +189,15 @@ class CheckReport:
                     lost = f' ({d.lost_count()} messages lost: {per})' if per else ''
             out.append('  DAMAGE: ' + describe_damage(self.mcap_path, d).split(': ', 1)[1]
                        .rsplit('; ', 1)[0] + lost)
-        out.append('Integrity:    ' + ('OK' if self.ok else
-                                       'DAMAGED - `watercraft bag recover BAG OUT` copies '
-                                       'every good message into a new bag'))
+        if not self.ok:
+            verdict = ('DAMAGED - `watercraft bag recover BAG OUT` copies every good message '
+                       'into a new bag')
+        elif s.chunks_unverified:
+            verdict = (f'OK as far as it can be told ({s.chunks_unverified} chunks were '
+                       'written without a CRC)')
+        else:
+            verdict = 'OK'
+        out.append('Integrity:    ' + verdict)
         return out
 
 

@@ -49,14 +49,16 @@ class RecoveryResult:
 
     @property
     def lost_anything(self):
-        """True when the source was damaged or unfinished, or a topic could not be copied."""
-        return bool(self.damage or self.skipped_topics)
+        """True when messages were lost (or may have been: an unfinished file), or a topic
+        could not be copied; damage to an index or a header alone loses nothing."""
+        return any(d.lost_messages for d in self.damage) or bool(self.skipped_topics)
 
     def loss_lines(self):
-        """One line per damaged region: where, when, and the messages lost per topic."""
+        """One line per damaged region: LOST (where, when, messages per topic) or DAMAGE."""
         out = []
         for d in self.damage:
-            line = describe_damage(self.mcap_path, d).rsplit('; ', 1)[0]
+            line = ('LOST: ' if d.lost_messages else 'DAMAGE (no message lost): ') + \
+                describe_damage(self.mcap_path, d).rsplit('; ', 1)[0]
             if d.lost_messages and d.lost is None:
                 line += ' (an unknown number of messages lost)'
             elif d.lost_messages and d.lost:
