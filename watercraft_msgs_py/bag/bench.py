@@ -18,6 +18,7 @@ import tempfile
 import time
 
 from watercraft_msgs_py.bag.errors import BagError
+from watercraft_msgs_py.bag.msgtypes import jazzy_typestore
 from watercraft_msgs_py.bag.reader import BagReader
 from watercraft_msgs_py.bag.recover import recover_bag
 from watercraft_msgs_py.bag.scan import scan_mcap
@@ -158,6 +159,23 @@ def read_figures(folder, frames=60):
                       CDR_HEADER + struct.pack('<III', 0, 0, len(frame)) + frame)
     mcap = next(path.glob('*.mcap'))
     size = mcap.stat().st_size
+    # The same frames written by rosbags' own writer, whose chunks carry no CRC: what
+    # BagReader costs without the checks.
+    from rosbags.rosbag2 import StoragePlugin
+    from rosbags.rosbag2 import Writer
+
+    plain_path = Path(folder) / 'images_without_crc'
+    store = jazzy_typestore()
+    with Writer(plain_path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        conn = writer.add_connection('/bench/image', 'std_msgs/msg/UInt8MultiArray',
+                                     typestore=store)
+        for i in range(frames):
+            writer.write(conn, 1_700_000_000_000_000_000 + i * 33_000_000,
+                         CDR_HEADER + struct.pack('<III', 0, 0, len(frame)) + frame)
+    t = time.perf_counter()
+    with BagReader(plain_path) as bag:
+        k = sum(1 for _ in bag.messages())
+    unchecked = time.perf_counter() - t
     lines = []
     t = time.perf_counter()
     with open(mcap, 'rb') as f:
@@ -170,11 +188,12 @@ def read_figures(folder, frames=60):
     t = time.perf_counter()
     result = scan_mcap(mcap)
     check = time.perf_counter() - t
-    assert n == m == result.messages == frames
-    lines.append(f'read {size / 1e6:.0f} MB of 640x480 frames: mcap library without CRC '
-                 f'checks {_mb_per_s(size, plain):.0f} MB/s; BagReader (summary + chunk '
-                 f'CRCs) {_mb_per_s(size, verified):.0f} MB/s; bag info --check (every '
-                 f'CRC, data section) {_mb_per_s(size, check):.0f} MB/s')
+    assert n == m == k == result.messages == frames
+    lines.append(f'read {size / 1e6:.0f} MB of 640x480 frames: BagReader without CRCs to '
+                 f'check (rosbags-written file) {_mb_per_s(size, unchecked):.0f} MB/s, with '
+                 f'them (summary + every chunk) {_mb_per_s(size, verified):.0f} MB/s; mcap '
+                 f'library without checks {_mb_per_s(size, plain):.0f} MB/s; bag info '
+                 f'--check (every CRC and record) {_mb_per_s(size, check):.0f} MB/s')
     return lines
 
 
