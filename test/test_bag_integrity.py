@@ -19,8 +19,8 @@ from watercraft_msgs_py.bag.bench import counter_cdr
 from watercraft_msgs_py.bag.bench import counter_of
 from watercraft_msgs_py.bag.bench import kill_trial
 from watercraft_msgs_py.bag.scan import scan_mcap
-from watercraft_msgs_py.cli import main as watercraft_main
 from watercraft_msgs_py.testing import wait_for
+from watercraft_vision.tools.cli import main as watercraft_main
 
 T0 = 1_700_000_000_000_000_000
 
