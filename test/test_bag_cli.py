@@ -343,3 +343,12 @@ def test_record_killed_keeps_what_is_older_than_the_chunk_interval(
     # The file holds the stream up to the interval before the kill (and a second for
     # delivery and scheduling on a loaded machine); a size-only writer keeps none of it.
     assert sent_at[got[-1]] >= killed_at - interval - 1.0
+
+
+def test_play_refuses_a_fifo_at_once(tmp_path, capsys):
+    """A FIFO named like a bag would block the player's open (and SIGTERM with it)."""
+    import os
+
+    os.mkfifo(tmp_path / 'x.mcap')
+    assert watercraft_main(['bag', 'play', str(tmp_path / 'x.mcap')]) == 2
+    assert 'FIFO, not a regular file or a bag folder' in capsys.readouterr().err

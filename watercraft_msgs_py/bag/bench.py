@@ -59,19 +59,9 @@ def write_stream(path, rate_hz, seconds, policy, started=None, stats=None, types
     """
     period = 1.0 / rate_hz
     n = int(rate_hz * seconds)
-    flushes = []
     with BagWriter(path, policy=policy, typestore=typestore) as bag:
         bag.add_topic(STREAM_TOPIC, STREAM_TYPE)
         cpu0 = time.process_time()
-        storage = bag._writer.storage
-        flush = storage.flush
-
-        def timed_flush():
-            t = time.perf_counter()
-            flush()
-            flushes.append(time.perf_counter() - t)
-
-        storage.flush = timed_flush
         t0 = time.monotonic()
         for i in range(n):
             delay = t0 + i * period - time.monotonic()
@@ -85,7 +75,7 @@ def write_stream(path, rate_hz, seconds, policy, started=None, stats=None, types
             if i == 0 and started is not None:
                 started.set()
         if stats is not None:
-            stats['flush_s'] = list(flushes)  # the chunks written while recording
+            stats['flush_s'] = bag.chunk_write_s  # the chunks written while recording
             stats['cpu_s'] = time.process_time() - cpu0
     return n
 

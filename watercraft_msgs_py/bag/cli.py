@@ -116,7 +116,11 @@ def info_command(args):
         report = check_bag(args.bag) if args.check else None
         if report is not None and not report.ok:
             # The summary may be what is damaged: print the check only.
-            print('\n'.join(report.lines()))
+            if args.json:
+                print(json.dumps({'path': str(args.bag), 'integrity': 'damaged',
+                                  'report': report.lines()}, indent=2))
+            else:
+                print('\n'.join(report.lines()))
             return 1
         info = bag_info(args.bag, scan=not args.no_scan)
     except BagError as exc:

@@ -7,7 +7,7 @@ from pathlib import Path
 from watercraft_msgs_py.bag.metadata import metadata_storage
 from watercraft_msgs_py.bag.metadata import metadata_version
 from watercraft_msgs_py.bag.reader import BagReader
-from watercraft_msgs_py.bag.reader import describe_damage
+from watercraft_msgs_py.bag.reader import damage_text
 from watercraft_msgs_py.bag.reader import mcap_file_of
 from watercraft_msgs_py.bag.reader import resolve_bag
 from watercraft_msgs_py.bag.scan import scan_mcap
@@ -187,8 +187,7 @@ class CheckReport:
                     per = ', '.join(f'{self.topics.get(c, f"channel {c}")}: {n}'
                                     for c, n in sorted(d.lost.items()))
                     lost = f' ({d.lost_count()} messages lost: {per})' if per else ''
-            out.append('  DAMAGE: ' + describe_damage(self.mcap_path, d).split(': ', 1)[1]
-                       .rsplit('; ', 1)[0] + lost)
+            out.append(f'  DAMAGE: {damage_text(d)}{lost}')
         if not self.ok:
             verdict = ('DAMAGED - `watercraft bag recover BAG OUT` copies every good message '
                        'into a new bag')

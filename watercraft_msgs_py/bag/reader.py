@@ -178,14 +178,19 @@ def check_mcap_structure(mcap_path):
                        f'damaged (CRC mismatch); {RECOVER_HINT}')
 
 
-def describe_damage(path, damage):
-    """One line: the damaged region of ``path``, its time range and what to do."""
+def damage_text(damage):
+    """What is damaged, at which byte, and the time range of the messages it held."""
     when = ''
     if damage.start_ns is not None or damage.end_ns is not None:
         a = '?' if damage.start_ns is None else f'{damage.start_ns * 1e-9:.3f}'
         b = '?' if damage.end_ns is None else f'{damage.end_ns * 1e-9:.3f}'
         when = f', messages {a} .. {b} s'
-    return (f'{path}: {damage.what} at byte {damage.offset}{when}; {RECOVER_HINT}')
+    return f'{damage.what} at byte {damage.offset}{when}'
+
+
+def describe_damage(path, damage):
+    """One line: the damaged region of ``path``, its time range and what to do."""
+    return f'{path}: {damage_text(damage)}; {RECOVER_HINT}'
 
 
 def _explain(path, exc):

@@ -12,7 +12,7 @@ from dataclasses import field
 from pathlib import Path
 
 from watercraft_msgs_py.bag.errors import BagError
-from watercraft_msgs_py.bag.reader import describe_damage
+from watercraft_msgs_py.bag.reader import damage_text
 from watercraft_msgs_py.bag.reader import mcap_file_of
 from watercraft_msgs_py.bag.scan import scan_mcap
 from watercraft_msgs_py.bag.writer import BagWriter
@@ -58,7 +58,7 @@ class RecoveryResult:
         out = []
         for d in self.damage:
             line = ('LOST: ' if d.lost_messages else 'DAMAGE (no message lost): ') + \
-                describe_damage(self.mcap_path, d).rsplit('; ', 1)[0]
+                f'{self.mcap_path}: {damage_text(d)}'
             if d.lost_messages and d.lost is None:
                 line += ' (an unknown number of messages lost)'
             elif d.lost_messages and d.lost:

@@ -108,7 +108,7 @@ class McapStorage:
         self._channels = {}
         self._pending_bytes = 0
         self._pending_since = None
-        self.chunks_written = 0
+        self.chunk_write_s = []  # how long each chunk took to write (and fsync)
         if policy.fsync:
             self._sync_file()
             _fsync_dir(self.path.parent)  # the new file's directory entry survives a power cut
@@ -175,12 +175,13 @@ class McapStorage:
         """Complete the pending chunk (if any), write it, and fsync per the policy."""
         if self._pending_since is None:
             return
+        start = time.perf_counter()
         self._mcap.flush()
         if self.policy.fsync:
             self._sync_file()
         self._pending_bytes = 0
         self._pending_since = None
-        self.chunks_written += 1
+        self.chunk_write_s.append(time.perf_counter() - start)
 
     def _sync_file(self):
         self._file.flush()
@@ -282,6 +283,11 @@ class BagWriter:
         """Write the pending chunk now (and fsync it per the policy)."""
         if self._writer is not None:
             self._writer.storage.flush()
+
+    @property
+    def chunk_write_s(self):
+        """Seconds each chunk written so far took to write and fsync (while open)."""
+        return [] if self._writer is None else list(self._writer.storage.chunk_write_s)
 
     # topics and messages --------------------------------------------------------------
     def add_topic(self, name, msgtype, qos=None, serialization_format='cdr'):
