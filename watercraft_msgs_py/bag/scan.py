@@ -209,9 +209,9 @@ def _scan(mm, size, result, on_message, stop_early):
     footer, index = _read_summary(mm, size, result)
     by_offset = {e.offset: e for e in index}
     chunk_starts = sorted(by_offset)
+    data_limit = size if footer is None else footer
     # A file with chunks has every message in one (rosbag2's and the mcap library's
     # writers): a message record outside them, covered by no CRC of its own, is damage.
-    data_limit = size if footer is None else footer
     chunked = bool(index) or _resync(mm, 8, data_limit) < data_limit
     if bytes(mm[:8]) != MAGIC:
         result.damage.append(Damage(0, 8, 'the file does not start with the MCAP magic',
@@ -247,9 +247,6 @@ def _scan(mm, size, result, on_message, stop_early):
                     return
                 pos = nxt
                 continue
-            if chunk.end > data_limit:
-                result.damage.append(_truncated(pos, size, last_end_ns))
-                return
             info, after = _message_indexes_after(mm, chunk.end, data_limit)
             entry = by_offset.get(pos)
             if chunk.raw is None:
