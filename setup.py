@@ -43,6 +43,7 @@ setup(
         'rosbags',
         'mcap',
         'tqdm',
+        'pymavlink',
     ],
     zip_safe=True,
     maintainer='watercraft maintainers',

@@ -14,10 +14,11 @@ NODES = {
     'heading_node': 'watercraft_control.nodes.heading_node:HeadingNode',
     'thrust_node': 'watercraft_control.nodes.thrust_node:ThrustNode',
     'safety_node': 'watercraft_control.nodes.safety_node:SafetyNode',
+    'link_node': 'watercraft_control.nodes.link_node:LinkNode',
 }
 
 VISION_NODES = ('psi_node', 'horizon_node', 'obstacle_node', 'overlay_node')
-CONTROL_NODES = ('heading_node', 'thrust_node', 'safety_node')
+CONTROL_NODES = ('heading_node', 'thrust_node', 'safety_node', 'link_node')
 
 
 def node_module(name):
