@@ -1,4 +1,4 @@
-"""`watercraft run --sim`: the boat on one machine, driven, killed and re-armed over DDS."""
+"""`watercraft run --sim`: the boat on one machine (shore station over the signed link)."""
 
 import time
 
@@ -49,7 +49,7 @@ def test_run_sim_drives_kills_and_rearms_the_boat(ros_context, executor, tmp_pat
     from watercraft_msgs_py.qos import LATCHED_QOS
 
     proc = NodeProcess(['watercraft', 'run', '--sim', 'heading_node', 'thrust_node',
-                        'safety_node'], name='run_sim', log_dir=tmp_path).start()
+                        'safety_node', 'link_node'], name='run_sim', log_dir=tmp_path).start()
     try:
         node = rclpy.create_node('sim_probe', namespace=NS, context=ros_context)
         executor.add_node(node)

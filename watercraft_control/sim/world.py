@@ -3,15 +3,18 @@
 ``SimWorld`` starts, in this process:
 - a fluxgate compass on a pty (NMEA HDG at 10 Hz, 4800 baud, a slow steady turn),
 - the two stepper controllers and their spring-loaded switches on a pty (57600 baud),
-- the shore station (heartbeat at 10 Hz, relay closed) on its own rclpy context,
+- the shore station (``ShoreStation``: signed MAVLink 2 over UDP on 127.0.0.1 to the
+  link node, heartbeat at 10 Hz, relay closed), with a key file of the run's own,
 - the camera: the camera topics of a bag, looped, on their own rclpy context,
 and writes a params file that points heading_node and thrust_node at the ptys (and
-thrust_node at the simulator's true calibration, as a measured calibration would be).
+thrust_node at the simulator's true calibration, as a measured calibration would be) and
+link_node at the key and a free UDP port on 127.0.0.1.
 """
 
 import os
 from pathlib import Path
 import shutil
+import socket
 import tempfile
 import threading
 
@@ -28,6 +31,13 @@ def default_sample_bag():
         except FileNotFoundError:
             continue
     raise FileNotFoundError('no sample bag found (bags/turn_crossing); give --bag')
+
+
+def free_udp_port(host='127.0.0.1'):
+    """A UDP port free on ``host`` now (the link node binds it a moment later)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind((host, 0))
+        return sock.getsockname()[1]
 
 
 class SimWorld:
@@ -64,6 +74,8 @@ class SimWorld:
         self.dir = Path(tempfile.mkdtemp(prefix='watercraft_sim_'))
         self.compass = self.steppers = self.shore = None
         self.params_file = str(self.dir / 'sim_params.yaml')
+        self.key_file = self.dir / 'shore_link.key'
+        self.link_port = free_udp_port()
         self._player = None
         self._player_context = None
         self._player_thread = None
@@ -81,9 +93,10 @@ class SimWorld:
 
     def start(self):
         from watercraft_control.core.calibration import dump_calibration
+        from watercraft_control.core.link.keys import write_key_file
+        from watercraft_control.shore.station import ShoreStation
         from watercraft_control.sim.compass_sim import CompassSimulator
         from watercraft_control.sim.compass_sim import SteadyTurn
-        from watercraft_control.sim.shore_sim import ShoreSimulator
         from watercraft_control.sim.stepper_sim import StepperSimulator
 
         self.compass = CompassSimulator(
@@ -100,11 +113,15 @@ class SimWorld:
             '/**/thrust_node': {'ros__parameters': {
                 'port': self.steppers.port, 'baud': 57600,
                 'calibration_file': str(calibration_file)}},
+            '/**/link_node': {'ros__parameters': {
+                'key_file': str(self.key_file), 'bind_address': '127.0.0.1',
+                'port': self.link_port}},
         }
+        key = write_key_file(self.key_file)
         Path(self.params_file).write_text(yaml.safe_dump(params, sort_keys=False))
         if self.with_shore:
-            self.shore = ShoreSimulator(namespace=self.namespace, heartbeat=True,
-                                        relay_closed=True).start()
+            self.shore = ShoreStation(('127.0.0.1', self.link_port), key,
+                                      bind=('127.0.0.1', 0), relay_closed=True).start()
         if self.camera:
             self._start_camera()
         return self
@@ -143,25 +160,27 @@ class SimWorld:
         lines = ['watercraft run --sim: the whole boat on this machine',
                  f'  compass (NMEA HDG, 4800 baud): {self.compass.port}',
                  f'  stepper controllers (KTA-290, 57600 baud): {self.steppers.port}',
-                 (f'  shore station: heartbeat 10 Hz on {self.namespace}/safety/heartbeat, '
-                  'relay closed' if self.shore else '  shore station: none (run your own)'),
+                 (f'  shore station: signed MAVLink 2 to link_node on udp 127.0.0.1:'
+                  f'{self.link_port}, heartbeat 10 Hz, relay closed' if self.shore else
+                  f'  shore station: none (run your own): watercraft shore --boat '
+                  f'127.0.0.1:{self.link_port} --key-file {self.key_file}'),
                  f'  camera: {self.bag or "off"} (looped)',
-                 '  the boat starts KILLED: re-arm it (key r here, or the safety/rearm '
-                 'service), then drive it with `watercraft teleop` in another terminal']
+                 '  the boat starts KILLED: re-arm it with key r here, then drive it with '
+                 'w/s/a/d (space = neutral, k = kill, q = quit)']
         return '\n'.join(lines)
 
     def start_keys(self, stream=None, on_quit=None):
-        """Shore-station keys from a terminal (o/c relay, h heartbeat, k kill, r re-arm, q).
+        """Shore-station keys from a terminal (``watercraft shore``'s keys, q quits).
 
         Runs in a daemon thread; ``on_quit`` is called after q (e.g. to stop the process).
         """
-        from watercraft_control.sim.shore_sim import run_interactive
+        from watercraft_control.shore.cli import run_operator
 
         if self.shore is None:
             return None
 
         def keys():
-            if run_interactive(self.shore, stream=stream) == 'quit' and on_quit is not None:
+            if run_operator(self.shore, stream=stream) == 'quit' and on_quit is not None:
                 on_quit()
 
         thread = threading.Thread(target=keys, name='sim-shore-keys', daemon=True)

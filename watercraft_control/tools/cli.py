@@ -6,6 +6,7 @@ tuples below.
 
 from watercraft_control.sim import compass_sim
 from watercraft_control.sim import shore_sim
+from watercraft_control.shore import cli as shore_cli
 from watercraft_control.sim import stepper_sim
 from watercraft_control.tools import calibrate
 from watercraft_control.tools import teleop
@@ -19,6 +20,7 @@ SIM_MODULES = (
 TOOL_MODULES = (
     calibrate,      # calibrate
     teleop,         # teleop
+    shore_cli,      # shore, shore keygen
 )
 
 
