@@ -24,6 +24,7 @@ setup(
     packages=find_packages(exclude=['test', 'test.*']),
     package_data={
         'watercraft_vision': ['data/*'],
+        'watercraft_control': ['shore/console/static/*'],
     },
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
@@ -44,6 +45,7 @@ setup(
         'mcap',
         'tqdm',
         'pymavlink',
+        'aiohttp',
     ],
     zip_safe=True,
     maintainer='watercraft maintainers',

@@ -206,10 +206,18 @@ def station_command(args):
                            relay_closed=relay,
                            timestamp_file=str(args.key_file or default_key_path())
                            + '.shore-timestamps')
+    if args.console:
+        station.set_heartbeat(False)        # until a console page is open
     try:
         station.start()
     except OSError as exc:
         raise CommandError(f'cannot open UDP {args.bind}:{args.port}: {exc.strerror}') from None
+    if args.console:
+        from watercraft_control.shore.console.app import run_console
+        try:
+            return run_console(station, key, boat[0], args.view_port, args.console_port)
+        finally:
+            station.stop()
     print(f'shore station -> boat {boat[0]}:{boat[1]} (system {args.system_id}), key '
           f'{key.fingerprint}, heartbeat {args.rate:g} Hz', flush=True)
     try:
@@ -237,6 +245,14 @@ def register(subparsers):
     parser.add_argument('--port', type=int, default=0, help='local UDP port (default: any)')
     parser.add_argument('--script', help='timed actions instead of keys, e.g. '
                         '"1 rearm; 2 faster; 4 kill; 5 quit"')
+    parser.add_argument('--console', action='store_true',
+                        help='serve the operator console in a browser on this machine '
+                        '(127.0.0.1) instead of keys in the terminal')
+    parser.add_argument('--console-port', type=int, default=8080,
+                        help='console HTTP port on 127.0.0.1 (default: %(default)s)')
+    parser.add_argument('--view-port', type=int, default=14560,
+                        help="the boat's view stream TCP port (picture and diagnostics; "
+                        '0: none; default: %(default)s)')
     parser.set_defaults(handler=station_command)
     sub = parser.add_subparsers(dest='shore_command', metavar='keygen')
     keygen = sub.add_parser('keygen', help='write a new key file (mode 0600)')

@@ -40,6 +40,13 @@ def free_udp_port(host='127.0.0.1'):
         return sock.getsockname()[1]
 
 
+def free_tcp_port(host='127.0.0.1'):
+    """A TCP port free on ``host`` now (the view stream node binds it a moment later)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind((host, 0))
+        return sock.getsockname()[1]
+
+
 class SimWorld:
     """Simulated compass, stepper controllers, shore station and camera; a context manager.
 
@@ -76,6 +83,7 @@ class SimWorld:
         self.params_file = str(self.dir / 'sim_params.yaml')
         self.key_file = self.dir / 'shore_link.key'
         self.link_port = free_udp_port()
+        self.view_port = free_tcp_port()
         self._player = None
         self._player_context = None
         self._player_thread = None
@@ -116,6 +124,9 @@ class SimWorld:
             '/**/link_node': {'ros__parameters': {
                 'key_file': str(self.key_file), 'bind_address': '127.0.0.1',
                 'port': self.link_port}},
+            '/**/view_stream_node': {'ros__parameters': {
+                'key_file': str(self.key_file), 'bind_address': '127.0.0.1',
+                'port': self.view_port}},
         }
         key = write_key_file(self.key_file)
         Path(self.params_file).write_text(yaml.safe_dump(params, sort_keys=False))
@@ -163,7 +174,8 @@ class SimWorld:
                  (f'  shore station: signed MAVLink 2 to link_node on udp 127.0.0.1:'
                   f'{self.link_port}, heartbeat 10 Hz, relay closed' if self.shore else
                   f'  shore station: none (run your own): watercraft shore --boat '
-                  f'127.0.0.1:{self.link_port} --key-file {self.key_file}'),
+                  f'127.0.0.1:{self.link_port} --key-file {self.key_file} --view-port '
+                  f'{self.view_port} [--console]'),
                  f'  camera: {self.bag or "off"} (looped)',
                  '  the boat starts KILLED: re-arm it with key r here, then drive it with '
                  'w/s/a/d (space = neutral, k = kill, q = quit)']

@@ -15,10 +15,12 @@ NODES = {
     'thrust_node': 'watercraft_control.nodes.thrust_node:ThrustNode',
     'safety_node': 'watercraft_control.nodes.safety_node:SafetyNode',
     'link_node': 'watercraft_control.nodes.link_node:LinkNode',
+    'view_stream_node': 'watercraft_control.nodes.view_stream_node:ViewStreamNode',
 }
 
 VISION_NODES = ('psi_node', 'horizon_node', 'obstacle_node', 'overlay_node')
-CONTROL_NODES = ('heading_node', 'thrust_node', 'safety_node', 'link_node')
+CONTROL_NODES = ('heading_node', 'thrust_node', 'safety_node', 'link_node',
+                 'view_stream_node')
 
 
 def node_module(name):

@@ -37,9 +37,12 @@ def register(subparsers):
                         'bundled sample)')
     parser.add_argument('--rate', type=float, default=1.0, help='with --sim: bag play rate')
     parser.add_argument('--no-shore', action='store_true', help='with --sim: no built-in shore '
-                        'station (run `watercraft sim shore` yourself)')
-    parser.add_argument('ros_args', nargs=argparse.REMAINDER,
-                        help='after --ros-args: passed to rclpy as is')
+                        'station (run `watercraft shore [--console]` yourself)')
+    # An option with REMAINDER, not a positional: a positional REMAINDER after the NODE list
+    # never sees arguments that start with '--' (argparse takes them for unknown options).
+    parser.add_argument('--ros-args', dest='ros_args', nargs=argparse.REMAINDER, default=[],
+                        metavar='ARG', help='the rest is passed to rclpy as is (e.g. '
+                        '--ros-args --params-file mine.yaml, read after the shipped one)')
     parser.set_defaults(handler=run_command)
 
 
@@ -64,9 +67,7 @@ def run_command(args):
         raise CommandError(str(exc)) from None
     ros_args = ['watercraft']
     params = _params_file(args.params_file)
-    extra = list(args.ros_args)
-    if extra and extra[0] == '--ros-args':
-        extra = extra[1:]
+    extra = list(args.ros_args or [])
     ros_args += ['--ros-args']
     if params:
         ros_args += ['--params-file', params]

@@ -4,7 +4,8 @@ One page (``static/index.html``, plain HTML and JavaScript, no build step) talks
 process over one WebSocket:
 
 - page -> shore (JSON): ``ping`` (every 100 ms, with ``visible``), ``kill``, ``rearm``,
-  ``drive`` (``surge``, ``yaw`` in [-1, 1]), ``neutral``;
+  ``drive`` (``surge``, ``yaw`` in [-1, 1]), ``neutral``, ``relay`` (``closed``; only when
+  the station reports a shore relay);
 - shore -> page: ``state`` (JSON, ``view_model.console_state``) at ``state_hz``, the
   newest picture from the boat as a binary message (JPEG) when there is a new one and
   the page has taken the previous one (latest only, never a queue), ``rearm_result``.
@@ -23,6 +24,7 @@ import asyncio
 import itertools
 import json
 import math
+import signal
 from pathlib import Path
 import threading
 import time
@@ -118,9 +120,9 @@ class ConsoleServer:
             self._thread = None
 
     def serve_forever(self):
-        """Serve in this thread until KeyboardInterrupt (SIGINT / SIGTERM as the caller maps)."""
+        """Serve in this (main) thread until SIGINT or SIGTERM."""
         self._start_error = None
-        asyncio.run(self._main())
+        asyncio.run(self._main(handle_signals=True))
 
     _start_error = None
 
@@ -131,9 +133,12 @@ class ConsoleServer:
             self._start_error = exc
             self._started.set()
 
-    async def _main(self):
+    async def _main(self, handle_signals=False):
         self._loop = asyncio.get_running_loop()
         self._stop = asyncio.Event()
+        if handle_signals:
+            for signum in (signal.SIGINT, signal.SIGTERM):
+                self._loop.add_signal_handler(signum, self._stop.set)
         await self.start_async()
         self._started.set()
         try:
@@ -211,6 +216,11 @@ class ConsoleServer:
             self.station.kill()
         elif kind == 'neutral':
             self.station.neutral()
+        elif kind == 'relay':
+            # only a station that reports a shore relay has one to open (a software relay
+            # when the shore has no physical one: open = killed, and re-arm blocked)
+            if self.station.state().relay_closed is not None:
+                self.station.set_relay(bool(message.get('closed')))
         elif kind == 'drive':
             surge, yaw = message.get('surge'), message.get('yaw')
             if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in (surge, yaw)):

@@ -32,16 +32,32 @@ def _aged(value, age_s, kind):
             'stale': age_s is None or age_s > STALE_AFTER_S[kind]}
 
 
-def obstacles_from_north(sectors, heading_deg):
-    """Obstacle sectors as ``{'bearing_deg', 'from_north_deg', 'range_m'}``, nearest first.
+def obstacles_from_north(sectors, heading_deg, same_range=0.2):
+    """Obstacles from the scan's sectors: ``{'bearing_deg', 'from_north_deg', 'range_m'}``.
 
     ``sectors``: ``(bearing_deg clockwise from ahead, distance_m or inf)``; free sectors
-    (inf) are left out.  ``from_north_deg`` is None without a heading.
+    (inf) are left out, and neighbouring sectors at about the same range (within
+    ``same_range`` of each other, as one obstacle spans several sectors) are one obstacle,
+    at their mean bearing and nearest range.  Nearest first; ``from_north_deg`` is None
+    without a heading.
     """
+    hits = sorted((float(b), float(d)) for b, d in sectors
+                  if d is not None and math.isfinite(d))
+    bearings = sorted(float(b) for b, _ in sectors)
+    steps = [b - a for a, b in zip(bearings, bearings[1:]) if b > a]
+    step = min(steps) if steps else 0.0
+    groups = []
+    for bearing, distance in hits:
+        last = groups[-1] if groups else None
+        if last is not None and step > 0 and bearing - last[-1][0] <= 1.5 * step \
+                and abs(distance - last[-1][1]) <= same_range * max(distance, last[-1][1]):
+            last.append((bearing, distance))
+        else:
+            groups.append([(bearing, distance)])
     items = []
-    for bearing, distance in sectors:
-        if distance is None or not math.isfinite(distance):
-            continue
+    for group in groups:
+        bearing = sum(b for b, _ in group) / len(group)
+        distance = min(d for _, d in group)
         north = None if heading_deg is None else (heading_deg + bearing) % 360.0
         items.append({'bearing_deg': _num(bearing, 1), 'from_north_deg': _num(north, 1),
                       'range_m': _num(distance, 1)})

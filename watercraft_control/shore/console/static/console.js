@@ -27,7 +27,7 @@ function connect() {
     const message = JSON.parse(event.data);
     if (message.type === 'state') render(message);
     else if (message.type === 'rearm_result') {
-      $('rearm-result').textContent = (message.ok ? 'armed: ' : 'refused: ') + message.text;
+      $('rearm-result').textContent = message.ok ? message.text : 'refused: ' + message.text;
     }
   };
 }
@@ -73,10 +73,7 @@ function render(s) {
   $('causes').textContent = killed.value && s.kill_causes.length ? 'causes: ' + s.kill_causes.join('; ') : '';
   $('blockers').textContent = s.rearm_blockers.length ? 're-arm blocked: ' + s.rearm_blockers.join('; ') : '';
   $('rearm').disabled = !(s.rearm_possible && killed.value);
-  if (killed.value && (commanded.surge !== 0 || commanded.yaw !== 0)) {
-    commanded = { surge: 0, yaw: 0 };
-    showCommanded();
-  }
+  if (killed.value && (commanded.surge !== 0 || commanded.yaw !== 0)) neutral();
 
   setPill('heartbeat', s.heartbeat.on ? 'ok' : 'bad',
           s.heartbeat.on ? 'heartbeat on' : 'heartbeat OFF: ' + s.heartbeat.reason);
@@ -91,6 +88,11 @@ function render(s) {
     `${link.loss === null ? '–' : (100 * link.loss).toFixed(1) + ' %'} / ` +
     `${link.latency_ms === null ? '–' : link.latency_ms + ' ms'}`;
   $('link-age').textContent = fmtAge(link.last_message_age_s);
+  $('relay-row').hidden = s.relay_closed === null;
+  if (s.relay_closed !== null) {
+    $('relay-state').textContent = s.relay_closed ? 'CLOSED' : 'OPEN (boat held killed)';
+    $('relay').textContent = s.relay_closed ? 'open relay' : 'close relay';
+  }
   $('sent-surge').textContent = s.driving.surge.toFixed(1);
   $('sent-yaw').textContent = s.driving.yaw.toFixed(1);
 
@@ -204,6 +206,9 @@ function askRearm() {
 $('kill').addEventListener('pointerdown', (e) => { e.preventDefault(); kill(); });
 $('kill').addEventListener('click', (e) => e.preventDefault());
 $('rearm').addEventListener('click', askRearm);
+$('relay').addEventListener('click', () => {
+  if (state && state.relay_closed !== null) send({ type: 'relay', closed: !state.relay_closed });
+});
 
 document.addEventListener('keydown', (e) => {
   if (e.code === 'Space') { e.preventDefault(); kill(); return; }
