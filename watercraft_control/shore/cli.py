@@ -215,7 +215,8 @@ def station_command(args):
     if args.console:
         from watercraft_control.shore.console.app import run_console
         try:
-            return run_console(station, key, boat[0], args.view_port, args.console_port)
+            return run_console(station, key, args.view_host or boat[0], args.view_port,
+                               args.console_port)
         finally:
             station.stop()
     print(f'shore station -> boat {boat[0]}:{boat[1]} (system {args.system_id}), key '
@@ -253,6 +254,8 @@ def register(subparsers):
     parser.add_argument('--view-port', type=int, default=14560,
                         help="the boat's view stream TCP port (picture and diagnostics; "
                         '0: none; default: %(default)s)')
+    parser.add_argument('--view-host', help="the boat's view stream host (default: the "
+                        '--boat host)')
     parser.set_defaults(handler=station_command)
     sub = parser.add_subparsers(dest='shore_command', metavar='keygen')
     keygen = sub.add_parser('keygen', help='write a new key file (mode 0600)')

@@ -43,6 +43,7 @@ function setPill(id, kind, text) {
 }
 
 function showImage(blob) {
+  window.framesShown = (window.framesShown || 0) + 1;
   const url = URL.createObjectURL(blob);
   $('image').src = url;
   if (imageUrl) URL.revokeObjectURL(imageUrl);
@@ -185,6 +186,7 @@ function neutral() {
 
 function kill() {
   send({ type: 'kill' });
+  window.lastKillAt = Date.now();       // read by the console bench (press to the wire)
   commanded = { surge: 0, yaw: 0 };
   showCommanded();
 }
