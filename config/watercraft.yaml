@@ -1,8 +1,10 @@
 # Parameters of every watercraft node, with their defaults (ROS 2 params file).
 # Use: `watercraft run --params-file config/watercraft.yaml` or
 #      `ros2 run watercraft psi_node --ros-args --params-file config/watercraft.yaml`.
-# Each node's section is kept by that node's owner; names and units follow interfaces.md
-# (SI units, seconds, radians, `_deg` where the name says so).
+# One section per node; units are SI (seconds, radians; `_deg` where the name says so).  A
+# wrong type or a value out of range stops the node at start-up with one line; what the boat
+# sees or does is read only while running unless the node's allow_runtime_changes is true
+# (README, "Parameters").
 /**:
   ros__parameters: {}
 
@@ -11,6 +13,7 @@
     wavelength_nm: 415.0        # nm, PSI wavelength (400..695 in 5 nm steps); 0 = automatic
     auto_interval_s: 10.0       # s, automatic wavelength chosen again after this long
     stale_after_s: 2.0          # s without a camera frame: WARN in diagnostics
+    allow_runtime_changes: false  # true: the wavelength may change while running
 
 /**/horizon_node:
   ros__parameters:
@@ -19,6 +22,7 @@
     variant: improved           # improved | faithful (Algorithm 2 as written)
     temporal: true              # previous horizon as a prior (improved variant)
     stale_after_s: 2.0          # s without a PSI frame: WARN in diagnostics
+    allow_runtime_changes: false  # true: the detector settings may change while running
 
 /**/obstacle_node:
   ros__parameters:
@@ -34,6 +38,7 @@
     scan_beams: 181             # beams of vision/obstacle_scan across the field of view
     frame_buffer: 5             # PSI frames waiting for their horizon (matched by stamp)
     heading_timeout_s: 2.0      # s; an older compass heading gives no vision/obstacles_enu
+    allow_runtime_changes: false  # true: all but frame_buffer may change while running
 
 /**/overlay_node:
   ros__parameters:
@@ -46,7 +51,7 @@
 
 /**/heading_node:
   ros__parameters:
-    # Fluxgate compass, NMEA 0183 HDG/HDM/HDT (interfaces.md "Compass over serial").
+    # Fluxgate compass, NMEA 0183 HDG/HDM/HDT (README, "Compass").
     port: /dev/ttyUSB0            # serial device or pty link (`watercraft sim compass`:
                                   # /tmp/watercraft/compass); absent at start is fine
     baud: 4800                    # 8N1; KVH 4800, Honeywell HMR3000 19200
@@ -58,11 +63,12 @@
     sentences: HDG,HDM,HDT        # types to publish; pick one if the device sends several
     read_timeout_s: 0.1           # s, one serial read (bounds shutdown latency)
     reconnect_max_s: 1.0          # s, longest wait between attempts to reopen the port
+    allow_runtime_changes: false  # true: all but port, baud and the serial timing may change
 
 /**/thrust_node:
   ros__parameters:
     # Two rotary speed switches turned by a KTA-290 style stepper controller
-    # (interfaces.md "Stepper controllers over serial"; port axis 1, starboard axis 2).
+    # (README, "Propulsion"; port axis 1, starboard axis 2).
     port: /dev/ttyUSB0            # serial device or pty link (`watercraft sim steppers`:
                                   # /tmp/watercraft_steppers); absent at start is fine
     baud: 57600                   # 8N1
@@ -82,13 +88,16 @@
     reply_timeout_s: 0.1          # s to wait for one reply line
     retries: 2                    # retries before the controller counts as lost
     diagnostics_period_s: 1.0     # s
+    allow_runtime_changes: false  # true: the cmd_vel scaling and mixing may change running
 
 /**/safety_node:
   ros__parameters:
-    # The shore kill switch (method.md section 4): the relay in both power circuits, the
+    # The shore kill switch (thesis appendix A): the relay in both power circuits, the
     # shore heartbeat, software triggers.  Starts killed; `safety/rearm` clears the kill only
     # when every source is clear.
-    heartbeat_timeout_s: 0.5      # s without safety/heartbeat -> kill
+    heartbeat_timeout_s: 0.5      # s without safety/heartbeat -> kill (10 Hz shore
+                                  # heartbeat; a 1 Hz ground station such as MAVProxy
+                                  # needs 3.0, or `set heartbeat 10` there)
     heartbeat_qos_deadline: true  # request a DDS deadline of heartbeat_timeout_s (the shore
                                   # publisher must offer <= it; `watercraft sim shore` does)
     relay_port: ''                # serial port sensing the relay on a modem-status pin;
@@ -110,3 +119,39 @@
                                   # heard it)
     kill_publish_period_s: 0.1    # s, kill state republished (thrust_node kill_timeout_s)
     diagnostics_period_s: 1.0     # s
+
+/**/link_node:
+  ros__parameters:
+    # The boat's end of the shore link: signed MAVLink 2 over UDP, the only thing on the LAN.
+    # Unsigned, wrongly signed, replayed and stale frames are dropped and counted.
+    port: 14550                   # UDP port the boat listens on
+    bind_address: 0.0.0.0         # every interface of the boat
+    peers: ''                     # host:port,... that always get telemetry (senders of
+                                  # signed frames get it anyway)
+    key_file: ~/.config/watercraft/shore_link.key   # 0600; `watercraft shore keygen`
+    timestamp_file: ''            # '' = key_file + .timestamps (replay protection)
+    system_id: 1                  # the boat's MAVLink system id
+    link_id: 0                    # its signing link id
+    max_delay_s: 1.0              # s a frame may be held back beyond its best transit time
+    peer_timeout_s: 5.0           # s; a silent sender gets no more telemetry
+    telemetry_period_s: 0.2       # s, HEARTBEAT, SYS_STATUS, ATTITUDE, VFR_HUD, detents, ...
+    heartbeat_deadline_s: 0.5     # s, deadline offered on safety/heartbeat (<= safety_node's
+                                  # heartbeat_timeout_s)
+    max_surge_speed: 1.5          # m/s of a full MANUAL_CONTROL x (as thrust_node)
+    max_yaw_rate: 0.6             # rad/s of a full MANUAL_CONTROL r (as thrust_node)
+    neutral_band: 0.05            # MANUAL_CONTROL within this fraction of full scale = neutral
+    safety_diagnostic_name: safety_node   # its status on /diagnostics (kill causes)
+    diagnostics_period_s: 1.0     # s
+
+/**/view_stream_node:
+  ros__parameters:
+    # The boat's picture and diagnostics for the shore console: a read-only TCP stream,
+    # newest frame only, to clients that prove the shore link's key.
+    port: 14560                   # TCP port of the view stream
+    bind_address: 0.0.0.0         # every interface of the boat
+    key_file: ~/.config/watercraft/shore_link.key   # the same file as link_node's
+    image_topic: vision/overlay   # the picture to send
+    rate_hz: 5.0                  # pictures per second at most
+    jpeg_quality: 70              # 1..100
+    max_width: 640                # px; wider pictures are scaled down
+    diagnostics_period_s: 1.0     # s, the diagnostics summary to the shore

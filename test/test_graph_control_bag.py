@@ -2,7 +2,7 @@
 
 The compass simulator plays the bag's heading profile (from its sidecar) on a pty read by
 heading_node; the bag's cmd_vel is played into thrust_node, which drives the stepper
-simulator; the shore station keeps the heartbeat and re-arms. Checked (issue 6): every
+simulator; the shore station keeps the heartbeat and re-arms. Checked: every
 published heading within 0.5 degrees of the sentence the compass sent, and the detents
 those of the pure controller fed the same commands (the node adds only timing).
 """
@@ -18,7 +18,7 @@ import pytest
 
 from watercraft_control.core.mixer import mix_skid_steer
 from watercraft_control.core.mixer import twist_to_throttle_steering
-from watercraft_control.nodes.thrust_node import DEFAULTS as THRUST_DEFAULTS
+from watercraft_control.nodes.thrust_node import PARAMETERS as THRUST_PARAMETERS
 from watercraft_control.sim.compass_sim import RecordedProfile
 from watercraft_control.sim.world import SimWorld
 from watercraft_control.core.thrust_logic import ThrustConfig
@@ -33,7 +33,7 @@ NS = '/watercraft'
 
 def model_detents(commands, t_end_s, step_s=0.01):
     """Detents the pure controller gives for ``commands`` [(t_s, linear_x, angular_z)]."""
-    p = THRUST_DEFAULTS
+    p = THRUST_PARAMETERS.defaults()
     controller = ThrustController(ThrustConfig(
         detent_interval_s=p['detent_interval_s'], reverse_delay_s=p['reverse_delay_s'],
         cmd_timeout_s=p['cmd_timeout_s'], kill_timeout_s=p['kill_timeout_s'],
@@ -72,11 +72,12 @@ def test_bag_headings_and_commands_through_the_control_nodes(ros_context, execut
     commands = [((c['stamp_ns'] - truth['cmd_vel'][0]['stamp_ns']) / 1e9, c['linear_x'],
                  c['angular_z']) for c in truth['cmd_vel']]
 
-    with SimWorld(camera=False, compass_profile=RecordedProfile(profile_file, loop=True)) \
-            as world:
+    # the shore station arms over the link but does not drive: the bag's cmd_vel does
+    with SimWorld(camera=False, compass_profile=RecordedProfile(profile_file, loop=True),
+                  shore_drives=False) as world:
         procs = [NodeProcess([name, '--ros-args', '-r', f'__ns:={NS}', '--params-file',
                               world.params_file], name=name, log_dir=tmp_path).start()
-                 for name in ('heading_node', 'thrust_node', 'safety_node')]
+                 for name in ('heading_node', 'thrust_node', 'safety_node', 'link_node')]
         try:
             node = rclpy.create_node('control_probe', namespace=NS, context=ros_context)
             executor.add_node(node)

@@ -242,6 +242,20 @@ def test_refused_rearm_is_a_denied_ack_and_a_statustext_naming_the_blockers():
     assert view.rearm_blockers == (why[len('rearm refused: '):],)
 
 
+def test_loss_is_counted_from_sequence_gaps():
+    boat = SignedLink(KEY, 1, 1)
+    station = SignedLink(KEY, 255, 190)
+    view = ShoreView(boat_system_id=1)
+    for i in range(300):            # across the 8-bit sequence wrap
+        frame = boat.pack(boat.mav.heartbeat_encode(11, 0, 0, 0, 0))
+        if i % 10 == 5:
+            continue                # 10 % lost on the way
+        for got in station.receive(frame):
+            view.on_message(got, float(i))
+    assert view.frames_lost == 30
+    assert view.snapshot(300.0).loss == pytest.approx(0.1, abs=0.02)
+
+
 def test_long_statustext_is_chunked_and_joined_again():
     boat = SignedLink(KEY, 1, 1)
     station = SignedLink(KEY, 255, 190)
@@ -252,6 +266,19 @@ def test_long_statustext_is_chunked_and_joined_again():
             view.on_message(got, 1.0)
     assert view.statustext[-1][2] == text
     assert len(view.kill_causes) == 6
+
+
+def test_statustext_with_a_lost_chunk_is_marked_and_not_read_for_causes():
+    boat = SignedLink(KEY, 1, 1)
+    station = SignedLink(KEY, 255, 190)
+    text = 'KILLED: ' + '; '.join(f'cause number {i} with words' for i in range(6))
+    view = ShoreView(boat_system_id=1)
+    for msg in statustext_messages(boat.mav, 4, text, text_id=3)[:1] + \
+            statustext_messages(boat.mav, 4, text, text_id=3)[2:]:
+        for got in station.receive(boat.pack(msg)):
+            view.on_message(got, 1.0)
+    assert '[...]' in view.statustext[-1][2]
+    assert view.kill_causes == ()
 
 
 def test_relay_reports_by_named_value_and_by_set_relay_command():

@@ -16,7 +16,7 @@ from watercraft_control.tools.thrust_bench import ThrustRig
 from watercraft_msgs_py import topics
 from watercraft_msgs_py.qos import COMMAND_QOS
 from watercraft_msgs_py.qos import LATCHED_QOS
-from watercraft_msgs_py.qos import SENSOR_QOS
+from watercraft_msgs_py.qos import RELIABLE_SENSOR_QOS
 
 FAST = {'detent_interval_s': 0.02, 'reverse_delay_s': 0.1, 'cmd_timeout_s': 0.5,
         'kill_timeout_s': 0.6, 'poll_period_s': 0.05, 'reply_timeout_s': 0.4, 'retries': 2,
@@ -30,7 +30,7 @@ class Rig(ThrustRig):
         self.peer.create_subscription(Int8MultiArray, topics.THRUST_DETENTS,
                                       lambda m: self.detents.append(list(m.data)), COMMAND_QOS)
         self.peer.create_subscription(JointState, topics.THRUST_JOINT_STATES,
-                                      self.joints.append, SENSOR_QOS)
+                                      self.joints.append, RELIABLE_SENSOR_QOS)
         self.peer.create_subscription(DiagnosticArray, topics.DIAGNOSTICS,
                                       self._diag, 10)
         self.twist_pub = self.peer.create_publisher(Twist, topics.CMD_VEL, COMMAND_QOS)
@@ -234,19 +234,6 @@ def test_kill_latency_benchmark_function_runs(ros_context):
     assert all(latency > 0 for latency in result['latencies_ms'])
     print(f'kill -> off on the wire: median {result["median_ms"]:.1f} ms, '
           f'max {result["max_ms"]:.1f} ms')
-
-
-def test_params_file_section_matches_the_declared_defaults():
-    import yaml
-
-    from watercraft_control.nodes.thrust_node import DEFAULTS
-    from watercraft_control.nodes.thrust_node import DESCRIPTIONS
-    from watercraft_msgs_py.paths import find_share_file
-
-    section = yaml.safe_load(find_share_file('config', 'watercraft.yaml').read_text())
-    params = section['/**/thrust_node']['ros__parameters']
-    assert params == DEFAULTS
-    assert set(DESCRIPTIONS) == set(DEFAULTS)
 
 
 def test_integer_in_a_params_file_is_accepted_for_a_float(ros_context, executor):

@@ -1,4 +1,4 @@
-"""thrust_node: differential thrust onto the two rotary speed switches (interfaces.md).
+"""thrust_node: differential thrust onto the two rotary speed switches.
 
 Thin glue: messages and parameters go into the pure ``ThrustController`` (thrust_logic) and
 mixer; the serial work happens in ``SwitchDrive``'s own thread (kta290), never on the
@@ -12,12 +12,12 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_msgs.msg import Float32MultiArray
 from std_msgs.msg import Int8MultiArray
+from std_srvs.srv import Trigger
 
 from watercraft_control.core.calibration import CalibrationError
 from watercraft_control.core.calibration import load_calibration
@@ -35,52 +35,60 @@ from watercraft_msgs_py.diagnostics import ErrorCounter
 from watercraft_msgs_py.diagnostics import HealthReport
 from watercraft_msgs_py.diagnostics import to_diagnostic_array
 from watercraft_msgs_py.node_main import node_main_for
+from watercraft_msgs_py.params import GUARDED
+from watercraft_msgs_py.params import NodeParameters
+from watercraft_msgs_py.params import Param
+from watercraft_msgs_py.params import STARTUP
 from watercraft_msgs_py.qos import COMMAND_QOS
 from watercraft_msgs_py.qos import LATCHED_QOS
-from watercraft_msgs_py.qos import SENSOR_QOS
+from watercraft_msgs_py.qos import RELIABLE_SENSOR_QOS
 
-DEFAULTS = {
-    'port': '/dev/ttyUSB0',
-    'baud': 57600,
-    'calibration_file': '',
-    'max_surge_speed': 1.5,
-    'max_yaw_rate': 0.6,
-    'steering_throttle_mix': 0.5,
-    'thrust_asymmetry': 2.5,
-    'cmd_timeout_s': 0.5,
-    'kill_timeout_s': 0.5,
-    'detent_interval_s': 0.25,
-    'reverse_delay_s': 1.0,
-    'hysteresis': 0.2,
-    'update_period_s': 0.05,
-    'poll_period_s': 0.2,
-    'reply_timeout_s': 0.1,
-    'retries': 2,
-    'diagnostics_period_s': 1.0,
-}
+def _below_half(value):
+    if value >= 0.5:
+        raise ValueError(f'hysteresis must be below 0.5 detent, got {value!r}')
+    return value
 
-DESCRIPTIONS = {
-    'port': 'serial port of the stepper controller (KTA-290 style, port axis 1, starboard 2)',
-    'baud': 'baud rate of the stepper controller, 8N1',
-    'calibration_file': 'rotary switch calibration YAML; empty = the installed '
-                        'config/rotary_switches.yaml',
-    'max_surge_speed': 'cmd_vel linear.x (m/s) that means full throttle',
-    'max_yaw_rate': 'cmd_vel angular.z (rad/s, left positive) that means full steering',
-    'steering_throttle_mix': 'priority on saturation, 0..1: 0.5 fair, 1 steering first, '
-                             '0 throttle first (as ArduPilot MOT_STR_THR_MIX)',
-    'thrust_asymmetry': 'ahead over astern thrust at full command (MOT_THST_ASYM); 5 ahead '
-                        'and 2 astern detents give 2.5',
-    'cmd_timeout_s': 'commands older than this stop both switches (s)',
-    'kill_timeout_s': 'a kill state not heard for this long stops both switches (s)',
-    'detent_interval_s': 'at most one detent step per switch per this interval (s)',
-    'reverse_delay_s': 'rest at off before reversing (s), as ArduPilot MOT_REV_DELAY',
-    'hysteresis': 'extra band, in detents, before the quantiser leaves a detent (0..0.5)',
-    'update_period_s': 'period of the control update (slew, timeouts), steady clock (s)',
-    'poll_period_s': 'period of the PSTT position poll, also the liveness check (s)',
-    'reply_timeout_s': 'wait for one reply line from the controller (s)',
-    'retries': 'retries of a command before the controller counts as lost',
-    'diagnostics_period_s': 'period of the diagnostics on /diagnostics (s)',
-}
+
+# Everything the controller and the serial drive are built from is read only (held by them
+# from the start); the cmd_vel scaling and mixing are guarded (read per command).
+PARAMETERS = NodeParameters('thrust_node', (
+    Param('port', '/dev/ttyUSB0',
+          'serial port of the stepper controller (KTA-290 style, port axis 1, starboard 2)',
+          change=STARTUP),
+    Param('baud', 57600, 'baud rate of the stepper controller, 8N1', low=50, high=4_000_000,
+          change=STARTUP),
+    Param('calibration_file', '', 'rotary switch calibration YAML; empty = the installed '
+          'config/rotary_switches.yaml', change=STARTUP),
+    Param('max_surge_speed', 1.5, 'cmd_vel linear.x (m/s) that means full throttle',
+          low=0.0, high=20.0, low_open=True, change=GUARDED),
+    Param('max_yaw_rate', 0.6, 'cmd_vel angular.z (rad/s, left positive) that means full '
+          'steering', low=0.0, high=10.0, low_open=True, change=GUARDED),
+    Param('steering_throttle_mix', 0.5, 'priority on saturation, 0..1: 0.5 fair, 1 steering '
+          'first, 0 throttle first (as ArduPilot MOT_STR_THR_MIX)', low=0.0, high=1.0,
+          change=GUARDED),
+    Param('thrust_asymmetry', 2.5, 'ahead over astern thrust at full command (MOT_THST_ASYM); '
+          '5 ahead and 2 astern detents give 2.5', low=0.1, high=10.0, change=GUARDED),
+    Param('cmd_timeout_s', 0.5, 'commands older than this stop both switches (s)',
+          low=0.0, high=10.0, low_open=True, change=STARTUP),
+    Param('kill_timeout_s', 0.5, 'a kill state not heard for this long stops both switches (s)',
+          low=0.0, high=10.0, low_open=True, change=STARTUP),
+    Param('detent_interval_s', 0.25, 'at most one detent step per switch per this interval (s)',
+          low=0.0, high=10.0, change=STARTUP),
+    Param('reverse_delay_s', 1.0, 'rest at off before reversing (s), as ArduPilot '
+          'MOT_REV_DELAY', low=0.0, high=60.0, change=STARTUP),
+    Param('hysteresis', 0.2, 'extra band, in detents, before the quantiser leaves a detent '
+          '(0..0.5)', low=0.0, high=0.5, check=_below_half, change=STARTUP),
+    Param('update_period_s', 0.05, 'period of the control update (slew, timeouts), steady '
+          'clock (s)', low=0.0, high=1.0, low_open=True, change=STARTUP),
+    Param('poll_period_s', 0.2, 'period of the PSTT position poll, also the liveness check (s)',
+          low=0.0, high=10.0, low_open=True, change=STARTUP),
+    Param('reply_timeout_s', 0.1, 'wait for one reply line from the controller (s)',
+          low=0.0, high=10.0, low_open=True, change=STARTUP),
+    Param('retries', 2, 'retries of a command before the controller counts as lost',
+          low=0, high=100, change=STARTUP),
+    Param('diagnostics_period_s', 1.0, 'period of the diagnostics on /diagnostics (s)',
+          low=0.0, high=60.0, low_open=True, change=STARTUP),
+))
 
 
 class ThrustNode(Node):
@@ -98,37 +106,32 @@ class ThrustNode(Node):
         commanded; COMMAND_QOS) on change and every ``diagnostics_period_s``;
         ``thrust/joint_states`` (sensor_msgs/JointState, ``port_rotary_switch`` and
         ``starboard_rotary_switch``, positions = shaft angles in rad from the controller's
-        step count; SENSOR_QOS) after each poll; ``/diagnostics`` at ~1 Hz.
+        step count; RELIABLE_SENSOR_QOS) after each poll; ``/diagnostics`` at ~1 Hz.
     Parameters
-        See ``DEFAULTS`` / ``DESCRIPTIONS``: ``port``, ``baud`` (57600),
+        See ``PARAMETERS``: ``port``, ``baud`` (57600),
         ``calibration_file``, ``max_surge_speed``, ``max_yaw_rate``,
         ``steering_throttle_mix``, ``thrust_asymmetry``, ``cmd_timeout_s`` (0.5),
         ``kill_timeout_s`` (0.5), ``detent_interval_s``, ``reverse_delay_s``, ``hysteresis``,
         ``update_period_s``, ``poll_period_s``, ``reply_timeout_s``, ``retries``,
-        ``diagnostics_period_s`` (read at start).
+        ``diagnostics_period_s``: read only; ``max_surge_speed``, ``max_yaw_rate``,
+        ``steering_throttle_mix`` and ``thrust_asymmetry`` also, unless
+        ``allow_runtime_changes``.
 
     Safety: starts stopped and killed until a ``safety/kill`` false is heard; stops at once
     (overriding the slew) on a kill, on a kill state unheard for ``kill_timeout_s``, on a
     command older than ``cmd_timeout_s`` and when the controller is lost; after any of the
     first and the last it moves only on a command newer than the clear.  A kill is handed to
     the serial thread from the subscription callback itself (not the next timer tick).
+    ``safety/kill`` is the safety node's alone: while the graph shows more than one
+    publisher on it the boat is killed (whatever they say) and ``safety/trigger_kill`` is
+    called, so the kill stays latched until a re-arm.
     """
 
+    PARAMETERS = PARAMETERS
+
     def __init__(self, open_port=None, **kwargs):
-        super().__init__('thrust_node', **kwargs)
-        for name, default in DEFAULTS.items():
-            # dynamic typing: a params file may write 2 for 2.0; values are cast on use
-            self.declare_parameter(name, default, ParameterDescriptor(
-                description=DESCRIPTIONS[name], read_only=True, dynamic_typing=True))
-        p = {name: self.get_parameter(name).value for name in DEFAULTS}
-        for name, default in DEFAULTS.items():
-            if isinstance(default, float):
-                p[name] = float(p[name])
-            elif isinstance(default, int):
-                p[name] = int(p[name])
-            else:
-                p[name] = str(p[name])
-        self.params = p
+        super().__init__(PARAMETERS.node, **kwargs)
+        self.params = p = PARAMETERS.declare(self)
         self._lock = threading.Lock()
         self._events = []           # drive events from the serial thread, handled in ticks
         self._positions = None
@@ -160,12 +163,15 @@ class ThrustNode(Node):
         self.detents_pub = self.create_publisher(Int8MultiArray, topics.THRUST_DETENTS,
                                                  COMMAND_QOS)
         self.joint_pub = self.create_publisher(JointState, topics.THRUST_JOINT_STATES,
-                                               SENSOR_QOS)
+                                               RELIABLE_SENSOR_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.create_subscription(Twist, topics.CMD_VEL, self._cmd_vel_callback, COMMAND_QOS)
         self.create_subscription(Float32MultiArray, topics.THRUST_DIFFERENTIAL,
                                  self._differential_callback, COMMAND_QOS)
         self.create_subscription(Bool, topics.SAFETY_KILL, self._kill_callback, LATCHED_QOS)
+        self._kill_topic = self.resolve_topic_name(topics.SAFETY_KILL)
+        self.kill_publisher_problem = ''
+        self.trigger_client = self.create_client(Trigger, topics.SAFETY_TRIGGER_KILL)
         self.create_subscription(Bool, topics.SAFETY_RELAY, self._relay_callback, LATCHED_QOS)
 
         if self.calibration is not None:
@@ -218,10 +224,14 @@ class ThrustNode(Node):
         self._command(msg.data[0], msg.data[1], 'bad differential')
 
     def _kill_callback(self, msg):
+        problem = self._check_kill_publishers()
+        self._kill_state(bool(msg.data) or bool(problem))
+
+    def _kill_state(self, killed):
         now = self._now()
         was_killed = self.controller.killed
-        self.controller.on_kill_state(now, bool(msg.data))
-        if msg.data and (not was_killed or self._sent != (0, 0)):
+        self.controller.on_kill_state(now, killed)
+        if killed and (not was_killed or self._sent != (0, 0)):
             # straight to the serial thread: a kill must not wait for the next tick (the
             # state is republished periodically; only a change or motion needs the wire)
             if self.drive is not None:
@@ -229,6 +239,27 @@ class ThrustNode(Node):
             self._sent = (0, 0)
             self._publish_detents((0, 0))
         self._apply(self.controller.update(now))
+
+    def _check_kill_publishers(self):
+        """'' while safety/kill has at most one publisher; else why that is a kill.
+
+        Only the safety node may say whether the boat is killed: a second publisher (a
+        second safety node, or anything saying "not killed") is a kill, latched boat-wide
+        through safety/trigger_kill, until it is gone and the boat is re-armed.
+        """
+        infos = self.get_publishers_info_by_topic(self._kill_topic)
+        problem = ''
+        if len(infos) > 1:
+            names = sorted(f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in infos)
+            problem = (f'{len(infos)} publishers on {self._kill_topic} ({", ".join(names)}): '
+                       'only the safety node may publish it')
+        if problem and problem != self.kill_publisher_problem:
+            self.errors.add('second safety/kill publisher')
+            self.get_logger().error(f'killed: {problem}')
+            if self.trigger_client.service_is_ready():
+                self.trigger_client.call_async(Trigger.Request())
+        self.kill_publisher_problem = problem
+        return problem
 
     def _relay_callback(self, msg):
         closed = bool(msg.data)
@@ -266,6 +297,8 @@ class ThrustNode(Node):
         self.detents_pub.publish(Int8MultiArray(data=list(detents)))
 
     def _update_callback(self):
+        if self._check_kill_publishers() and not self.controller.killed:
+            self._kill_state(True)      # a second publisher that says nothing kills too
         now = self._now()
         with self._lock:
             events, self._events = self._events, []
@@ -298,8 +331,11 @@ class ThrustNode(Node):
         report.values.update({
             'detents': list(c.detents), 'killed': c.killed,
             'stopped_reason': c.stopped_reason or 'moving allowed',
-            'rejected_commands': c.rejected, 'calibration_file': self.calibration_path})
+            'rejected_commands': c.rejected, 'calibration_file': self.calibration_path,
+            'kill_publishers': self.kill_publisher_problem or 'one'})
         report.values.update(self.errors.as_values())
+        if self.kill_publisher_problem:
+            report.escalate(diagnostics.ERROR, self.kill_publisher_problem)
         if self.calibration is None:
             report.escalate(diagnostics.ERROR, f'calibration unusable: {self.calibration_error}')
             return report

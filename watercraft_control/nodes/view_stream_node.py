@@ -12,7 +12,6 @@ import time
 
 import cv2
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 
@@ -32,29 +31,29 @@ from watercraft_msgs_py.image import ImageFormatError
 from watercraft_msgs_py.image import image_to_array
 from watercraft_msgs_py.image import to_rgb
 from watercraft_msgs_py.node_main import node_main_for
+from watercraft_msgs_py.params import NodeParameters
+from watercraft_msgs_py.params import Param
+from watercraft_msgs_py.params import STARTUP
 from watercraft_msgs_py.qos import IMAGE_QOS
 
-DEFAULTS = {
-    'port': DEFAULT_VIDEO_PORT,
-    'bind_address': '0.0.0.0',
-    'key_file': DEFAULT_KEY_FILE,
-    'image_topic': topics.OVERLAY,
-    'rate_hz': 5.0,
-    'jpeg_quality': 70,
-    'max_width': 640,
-    'diagnostics_period_s': 1.0,
-}
-
-DESCRIPTIONS = {
-    'port': 'TCP port of the read-only view stream',
-    'bind_address': 'local address to bind (0.0.0.0 = every interface of the boat)',
-    'key_file': 'the shore link passphrase file (mode 0600): clients must prove it',
-    'image_topic': 'the picture to send (bgr8/rgb8/mono8 Image; default the overlay)',
-    'rate_hz': 'at most this many pictures per second',
-    'jpeg_quality': 'JPEG quality 1..100',
-    'max_width': 'pictures wider than this are scaled down (pixels)',
-    'diagnostics_period_s': 'period of the diagnostics summary to the shore (s)',
-}
+# The socket, the key and the encoder settings are made once at start: all read only.
+PARAMETERS = NodeParameters('view_stream_node', (
+    Param('port', DEFAULT_VIDEO_PORT, 'TCP port of the read-only view stream', low=1,
+          high=65535, change=STARTUP),
+    Param('bind_address', '0.0.0.0', 'local address to bind (0.0.0.0 = every interface of '
+          'the boat)', change=STARTUP),
+    Param('key_file', DEFAULT_KEY_FILE, 'the shore link passphrase file (mode 0600): clients '
+          'must prove it', change=STARTUP),
+    Param('image_topic', topics.OVERLAY, 'the picture to send (bgr8/rgb8/mono8 Image; '
+          'default the overlay)', change=STARTUP),
+    Param('rate_hz', 5.0, 'at most this many pictures per second', low=0.1, high=60.0,
+          change=STARTUP),
+    Param('jpeg_quality', 70, 'JPEG quality', low=1, high=100, change=STARTUP),
+    Param('max_width', 640, 'pictures wider than this are scaled down (pixels)', low=16,
+          high=8192, change=STARTUP),
+    Param('diagnostics_period_s', 1.0, 'period of the diagnostics summary to the shore (s)',
+          low=0.0, high=60.0, low_open=True, change=STARTUP),
+))
 
 
 class ViewStreamNode(Node):
@@ -66,16 +65,16 @@ class ViewStreamNode(Node):
     Publishes
         ``/diagnostics``: its own health (clients, frames sent and dropped, refusals).
     Parameters
-        See ``DEFAULTS`` / ``DESCRIPTIONS`` (read at start).
+        See ``PARAMETERS`` (all read only): ``port`` (14560), ``bind_address``,
+        ``key_file``, ``image_topic`` (vision/overlay), ``rate_hz`` (5), ``jpeg_quality``
+        (70), ``max_width`` (640), ``diagnostics_period_s``.
     """
 
+    PARAMETERS = PARAMETERS
+
     def __init__(self, **kwargs):
-        super().__init__('view_stream_node', **kwargs)
-        for name, default in DEFAULTS.items():
-            self.declare_parameter(name, default, ParameterDescriptor(
-                description=DESCRIPTIONS[name], read_only=True))
-        p = {name: self.get_parameter(name).value for name in DEFAULTS}
-        self.params = p
+        super().__init__(PARAMETERS.node, **kwargs)
+        self.params = p = PARAMETERS.declare(self)
         self.errors = ErrorCounter()
         self.error = ''
         self.server = None

@@ -5,10 +5,17 @@ Pure (numpy/OpenCV); the only clock read is ``time.perf_counter`` for the per-st
 figures, which are reported, never used in a decision.
 """
 
+from __future__ import annotations
+
 from dataclasses import dataclass
 from dataclasses import field
 import math
 import time
+from typing import Any
+from typing import Dict
+from typing import List
+from typing import Optional
+from typing import Sequence
 
 import numpy as np
 
@@ -16,6 +23,7 @@ from watercraft_vision.core.camera import CameraModel
 from watercraft_vision.core.horizon import HorizonDetector
 from watercraft_vision.core.horizon import HorizonParams
 from watercraft_vision.core.horizon import HorizonResult
+from watercraft_vision.core.obstacles import ObstacleDetector
 from watercraft_vision.core.psi import DEFAULT_WAVELENGTH_NM
 from watercraft_vision.core.psi import grey_for_vision
 
@@ -44,7 +52,7 @@ class FrameAnalysis:
         The mono8 PSI all stages used.
     horizon : HorizonResult
     obstacles : ObstacleResult or None
-        None when the obstacle stage is off or not installed.
+        None when the obstacle stage is off (``detect_obstacles`` False).
     water_edge : list of [int, float]
         [column, row] every 8 px and at the last column: the horizon row, lowered to an
         obstacle's foot row inside its box ([] when there is no horizon).
@@ -61,7 +69,7 @@ class FrameAnalysis:
     ms: dict = field(default_factory=dict)
 
 
-def water_edge_columns(width, step=WATER_EDGE_STEP_PX):
+def water_edge_columns(width: int, step: int = WATER_EDGE_STEP_PX) -> List[int]:
     """Columns 0, step, 2 step, ... and the last column."""
     cols = list(range(0, int(width), step))
     if cols[-1] != width - 1:
@@ -69,7 +77,8 @@ def water_edge_columns(width, step=WATER_EDGE_STEP_PX):
     return cols
 
 
-def water_edge(horizon, obstacles, width, step=WATER_EDGE_STEP_PX):
+def water_edge(horizon: HorizonResult, obstacles: Optional[Sequence[Any]], width: int,
+               step: int = WATER_EDGE_STEP_PX) -> List[list]:
     """The water edge: the horizon row per sampled column, lowered to obstacle feet.
 
     Parameters
@@ -124,7 +133,7 @@ class Pipeline:
         ``horizontal_fov_deg`` (camera used when none is given), ``detect_obstacles``.
     """
 
-    def __init__(self, config=None):
+    def __init__(self, config: Optional[Dict[str, Any]] = None):
         self.config = _merged(config)
         self.wavelength_in_use = self.config['wavelength_nm'] or None
         self.wavelengths_chosen = []     # every automatic choice, for reports
@@ -132,14 +141,9 @@ class Pipeline:
         self.horizon_detector = HorizonDetector(HorizonParams(**self.config['horizon']))
         self.obstacle_detector = None
         if self.config['detect_obstacles']:
-            try:
-                from watercraft_vision.core.obstacles import ObstacleDetector
-            except ImportError:
-                ObstacleDetector = None
-            if ObstacleDetector is not None:
-                self.obstacle_detector = ObstacleDetector(**self.config['obstacles'])
+            self.obstacle_detector = ObstacleDetector(**self.config['obstacles'])
 
-    def choose_wavelength_again(self):
+    def choose_wavelength_again(self) -> None:
         """With wavelength 0: choose on the next colour frame (e.g. an unrelated picture)."""
         self._frames_since_choice = None
 
@@ -157,14 +161,15 @@ class Pipeline:
         self._frames_since_choice += 1
         return self.wavelength_in_use
 
-    def reset(self):
+    def reset(self) -> None:
         """Forget temporal state (a new sequence)."""
         self.choose_wavelength_again()
         self.horizon_detector.reset()
-        if self.obstacle_detector is not None and hasattr(self.obstacle_detector, 'reset'):
+        if self.obstacle_detector is not None:
             self.obstacle_detector.reset()
 
-    def process(self, image, encoding, camera=None):
+    def process(self, image: np.ndarray, encoding: str,
+                camera: Optional[CameraModel] = None) -> FrameAnalysis:
         """Analyse one frame.
 
         Parameters
@@ -193,7 +198,6 @@ class Pipeline:
             if camera is None:
                 camera = CameraModel.from_fov(width, height,
                                               self.config['horizontal_fov_deg'])
-            # Obstacle stage (engineer B's).
             obstacles = self.obstacle_detector.detect(
                 grey, horizon, camera, self.config['camera_height_m'])
             ms['obstacles'] = (time.perf_counter() - t2) * 1e3
@@ -209,8 +213,8 @@ def _num(value, digits=3):
     return round(value, digits) if math.isfinite(value) else None
 
 
-def analysis_to_record(image_name, analysis):
-    """The JSON line of ``watercraft detect`` (interfaces.md) for one analysed frame.
+def analysis_to_record(image_name: str, analysis: FrameAnalysis) -> Dict[str, Any]:
+    """The JSON line of ``watercraft detect`` for one analysed frame.
 
     Returns
     -------

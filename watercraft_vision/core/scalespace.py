@@ -26,11 +26,21 @@ delta(t) = sqrt(-t ln(2 pi t e^2 / A^2)) (eq. 5.36).  More bins or a narrower ra
 and lengthen the scale life; they also make the trace noisier (fewer samples per bin).
 """
 
+from __future__ import annotations
+
 from dataclasses import dataclass
 import math
+from typing import Optional
+from typing import Sequence
+from typing import Tuple
 
 import cv2
 import numpy as np
+from numpy.typing import ArrayLike
+
+from watercraft_vision.core.images import require_grey
+from watercraft_vision.core.otsu import otsu_split
+from watercraft_vision.core.otsu import otsu_split_rows
 
 # The thesis's sweep: t = 0.1 .. 12 in steps of 0.1, 255 bins.
 THESIS_SCALES = np.round(np.arange(1, 121) * 0.1, 10)
@@ -71,14 +81,15 @@ class SweepResult:
     value_range: tuple
 
     @classmethod
-    def flat(cls, value_range=(0.0, 1.0), bins=THESIS_BINS):
+    def flat(cls, value_range: Tuple[float, float] = (0.0, 1.0),
+             bins: int = THESIS_BINS) -> SweepResult:
         """A sweep that found nothing (empty mask, constant image)."""
         lo, hi = value_range
         return cls(np.zeros(0), np.zeros(0), False, None, None, None, (hi - lo) / bins,
                    (float(lo), float(hi)))
 
 
-def sobel_magnitude(grey):
+def sobel_magnitude(grey: ArrayLike) -> np.ndarray:
     """Gradient magnitude of a grey image by the 3x3 Sobel operator.
 
     Parameters
@@ -95,11 +106,9 @@ def sobel_magnitude(grey):
     Raises
     ------
     ValueError
-        When ``grey`` is not 2-D.
+        When ``grey`` is not (H, W) (or (H, W, 1)) and numeric.
     """
-    grey = np.asarray(grey)
-    if grey.ndim != 2:
-        raise ValueError(f'grey image must be 2-D, got shape {grey.shape}')
+    grey = require_grey(grey, user='sobel_magnitude', dtype=None)
     img = grey.astype(np.float32, copy=False)
     if not np.all(np.isfinite(img)):
         img = np.nan_to_num(img, nan=0.0, posinf=0.0, neginf=0.0)
@@ -111,7 +120,7 @@ def sobel_magnitude(grey):
 _kernel_cache = {}
 
 
-def discrete_gaussian_kernel(t):
+def discrete_gaussian_kernel(t: float) -> np.ndarray:
     """1-D discrete Gaussian kernel T(n; t) = exp(-t) I_n(t), truncated where it is < 1e-5.
 
     Parameters
@@ -152,7 +161,7 @@ def discrete_gaussian_kernel(t):
     return kernel
 
 
-def gaussian_blur(image, t):
+def gaussian_blur(image: np.ndarray, t: float) -> np.ndarray:
     """Blur ``image`` (float32) with the discrete Gaussian of variance ``t`` (reflect border)."""
     kernel = discrete_gaussian_kernel(t)
     if kernel.size == 1:
@@ -160,55 +169,7 @@ def gaussian_blur(image, t):
     return cv2.sepFilter2D(image, cv2.CV_32F, kernel, kernel, borderType=cv2.BORDER_REFLECT)
 
 
-def otsu_from_histogram(hist):
-    """Index of Otsu's split of a histogram.
-
-    Parameters
-    ----------
-    hist : (B,) array of counts
-
-    Returns
-    -------
-    int or None
-        k such that class 0 = bins 0..k maximises the between-class variance
-        (first maximum on ties); None when fewer than two bins are occupied.
-    """
-    h = np.asarray(hist, dtype=np.float64).ravel()
-    total = h.sum()
-    if total <= 0 or np.count_nonzero(h) < 2:
-        return None
-    p = h / total
-    centres = np.arange(h.size, dtype=np.float64)
-    omega = np.cumsum(p)[:-1]
-    mu = np.cumsum(p * centres)[:-1]
-    mu_t = mu[-1] + p[-1] * centres[-1]
-    with np.errstate(divide='ignore', invalid='ignore'):
-        between = (mu_t * omega - mu) ** 2 / (omega * (1.0 - omega))
-    between[~np.isfinite(between)] = -1.0
-    return int(np.argmax(between))
-
-
-def otsu_threshold(values, bins=THESIS_BINS, value_range=None):
-    """Otsu's threshold of an array of values (gradient units).
-
-    Returns the upper edge of the last bin of the lower class, or None when the values do
-    not occupy two bins.
-    """
-    values = np.asarray(values, dtype=np.float64).ravel()
-    values = values[np.isfinite(values)]
-    if values.size == 0:
-        return None
-    if value_range is None:
-        value_range = (float(values.min()), float(values.max()))
-    lo, hi = value_range
-    if not hi > lo:
-        return None
-    hist, _ = np.histogram(values, bins=bins, range=(lo, hi))
-    k = otsu_from_histogram(hist)
-    return None if k is None else lo + (k + 1) * (hi - lo) / bins
-
-
-def upper_inflection(thresholds, min_rise=0.0):
+def upper_inflection(thresholds: ArrayLike, min_rise: float = 0.0) -> Optional[int]:
     """Index of the upper point of inflection of an OT trace, or None if it never rises.
 
     Parameters
@@ -242,9 +203,7 @@ def upper_inflection(thresholds, min_rise=0.0):
 
 
 def _prepare(gradient, mask):
-    gradient = np.asarray(gradient)
-    if gradient.ndim != 2:
-        raise ValueError(f'gradient must be 2-D, got shape {gradient.shape}')
+    gradient = require_grey(gradient, user='the scale-space sweep', dtype=None)
     grad = gradient.astype(np.float32, copy=False)
     if not np.all(np.isfinite(grad)):
         grad = np.nan_to_num(grad, nan=0.0, posinf=0.0, neginf=0.0)
@@ -279,8 +238,10 @@ def _result(scales, thresholds, value_range, bins, min_rise):
                        float(thresholds[idx]), (hi - lo) / bins, value_range)
 
 
-def reference_sweep(gradient, mask=None, scales=THESIS_SCALES, bins=THESIS_BINS,
-                    value_range=None, min_rise=0.0):
+def reference_sweep(gradient: ArrayLike, mask: Optional[np.ndarray] = None,
+                    scales: Sequence[float] = THESIS_SCALES, bins: int = THESIS_BINS,
+                    value_range: Optional[Tuple[float, float]] = None,
+                    min_rise: float = 0.0) -> SweepResult:
     """Algorithm 3 straight: blur from scratch at every scale, histogram, Otsu.
 
     Parameters
@@ -316,7 +277,7 @@ def reference_sweep(gradient, mask=None, scales=THESIS_SCALES, bins=THESIS_BINS,
     for t in scales:
         blurred = gaussian_blur(grad, float(t))
         hist, _ = np.histogram(blurred[m], bins=bins, range=rng)
-        k = otsu_from_histogram(hist)
+        k = otsu_split(hist)
         values_thr.append(rng[0] if k is None else rng[0] + (k + 1) * (rng[1] - rng[0]) / bins)
     return _result(scales, values_thr, rng, bins, min_rise)
 
@@ -331,9 +292,11 @@ def _histogram_u8(image, mask_u8, lo, inv_width, bins, buffer):
     return hist
 
 
-def fast_sweep(gradient, mask=None, scales=THESIS_SCALES, bins=THESIS_BINS,
-               value_range=None, min_rise=0.0, early_stop=True, downsample_at=4.0,
-               stop_after=3):
+def fast_sweep(gradient: ArrayLike, mask: Optional[np.ndarray] = None,
+               scales: Sequence[float] = THESIS_SCALES, bins: int = THESIS_BINS,
+               value_range: Optional[Tuple[float, float]] = None, min_rise: float = 0.0,
+               early_stop: bool = True, downsample_at: Optional[float] = 4.0,
+               stop_after: int = 3) -> SweepResult:
     """The same sweep as ``reference_sweep``, fast.
 
     Parameters
@@ -404,10 +367,10 @@ def fast_sweep(gradient, mask=None, scales=THESIS_SCALES, bins=THESIS_BINS,
             k = None
         elif use_cv_hist:
             hist = _histogram_u8(current, mask_u8, lo, inv_width, bins, buffer)
-            k = otsu_from_histogram(hist)
+            k = otsu_split(hist)
         else:
             hist, _ = np.histogram(current[level_mask], bins=bins, range=rng)
-            k = otsu_from_histogram(hist)
+            k = otsu_split(hist)
         thr = lo if k is None else lo + (k + 1) / inv_width
         done_scales.append(float(t))
         if done_thr:
@@ -422,13 +385,13 @@ def fast_sweep(gradient, mask=None, scales=THESIS_SCALES, bins=THESIS_BINS,
     return _result(done_scales, done_thr, rng, bins, min_rise)
 
 
-def blurred_at(gradient, t):
+def blurred_at(gradient: ArrayLike, t: float) -> np.ndarray:
     """The gradient blurred at scale ``t`` (discrete Gaussian), full resolution, float32."""
     grad, _ = _prepare(gradient, None)
     return gaussian_blur(grad, float(t))
 
 
-def scale_life(step_height, bin_width):
+def scale_life(step_height: float, bin_width: float) -> float:
     """Largest scale at which a step of height A stays detectable (Theorem 5, eq. 5.35).
 
     Parameters
@@ -446,7 +409,7 @@ def scale_life(step_height, bin_width):
     return step_height ** 2 / (2.0 * math.pi * bin_width ** 2)
 
 
-def interface_half_width(t, step_height, bin_width):
+def interface_half_width(t: float, step_height: float, bin_width: float) -> float:
     """Half-width delta(t) of the interface class at scale t (eq. 5.36); 0 past the life."""
     arg = 2.0 * math.pi * t * bin_width ** 2 / step_height ** 2
     return math.sqrt(-t * math.log(arg)) if 0 < arg < 1 else 0.0
@@ -625,7 +588,7 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
         hist = np.bincount(offsets + q, minlength=ntiles * bins).reshape(ntiles, bins)
         k = np.full(ntiles, -1)
         sub_hist = hist[active_ids]
-        k_act = _otsu_split_rows(sub_hist)
+        k_act = otsu_split_rows(sub_hist)
         k[active_ids] = k_act
         traces[:, j] = np.where(k >= 0, (k + 1) / np.maximum(inv_w, 1e-300), np.nan)
         cum = np.cumsum(sub_hist, axis=1)
@@ -698,7 +661,7 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
     return TiledSweep(scales, traces, index, boxes, bin_width, out, upper_share)
 
 
-def column_quantile(values, q):
+def column_quantile(values: ArrayLike, q: float) -> np.ndarray:
     """``np.quantile(values, q, axis=0)`` (linear interpolation) of a small 2-D array, fast.
 
     The tile sweep takes one per tile row and frame; numpy's general quantile costs about
@@ -710,21 +673,3 @@ def column_quantile(values, q):
     hi = min(lo + 1, v.shape[0] - 1)
     frac = pos - lo
     return v[lo] + frac * (v[hi] - v[lo])
-
-
-def _otsu_split_rows(hist):
-    """Otsu split index per row of a (T, B) histogram array (-1 where undefined)."""
-    hf = hist.astype(np.float32)
-    total = hf.sum(axis=1, keepdims=True)
-    occupied = np.count_nonzero(hist, axis=1)
-    centres = np.arange(hf.shape[1], dtype=np.float32)
-    with np.errstate(divide='ignore', invalid='ignore'):
-        p = hf / total
-        omega = np.cumsum(p, axis=1)[:, :-1]
-        mu = np.cumsum(p * centres, axis=1)[:, :-1]
-        mu_t = (p * centres).sum(axis=1, keepdims=True)
-        between = (mu_t * omega - mu) ** 2 / (omega * (1.0 - omega))
-    between[~np.isfinite(between)] = -1.0
-    k = np.argmax(between, axis=1)
-    k[(occupied < 2) | (total[:, 0] <= 0)] = -1
-    return k
