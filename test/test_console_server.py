@@ -130,11 +130,12 @@ def test_a_page_that_stops_pinging_stops_the_heartbeat():
 
     async def body(server, session):
         ws = await session.ws_connect(server.url + 'ws')
+        pinged = time.monotonic()
         await ws.send_json({'type': 'ping', 'visible': True})
         assert await _until(lambda: station.heartbeat is True)
-        started = time.monotonic()
         assert await _until(lambda: station.heartbeat is False, 3.0)  # socket open, silent
-        assert time.monotonic() - started >= 0.25
+        # not before the ping timeout (0.3 s) counted from the last ping the server took
+        assert time.monotonic() - pinged >= 0.3
         await ws.send_json({'type': 'drive', 'surge': 0.5, 'yaw': 0.0})
         await asyncio.sleep(0.1)
         assert ('drive', 0.5, 0.0) not in station.calls   # no driving without a live page
