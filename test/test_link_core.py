@@ -346,6 +346,19 @@ def test_heartbeat_carries_the_armed_flag_and_the_boat_type():
     assert not killed.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 
 
+def test_telemetry_astern_packs_and_shows_zero_throttle():
+    # Regression: astern detents gave a negative VFR_HUD throttle (a uint16), and packing
+    # it raised struct.error in the link node's telemetry timer, which ended the node.
+    boat = SignedLink(KEY, 1, 1)
+    for detents in ((-2, -2), (-1, 0), (5, 5)):
+        msgs = telemetry_messages(boat.mav, BoatStatus(killed=False, heading_deg=10.0,
+                                                       detents=detents), boot_ms=5)
+        hud = next(m for m in msgs if m.get_type() == 'VFR_HUD')
+        assert 0 <= hud.throttle <= 100
+        assert all(boat.pack(m) for m in msgs)
+    assert hud.throttle == 100
+
+
 def test_horizon_attitude_signs():
     level = horizon_attitude([(0, 240), (639, 240)], fy=500, cy=240)
     assert level == pytest.approx((0.0, 0.0))

@@ -10,6 +10,7 @@ only signed MANUAL_CONTROL becomes ``cmd_vel`` (through the neutral-first gate).
 import os
 import select
 import socket
+import struct
 import threading
 import time
 
@@ -334,7 +335,15 @@ class LinkNode(Node):
             sock = self.sock
             if sock is None:
                 return
-            frames = [self.link.pack(msg) for msg in msgs]
+            frames = []
+            for msg in msgs:
+                try:
+                    frames.append(self.link.pack(msg))
+                except (struct.error, ValueError, TypeError) as exc:
+                    # a value out of its MAVLink field's range: drop that message, report
+                    # once, keep the link (and the rest of the telemetry) going
+                    if self.errors.add('pack'):
+                        self.get_logger().error(f'{msg.get_type()} not sent: {exc}')
             for address in destinations or self._destinations():
                 for frame in frames:
                     try:

@@ -93,9 +93,11 @@ def run_bench(trials=20, loss_pct=5.0, delay_ms=50.0, jitter_ms=20.0, cpu_window
     from selenium.webdriver.common.by import By
 
     bag = str(find_share_file('bags', 'turn_crossing'))
-    with TwoHostRig(station=False, boat_params={
-            'view_stream_node': {'port': VIEW_PORT, 'image_topic': 'camera/image_raw'}}) as rig:
-        env = dict(os.environ)
+    rig = TwoHostRig(station=False)
+    rig.boat_params['view_stream_node'] = {'port': VIEW_PORT, 'image_topic': 'camera/image_raw',
+                                           'key_file': str(rig.key_file)}
+    with rig:
+        env = dict(rig.env)
         rig.spawn_boat('view_stream_node', [str(Path(sys.executable).with_name(
             'view_stream_node')), '--ros-args', '--params-file', str(rig.params_file)],
             rig.env)

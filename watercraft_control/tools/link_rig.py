@@ -115,10 +115,10 @@ class TwoHostRig:
         }
         for node, extra in self.boat_params.items():
             params.setdefault(node, {}).update(extra)
-        params_file = self.dir / 'params.yaml'
+        self.params_file = params_file = self.dir / 'params.yaml'
         params_file.write_text(yaml.safe_dump(
             {f'/**/{node}': {'ros__parameters': values} for node, values in params.items()}))
-        env = boat_env(self.domain_id, str(self.log_dir))
+        self.env = env = boat_env(self.domain_id, str(self.log_dir))
         for name in BOAT_NODES:
             self.spawn_boat(name, [console_script(name), '--ros-args', '--params-file',
                                    str(params_file)], env)
@@ -155,12 +155,17 @@ class TwoHostRig:
                            f'{loss_pct} % loss, {delay_ms} +- {jitter_ms} ms each way')
         return self.impairment
 
+    def link_target(self):
+        """Where a shore station sends: the impairment relay when there is one, else the
+        boat's link node."""
+        return self.relay.address if self.relay else (self.pair.boat_address, BOAT_PORT)
+
     def shore_station(self, **kwargs):
         """A started ShoreStation in namespace ``shore``, aimed at the boat (through the
         impairment relay when there is one)."""
         kwargs.setdefault('relay_closed', True)
-        boat = self.relay.address if self.relay else (self.pair.boat_address, BOAT_PORT)
-        station = ShoreStation(boat, self.key, bind=(self.pair.shore_address, 0), **kwargs)
+        station = ShoreStation(self.link_target(), self.key, bind=(self.pair.shore_address, 0),
+                               **kwargs)
         with self.pair.enter(self.pair.shore):
             station.start()
         return station

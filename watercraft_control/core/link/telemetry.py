@@ -155,7 +155,10 @@ def telemetry_messages(mav, status, boot_ms):
                                     math.nan, math.nan, math.nan))
     throttle = 0
     if status.detents is not None:
+        # VFR_HUD's throttle is 0..100 % (uint16): astern shows as 0 there (the detents,
+        # sent as they are below, tell astern apart).
         throttle = int(round(100.0 * sum(status.detents) / (2 * FULL_AHEAD_DETENT)))
+        throttle = max(0, min(100, throttle))
     heading = int(round(status.heading_deg)) % 360 if math.isfinite(yaw) else 0
     msgs.append(mav.vfr_hud_encode(0.0, 0.0, heading, throttle, 0.0, 0.0))
     if status.detents is not None:
