@@ -142,3 +142,16 @@
     neutral_band: 0.05            # MANUAL_CONTROL within this fraction of full scale = neutral
     safety_diagnostic_name: safety_node   # its status on /diagnostics (kill causes)
     diagnostics_period_s: 1.0     # s
+
+/**/view_stream_node:
+  ros__parameters:
+    # The boat's picture and diagnostics for the shore console: a read-only TCP stream,
+    # newest frame only, to clients that prove the shore link's key.
+    port: 14560                   # TCP port of the view stream
+    bind_address: 0.0.0.0         # every interface of the boat
+    key_file: ~/.config/watercraft/shore_link.key   # the same file as link_node's
+    image_topic: vision/overlay   # the picture to send
+    rate_hz: 5.0                  # pictures per second at most
+    jpeg_quality: 70              # 1..100
+    max_width: 640                # px; wider pictures are scaled down
+    diagnostics_period_s: 1.0     # s, the diagnostics summary to the shore
