@@ -5,7 +5,6 @@ real aiohttp server and client on 127.0.0.1.
 """
 
 import asyncio
-import json
 import time
 
 import aiohttp

@@ -122,10 +122,10 @@ def run_bench(trials=20, loss_pct=5.0, delay_ms=50.0, jitter_ms=20.0, cpu_window
                         'the picture')
                     before = _cpu_seconds(shore.pid)
                     t0 = time.monotonic()
-                    frames0 = driver.execute_script("return window.framesShown || 0")
+                    frames0 = driver.execute_script('return window.framesShown || 0')
                     time.sleep(cpu_window_s)
                     cpu = 100.0 * (_cpu_seconds(shore.pid) - before) / (time.monotonic() - t0)
-                    fps = (driver.execute_script("return window.framesShown || 0") - frames0) \
+                    fps = (driver.execute_script('return window.framesShown || 0') - frames0) \
                         / (time.monotonic() - t0)
                     offset = time.time() - time.monotonic()
                     for trial in range(trials):
@@ -135,7 +135,7 @@ def run_bench(trials=20, loss_pct=5.0, delay_ms=50.0, jitter_ms=20.0, cpu_window
                         _wait(lambda: driver.find_element(By.ID, 'state').text == 'ARMED', 15,
                               'ARMED')
                         start = time.monotonic()
-                        driver.execute_script("neutral();")
+                        driver.execute_script('neutral();')
                         time.sleep(0.3)
                         driver.execute_script("send({type: 'drive', surge: 0.5, yaw: 0});")
                         rig.wait(lambda: rig.motion_since(start), 15, 'motion')
