@@ -66,7 +66,7 @@ def test_bad_sizes_are_a_user_error():
 def test_bench_command_quick_prints_and_writes_json(tmp_path):
     out = tmp_path / 'bench.json'
     cmd = [sys.executable, '-m', 'watercraft_vision.tools.cli', 'bench', '--quick', '--sizes',
-           '320x240', '--frames', '30', '--json', str(out)]
+           '320x240', '--frames', '30', '--json', str(out), '--no-link', '--no-console']
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=280)
     assert proc.returncode == 0, proc.stderr[-2000:]
     data = json.loads(out.read_text())
@@ -88,3 +88,7 @@ def test_bench_command_quick_prints_and_writes_json(tmp_path):
     assert set(kill['kill_latency']) == {'trigger', 'relay', 'heartbeat'}
     assert all(v['trials'] == 3 for v in kill['kill_latency'].values())
     assert 'kill latency' in proc.stdout
+    assert 'link' not in data and 'console' not in data       # skipped as asked
+    assert data['bags']['available'], data['bags'].get('reason')
+    assert any('chunk' in line for line in data['bags']['lines'])
+    assert 'bags:' in proc.stdout

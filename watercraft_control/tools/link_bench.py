@@ -116,7 +116,7 @@ def main(argv=None):
     parser.add_argument('--minutes', type=float, default=10.0, help='soak length (0: none)')
     parser.add_argument('--kills', type=int, default=30)
     parser.add_argument('--cuts', type=int, default=5)
-    parser.add_argument('--loss', type=float, default=5.0, help='% each way')
+    parser.add_argument('--loss', type=float, default=5.0, help='%% each way')
     parser.add_argument('--delay', type=float, default=50.0, help='ms each way')
     parser.add_argument('--jitter', type=float, default=20.0, help='ms (standard deviation)')
     parser.add_argument('--heartbeat-timeout', type=float, default=0.5)

@@ -8,6 +8,7 @@ SIGKILL, recover the file and measure how old the newest recovered message was a
 """
 
 import argparse
+import json
 import multiprocessing
 import os
 from pathlib import Path
@@ -233,9 +234,15 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--seconds', type=float, default=3.0)
     parser.add_argument('--trials', type=int, default=5)
+    parser.add_argument('--json', metavar='FILE', help='also write the lines as JSON')
     args = parser.parse_args(argv)
+    lines = []
     for line in bench_lines(args.seconds, args.trials):
         print(line, flush=True)
+        lines.append(line)
+    if args.json:
+        with open(args.json, 'w', encoding='utf-8') as stream:
+            json.dump({'lines': lines}, stream, indent=2)
 
 
 if __name__ == '__main__':

@@ -24,6 +24,11 @@ def register(subparsers):
                         help='camera frames sent through the graph (default 300; 60 quick)')
     parser.add_argument('--no-graph', action='store_true', help='skip the graph over DDS')
     parser.add_argument('--no-kill', action='store_true', help='skip the kill latency part')
+    parser.add_argument('--no-link', action='store_true',
+                        help='skip the shore link part (needs root for network namespaces)')
+    parser.add_argument('--no-console', action='store_true',
+                        help='skip the console part (needs root and chromium)')
+    parser.add_argument('--no-bags', action='store_true', help='skip the bag layer part')
 
     def handler(args):
         # Imported when run: the graph part loads rclpy, which no other command needs.

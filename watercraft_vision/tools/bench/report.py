@@ -59,4 +59,37 @@ def format_table(result):
             lines.append(f'kill latency: not run ({kill.get("reason")})')
         else:
             lines.append(format_kill_table(kill))
+    link = result.get('link')
+    if link is not None:
+        if not link.get('available'):
+            lines.append(f'shore link: not run ({link.get("reason")})')
+        else:
+            lines.append(f'shore link ({link.get("link")}):')
+            for key in ('kill_from_shore', 'cut_link'):
+                lines.append(f'  {key}: {_compact(link.get(key))}')
+    console = result.get('console')
+    if console is not None:
+        if not console.get('available'):
+            lines.append(f'operator console: not run ({console.get("reason")})')
+        else:
+            k = console.get('kill_press_to_wire_ms') or {}
+            lines.append(f'operator console ({console.get("link")}): KILL press in the '
+                         f'browser to both switches off: median {k.get("median")} ms, worst '
+                         f'{k.get("worst")} ms over {console.get("trials")} trials (target '
+                         f'median < 200 ms); shore process '
+                         f'{console.get("shore_cpu_percent_of_one_core")} % of a core at '
+                         f'{console.get("page_frames_per_s")} pictures/s in the page')
+    bags = result.get('bags')
+    if bags is not None:
+        if not bags.get('available'):
+            lines.append(f'bags: not run ({bags.get("reason")})')
+        else:
+            lines.append('bags:')
+            lines.extend('  ' + line for line in bags.get('lines', []))
     return '\n'.join(lines)
+
+
+def _compact(value):
+    if isinstance(value, dict):
+        return ', '.join(f'{k} {v}' for k, v in value.items() if not isinstance(v, list))
+    return str(value)
