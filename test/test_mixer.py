@@ -7,6 +7,7 @@ from hypothesis import settings
 from hypothesis import strategies as st
 import pytest
 
+from watercraft_control.core.mixer import CommandOutOfRange
 from watercraft_control.core.mixer import mix_skid_steer
 from watercraft_control.core.mixer import twist_to_throttle_steering
 
@@ -55,6 +56,17 @@ def test_twist_scaling_and_clipping():
         twist_to_throttle_steering(math.nan, 0.0, 1.5, 0.6)
     with pytest.raises(ValueError):
         twist_to_throttle_steering(0.0, 0.0, 0.0, 0.6)
+
+
+def test_commands_far_beyond_the_maxima_are_refused_not_saturated():
+    # up to the refusal ratio a command saturates; beyond it (1e308 m/s) it is refused
+    assert twist_to_throttle_steering(2.2, 0.0, 1.5, 0.6, refuse_ratio=1.5) == (1.0, 0.0)
+    assert twist_to_throttle_steering(0.0, -0.85, 1.5, 0.6, refuse_ratio=1.5) == (0.0, -1.0)
+    for linear_x, angular_z in ((1e308, 0.0), (-2.3, 0.0), (0.0, 0.91)):
+        with pytest.raises(CommandOutOfRange, match='beyond 1.5 x'):
+            twist_to_throttle_steering(linear_x, angular_z, 1.5, 0.6, refuse_ratio=1.5)
+    with pytest.raises(ValueError, match='refuse_ratio'):
+        twist_to_throttle_steering(0.0, 0.0, 1.5, 0.6, refuse_ratio=0.5)
 
 
 def test_non_finite_input_raises():

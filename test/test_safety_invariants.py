@@ -12,7 +12,10 @@ re-established).  Invariants checked after every step:
 3. never thrust while the kill state has not been heard for more than kill_timeout_s, nor
    after such a silence without a command newer than the kill state's return;
 4. never thrust after a power restoration before positions are re-established and a
-   command newer than that arrives.
+   command newer than that arrives;
+5. neutral first: never thrust after any reason to stop (a kill, a re-arm, a silence, a
+   power restoration, re-established positions, a command timeout, a refused command)
+   unless a neutral command came after it.
 """
 
 import math
@@ -33,7 +36,7 @@ THRUST_CONFIG = ThrustConfig(detent_interval_s=0.1, reverse_delay_s=0.3, cmd_tim
 
 thrust_values = st.one_of(
     st.floats(min_value=-1.0, max_value=1.0),
-    st.sampled_from([1.0, -1.0, 0.6, float('nan'), float('inf'), 1.5]))
+    st.sampled_from([1.0, -1.0, 0.6, 0.0, 0.0, float('nan'), float('inf'), 1.5]))
 
 heartbeat = st.just(('heartbeat',))
 command = st.tuples(st.just('command'), thrust_values, thrust_values)
@@ -74,6 +77,8 @@ class Boat:
         self.fresh_since_heard = True         # a valid command after the kill state returned
         self.power_ok = True                  # positions re-established after power restored
         self.fresh_since_power = True
+        self.neutral_since_stop = False       # a neutral command after the last stop reason
+        self.last_command_s = None
         self.thrusted = False
 
     def deliver(self):
@@ -81,6 +86,7 @@ class Boat:
             if self.kill_heard_s is not None and (
                     self.now - self.kill_heard_s > THRUST_CONFIG.kill_timeout_s):
                 self.fresh_since_heard = False     # the controller saw a silence
+                self.neutral_since_stop = False
             self.thrust.on_kill_state(self.now, self.latch.killed)
             self.kill_heard_s = self.now
 
@@ -110,6 +116,7 @@ class Boat:
                 self.thrust.on_power_restored(self.now)
                 self.power_ok = False
                 self.fresh_since_power = False
+                self.neutral_since_stop = False
             self.relay = closed
         elif kind == 'trigger':
             self.latch.on_trigger(self.now, 'test')
@@ -120,10 +127,19 @@ class Boat:
             if ok and before:
                 self.rearmed_since_kill = True
                 self.fresh_since_rearm = False
+                self.neutral_since_stop = False
         elif kind == 'command':
             accepted = self.thrust.on_command(self.now, event[1], event[2])
             finite_in_range = all(math.isfinite(v) and -1.0 <= v <= 1.0 for v in event[1:])
             assert accepted == finite_in_range
+            if (self.last_command_s is not None
+                    and self.now - self.last_command_s > THRUST_CONFIG.cmd_timeout_s):
+                self.neutral_since_stop = False   # the command had timed out
+            self.last_command_s = self.now if accepted else None
+            if not accepted:
+                self.neutral_since_stop = False   # a refused command stops
+            elif event[1] == 0.0 and event[2] == 0.0 and not self.latch.killed:
+                self.neutral_since_stop = True
             if accepted:
                 if self.rearmed_since_kill:
                     self.fresh_since_rearm = True
@@ -135,10 +151,12 @@ class Boat:
                 self.thrust.on_positions_established(self.now)
                 self.power_ok = True
                 self.fresh_since_power = False
+                self.neutral_since_stop = False
         if self.latch.killed:
             # Any moment killed voids the previous re-arm and command.
             self.rearmed_since_kill = False
             self.fresh_since_rearm = False
+            self.neutral_since_stop = False
         self.deliver()
         detents = self.thrust.update(self.now)
         self.check(detents)
@@ -158,12 +176,16 @@ class Boat:
         assert self.fresh_since_heard, f'thrust {detents} after a silence, no fresh command'
         assert self.power_ok and self.fresh_since_power, (
             f'thrust {detents} after a power restoration without positions and a command')
+        assert self.neutral_since_stop, (
+            f'thrust {detents} after a stop without a neutral command since')
 
 
 def armed_sequence():
     """A hand-made sequence that must produce thrust: the invariants are not vacuous."""
     return [
         (0.0, ('heartbeat',)), (0.0, ('relay', True)), (0.05, ('rearm',)),
+        (0.05, ('heartbeat',)), (0.01, ('command', 0.0, 0.0)), (0.1, ('heartbeat',)),
+        (0.01, ('command', 0.0, 0.0)), (0.1, ('heartbeat',)), (0.01, ('command', 0.0, 0.0)),
         (0.05, ('heartbeat',)), (0.01, ('command', 0.8, 0.8)), (0.05, ('tick',)),
         (0.05, ('heartbeat',)), (0.01, ('command', 0.8, 0.8)), (0.1, ('tick',)),
     ]
@@ -180,7 +202,9 @@ def test_invariants_hold_for_random_sequences(start_armed, sequence):
 
 RECOVERY = [(0.02, ('silent', False)), (0.02, ('heartbeat',)), (0.02, ('relay', True)),
             (0.02, ('positions',)), (0.02, ('operator',))]
-# Fresh commands for longer than a reversal (reverse_delay_s + a detent interval) takes.
+# The operator centres the stick for longer than the neutral hold, then fresh commands for
+# longer than a reversal (reverse_delay_s + a detent interval) takes.
+RECOVERY += [(0.1, ('drive', 0.0, 0.0))] * 4
 RECOVERY += [(0.1, ('drive', 0.8, 0.8))] * 6 + [(0.1, ('drive', -0.5, 0.9))]
 
 # Episodes: a few random events (disturbances: kills, gaps, re-arms, commands in any order),
@@ -224,6 +248,11 @@ def test_kill_stops_at_once_and_rearm_alone_does_not_restart():
     for _ in range(5):
         boat.step(0.05, ('heartbeat',))
         assert boat.thrust.detents == (0, 0)    # no fresh command yet
+    for _ in range(20):                         # the command held through the kill
+        boat.step(0.05, ('drive', 0.8, 0.8))
+        assert boat.thrust.detents == (0, 0)
+    for _ in range(4):
+        boat.step(0.08, ('drive', 0.0, 0.0))
     boat.step(0.01, ('command', 0.8, 0.8))
     boat.step(0.1, ('heartbeat',))
     assert boat.thrust.detents != (0, 0)

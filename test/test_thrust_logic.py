@@ -14,9 +14,25 @@ CONFIG = ThrustConfig(detent_interval_s=0.1, reverse_delay_s=0.5, cmd_timeout_s=
                       kill_timeout_s=1.0, hysteresis=0.2)
 
 
-def armed(now=0.0):
+def neutral(c, t, duration=None):
+    """Command zero thrust from ``t`` for the neutral hold (10 Hz); return the end time."""
+    duration = CONFIG.neutral_hold_s if duration is None else duration
+    end = t + duration
+    while t < end + 1e-9:
+        c.on_command(t, 0.0, 0.0)
+        assert c.update(t) == (0, 0)
+        t = round(t + 0.1, 9) if t + 0.1 <= end else end + 1e-6
+    c.on_command(t, 0.0, 0.0)
+    c.update(t)
+    return t
+
+
+def armed(now=-0.3):
+    """Cleared at ``now`` and neutral for the hold: ready to move on a command after 0."""
     c = ThrustController(CONFIG)
     c.on_kill_state(now, False)
+    neutral(c, now + 0.01)
+    assert not c.needs_neutral
     return c
 
 
@@ -67,8 +83,72 @@ def test_after_kill_only_a_command_newer_than_the_clear_moves():
     assert c.update(0.8) == (0, 0)
     assert c.update(0.9) == (0, 0)       # the old command must not restart anything
     assert 'newer than the re-arm' in c.stopped_reason
-    c.on_command(0.95, 1.0, 1.0)
-    assert c.update(0.95) == (1, 1)
+    t = neutral(c, 0.95)
+    c.on_command(t + 0.05, 1.0, 1.0)
+    assert c.update(t + 0.05) == (1, 1)
+
+
+def test_a_command_held_through_a_kill_and_a_re_arm_never_restarts():
+    c = armed()
+    run(c, 0.0, 0.5, 0.6, 0.6, kill_every=0.1)
+    assert c.detents != (0, 0)
+    c.on_kill_state(0.55, True)
+    assert c.update(0.55) == (0, 0)
+    run(c, 0.6, 1.0, 0.6, 0.6, kill_every=10.0)      # killed, the command held at 10 Hz
+    c.on_kill_state(1.05, False)                      # re-armed, no key pressed
+    # however long the same command keeps coming, it never moves the switches
+    assert run(c, 1.1, 4.0, 0.6, 0.6, kill_every=0.1) == (0, 0)
+    assert c.needs_neutral and 'neutral' in c.stopped_reason
+    t = neutral(c, 4.05)                              # the operator centres the stick
+    assert c.detents == (0, 0) and not c.needs_neutral and c.stopped_reason == ''
+    c.on_kill_state(t, False)
+    assert run(c, t + 0.05, t + 0.3, 0.6, 0.6, kill_every=0.1) != (0, 0)
+
+
+def test_a_neutral_blip_shorter_than_the_hold_does_not_arm_motion():
+    c = ThrustController(CONFIG)
+    c.on_kill_state(0.0, False)
+    c.on_command(0.1, 0.0, 0.0)
+    c.update(0.1)
+    c.on_command(0.1 + CONFIG.neutral_hold_s / 2, 0.5, 0.5)   # too soon: the run is broken
+    assert c.update(0.2) == (0, 0) and c.needs_neutral
+    assert run(c, 0.25, 0.6, 0.5, 0.5) == (0, 0)
+
+
+def test_neutral_while_killed_does_not_count_after_the_re_arm():
+    c = armed()
+    c.on_kill_state(0.0, True)
+    neutral(c, 0.05, duration=1.0)                   # zero held while killed
+    c.on_kill_state(1.2, False)
+    assert run(c, 1.25, 1.6, 0.5, 0.5, kill_every=0.05) == (0, 0)
+    assert c.needs_neutral
+
+
+def test_neutral_band_and_differential_zero_count_as_neutral():
+    c = ThrustController(CONFIG)
+    c.on_kill_state(0.0, False)
+    for i in range(4):
+        c.on_command(0.1 + 0.1 * i, CONFIG.neutral_band / 2, -CONFIG.neutral_band / 2)
+        c.update(0.1 + 0.1 * i)
+    assert not c.needs_neutral
+    c.on_command(0.45, 0.5, 0.5)
+    assert c.update(0.45) == (1, 1)
+
+
+def test_a_refused_command_stops_and_needs_neutral_again():
+    c = armed()
+    assert run(c, 0.0, 0.5, 0.6, 0.6) != (0, 0)
+    assert c.refuse(0.52, 'beyond the maximum') is False
+    assert c.update(0.52) == (0, 0)
+    assert c.rejected_reasons == {'beyond the maximum': 1}
+    assert run(c, 0.55, 1.0, 0.6, 0.6) == (0, 0) and c.needs_neutral
+    t = neutral(c, 1.05)
+    assert run(c, t + 0.05, t + 0.2, 0.6, 0.6) != (0, 0)
+
+
+def test_neutral_hold_must_fit_in_the_command_timeout():
+    with pytest.raises(ValueError, match='neutral_hold_s'):
+        ThrustConfig(cmd_timeout_s=0.5, neutral_hold_s=0.5)
 
 
 def test_stale_kill_state_stops_and_needs_a_fresh_clear_and_command():
@@ -84,10 +164,14 @@ def test_stale_kill_state_stops_and_needs_a_fresh_clear_and_command():
     c.on_kill_state(1.8, False)
     assert c.update(1.8) == (0, 0)
     c.on_command(1.85, 0.6, 0.6)
-    assert c.update(1.85) == (1, 1)
+    assert c.update(1.85) == (0, 0)      # still the operator's old command: neutral first
+    t = neutral(c, 1.9)
+    c.on_kill_state(t, False)
+    c.on_command(t + 0.05, 0.6, 0.6)
+    assert c.update(t + 0.05) == (1, 1)
 
 
-def test_stale_command_stops_and_a_fresh_one_resumes():
+def test_stale_command_stops_and_resumes_only_after_neutral():
     c = armed()
     run(c, 0.1, 0.5, 1.0, 1.0)
     assert c.update(0.95) == (c.detents)
@@ -95,9 +179,19 @@ def test_stale_command_stops_and_a_fresh_one_resumes():
     assert c.update(1.05) == (0, 0)      # last command at 0.5, older than 0.5 s
     assert 'older than' in c.stopped_reason
     c.on_command(1.1, 0.2, 0.2)
-    assert c.update(1.1) == (0, 0)       # the stop counts as a step: the slew waits
-    c.on_command(1.16, 0.2, 0.2)
-    assert c.update(1.16) == (1, 1)
+    assert c.update(1.1) == (0, 0)       # the stream resumes mid-command: neutral first
+    assert 'neutral' in c.stopped_reason
+    t = neutral(c, 1.15)
+    c.on_command(t + 0.05, 0.2, 0.2)
+    assert c.update(t + 0.05) == (1, 1)
+
+
+def test_a_gap_in_the_commands_closes_the_gate_even_between_updates():
+    c = armed()
+    run(c, 0.0, 0.3, 0.6, 0.6, kill_every=0.1)
+    c.on_command(0.95, 0.6, 0.6)          # 0.65 s after the previous: it had timed out
+    c.on_kill_state(0.95, False)
+    assert c.update(0.95) == (0, 0) and c.needs_neutral
 
 
 @pytest.mark.parametrize('value', [math.nan, math.inf, -math.inf, 1.01, -1.5, 'x', None])
@@ -121,7 +215,11 @@ def test_power_restored_stops_until_positions_established_and_a_newer_command():
     c.on_command(0.74, 1.0, 1.0)         # (stamped before: still refused)
     assert c.update(0.76) == (0, 0)
     c.on_command(0.8, 1.0, 1.0)
-    assert c.update(0.8) == (1, 1)
+    assert c.update(0.8) == (0, 0)       # newer, but not after a neutral one
+    c.on_kill_state(0.8, False)
+    t = neutral(c, 0.85)
+    c.on_command(t + 0.01, 1.0, 1.0)
+    assert c.update(t + 0.01) == (1, 1)
 
 
 def test_reversal_goes_through_off_and_waits():
@@ -157,27 +255,37 @@ def test_invariants_under_random_sequences(sequence):
     power_ok = True
     established_at = -math.inf
     last_cmd = None
+    neutral_at = None                    # a neutral command after the last reason to stop
     for kind, dt, value in sequence:
         now += dt
         if kind == 'kill':
             c.on_kill_state(now, True)
             killed = True
+            neutral_at = None
         elif kind == 'clear':
             if killed:
                 last_clear = now
+                neutral_at = None
             c.on_kill_state(now, False)
             killed = False
         elif kind == 'cmd':
+            if last_cmd is not None and now - last_cmd > CONFIG.cmd_timeout_s:
+                neutral_at = None
             c.on_command(now, value, -value)
             last_cmd = now
+            if abs(value) <= CONFIG.neutral_band and neutral_at is None and not killed:
+                neutral_at = now
         elif kind == 'bad':
             assert not c.on_command(now, math.nan, value)
+            neutral_at, last_cmd = None, None
         elif kind == 'power':
             c.on_power_restored(now)
             power_ok = False
+            neutral_at = None
         elif kind == 'established':
             c.on_positions_established(now)
             power_ok, established_at = True, now
+            neutral_at = None
         detents = c.update(now)
         assert all(-2 <= d <= 5 for d in detents)
         if detents != (0, 0):
@@ -186,3 +294,4 @@ def test_invariants_under_random_sequences(sequence):
             assert last_cmd is not None and now - last_cmd <= CONFIG.cmd_timeout_s
             assert last_clear is not None and last_cmd > last_clear
             assert last_cmd > established_at
+            assert neutral_at is not None and neutral_at > max(last_clear, established_at)

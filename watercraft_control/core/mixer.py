@@ -53,8 +53,17 @@ def _interpolate(out_low, out_high, value, in_low, in_high):
     return out_low + (out_high - out_low) * (value - in_low) / (in_high - in_low)
 
 
-def twist_to_throttle_steering(linear_x, angular_z, max_surge_speed, max_yaw_rate):
+class CommandOutOfRange(ValueError):
+    """A velocity command beyond what the boat is configured to mean (refused, not clipped)."""
+
+
+def twist_to_throttle_steering(linear_x, angular_z, max_surge_speed, max_yaw_rate,
+                               refuse_ratio=math.inf):
     """Scale a body-frame velocity command into throttle and steering in [-1, 1].
+
+    Commands up to the maxima scale linearly; beyond them they saturate, up to
+    ``refuse_ratio`` times the maxima; further out the command is refused: a cmd_vel of
+    1e308 m/s is a sender's bug, not a request for full ahead.
 
     Parameters
     ----------
@@ -66,6 +75,9 @@ def twist_to_throttle_steering(linear_x, angular_z, max_surge_speed, max_yaw_rat
         Surge speed that means full throttle, m/s (> 0).
     max_yaw_rate : float
         Yaw rate that means full steering, rad/s (> 0).
+    refuse_ratio : float
+        Commands with ``|linear_x| > refuse_ratio * max_surge_speed`` or ``|angular_z| >
+        refuse_ratio * max_yaw_rate`` are refused (>= 1; default: never).
 
     Returns
     -------
@@ -76,12 +88,21 @@ def twist_to_throttle_steering(linear_x, angular_z, max_surge_speed, max_yaw_rat
     ------
     ValueError
         If an input is not finite or a maximum is not positive.
+    CommandOutOfRange
+        (a ValueError) If the command is beyond ``refuse_ratio`` times a maximum.
     """
     values = (linear_x, angular_z, max_surge_speed, max_yaw_rate)
     if not all(math.isfinite(v) for v in values):
         raise ValueError(f'non-finite twist or scale: {values}')
     if max_surge_speed <= 0 or max_yaw_rate <= 0:
         raise ValueError('max_surge_speed and max_yaw_rate must be positive')
+    if not refuse_ratio >= 1.0:
+        raise ValueError(f'refuse_ratio must be >= 1, got {refuse_ratio!r}')
+    if (abs(linear_x) > refuse_ratio * max_surge_speed
+            or abs(angular_z) > refuse_ratio * max_yaw_rate):
+        raise CommandOutOfRange(
+            f'linear.x {linear_x:g} m/s or angular.z {angular_z:g} rad/s beyond '
+            f'{refuse_ratio:g} x the maxima ({max_surge_speed:g} m/s, {max_yaw_rate:g} rad/s)')
     return (_clip(linear_x / max_surge_speed, -1.0, 1.0),
             _clip(angular_z / max_yaw_rate, -1.0, 1.0))
 

@@ -11,7 +11,14 @@ Invariants (the safety contract):
   ``cmd_timeout_s`` gives (0, 0) at once, overriding the slew;
 - after a stop for kill (or stale kill state) or a power cycle, motion resumes only when the
   kill is clear (and positions are known) AND a command newer than that moment arrives;
-- non-finite or out-of-range commands are refused and counted, never used.
+- neutral first: after any such stop, after a command timeout and after a refused command,
+  the switches stay off until the command has been neutral (zero thrust on both sides, within
+  ``neutral_band``) for ``neutral_hold_s`` after that moment; only a later non-zero command
+  moves them.  A command held through a kill and a re-arm therefore never restarts the
+  motors (ArduPilot refuses to arm unless the throttle is at zero; ISO 13850: a reset must
+  not restart the machine);
+- non-finite or out-of-range commands are refused and counted, never used, and they stop
+  the switches (the sender is not doing what it means to).
 """
 
 from dataclasses import dataclass
@@ -35,11 +42,14 @@ class ThrustConfig:
     cmd_timeout_s: float = 0.5
     kill_timeout_s: float = 0.5
     hysteresis: float = 0.2
+    neutral_hold_s: float = 0.2
+    neutral_band: float = 0.02
     ahead_detents: int = MAX_DETENT
     astern_detents: int = -MIN_DETENT
 
     def __post_init__(self):
-        for name in ('detent_interval_s', 'reverse_delay_s', 'cmd_timeout_s', 'kill_timeout_s'):
+        for name in ('detent_interval_s', 'reverse_delay_s', 'cmd_timeout_s', 'kill_timeout_s',
+                     'neutral_hold_s'):
             value = getattr(self, name)
             if not math.isfinite(value) or value < 0:
                 raise ValueError(f'{name} must be a finite number >= 0, got {value!r}')
@@ -47,6 +57,12 @@ class ThrustConfig:
             raise ValueError('cmd_timeout_s and kill_timeout_s must be > 0')
         if not 0 <= self.hysteresis < 0.5:
             raise ValueError(f'hysteresis must be in [0, 0.5), got {self.hysteresis!r}')
+        if self.neutral_hold_s >= self.cmd_timeout_s:
+            # a neutral command must still be fresh when its hold is complete
+            raise ValueError(f'neutral_hold_s ({self.neutral_hold_s!r}) must be shorter than '
+                             f'cmd_timeout_s ({self.cmd_timeout_s!r})')
+        if not 0 <= self.neutral_band < 0.1:
+            raise ValueError(f'neutral_band must be in [0, 0.1), got {self.neutral_band!r}')
 
 
 class ThrustController:
@@ -70,6 +86,11 @@ class ThrustController:
         self._positions_known = True
         self._positions_since_s = -math.inf
         self._command = None            # (time, port, starboard)
+        # Neutral-first gate: closed at every reason to stop; opened by a neutral command
+        # that started after the closing and lasted neutral_hold_s.
+        self._gate_closed_s = -math.inf
+        self._neutral_ok = False
+        self._neutral_since_s = None
         self.rejected = 0
         self.rejected_reasons = {}
         self.stops = 0
@@ -93,13 +114,57 @@ class ThrustController:
             return self._reject('not finite')
         if not all(-1.0 <= v <= 1.0 for v in values):
             return self._reject('out of range')
+        previous = self._command
+        if previous is not None and now_s - previous[0] > self.config.cmd_timeout_s:
+            # the command stream stopped in between: that timeout closes the gate too
+            self._close_gate(previous[0] + self.config.cmd_timeout_s)
         self._command = (now_s, values[0], values[1])
+        self._track_neutral(now_s)
         return True
 
-    def _reject(self, reason):
+    def refuse(self, now_s, reason):
+        """Count a command refused before it got here (e.g. by the twist scaling) and stop.
+
+        Returns
+        -------
+        bool
+            Always False, as :meth:`on_command` returns for a refused command.
+        """
+        self._reject(reason, now_s)
+        return False
+
+    def _reject(self, reason, now_s=None):
         self.rejected += 1
         self.rejected_reasons[reason] = self.rejected_reasons.get(reason, 0) + 1
+        if self._command is not None:
+            # a refused command voids the last good one: stop, neutral first again
+            now_s = self._command[0] if now_s is None else now_s
+            self._command = None
+            self._close_gate(now_s)
         return False
+
+    def _is_neutral(self, port, starboard):
+        band = self.config.neutral_band
+        return abs(port) <= band and abs(starboard) <= band
+
+    def _close_gate(self, at_s):
+        self._gate_closed_s = max(self._gate_closed_s, at_s)
+        self._neutral_ok = False
+        if self._neutral_since_s is not None and self._neutral_since_s <= at_s:
+            self._neutral_since_s = None
+
+    def _track_neutral(self, now_s):
+        """Open the gate once the current command has been neutral for neutral_hold_s."""
+        if self._neutral_ok or self._command is None:
+            return
+        stamp, port, starboard = self._command
+        if not self._is_neutral(port, starboard) or stamp <= self._gate_closed_s:
+            self._neutral_since_s = None
+            return
+        if self._neutral_since_s is None:
+            self._neutral_since_s = stamp
+        if now_s - self._neutral_since_s >= self.config.neutral_hold_s:
+            self._neutral_ok = True
 
     def on_kill_state(self, now_s, killed):
         """The kill state as heard from the safety node (also to refresh its freshness)."""
@@ -108,25 +173,30 @@ class ThrustController:
         if killed:
             self._killed = True
             self._kill_cause = 'killed'
+            self._close_gate(now_s)
         elif self._killed or stale:
             # a clear after a kill, or after a silence, starts a new era: old commands die
             self._killed = False
             self._clear_since_s = now_s
+            self._close_gate(now_s)
         self._kill_heard_s = now_s
 
     def on_power_restored(self, now_s):
         """The relay closed again: the controllers lost their positions; stop until known."""
         self._positions_known = False
+        self._close_gate(now_s)
         self._force_stop(now_s, 'power restored: positions must be re-established')
 
     def on_positions_established(self, now_s):
         """The drive has defined the positions again (after power or device loss)."""
         self._positions_known = True
         self._positions_since_s = now_s
+        self._close_gate(now_s)
 
     def on_device_lost(self, now_s):
         """The stepper controller stopped answering: stop; positions re-established later."""
         self._positions_known = False
+        self._close_gate(now_s)
         self._force_stop(now_s, 'stepper controller lost')
 
     # --- state -------------------------------------------------------------------------
@@ -146,6 +216,11 @@ class ThrustController:
     @property
     def detents(self):
         return self._detents
+
+    @property
+    def needs_neutral(self):
+        """True while motion waits for a neutral command (after a kill, timeout, refusal)."""
+        return not self._neutral_ok
 
     def _kill_stale(self, now_s):
         heard = self._kill_heard_s
@@ -175,7 +250,12 @@ class ThrustController:
         if stamp <= self._positions_since_s:
             return 'waiting for a command newer than the re-established positions'
         if now_s - stamp > self.config.cmd_timeout_s:
+            self._close_gate(stamp + self.config.cmd_timeout_s)
             return f'command older than {self.config.cmd_timeout_s:g} s'
+        self._track_neutral(now_s)
+        if not self._neutral_ok:
+            return (f'waiting for a neutral command (zero thrust for '
+                    f'{self.config.neutral_hold_s:g} s) before moving again')
         return ''
 
     def update(self, now_s):
