@@ -83,6 +83,10 @@
     detent_interval_s: 0.25       # s: at most one detent step per switch per interval
     reverse_delay_s: 1.0          # s at off before reversing (ArduPilot MOT_REV_DELAY)
     hysteresis: 0.2               # detents: extra band before leaving a detent (0..0.5)
+    neutral_hold_s: 0.2           # s of neutral command needed after a kill, re-arm,
+                                  # timeout or refusal before motion (< cmd_timeout_s)
+    command_refuse_ratio: 1.5     # cmd_vel beyond 1.5 x the maxima is refused, not clipped
+    command_min_interval_s: 0.01  # s; faster commands are coalesced (the newest wins)
     update_period_s: 0.05         # s, control update (slew, timeouts), steady clock
     poll_period_s: 0.2            # s, PSTT position poll; also the liveness check
     reply_timeout_s: 0.1          # s to wait for one reply line

@@ -10,6 +10,7 @@ from std_msgs.msg import Bool
 from std_msgs.msg import Float32MultiArray
 from std_msgs.msg import Int8MultiArray
 import pytest
+from thrust_operator import NeutralFirst
 
 from watercraft_control.tools.thrust_bench import measure_kill_latency
 from watercraft_control.tools.thrust_bench import ThrustRig
@@ -52,7 +53,11 @@ class Rig(ThrustRig):
     def drive_to(self, port, starboard, expected, timeout_s=5.0):
         def reached():
             self.publish_kill(False)
-            self.publish_thrust(port, starboard)
+            # an operator centres the stick while the node asks for neutral first
+            if self.node.controller.needs_neutral:
+                self.publish_thrust(0.0, 0.0)
+            else:
+                self.publish_thrust(port, starboard)
             return (self.node.controller.detents == expected and not self.sim.moving()
                     and self.engaged() == expected)
         try:
@@ -117,7 +122,11 @@ def test_cmd_vel_left_turn_speeds_up_starboard(rig):
 
     def turning():
         r.publish_kill(False)
-        r.twist_pub.publish(Twist(linear=dict_to_vector(1.0), angular=dict_to_vector(z=0.25)))
+        if r.node.controller.needs_neutral:
+            r.twist_pub.publish(Twist())     # neutral first after the re-arm
+        else:
+            r.twist_pub.publish(Twist(linear=dict_to_vector(1.0),
+                                      angular=dict_to_vector(z=0.25)))
         d = r.node.controller.detents
         return d == (0, 5) and not r.sim.moving() and r.engaged() == d
     r.spin_until(turning, 5.0, 'left turn detents')
@@ -163,17 +172,73 @@ def test_stale_command_and_silent_safety_node_stop(rig):
 
 
 def test_bad_commands_are_refused_and_counted(rig):
-    r = rig()
+    r = rig(command_min_interval_s=0.0)
     r.arm()
-    r.cmd_pub.publish(Float32MultiArray(data=[math.nan, 0.0]))
-    r.cmd_pub.publish(Float32MultiArray(data=[1.5, 0.0]))
-    r.cmd_pub.publish(Float32MultiArray(data=[0.1]))
-    r.twist_pub.publish(Twist(linear=dict_to_vector(math.inf)))
-    r.spin_until(lambda: r.node.controller.rejected >= 4, 3.0, 'four refusals')
+    bad = [Float32MultiArray(data=[math.nan, 0.0]), Float32MultiArray(data=[1.5, 0.0]),
+           Float32MultiArray(data=[0.1]), Twist(linear=dict_to_vector(math.inf)),
+           Twist(linear=dict_to_vector(1e308))]
+    for i, msg in enumerate(bad):            # one at a time: the subscriptions keep 1
+        (r.cmd_pub if isinstance(msg, Float32MultiArray) else r.twist_pub).publish(msg)
+        r.spin_until(lambda: r.node.controller.rejected > i, 3.0, f'refusal {i + 1}')
     assert r.node.controller.detents == (0, 0)
     r.spin_until(lambda: r.diags and r.diags[-1].level[0] == 1, 3.0, 'WARN diagnostic')
     values = {kv.key: kv.value for kv in r.diags[-1].values}
-    assert values['rejected_commands'] == '4'
+    assert values['rejected_commands'] == '5'
+
+
+def test_a_cmd_vel_of_1e308_stops_a_moving_boat_instead_of_full_ahead(rig):
+    r = rig(cmd_timeout_s=2.0)
+    r.arm()
+    r.drive_to(0.4, 0.4, (2, 2))
+
+    def stopped():
+        r.publish_kill(False)
+        r.twist_pub.publish(Twist(linear=dict_to_vector(1e308)))
+        return r.node.controller.detents == (0, 0)
+    r.spin_until(stopped, 3.0, 'stopped by the refused command')
+    assert r.node.controller.rejected_reasons.get('bad cmd_vel', 0) >= 1
+    assert max(max(d) for d in r.detents) <= 2    # never towards full ahead
+
+
+def test_a_command_held_through_a_kill_and_a_re_arm_does_not_move_until_neutral(rig):
+    r = rig(cmd_timeout_s=2.0)
+    r.arm()
+    r.drive_to(0.6, 0.6, (3, 3))
+    held = (0.6, 0.6)
+
+    def hold(killed):
+        r.publish_kill(killed)
+        r.publish_thrust(*held)
+    r.spin_until(lambda: hold(True) or (r.node.controller.detents == (0, 0)
+                                        and r.engaged() == (0, 0) and not r.sim.moving()),
+                 3.0, 'stopped by the kill')
+    r.spin_until(lambda: hold(False) or not r.node.controller.killed, 3.0, 're-armed')
+    lines_at_rearm = len(r.sim.received_lines())
+    published = len(r.detents)
+    # the same command keeps coming after the re-arm: several detent reports, no motion
+    r.spin_until(lambda: hold(False) or (len(r.detents) >= published + 5
+                                         and 'neutral' in r.node.controller.stopped_reason),
+                 5.0, 'detents reported while the held command comes in')
+    assert r.node.controller.detents == (0, 0) and r.engaged() == (0, 0)
+    assert all(d == [0, 0] for d in r.detents[published:])
+    moves = [line for line in r.sim.received_lines()[lines_at_rearm:] if 'AMOV' in line]
+    assert set(moves) <= {f'@{a} AMOV {t}' for a, t in r.off_targets.items()}, moves
+    # neutral, then a new non-zero command: motion
+    held = (0.0, 0.0)
+    r.spin_until(lambda: hold(False) or not r.node.controller.needs_neutral, 3.0, 'neutral')
+    assert r.node.controller.detents == (0, 0)
+    held = (0.4, 0.4)
+    r.spin_until(lambda: hold(False) or r.engaged() == (2, 2), 5.0, 'moving again')
+
+
+def test_a_cmd_vel_flood_is_coalesced(rig):
+    r = rig(cmd_timeout_s=2.0)
+    r.arm()
+    r.drive_to(0.4, 0.4, (2, 2))
+    for _ in range(2000):                    # far faster than command_min_interval_s
+        r.twist_pub.publish(Twist(linear=dict_to_vector(0.6 * 1.5)))
+    r.spin_until(lambda: r.node.controller.detents == (3, 3), 5.0, 'the newest command')
+    assert r.node.commands_dropped > 0
 
 
 def test_lost_controller_is_reported_and_the_node_recovers(rig):
@@ -285,10 +350,11 @@ def test_console_script_moves_and_leaves_the_switches_off_on_sigint(executor, tm
     def engaged():
         return sim.engaged_detent('port'), sim.engaged_detent('starboard')
 
+    operator = NeutralFirst(peer)
     try:
         def moving():
             kill.publish(Bool(data=False))
-            cmd.publish(Float32MultiArray(data=[0.6, 0.6]))
+            cmd.publish(Float32MultiArray(data=list(operator.command((0.6, 0.6)))))
             return (engaged() == (3, 3) and not sim.moving()) or proc.poll() is not None
         spin_until(executor, moving, 30.0, 'switches at 3 from the process')
         assert proc.poll() is None, proc.stderr.read()

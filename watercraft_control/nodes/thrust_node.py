@@ -13,6 +13,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_msgs.msg import Float32MultiArray
@@ -42,6 +43,10 @@ from watercraft_msgs_py.params import STARTUP
 from watercraft_msgs_py.qos import COMMAND_QOS
 from watercraft_msgs_py.qos import LATCHED_QOS
 from watercraft_msgs_py.qos import RELIABLE_SENSOR_QOS
+
+LATEST_COMMAND_QOS = QoSProfile(depth=1, reliability=COMMAND_QOS.reliability,
+                                durability=COMMAND_QOS.durability, history=COMMAND_QOS.history)
+
 
 def _below_half(value):
     if value >= 0.5:
@@ -78,6 +83,15 @@ PARAMETERS = NodeParameters('thrust_node', (
           'MOT_REV_DELAY', low=0.0, high=60.0, change=STARTUP),
     Param('hysteresis', 0.2, 'extra band, in detents, before the quantiser leaves a detent '
           '(0..0.5)', low=0.0, high=0.5, check=_below_half, change=STARTUP),
+    Param('neutral_hold_s', 0.2, 'after a kill, re-arm, timeout or refusal, the command must '
+          'be neutral this long before a non-zero one moves the switches (s, < cmd_timeout_s)',
+          low=0.0, high=5.0, change=STARTUP),
+    Param('command_refuse_ratio', 1.5, 'cmd_vel beyond this many times max_surge_speed / '
+          'max_yaw_rate is refused (and stops) instead of saturating', low=1.0, high=1e6,
+          change=GUARDED),
+    Param('command_min_interval_s', 0.01, 'commands are processed at most this often (s); the '
+          'latest of a faster stream is taken at the next update, the rest dropped',
+          low=0.0, high=1.0, change=STARTUP),
     Param('update_period_s', 0.05, 'period of the control update (slew, timeouts), steady '
           'clock (s)', low=0.0, high=1.0, low_open=True, change=STARTUP),
     Param('poll_period_s', 0.2, 'period of the PSTT position poll, also the liveness check (s)',
@@ -120,8 +134,11 @@ class ThrustNode(Node):
     Safety: starts stopped and killed until a ``safety/kill`` false is heard; stops at once
     (overriding the slew) on a kill, on a kill state unheard for ``kill_timeout_s``, on a
     command older than ``cmd_timeout_s`` and when the controller is lost; after any of the
-    first and the last it moves only on a command newer than the clear.  A kill is handed to
-    the serial thread from the subscription callback itself (not the next timer tick).
+    first and the last it moves only on a command newer than the clear, and after every stop
+    (a re-arm, a timeout, a refused command included) only once the command has been neutral
+    for ``neutral_hold_s`` first.  A kill is handed to the serial thread from the
+    subscription callback itself (not the next timer tick).  Commands are processed at most
+    every ``command_min_interval_s`` (the newest wins), so a flood cannot starve the kill.
     ``safety/kill`` is the safety node's alone: while the graph shows more than one
     publisher on it the boat is killed (whatever they say) and ``safety/trigger_kill`` is
     called, so the kill stays latched until a re-arm.
@@ -141,7 +158,11 @@ class ThrustNode(Node):
             reverse_delay_s=float(p['reverse_delay_s']),
             cmd_timeout_s=float(p['cmd_timeout_s']),
             kill_timeout_s=float(p['kill_timeout_s']),
-            hysteresis=float(p['hysteresis'])))
+            hysteresis=float(p['hysteresis']),
+            neutral_hold_s=float(p['neutral_hold_s'])))
+        self._pending = None        # the latest command not processed yet (rate limit)
+        self._last_command_s = -math.inf
+        self.commands_dropped = 0
         self.calibration = None
         self.calibration_error = ''
         self.drive = None
@@ -165,9 +186,12 @@ class ThrustNode(Node):
         self.joint_pub = self.create_publisher(JointState, topics.THRUST_JOINT_STATES,
                                                RELIABLE_SENSOR_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
-        self.create_subscription(Twist, topics.CMD_VEL, self._cmd_vel_callback, COMMAND_QOS)
+        # Depth 1: under a flood the middleware keeps only the newest command, so the
+        # executor never works through a backlog in front of a kill.
+        self.create_subscription(Twist, topics.CMD_VEL, self._cmd_vel_callback,
+                                 LATEST_COMMAND_QOS)
         self.create_subscription(Float32MultiArray, topics.THRUST_DIFFERENTIAL,
-                                 self._differential_callback, COMMAND_QOS)
+                                 self._differential_callback, LATEST_COMMAND_QOS)
         self.create_subscription(Bool, topics.SAFETY_KILL, self._kill_callback, LATCHED_QOS)
         self._kill_topic = self.resolve_topic_name(topics.SAFETY_KILL)
         self.kill_publisher_problem = ''
@@ -194,32 +218,59 @@ class ThrustNode(Node):
         return time.monotonic()
 
     # --- inputs ---------------------------------------------------------------------------
+    def _cmd_vel_callback(self, msg):
+        self._take(self._cmd_vel, msg)
+
+    def _differential_callback(self, msg):
+        self._take(self._differential, msg)
+
+    def _take(self, handler, msg):
+        # Cheap under a flood: within command_min_interval_s of the last processed command
+        # the message only replaces the pending one (the update timer takes it).
+        now = self._now()
+        if now - self._last_command_s < self.params['command_min_interval_s']:
+            if self._pending is not None:
+                self.commands_dropped += 1
+            self._pending = (handler, msg)
+            return
+        self._pending = None
+        self._last_command_s = now
+        handler(msg)
+
+    def _take_pending(self):
+        pending, self._pending = self._pending, None
+        if pending is not None:
+            self._last_command_s = self._now()
+            pending[0](pending[1])
+
     def _command(self, port, starboard, kind):
         if not self.controller.on_command(self._now(), port, starboard):
             if self.errors.add(kind):
-                self.get_logger().warn(f'{kind}: [{port}, {starboard}] refused (counted)')
-            return
+                self.get_logger().warn(f'{kind}: [{port}, {starboard}] refused (counted); '
+                                       'stopped')
         self._apply(self.controller.update(self._now()))
 
-    def _cmd_vel_callback(self, msg):
+    def _refuse(self, kind, message):
+        self.controller.refuse(self._now(), kind)
+        if self.errors.add(kind):
+            self.get_logger().warn(f'{message}: refused (counted); stopped')
+        self._apply(self.controller.update(self._now()))
+
+    def _cmd_vel(self, msg):
         try:
             throttle, steering = twist_to_throttle_steering(
                 msg.linear.x, msg.angular.z, self.params['max_surge_speed'],
-                self.params['max_yaw_rate'])
-        except ValueError:
-            self.controller.rejected += 1
-            if self.errors.add('bad cmd_vel'):
-                self.get_logger().warn('cmd_vel with a non-finite value refused (counted)')
+                self.params['max_yaw_rate'], self.params['command_refuse_ratio'])
+        except ValueError as exc:
+            self._refuse('bad cmd_vel', f'cmd_vel {exc}')
             return
         mix = mix_skid_steer(throttle, steering, self.params['steering_throttle_mix'],
                              self.params['thrust_asymmetry'])
         self._command(mix.port, mix.starboard, 'bad cmd_vel')
 
-    def _differential_callback(self, msg):
+    def _differential(self, msg):
         if len(msg.data) != 2:
-            self.controller.rejected += 1
-            if self.errors.add('bad differential'):
-                self.get_logger().warn('thrust/differential needs [port, starboard] (counted)')
+            self._refuse('bad differential', 'thrust/differential needs [port, starboard]')
             return
         self._command(msg.data[0], msg.data[1], 'bad differential')
 
@@ -299,6 +350,7 @@ class ThrustNode(Node):
     def _update_callback(self):
         if self._check_kill_publishers() and not self.controller.killed:
             self._kill_state(True)      # a second publisher that says nothing kills too
+        self._take_pending()
         now = self._now()
         with self._lock:
             events, self._events = self._events, []
@@ -331,7 +383,8 @@ class ThrustNode(Node):
         report.values.update({
             'detents': list(c.detents), 'killed': c.killed,
             'stopped_reason': c.stopped_reason or 'moving allowed',
-            'rejected_commands': c.rejected, 'calibration_file': self.calibration_path,
+            'rejected_commands': c.rejected, 'commands_dropped': self.commands_dropped,
+            'calibration_file': self.calibration_path,
             'kill_publishers': self.kill_publisher_problem or 'one'})
         report.values.update(self.errors.as_values())
         if self.kill_publisher_problem:

@@ -74,7 +74,9 @@ class ThrustRig:
     def move_ahead(self, thrust=0.6, timeout_s=5.0):
         """Command ``thrust`` on both until both switches are commanded off-off no more."""
         def moving():
-            self.publish_thrust(thrust, thrust)
+            # neutral first after the re-arm, as the node requires, then the command
+            neutral = self.node.controller.needs_neutral
+            self.publish_thrust(0.0 if neutral else thrust, 0.0 if neutral else thrust)
             return all(d > 0 for d in self.node.controller.detents)
         self.spin_until(moving, timeout_s, 'both switches commanded ahead')
 
