@@ -102,8 +102,9 @@
     heartbeat_timeout_s: 0.5      # s without safety/heartbeat -> kill (10 Hz shore
                                   # heartbeat; a 1 Hz ground station such as MAVProxy
                                   # needs 3.0, or `set heartbeat 10` there)
-    heartbeat_qos_deadline: true  # request a DDS deadline of heartbeat_timeout_s (the shore
-                                  # publisher must offer <= it; `watercraft sim shore` does)
+    heartbeat_qos_deadline: false # true: also request a DDS deadline of heartbeat_timeout_s
+                                  # (the publisher must offer <= it); false accepts any
+                                  # reliable publisher (the watchdog times it either way)
     relay_port: ''                # serial port sensing the relay on a modem-status pin;
                                   # '' = relay state from safety/relay_input
     relay_pin: cts                # cts | dsr | cd: asserted = relay closed (loop from DTR/RTS)

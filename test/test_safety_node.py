@@ -290,19 +290,52 @@ def test_thrust_failure_kills_when_enabled(executor, ros_context, shore):
     assert any(c.startswith('thrust') for c in node.latch.causes)
 
 
-def test_heartbeat_without_deadline_is_not_matched(executor, ros_context, shore):
-    # A shore publisher that offers no deadline cannot satisfy the requested one.
-    node = make_safety_node(executor, ros_context)
+def test_heartbeat_without_deadline_is_not_matched_when_the_deadline_is_asked(
+        executor, ros_context, shore, capfd):
+    # A shore publisher that offers no deadline cannot satisfy a requested one: the boat
+    # says so, with the fix.
+    node = make_safety_node(executor, ros_context, heartbeat_qos_deadline=True)
     shore(deadline_s=0)
     spin_until(executor, lambda: node.errors.counts.get('incompatible_qos'), 5.0,
                'incompatible QoS reported')
     assert node.heartbeats == 0
+    err = capfd.readouterr().err
+    assert 'DEADLINE' in err and 'heartbeat_qos_deadline false' in err, err
 
 
-def test_heartbeat_deadline_can_be_turned_off(executor, ros_context, shore):
-    node = make_safety_node(executor, ros_context, heartbeat_qos_deadline=False)
-    shore(deadline_s=0)
-    spin_until(executor, lambda: node.heartbeats > 0, 5.0, 'heartbeat without deadline')
+def test_a_plain_heartbeat_publisher_can_arm_the_boat_by_default(executor, ros_context):
+    # As `ros2 topic pub safety/heartbeat std_msgs/msg/Header` does: reliable, volatile,
+    # depth 10, no deadline offered.
+    from std_msgs.msg import Header
+
+    node = make_safety_node(executor, ros_context)
+    probe = Probe(executor, ros_context)
+    plain = probe.node.create_publisher(Header, topics.SAFETY_HEARTBEAT, 10)
+    probe.node.create_timer(0.1, lambda: plain.publish(Header()))
+    probe.set_relay(True)
+    spin_until(executor, lambda: node.heartbeats > 2, 5.0, 'plain heartbeats heard')
+
+    def rearm_ok():
+        return probe.call(topics.SAFETY_REARM)[0]
+    spin_until(executor, rearm_ok, 5.0, 'rearm accepted')
+    probe.spin_until_killed(False)
+    assert not node.errors.counts.get('incompatible_qos')
+
+
+def test_a_best_effort_heartbeat_is_reported_with_the_fix(executor, ros_context, capfd):
+    from rclpy.qos import QoSProfile
+    from rclpy.qos import ReliabilityPolicy
+    from std_msgs.msg import Header
+
+    node = make_safety_node(executor, ros_context)
+    probe = Probe(executor, ros_context)
+    probe.node.create_publisher(Header, topics.SAFETY_HEARTBEAT, QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+    spin_until(executor, lambda: node.errors.counts.get('incompatible_qos'), 5.0,
+               'incompatible QoS reported')
+    err = capfd.readouterr().err
+    assert 'RELIABILITY' in err and 'reliable' in err, err
+    assert node.health().level == 2
 
 
 def test_stalled_node_kills_before_publishing_again(executor, ros_context, shore):

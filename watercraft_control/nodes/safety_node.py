@@ -41,9 +41,10 @@ from watercraft_msgs_py.qos import LATCHED_QOS
 PARAMETERS = NodeParameters('safety_node', (
     Param('heartbeat_timeout_s', 0.5, 'kill when no safety/heartbeat arrived for this long (s)',
           low=0.0, high=60.0, low_open=True, change=STARTUP),
-    Param('heartbeat_qos_deadline', True, 'request a DDS deadline of heartbeat_timeout_s on '
-          'the heartbeat subscription (the shore publisher must offer one no longer); false '
-          'accepts any reliable publisher (the watchdog still runs)', change=STARTUP),
+    Param('heartbeat_qos_deadline', False, 'also request a DDS deadline of '
+          'heartbeat_timeout_s on the heartbeat subscription (then the shore publisher must '
+          'offer one no longer); false (default) accepts any reliable publisher: the '
+          'steady-clock watchdog times the heartbeat either way', change=STARTUP),
     Param('relay_port', '', 'serial port whose modem-status pin senses the shore relay; '
           'empty = the relay state comes from safety/relay_input', change=STARTUP),
     Param('relay_pin', 'cts', 'modem-status pin of relay_port: cts, dsr or cd (asserted = '
@@ -86,8 +87,9 @@ class SafetyNode(Node):
     """The boat's kill switch: latched ``safety/kill`` from the relay, heartbeat and triggers.
 
     Subscribes
-        ``safety/heartbeat`` (std_msgs/Header from the shore station; reliable, depth 1, with a
-        requested deadline of ``heartbeat_timeout_s``, backed by a steady-clock watchdog);
+        ``safety/heartbeat`` (std_msgs/Header from the shore station; reliable, depth 1,
+        timed by a steady-clock watchdog; with ``heartbeat_qos_deadline`` also a requested
+        DDS deadline of ``heartbeat_timeout_s``);
         ``safety/relay_input`` (std_msgs/Bool, true = closed; LATCHED_QOS) when
         ``relay_port`` is empty; ``/diagnostics`` when ``kill_on_thrust_failure``.
     Senses
@@ -163,7 +165,8 @@ class SafetyNode(Node):
             Bool, topics.SAFETY_RELAY_INPUT, self._relay_input_callback, LATCHED_QOS,
             callback_group=MutuallyExclusiveCallbackGroup(),
             event_callbacks=SubscriptionEventCallbacks(
-                incompatible_qos=self._incompatible_qos_callback))
+                incompatible_qos=lambda info: self._incompatible_qos_callback(
+                    info, topics.SAFETY_RELAY_INPUT)))
         if p['kill_on_thrust_failure']:
             self.create_subscription(
                 DiagnosticArray, topics.DIAGNOSTICS, self._diagnostics_callback, 10,
@@ -220,14 +223,21 @@ class SafetyNode(Node):
             self.latch.update(self._now())
             self._publish_kill()
 
-    def _incompatible_qos_callback(self, info):
-        if self.errors.add('incompatible_qos'):
-            self.get_logger().error(
-                'a publisher with incompatible QoS was not matched (last policy id '
-                f'{info.last_policy_kind}): the heartbeat must be reliable with a deadline of '
-                f'at most {self.params["heartbeat_timeout_s"]:.2f} s (or set '
-                'heartbeat_qos_deadline false); safety/relay_input must be reliable, '
-                'transient local')
+    def _incompatible_qos_callback(self, info, topic=topics.SAFETY_HEARTBEAT):
+        if not self.errors.add('incompatible_qos'):
+            return
+        policy = getattr(info.last_policy_kind, 'name', info.last_policy_kind)
+        if topic == topics.SAFETY_HEARTBEAT:
+            fix = 'publish it reliable (e.g. --qos-reliability reliable)'
+            if self.params['heartbeat_qos_deadline']:
+                fix += (f' with an offered deadline of at most '
+                        f'{self.params["heartbeat_timeout_s"]:.2f} s, or set '
+                        'heartbeat_qos_deadline false on the boat')
+        else:
+            fix = 'publish it reliable and transient local (latched)'
+        self.get_logger().error(
+            f'a publisher of {topic} was not matched: incompatible QoS ({policy}); its '
+            f'messages never arrive, so it can neither arm nor keep the boat armed. Fix: {fix}')
 
     def _relay_input_callback(self, msg):
         with self._lock:

@@ -37,6 +37,9 @@ CAUSES = ('trigger', 'relay', 'heartbeat')
 TARGET_MS = 100.0
 COMMAND = (0.6, 0.6)
 COMMAND_RATE_HZ = 20.0
+# After a re-arm the commander sends zero this long first: thrust_node moves only on a
+# command that follows a neutral one held for its neutral_hold_s (0.2 s by default).
+NEUTRAL_S = 0.4
 
 
 def _console_script(name):
@@ -67,13 +70,18 @@ class KillChain:
         Namespace of the graph.
     log_dir : str, optional
         Where the node processes' logs go (default: a temporary folder).
+    flood_hz : float
+        Also flood ``cmd_vel`` at this rate (``cmd_flood`` process, following the
+        commander) to load thrust_node; 0 = no flood.
     """
 
     def __init__(self, heartbeat_timeout_s=0.5, kill_timeout_s=0.5, power_cycle=False,
-                 namespace='/watercraft', log_dir=None):
+                 namespace='/watercraft', log_dir=None, flood_hz=0.0):
         self.heartbeat_timeout_s = float(heartbeat_timeout_s)
         self.kill_timeout_s = float(kill_timeout_s)
         self.power_cycle = power_cycle
+        self.flood_hz = float(flood_hz)
+        self.flood_report = None
         self.namespace = namespace
         self.tmp = tempfile.mkdtemp(prefix='watercraft_kill_bench_')
         self.log_dir = log_dir or self.tmp
@@ -82,6 +90,7 @@ class KillChain:
         self.shore = None
         self.context = None
         self._commanding = threading.Event()
+        self._armed_at = 0.0
         self._node = None
         self._executor = None
         self._thread = None
@@ -132,6 +141,9 @@ class KillChain:
         self._spawn('thrust_node', ros + [
             '-p', f'port:={self.stepper.port}', '-p', f'calibration_file:={calibration_file}',
             '-p', f'kill_timeout_s:={self.kill_timeout_s}'])
+        if self.flood_hz > 0:
+            self._spawn('cmd_flood', [sys.executable, '-m', 'watercraft_control.tools.cmd_flood',
+                                      '--rate', str(self.flood_hz)] + ros, script=False)
 
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id)
@@ -143,7 +155,9 @@ class KillChain:
 
         def command():
             if self._commanding.is_set():
-                publisher.publish(Float32MultiArray(data=list(COMMAND)))
+                neutral = time.monotonic() - self._armed_at < NEUTRAL_S
+                publisher.publish(Float32MultiArray(data=[0.0, 0.0] if neutral
+                                                    else list(COMMAND)))
 
         node.create_timer(1.0 / COMMAND_RATE_HZ, command)
         from std_msgs.msg import Int8MultiArray
@@ -177,16 +191,20 @@ class KillChain:
         except Exception:  # noqa: BLE001 - shutdown races end the spin
             pass
 
-    def _spawn(self, name, args):
+    def _spawn(self, name, args, script=True):
         log = open(os.path.join(self.log_dir, f'{name}.log'), 'w')
-        self.procs[name] = (subprocess.Popen(_console_script(name) + args, env=self.env,
-                                             stdout=log, stderr=subprocess.STDOUT), log)
+        command = (_console_script(name) if script else []) + args
+        self.procs[name] = (subprocess.Popen(command, env=self.env, stdout=log,
+                                             stderr=subprocess.STDOUT), log)
 
     def stop(self):
         """Stop everything this harness started (children by PID, SIGINT then SIGTERM)."""
         self._commanding.clear()
         for name, (proc, log) in list(self.procs.items()):
             self.end_process(name)
+            if name == 'cmd_flood':
+                self.flood_report = next((line for line in self.log_text(name).splitlines()
+                                          if line.startswith('cmd_flood:')), None)
         if self.shore is not None:
             self.shore.stop()
             self.shore = None
@@ -219,6 +237,15 @@ class KillChain:
 
     def pid(self, name):
         return self.procs[name][0].pid
+
+    def cpu_seconds(self, name):
+        """User + system CPU time of a node process so far (s; Linux /proc), or None."""
+        try:
+            with open(f'/proc/{self.pid(name)}/stat', encoding='ascii') as stream:
+                fields = stream.read().rsplit(')', 1)[1].split()
+        except (OSError, KeyError, IndexError):
+            return None
+        return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
     def log_text(self, name):
         with open(os.path.join(self.log_dir, f'{name}.log'), encoding='utf-8',
@@ -306,7 +333,7 @@ class KillChain:
             if not ok:
                 time.sleep(0.02)
                 continue
-            armed_at = time.monotonic()
+            armed_at = self._armed_at = time.monotonic()
             self._commanding.set()
             # The boat can be killed again meanwhile (a stall of a loaded machine trips the
             # safety node's own watchdog): then re-arm and wait again.
@@ -396,7 +423,7 @@ def summarise(latencies_ms, target_ms):
 
 
 def run_kill_bench(trials=100, causes=CAUSES, heartbeat_timeout_s=0.5, power_cycle=False,
-                   progress=None):
+                   progress=None, flood_hz=0.0):
     """Run ``trials`` kills per cause through the real nodes; return the figures.
 
     Parameters
@@ -411,6 +438,8 @@ def run_kill_bench(trials=100, causes=CAUSES, heartbeat_timeout_s=0.5, power_cyc
         Cut the simulated controller's power while the relay is open.
     progress : callable, optional
         ``progress(cause, i, result)`` after each trial.
+    flood_hz : float
+        Flood ``cmd_vel`` at this rate meanwhile (0 = none); the rate reached is reported.
 
     Returns
     -------
@@ -423,10 +452,13 @@ def run_kill_bench(trials=100, causes=CAUSES, heartbeat_timeout_s=0.5, power_cyc
         The load average is there because the tail depends on what else runs.
     """
     results = {}
-    with KillChain(heartbeat_timeout_s=heartbeat_timeout_s, power_cycle=power_cycle) as chain:
+    chain = KillChain(heartbeat_timeout_s=heartbeat_timeout_s, power_cycle=power_cycle,
+                      flood_hz=flood_hz)
+    with chain:
         # Warm-up, not measured: process start-up, DDS discovery, the drive's first set-up.
         chain.arm_and_drive(timeout_s=60.0)
         chain.trial('trigger', timeout_s=10.0)
+        cpu_start, wall_start = chain.cpu_seconds('thrust_node'), time.monotonic()
         for cause in causes:
             latencies, stops, messages, failures, details = [], [], [], [], []
             target = TARGET_MS + (heartbeat_timeout_s * 1e3 if cause == 'heartbeat' else 0.0)
@@ -457,8 +489,12 @@ def run_kill_bench(trials=100, causes=CAUSES, heartbeat_timeout_s=0.5, power_cyc
             if failures:
                 summary['meets_target'] = False
             results[cause] = summary
-    return {'kill_latency': results, 'heartbeat_timeout_s': heartbeat_timeout_s,
-            'load_average': _load_average(),
+        cpu_end = chain.cpu_seconds('thrust_node')
+        thrust_cpu = (None if cpu_start is None or cpu_end is None else round(
+            100.0 * (cpu_end - cpu_start) / (time.monotonic() - wall_start), 1))
+    return {'thrust_node_cpu_percent': thrust_cpu,'kill_latency': results, 'heartbeat_timeout_s': heartbeat_timeout_s,
+            'load_average': _load_average(), 'flood_hz': flood_hz,
+            'flood': chain.flood_report,
             'measured': 'AMOV to off on both axes received by the simulated controller'}
 
 
@@ -482,6 +518,11 @@ def format_table(result):
     for cause, s in result['kill_latency'].items():
         for message in s.get('failure_messages', []):
             lines.append(f'{cause} failure: {message}')
+    if result.get('flood'):
+        lines.append(f'(under a cmd_vel flood: {result["flood"]})')
+    if result.get('thrust_node_cpu_percent') is not None:
+        lines.append(f'(thrust_node CPU during the trials: {result["thrust_node_cpu_percent"]}'
+                     ' % of a core)')
     if result.get('load_average'):
         lines.append(f'(load average during the run: {result["load_average"]}, '
                      f'{os.cpu_count()} CPUs)')
@@ -498,6 +539,8 @@ def main(argv=None):
     parser.add_argument('--heartbeat-timeout', type=float, default=0.5)
     parser.add_argument('--power-cycle', action='store_true',
                         help='cut the simulated controller power while the relay is open')
+    parser.add_argument('--flood', type=float, default=0.0, metavar='HZ',
+                        help='flood cmd_vel at HZ meanwhile (e.g. 5000)')
     parser.add_argument('--json', help='write the figures to this JSON file')
     args = parser.parse_args(argv)
     causes = [c.strip() for c in args.causes.split(',') if c.strip()]
@@ -512,7 +555,7 @@ def main(argv=None):
             print(f'  {cause}: {i + 1}/{args.trials}', file=sys.stderr, flush=True)
 
     result = run_kill_bench(args.trials, causes, args.heartbeat_timeout, args.power_cycle,
-                            progress=progress)
+                            progress=progress, flood_hz=args.flood)
     print(format_table(result))
     if args.json:
         with open(args.json, 'w', encoding='utf-8') as stream:

@@ -4,7 +4,9 @@ Keys: w / s surge faster / slower (astern below zero), a / d turn left / right, 
 all stop, q quit.  The command is republished at 10 Hz, as thrust_node drops commands older
 than ``cmd_timeout_s``; quitting (or losing this program) therefore stops the boat within
 that timeout.  Kill and re-arm are the shore station's (``watercraft sim shore`` keys k / r,
-or the ``safety/trigger_kill`` and ``safety/rearm`` services).
+or the ``safety/trigger_kill`` and ``safety/rearm`` services).  On a kill teleop drops its
+command to zero and shows it; after the re-arm the boat moves on the next key (thrust_node
+moves only on a command that follows a neutral one).
 """
 
 import argparse
@@ -33,6 +35,7 @@ class TeleopState:
     yaw_step: float = 0.1
     surge: float = 0.0
     yaw_rate: float = 0.0
+    killed: bool = None           # safety/kill as last heard (None: not heard yet)
 
     def apply(self, action):
         if action == 'faster':
@@ -49,8 +52,19 @@ class TeleopState:
             raise ValueError(f'unknown teleop action {action!r}')
         return self
 
+    def on_kill_state(self, killed):
+        """The boat's kill state; a kill drops the command to zero. True if it changed."""
+        killed = bool(killed)
+        changed = killed != self.killed
+        self.killed = killed
+        if killed:
+            self.surge = self.yaw_rate = 0.0
+        return changed
+
     def describe(self):
-        return f'cmd_vel: surge {self.surge:+.2f} m/s, yaw rate {self.yaw_rate:+.2f} rad/s'
+        state = {None: 'kill state unknown', True: 'KILLED', False: 'armed'}[self.killed]
+        return (f'cmd_vel: surge {self.surge:+.2f} m/s, yaw rate {self.yaw_rate:+.2f} rad/s '
+                f'[{state}]')
 
 
 def parse_script(text):
@@ -70,12 +84,15 @@ def parse_script(text):
 class TeleopPublisher:
     """Publishes a TeleopState as geometry_msgs/Twist on ``cmd_vel`` at ``rate_hz``."""
 
-    def __init__(self, state, namespace=T.DEFAULT_NAMESPACE, rate_hz=10.0, context=None):
+    def __init__(self, state, namespace=T.DEFAULT_NAMESPACE, rate_hz=10.0, context=None,
+                 on_kill_change=None):
         import rclpy
         from geometry_msgs.msg import Twist
         from rclpy.executors import SingleThreadedExecutor
+        from std_msgs.msg import Bool
 
         from watercraft_msgs_py.qos import COMMAND_QOS
+        from watercraft_msgs_py.qos import LATCHED_QOS
 
         self.state = state
         self._own_context = context is None
@@ -88,6 +105,9 @@ class TeleopPublisher:
         self._twist = Twist
         self.publisher = self.node.create_publisher(Twist, T.CMD_VEL, COMMAND_QOS)
         self.sent = 0
+        self._lock = threading.Lock()
+        self.on_kill_change = on_kill_change
+        self.node.create_subscription(Bool, T.SAFETY_KILL, self._kill, LATCHED_QOS)
         self.node.create_timer(1.0 / rate_hz, self._publish)
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
@@ -100,10 +120,24 @@ class TeleopPublisher:
         except Exception:  # noqa: BLE001 - shutting down
             pass
 
+    def _kill(self, msg):
+        with self._lock:
+            changed = self.state.on_kill_state(msg.data)
+        if msg.data:
+            self._publish()             # the zero goes out at once, not at the next tick
+        if changed and self.on_kill_change is not None:
+            self.on_kill_change(self.state)
+
+    def apply(self, action):
+        """Apply a key's action to the state (under the lock the kill callback takes)."""
+        with self._lock:
+            return self.state.apply(action)
+
     def _publish(self):
         msg = self._twist()
-        msg.linear.x = float(self.state.surge)
-        msg.angular.z = float(self.state.yaw_rate)
+        with self._lock:
+            msg.linear.x = float(self.state.surge)
+            msg.angular.z = float(self.state.yaw_rate)
         self.publisher.publish(msg)
         self.sent += 1
 
@@ -144,13 +178,16 @@ def teleop_command(args):
         steps = parse_script(args.script) if args.script else None
     except ValueError as exc:
         raise CommandError(str(exc)) from None
-    publisher = TeleopPublisher(state, namespace=args.namespace)
+    def show(state):
+        print(state.describe(), flush=True)
+
+    publisher = TeleopPublisher(state, namespace=args.namespace, on_kill_change=show)
     try:
         if steps is not None:
             start = time.monotonic()
             for when, action in steps:
                 time.sleep(max(0.0, start + when - time.monotonic()))
-                state.apply(action)
+                publisher.apply(action)
                 print(f'{time.monotonic() - start:6.2f} s {action:7s} {state.describe()}',
                       flush=True)
                 if action == 'quit':
@@ -161,7 +198,7 @@ def teleop_command(args):
                 action = KEYS.get(key.lower())
                 if action is None:
                     continue
-                state.apply(action)
+                publisher.apply(action)
                 if action == 'quit':
                     break
                 print(state.describe(), flush=True)
