@@ -11,7 +11,7 @@ from watercraft_control.core.kta290 import KTA290
 from watercraft_control.core.kta290 import open_serial
 from watercraft_control.core.kta290 import parse_reply
 from watercraft_control.core.kta290 import ProtocolConfig
-from watercraft_control.core.kta290 import SwitchDrive
+from watercraft_control.core.switch_drive import SwitchDrive
 from watercraft_control.sim.stepper_sim import StepperSimulator
 from watercraft_control.core.thrust_logic import ThrustConfig
 from watercraft_control.core.thrust_logic import ThrustController
@@ -166,13 +166,15 @@ def test_scripted_sequence_gives_the_exact_byte_stream():
                             on_wire=lambda data, t: wire.append(data))
         driver = drive.make_driver(port, clock=time.monotonic)   # real reply timeouts
         controller = ThrustController(ThrustConfig(detent_interval_s=0.1, reverse_delay_s=0.3,
-                                                   cmd_timeout_s=0.5, kill_timeout_s=1.0))
+                                                   cmd_timeout_s=0.5, kill_timeout_s=1.0,
+                                                   neutral_hold_s=0.0))
         script = [  # (time, kill state or None, command or None)
-            (0.0, False, None), (0.1, None, (0.4, 0.2)), (0.2, None, (0.4, 0.2)),
+            (0.0, False, None), (0.05, None, (0.0, 0.0)), (0.1, None, (0.4, 0.2)),
+            (0.2, None, (0.4, 0.2)),
             (0.3, None, (0.4, 0.2)), (0.4, None, (-1.0, 0.2)), (0.5, None, (-1.0, 0.2)),
             (0.6, None, (-1.0, 0.2)), (0.8, None, (-1.0, 0.2)), (0.9, None, (-1.0, 0.2)),
             (1.0, True, (-1.0, 0.2)), (1.1, None, (1.0, 1.0)), (1.2, False, None),
-            (1.3, None, (0.2, 0.2))]
+            (1.25, None, (0.0, 0.0)), (1.3, None, (0.2, 0.2))]
         seen = []
         drive.cycle(driver)                          # set-up; poll due at 0.0
         for t, kill, command in script:
@@ -190,8 +192,8 @@ def test_scripted_sequence_gives_the_exact_byte_stream():
             drive.cycle(driver)
         port.close()
     p, s = cal.port.target, cal.starboard.target
-    assert seen == [(0, 0), (1, 1), (2, 1), (2, 1), (1, 1), (0, 1), (0, 1), (-1, 1), (-2, 1),
-                    (0, 0), (0, 0), (0, 0), (1, 1)]
+    assert seen == [(0, 0), (0, 0), (1, 1), (2, 1), (2, 1), (1, 1), (0, 1), (0, 1), (-1, 1),
+                    (-2, 1), (0, 0), (0, 0), (0, 0), (0, 0), (1, 1)]
     expected = _expected_setup(cal) + [
         '@1 PSTT',                                              # 0.0: first poll
         f'@1 AMOV {p(1)}', f'@2 AMOV {s(1)}',                   # 0.1
@@ -277,3 +279,112 @@ def test_a_link_lost_mid_move_keeps_the_controllers_count():
                      description='POSN after reestablish')
         finally:
             drive.close()
+
+
+def engaged(sim):
+    return sim.engaged_detent('port'), sim.engaged_detent('starboard')
+
+
+def test_a_target_set_while_the_drive_re_establishes_itself_is_reached():
+    """Level, not edge: a target given during the set-up is not overwritten by its off."""
+    with StepperSimulator(seed=1) as sim:
+        cal = sim.truth
+        drive = SwitchDrive(lambda: open_serial(sim.port), cal, poll_interval_s=0.05)
+        during_setup, armed = [], []
+
+        def on_wire(data, t):
+            # the race, provoked: the newest target arrives while the set-up is under way
+            if armed and data.startswith(b'@1 POSN') and not during_setup:
+                during_setup.append(t)
+                drive.command(3, 2)
+        drive.on_wire = on_wire
+        drive.start()
+        try:
+            wait_for(lambda: drive.ready, 3.0, description='drive ready')
+            armed.append(True)
+            drive.reestablish()                    # a second set-up, racing the command
+            wait_for(lambda: during_setup, 3.0, description='target set during the set-up')
+            wait_for(lambda: engaged(sim) == (3, 2) and not sim.moving(), 5.0,
+                     description='at the latest target 3 / 2')
+            assert drive.ready
+        finally:
+            drive.close()
+
+
+def test_a_command_from_before_a_reconnection_means_off():
+    with StepperSimulator(seed=1) as sim:
+        drive = SwitchDrive(lambda: open_serial(sim.port), sim.truth, poll_interval_s=0.05)
+        drive.start()
+        try:
+            wait_for(lambda: drive.ready, 3.0, description='drive ready')
+            epoch = drive.epoch
+            drive.command(2, 2, epoch=epoch)
+            wait_for(lambda: engaged(sim) == (2, 2) and not sim.moving(), 5.0,
+                     description='at 2 / 2')
+            drive.reestablish()
+            wait_for(lambda: drive.ready and drive.epoch == epoch + 1, 3.0,
+                     description='ready again')
+            drive.command(4, 4, epoch=epoch)       # decided before the reconnection
+            assert drive.stale_commands == 1
+            drive.command(1, 1, epoch=epoch + 1)
+            wait_for(lambda: engaged(sim) == (1, 1) and not sim.moving(), 5.0,
+                     description='at 1 / 1')
+        finally:
+            drive.close()
+
+
+def _amov_away_from_off(sim, cal, since):
+    off = {f'@{cal.switch(s).axis} AMOV {cal.switch(s).target(0)}' for s in ('port', 'starboard')}
+    return [line for line in sim.received_lines(since)
+            if 'AMOV' in line and line not in off]
+
+
+@pytest.mark.parametrize('blip', [False, True])
+def test_a_controller_reset_without_the_relay_is_detected_and_never_driven_from(blip):
+    """Power cycle of the controller alone: count 0 where the drive left 3 / 2 (or a jump).
+
+    ``blip``: power back before the drive noticed the silence (the next poll sees a jump);
+    otherwise the link is lost first and the reconnection finds the count.
+    """
+    states = []
+    with StepperSimulator(seed=2) as sim:
+        cal = sim.truth
+        drive = SwitchDrive(lambda: open_serial(sim.port), cal, poll_interval_s=0.05,
+                            reconnect_min_s=0.05, reconnect_max_s=0.2,
+                            protocol=ProtocolConfig(reply_timeout_s=0.15, retries=2),
+                            on_state=lambda state, message: states.append(state))
+        drive.start()
+        try:
+            wait_for(lambda: drive.ready, 3.0, description='drive ready')
+            drive.command(3, 2)
+            wait_for(lambda: engaged(sim) == (3, 2) and not sim.moving(), 5.0,
+                     description='at 3 / 2')
+            sim.power_off()
+            if not blip:
+                wait_for(lambda: drive.state == 'failed', 3.0, description='lost')
+            since = time.monotonic()
+            sim.power_on()                          # the count restarts at 0 at 3 / 2
+            wait_for(lambda: drive.state == 'untrusted', 3.0, description='reset detected')
+            assert 'count 0' in drive.message and 'not driving' in drive.message
+            drive.command(1, 1)                     # nobody may drive from that count
+            drive.stop_now()
+            wait_for(lambda: any(line.endswith('STOP') for line in sim.received_lines(since)),
+                     3.0, description='STOP still sent')
+            assert _amov_away_from_off(sim, cal, since) == []
+            assert not any('AMOV' in line for line in sim.received_lines(since))
+            assert engaged(sim) == (3, 2)           # left where it was, not driven anywhere
+            # the documented procedure: relay open, both switches to off, then switches_at_off
+            sim.power_off()
+            sim.turn_by_hand('port', 0)
+            sim.turn_by_hand('starboard', 0)
+            sim.power_on()
+            drive.switches_at_off()
+            wait_for(lambda: drive.ready and not sim.moving(), 5.0, description='ready')
+            assert sim.counter('port') == cal.port.target(0)
+            drive.command(2, 5)
+            wait_for(lambda: engaged(sim) == (2, 5) and not sim.moving(), 5.0,
+                     description='at 2 / 5: the detents engage where they should')
+        finally:
+            drive.close()
+    assert 'untrusted' in states
+

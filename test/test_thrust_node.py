@@ -181,9 +181,14 @@ def test_bad_commands_are_refused_and_counted(rig):
         (r.cmd_pub if isinstance(msg, Float32MultiArray) else r.twist_pub).publish(msg)
         r.spin_until(lambda: r.node.controller.rejected > i, 3.0, f'refusal {i + 1}')
     assert r.node.controller.detents == (0, 0)
-    r.spin_until(lambda: r.diags and r.diags[-1].level[0] == 1, 3.0, 'WARN diagnostic')
-    values = {kv.key: kv.value for kv in r.diags[-1].values}
-    assert values['rejected_commands'] == '5'
+
+    def reported():
+        if not r.diags:
+            return False
+        values = {kv.key: kv.value for kv in r.diags[-1].values}
+        return values['rejected_commands'] == '5'
+    r.spin_until(reported, 3.0, 'five refusals reported')
+    assert r.diags[-1].level[0] == 1               # WARN
 
 
 def test_a_cmd_vel_of_1e308_stops_a_moving_boat_instead_of_full_ahead(rig):
@@ -275,6 +280,49 @@ def test_power_restored_re_establishes_positions_before_motion(rig):
     assert r.engaged() == (0, 0)             # defined at the last known place, moved to off
     assert r.sim.counter('port') == r.sim.truth.port.target(0)
     r.drive_to(-1.0, 1.0, (-2, 5))
+
+
+def test_a_controller_reset_without_the_relay_stops_and_needs_the_switches_at_off(rig):
+    from std_srvs.srv import Trigger
+
+    r = rig(cmd_timeout_s=5.0)
+    r.arm()
+    r.drive_to(0.6, 0.4, (3, 2))
+    r.sim.power_off()                        # the controller alone: the relay stays closed
+    r.spin_until(lambda: r.node.drive.state == 'failed', 5.0, 'controller silent')
+    since = r.sim.received_lines()
+    r.sim.power_on()                         # its count restarts at 0 at 3 / 2
+
+    def driving():                           # the operator keeps asking for motion
+        r.publish_kill(False)
+        r.publish_thrust(*((0.0, 0.0) if r.node.controller.needs_neutral else (0.6, 0.4)))
+    r.spin_until(lambda: driving() or (r.diags and r.diags[-1].level[0] == 2
+                                       and 'count 0' in r.diags[-1].message), 5.0,
+                 'ERROR: untrusted count')
+    for _ in range(10):
+        driving()
+        r.executor.spin_once(timeout_sec=0.02)
+    new_lines = r.sim.received_lines()[len(since):]
+    assert not any('AMOV' in line or 'POSN' in line for line in new_lines), new_lines
+    assert r.node.controller.detents == (0, 0) and r.engaged() == (3, 2)
+    client = r.peer.create_client(Trigger, topics.THRUST_SWITCHES_AT_OFF)
+    r.spin_until(client.service_is_ready, 3.0, 'service')
+
+    def call():
+        future = client.call_async(Trigger.Request())
+        r.spin_until(future.done, 3.0, 'answer')
+        return future.result()
+    assert not call().success                # refused while armed
+    r.publish_kill(True)
+    r.spin_until(lambda: r.node.controller.killed, 3.0, 'killed')
+    r.sim.power_off()                        # the documented procedure: relay open,
+    r.sim.turn_by_hand('port', 0)            # both switches to off by hand,
+    r.sim.turn_by_hand('starboard', 0)
+    r.sim.power_on()
+    assert call().success                    # then declared at off
+    r.spin_until(lambda: r.node.drive.ready, 5.0, 'ready again')
+    assert r.sim.counter('port') == r.sim.truth.port.target(0)
+    r.drive_to(0.4, 1.0, (2, 5))
 
 
 def test_unusable_calibration_is_an_error_not_a_crash(ros_context, executor, tmp_path):

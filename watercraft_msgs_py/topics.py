@@ -29,6 +29,7 @@ CMD_VEL = 'cmd_vel'
 THRUST_DIFFERENTIAL = 'thrust/differential'
 THRUST_DETENTS = 'thrust/detents'
 THRUST_JOINT_STATES = 'thrust/joint_states'
+THRUST_SWITCHES_AT_OFF = 'thrust/switches_at_off'   # std_srvs/Trigger
 
 # Safety
 SAFETY_HEARTBEAT = 'safety/heartbeat'

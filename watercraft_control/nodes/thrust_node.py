@@ -25,9 +25,9 @@ from watercraft_control.core.calibration import load_calibration
 from watercraft_control.core.calibration import SIDES
 from watercraft_control.core.kta290 import open_serial
 from watercraft_control.core.kta290 import ProtocolConfig
-from watercraft_control.core.kta290 import SwitchDrive
 from watercraft_control.core.mixer import mix_skid_steer
 from watercraft_control.core.mixer import twist_to_throttle_steering
+from watercraft_control.core.switch_drive import SwitchDrive
 from watercraft_control.core.thrust_logic import ThrustConfig
 from watercraft_control.core.thrust_logic import ThrustController
 from watercraft_msgs_py import diagnostics
@@ -167,6 +167,7 @@ class ThrustNode(Node):
         self.calibration_error = ''
         self.drive = None
         self._sent = None
+        self._drive_epoch = None     # the drive's epoch at the last 'ready' handled here
         self._relay_closed = None
         self._last_detents_pub_s = -math.inf
 
@@ -197,6 +198,7 @@ class ThrustNode(Node):
         self.kill_publisher_problem = ''
         self.trigger_client = self.create_client(Trigger, topics.SAFETY_TRIGGER_KILL)
         self.create_subscription(Bool, topics.SAFETY_RELAY, self._relay_callback, LATCHED_QOS)
+        self.create_service(Trigger, topics.THRUST_SWITCHES_AT_OFF, self._switches_at_off)
 
         if self.calibration is not None:
             protocol = ProtocolConfig(reply_timeout_s=float(p['reply_timeout_s']),
@@ -322,10 +324,27 @@ class ThrustNode(Node):
             self._sent = (0, 0)
         self._relay_closed = closed
 
+    def _switches_at_off(self, request, response):
+        # The documented way back after a controller reset: someone has checked (or turned)
+        # both switches to off with the boat killed; the drive defines the counts there.
+        if self.drive is None:
+            response.success, response.message = False, 'no stepper drive (no calibration)'
+        elif not self.controller.killed:
+            response.success = False
+            response.message = 'refused: kill the boat first, then set both switches to off'
+        else:
+            self.drive.switches_at_off()
+            self.get_logger().warn('switches declared at off: positions defined there')
+            response.success = True
+            response.message = 'positions defined at off; re-arm, then neutral, then drive'
+        return response
+
     # --- from the serial thread ---------------------------------------------------------
     def _drive_state(self, state, message):
+        # the epoch is read here, in the drive's thread, as the state it belongs to is set
+        epoch = self.drive.epoch if self.drive is not None else None
         with self._lock:
-            self._events.append((state, message))
+            self._events.append((state, message, epoch))
 
     def _drive_positions(self, positions):
         with self._lock:
@@ -339,7 +358,7 @@ class ThrustNode(Node):
                 if detents == (0, 0) and self.controller.stopped_reason:
                     self.drive.stop_now()
                 else:
-                    self.drive.command(*detents)
+                    self.drive.command(*detents, epoch=self._drive_epoch)
             self._sent = detents
             self._publish_detents(detents)
 
@@ -355,9 +374,9 @@ class ThrustNode(Node):
         with self._lock:
             events, self._events = self._events, []
             positions, self._positions = self._positions, None
-        for state, message in events:
-            if state == 'failed':
-                if self.controller.positions_known:
+        for state, message, epoch in events:
+            if state in ('failed', 'untrusted'):
+                if self.controller.positions_known or state == 'untrusted':
                     self.get_logger().error(message)
                 self.controller.on_device_lost(now)
                 self._sent = (0, 0)
@@ -365,8 +384,13 @@ class ThrustNode(Node):
                 self.get_logger().info(f'stepper controller ready on {self.params["port"]}')
                 if not self.controller.positions_known:
                     self.controller.on_positions_established(now)
+                self._drive_epoch = epoch
                 self._sent = (0, 0)    # the drive has just put both at off
         self._apply(self.controller.update(now))
+        if self.drive is not None and self._sent is not None:
+            # level-triggered: the drive is told the current target on every update, so it
+            # converges to it whatever it was doing when the target changed
+            self.drive.command(*self._sent, epoch=self._drive_epoch)
         if now - self._last_detents_pub_s >= float(self.params['diagnostics_period_s']):
             self._publish_detents(self.controller.detents)
         if positions is not None and self.calibration is not None:
@@ -395,7 +419,7 @@ class ThrustNode(Node):
         drive = self.drive
         report.values.update({'device_state': drive.state, 'device_message': drive.message,
                               'connects': drive.connects, 'device_failures': drive.failures})
-        if drive.state == 'failed':
+        if drive.state in ('failed', 'untrusted'):
             report.escalate(diagnostics.ERROR, drive.message)
         elif drive.state != 'ready':
             report.escalate(diagnostics.WARN, drive.message)

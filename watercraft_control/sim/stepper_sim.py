@@ -182,6 +182,14 @@ class StepperSimulator:
                 axis.accs, axis.acci, axis.accf = DEFAULT_RAMP
             self.powered = True
 
+    def turn_by_hand(self, side, detent):
+        """Someone turns a switch to ``detent`` (only unpowered: the motor holds it else)."""
+        with self._lock:
+            if self.powered:
+                raise RuntimeError('the powered motor holds the shaft: power off first')
+            axis = self.axes[SIDE_AXIS[side]]
+            axis.offset += self.truth.switch(side).target(detent) - axis.shaft
+
     # --- observation ---------------------------------------------------------------------
     def shaft(self, side):
         """True shaft position of a switch, steps in the truth frame."""

@@ -492,7 +492,8 @@ def run_kill_bench(trials=100, causes=CAUSES, heartbeat_timeout_s=0.5, power_cyc
         cpu_end = chain.cpu_seconds('thrust_node')
         thrust_cpu = (None if cpu_start is None or cpu_end is None else round(
             100.0 * (cpu_end - cpu_start) / (time.monotonic() - wall_start), 1))
-    return {'thrust_node_cpu_percent': thrust_cpu,'kill_latency': results, 'heartbeat_timeout_s': heartbeat_timeout_s,
+    return {'kill_latency': results, 'heartbeat_timeout_s': heartbeat_timeout_s,
+            'thrust_node_cpu_percent': thrust_cpu,
             'load_average': _load_average(), 'flood_hz': flood_hz,
             'flood': chain.flood_report,
             'measured': 'AMOV to off on both axes received by the simulated controller'}
