@@ -4,6 +4,8 @@ import time
 
 import pytest
 
+from thrust_operator import NeutralFirst
+
 from watercraft_control.tools.teleop import parse_script
 from watercraft_control.tools.teleop import TeleopState
 from watercraft_msgs_py.procs import NodeProcess
@@ -11,6 +13,27 @@ from watercraft_msgs_py.procs import wait_for_node
 from watercraft_msgs_py.testing import spin_until
 
 NS = '/watercraft'
+
+
+def child_scripts(pid):
+    """Names of the console scripts running as direct children of ``pid`` (Linux /proc)."""
+    import os
+
+    names = []
+    for entry in os.listdir('/proc'):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f'/proc/{entry}/stat', encoding='ascii', errors='replace') as stream:
+                ppid = int(stream.read().rsplit(')', 1)[1].split()[1])
+            with open(f'/proc/{entry}/cmdline', 'rb') as stream:
+                argv = stream.read().split(b'\0')
+        except (OSError, ValueError, IndexError):
+            continue
+        if ppid == pid:
+            names += [os.path.basename(a.decode()) for a in argv[:2]
+                      if a.decode().endswith('_node')]
+    return names
 
 
 def test_teleop_state_steps_clamps_and_stops():
@@ -26,6 +49,46 @@ def test_teleop_state_steps_clamps_and_stops():
     assert (state.surge, state.yaw_rate) == (0.0, 0.0)
     with pytest.raises(ValueError):
         state.apply('warp')
+
+
+def test_teleop_drops_its_command_on_a_kill_and_shows_the_state():
+    state = TeleopState()
+    state.apply('faster').apply('faster').apply('left')
+    assert state.on_kill_state(False) and 'armed' in state.describe()
+    assert state.surge > 0 and state.yaw_rate > 0
+    assert state.on_kill_state(True)
+    assert (state.surge, state.yaw_rate) == (0.0, 0.0) and 'KILLED' in state.describe()
+    assert not state.on_kill_state(True)        # republished: no change to show
+
+
+@pytest.mark.graph
+def test_teleop_publishes_zero_at_once_on_a_kill(ros_context, executor):
+    import rclpy
+    from geometry_msgs.msg import Twist
+    from std_msgs.msg import Bool
+
+    from watercraft_control.tools.teleop import TeleopPublisher
+    from watercraft_msgs_py.qos import LATCHED_QOS
+
+    state = TeleopState()
+    shown = []
+    teleop = TeleopPublisher(state, namespace=NS, context=ros_context,
+                             on_kill_change=lambda s: shown.append(s.describe()))
+    try:
+        probe = rclpy.create_node('teleop_probe', namespace=NS, context=ros_context)
+        executor.add_node(probe)
+        received = []
+        probe.create_subscription(Twist, 'cmd_vel', lambda m: received.append(m.linear.x), 10)
+        kill = probe.create_publisher(Bool, 'safety/kill', LATCHED_QOS)
+        kill.publish(Bool(data=False))
+        teleop.apply('faster')
+        spin_until(executor, lambda: received and received[-1] > 0, 5.0, 'teleop driving')
+        kill.publish(Bool(data=True))
+        spin_until(executor, lambda: shown and 'KILLED' in shown[-1], 5.0, 'kill shown')
+        spin_until(executor, lambda: received[-1] == 0.0, 5.0, 'zero sent')
+        assert state.surge == 0.0
+    finally:
+        teleop.close()
 
 
 def test_teleop_script_parsing():
@@ -61,10 +124,13 @@ def test_run_sim_drives_kills_and_rearms_the_boat(ros_context, executor, tmp_pat
         node.create_subscription(Bool, 'safety/kill',
                                  lambda m: seen['kill'].append(m.data), LATCHED_QOS)
         cmd = node.create_publisher(Twist, 'cmd_vel', 10)
+        operator = NeutralFirst(node)
         rearm = node.create_client(Trigger, 'safety/rearm')
         trigger = node.create_client(Trigger, 'safety/trigger_kill')
         for name in ('heading_node', 'thrust_node', 'safety_node'):
             wait_for_node(node, name, namespace=NS, timeout_s=30, processes=[proc])
+        # the safety and thrust nodes run in processes of their own, heading_node here
+        assert sorted(child_scripts(proc.pid)) == ['safety_node', 'thrust_node']
 
         # starts killed, the simulated compass is read
         spin_until(executor, lambda: seen['kill'] and seen['heading'], 20,
@@ -78,12 +144,12 @@ def test_run_sim_drives_kills_and_rearms_the_boat(ros_context, executor, tmp_pat
             spin_until(executor, future.done, 10, 'service answer')
             return future.result()
 
-        def drive_until(predicate, what, timeout_s=10.0):
+        def drive_until(predicate, what, timeout_s=10.0, surge=lambda: 0.8):
             deadline = time.monotonic() + timeout_s
             while not predicate():
                 assert time.monotonic() < deadline, f'{what}: last detents {seen["detents"][-3:]}'
                 msg = Twist()
-                msg.linear.x = 0.8
+                msg.linear.x = surge()
                 cmd.publish(msg)
                 executor.spin_once(timeout_sec=0.05)
 
@@ -93,7 +159,14 @@ def test_run_sim_drives_kills_and_rearms_the_boat(ros_context, executor, tmp_pat
         assert all(d == [0, 0] for d in seen['detents'])
 
         assert call(rearm).success
-        drive_until(lambda: seen['detents'] and min(seen['detents'][-1]) > 0, 'moving ahead')
+        # the command held through the re-arm (no key pressed) does not move the boat
+        seen['detents'].clear()
+        drive_until(lambda: len(seen['detents']) >= 3 and 'neutral' in (operator.reason or ''),
+                    'thrust_node waiting for neutral', timeout_s=20.0)
+        assert all(d == [0, 0] for d in seen['detents'])
+        # zero, then a new non-zero command: motion
+        drive_until(lambda: seen['detents'] and min(seen['detents'][-1]) > 0, 'moving ahead',
+                    timeout_s=20.0, surge=lambda: operator.command(0.8, 0.0))
 
         assert call(trigger).success
         spin_until(executor, lambda: seen['detents'][-1] == [0, 0], 2.0, 'stopped by the kill')

@@ -61,6 +61,9 @@ class NodeProcess:
         Where ``<name>.stderr.log`` and ``<name>.stdout.log`` go (default: a temp folder).
     cwd : str or Path, optional
         Working directory of the child.
+    inherit_output : bool
+        The child writes to this process's stdout and stderr (a terminal shows its log)
+        instead of the log files; ``tail()`` then has nothing to show.
 
     Examples
     --------
@@ -68,11 +71,13 @@ class NodeProcess:
     ...     wait_for_topic(node, '/watercraft/vision/psi', timeout_s=10)  # doctest: +SKIP
     """
 
-    def __init__(self, command, env=None, name=None, log_dir=None, cwd=None):
+    def __init__(self, command, env=None, name=None, log_dir=None, cwd=None,
+                 inherit_output=False):
         self.command = [str(c) for c in command]
         self.name = name or Path(self.command[0]).name
         self.extra_env = dict(env or {})
         self.cwd = cwd
+        self.inherit_output = inherit_output
         self.log_dir = Path(log_dir) if log_dir else Path(
             tempfile.mkdtemp(prefix=f'watercraft_{self.name}_'))
         self.stderr_path = self.log_dir / f'{self.name}.stderr.log'
@@ -87,8 +92,12 @@ class NodeProcess:
         env = isolated_ros_env()
         env.update(self.extra_env)
         env.setdefault('PYTHONUNBUFFERED', '1')
-        self.log_dir.mkdir(parents=True, exist_ok=True)
         command = resolve_command(self.command)
+        if self.inherit_output:
+            self.process = subprocess.Popen(command, env=env, cwd=self.cwd,
+                                            stdin=subprocess.DEVNULL, start_new_session=True)
+            return self
+        self.log_dir.mkdir(parents=True, exist_ok=True)
         with open(self.stderr_path, 'wb') as err, open(self.stdout_path, 'wb') as out:
             self.process = subprocess.Popen(
                 command, env=env, cwd=self.cwd, stdin=subprocess.DEVNULL, stdout=out,

@@ -4,6 +4,11 @@
     watercraft run psi_node horizon_node    # just these
     watercraft run --params-file my.yaml --namespace /boat1
     watercraft run --sim                    # the whole boat on one machine (simulated devices)
+
+With ``--sim``, safety_node and thrust_node run in processes of their own (as on the boat):
+the vision nodes, the simulated devices and the camera bag share this process's
+interpreter, and a stall there (a 0.5 s GIL or CPU starvation on a 2-core machine) must not
+trip the safety node's own stall watchdog or delay a kill.
 """
 
 import argparse
@@ -18,6 +23,8 @@ from watercraft_vision.tools.node_table import NODES
 from watercraft_vision.tools.node_table import VISION_NODES
 
 DEFAULT_NODES = VISION_NODES + CONTROL_NODES
+# With --sim these run as child processes (their console scripts), never beside the rest.
+OWN_PROCESS_NODES = ('safety_node', 'thrust_node')
 
 
 def register(subparsers):
@@ -86,5 +93,59 @@ def run_command(args):
             if sys.stdin is not None and sys.stdin.isatty():
                 # shore-station keys in this terminal; q stops the whole run
                 world.start_keys(on_quit=lambda: os.kill(os.getpid(), signal.SIGINT))
-            return spin_nodes(classes, args=ros_args + extra, namespace=args.namespace)
+            own = [name for name in names if name in OWN_PROCESS_NODES]
+            rest = [cls for name, cls in zip(names, classes) if name not in OWN_PROCESS_NODES]
+            with NodeProcesses(own, ros_args[2:] + extra, args.namespace, world.dir):
+                if rest:
+                    return spin_nodes(rest, args=ros_args + extra, namespace=args.namespace)
+                return _wait_for_interrupt()
     return spin_nodes(classes, args=ros_args + extra, namespace=args.namespace)
+
+
+class NodeProcesses:
+    """Context manager: each named node's console script as a child process, stopped by PID.
+
+    The children log to this terminal; they share this process's ROS domain.
+    """
+
+    def __init__(self, names, ros_args, namespace, log_dir):
+        self.names = names
+        self.ros_args = ros_args
+        self.namespace = namespace
+        self.log_dir = log_dir
+        self.procs = []
+
+    def __enter__(self):
+        from watercraft_msgs_py.procs import NodeProcess
+
+        domain = os.environ.get('ROS_DOMAIN_ID') or '0'
+        try:
+            for name in self.names:
+                command = [name, '--ros-args', '-r', f'__ns:={self.namespace}'] + self.ros_args
+                self.procs.append(NodeProcess(command, env={'ROS_DOMAIN_ID': domain},
+                                              name=name, log_dir=self.log_dir,
+                                              inherit_output=True).start())
+        except BaseException:
+            self.__exit__()
+            raise
+        return self.procs
+
+    def __exit__(self, *exc):
+        # the thrust node first: it puts the switches at off while the kill state still flows
+        for proc in sorted(self.procs, key=lambda p: p.name != 'thrust_node'):
+            try:
+                proc.stop()
+            except Exception as error:  # noqa: BLE001 - stop the others regardless
+                print(f'{proc.name}: {error}', file=sys.stderr)
+        return False
+
+
+def _wait_for_interrupt():
+    import threading
+
+    stopped = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stopped.set())
+    while not stopped.wait(0.5):
+        pass
+    return 0
