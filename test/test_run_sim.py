@@ -195,3 +195,19 @@ def test_sim_world_shore_keys_act_and_q_quits():
     with SimWorld(camera=False, shore=False) as world:
         assert world.shore is None and world.start_keys() is None
         assert 'none (run your own)' in world.describe()
+
+
+@pytest.mark.graph
+@pytest.mark.slow
+def test_run_sim_soak_has_no_kill_nobody_asked_for(tmp_path):
+    # A short version of `python -m watercraft_control.tools.sim_soak --minutes 10`: the
+    # whole default graph, an operator re-arming, driving and killing in cycles.
+    from watercraft_control.tools.sim_soak import format_result
+    from watercraft_control.tools.sim_soak import run_soak
+
+    result = run_soak(20.0, log_dir=tmp_path)
+    print(format_result(result))
+    assert result['cycles'] >= 1 and result['rearms'] >= 1
+    assert result['moving_s'] > 0, 'the operator never got the boat moving'
+    assert result['unrequested_kills'] == 0, format_result(result)
+    assert result['exit_code'] == 0
