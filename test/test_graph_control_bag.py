@@ -15,6 +15,7 @@ import threading
 import time
 
 import pytest
+from thrust_operator import NeutralFirst
 
 from watercraft_control.core.mixer import mix_skid_steer
 from watercraft_control.core.mixer import twist_to_throttle_steering
@@ -40,7 +41,9 @@ def model_detents(commands, t_end_s, step_s=0.01):
         hysteresis=p['hysteresis']))
     controller.on_positions_established(-2.0)
     controller.on_kill_state(-1.0, False)
-    out, pending, t = [], list(commands), -1.0
+    # the probe's neutral command (10 Hz) until the bag's first command, as in the test
+    neutral = [(round(-0.9 + 0.1 * i, 3), 0.0, 0.0) for i in range(9)]
+    out, pending, t = [], neutral + list(commands), -1.0
     while t <= t_end_s:
         controller.on_kill_state(t, False)  # the safety node republishes every 0.1 s
         while pending and pending[0][0] <= t:
@@ -59,6 +62,7 @@ def model_detents(commands, t_end_s, step_s=0.01):
 def test_bag_headings_and_commands_through_the_control_nodes(ros_context, executor, tmp_path):
     import rclpy
     from rclpy.context import Context
+    from geometry_msgs.msg import Twist
     from std_msgs.msg import Float64
     from std_msgs.msg import Int8MultiArray
 
@@ -95,6 +99,15 @@ def test_bag_headings_and_commands_through_the_control_nodes(ros_context, execut
                 assert time.monotonic() < deadline, 'the boat could not be re-armed'
                 executor.spin_once(timeout_sec=0.2)
 
+            # neutral first: zero until thrust_node reports that it may move, and on until
+            # the bag's first command is out (so no command timeout falls in between)
+            operator = NeutralFirst(node)
+            neutral = node.create_publisher(Twist, 'cmd_vel', 10)
+            bag_started = []
+            node.create_subscription(Twist, 'cmd_vel', lambda m: m.linear.x and
+                                     bag_started.append(True), 10)
+            node.create_timer(0.1, lambda: bag_started or neutral.publish(Twist()))
+            spin_until(executor, lambda: operator.may_move, 20, 'thrust_node ready to move')
             context = Context()
             rclpy.init(context=context)
             try:

@@ -64,6 +64,8 @@ class NodeProcess:
     inherit_output : bool
         The child writes to this process's stdout and stderr (a terminal shows its log)
         instead of the log files; ``tail()`` then has nothing to show.
+    inherit_stdin : bool
+        The child reads this process's stdin (keys in a terminal) instead of /dev/null.
 
     Examples
     --------
@@ -72,12 +74,13 @@ class NodeProcess:
     """
 
     def __init__(self, command, env=None, name=None, log_dir=None, cwd=None,
-                 inherit_output=False):
+                 inherit_output=False, inherit_stdin=False):
         self.command = [str(c) for c in command]
         self.name = name or Path(self.command[0]).name
         self.extra_env = dict(env or {})
         self.cwd = cwd
         self.inherit_output = inherit_output
+        self.stdin = None if inherit_stdin else subprocess.DEVNULL
         self.log_dir = Path(log_dir) if log_dir else Path(
             tempfile.mkdtemp(prefix=f'watercraft_{self.name}_'))
         self.stderr_path = self.log_dir / f'{self.name}.stderr.log'
@@ -94,13 +97,13 @@ class NodeProcess:
         env.setdefault('PYTHONUNBUFFERED', '1')
         command = resolve_command(self.command)
         if self.inherit_output:
-            self.process = subprocess.Popen(command, env=env, cwd=self.cwd,
-                                            stdin=subprocess.DEVNULL, start_new_session=True)
+            self.process = subprocess.Popen(command, env=env, cwd=self.cwd, stdin=self.stdin,
+                                            start_new_session=True)
             return self
         self.log_dir.mkdir(parents=True, exist_ok=True)
         with open(self.stderr_path, 'wb') as err, open(self.stdout_path, 'wb') as out:
             self.process = subprocess.Popen(
-                command, env=env, cwd=self.cwd, stdin=subprocess.DEVNULL, stdout=out,
+                command, env=env, cwd=self.cwd, stdin=self.stdin, stdout=out,
                 stderr=err, start_new_session=True)
         return self
 

@@ -242,11 +242,13 @@ class SwitchDrive:
     def _move(self, driver, side, detent):
         switch = self.calibration.switch(side)
         target = switch.target(detent)
+        # widened before the line goes out: a reply lost after the controller took the move
+        # must not make the count it then reports look untrustworthy
+        low, high = self._bounds[side] or (target, target)
+        self._bounds[side] = (min(low, target), max(high, target))
         driver.move_to(switch.axis, target)
         self._sent[side] = detent
         self.known_positions[side] = target
-        low, high = self._bounds[side] or (target, target)
-        self._bounds[side] = (min(low, target), max(high, target))
 
     def _poll(self, driver):
         counts = self._counts(driver)

@@ -105,7 +105,7 @@ class SafetyNode(Node):
         ``safety/trigger_kill`` (std_srvs/Trigger: kill now) and ``safety/rearm``
         (std_srvs/Trigger: clear the kill only when every source is clear; the refusal's
         message says why).  A re-arm never starts motion: the thrust node waits for a
-        command newer than it.
+        neutral command after it, then a new non-zero one.
     Parameters
         See ``PARAMETERS`` (all read-only): ``heartbeat_timeout_s`` (0.5),
         ``heartbeat_qos_deadline``, ``relay_port`` (''), ``relay_pin`` ('cts'),

@@ -53,6 +53,9 @@ class SoakOperator:
         self.causes = ''
         self.moving_s = 0.0
         self._moving_since = None
+        self.cycle_moving_s = []        # seconds away from off, per cycle
+        self.stop_reasons = {}          # thrust_node's reasons to hold off while driving
+        self.driving = False
         self.start_s = time.monotonic()
         # services only: the heartbeat and the relay are run --sim's own shore station
         self.shore = ShoreSimulator(namespace=namespace, heartbeat=False, relay_closed=None,
@@ -84,6 +87,13 @@ class SoakOperator:
 
     def _diag(self, msg):
         for status in msg.status:
+            if 'thrust_node' in status.name and self.driving:
+                values = {kv.key: kv.value for kv in status.values}
+                reason = values.get('stopped_reason', '?')
+                if reason != 'moving allowed':
+                    reason = reason.split(' (')[0]
+                    with self._lock:
+                        self.stop_reasons[reason] = self.stop_reasons.get(reason, 0) + 1
             if 'safety_node' in status.name:
                 values = {kv.key: kv.value for kv in status.values}
                 with self._lock:
@@ -148,6 +158,8 @@ def run_soak(seconds, namespace='/watercraft', log_dir=None, progress=None):
             first = False
             rearms += 1
             cycle_start = time.monotonic()
+            moved_before = operator.moving_s
+            operator.driving = True
             for when, action in DRIVE:
                 pause = cycle_start + when - time.monotonic()
                 if pause > 0:
@@ -156,7 +168,9 @@ def run_soak(seconds, namespace='/watercraft', log_dir=None, progress=None):
             pause = cycle_start + CYCLE_S - time.monotonic()
             if pause > 0:
                 time.sleep(pause)
+            operator.driving = False
             operator.kill()
+            operator.cycle_moving_s.append(round(operator.moving_s - moved_before, 1))
             cycles += 1
             if progress is not None:
                 progress(cycles, operator)
@@ -170,6 +184,9 @@ def run_soak(seconds, namespace='/watercraft', log_dir=None, progress=None):
             'unrequested_kills': len(operator.unrequested),
             'unrequested_detail': operator.unrequested,
             'moving_s': round(operator.moving_s, 1), 'exit_code': code,
+            'cycles_without_motion': sum(1 for m in operator.cycle_moving_s if m <= 0.0),
+            'cycle_moving_s': operator.cycle_moving_s,
+            'thrust_stop_reasons_while_driving': operator.stop_reasons,
             'load_average': tuple(round(v, 2) for v in os.getloadavg()),
             'cpus': os.cpu_count()}
 
@@ -180,6 +197,9 @@ def format_result(result):
              f'{result["unrequested_kills"]} kill(s) nobody asked for; switches away from '
              f'off {result["moving_s"]:.0f} s; exit {result["exit_code"]}; load average '
              f'{result["load_average"]} on {result["cpus"]} CPUs']
+    lines.append(f'  cycles without motion: {result["cycles_without_motion"]}; thrust_node '
+                 'holding off while driven (diagnostics samples): '
+                 f'{result["thrust_stop_reasons_while_driving"] or "never"}')
     for when, causes in result['unrequested_detail']:
         lines.append(f'  unrequested kill at {when:.1f} s: {causes}')
     return '\n'.join(lines)

@@ -5,10 +5,10 @@
     watercraft run --params-file my.yaml --namespace /boat1
     watercraft run --sim                    # the whole boat on one machine (simulated devices)
 
-With ``--sim``, safety_node and thrust_node run in processes of their own (as on the boat):
-the vision nodes, the simulated devices and the camera bag share this process's
+With ``--sim``, safety_node, thrust_node and link_node run in processes of their own (as on
+the boat): the vision nodes, the simulated devices and the camera bag share this process's
 interpreter, and a stall there (a 0.5 s GIL or CPU starvation on a 2-core machine) must not
-trip the safety node's own stall watchdog or delay a kill.
+trip the safety node's stall watchdog or delay a kill.
 """
 
 import argparse
@@ -24,7 +24,7 @@ from watercraft_vision.tools.node_table import VISION_NODES
 
 DEFAULT_NODES = VISION_NODES + CONTROL_NODES
 # With --sim these run as child processes (their console scripts), never beside the rest.
-OWN_PROCESS_NODES = ('safety_node', 'thrust_node')
+OWN_PROCESS_NODES = ('safety_node', 'thrust_node', 'link_node')
 
 
 def register(subparsers):
@@ -118,12 +118,12 @@ class NodeProcesses:
     def __enter__(self):
         from watercraft_msgs_py.procs import NodeProcess
 
-        domain = os.environ.get('ROS_DOMAIN_ID') or '0'
+        env = {'ROS_DOMAIN_ID': os.environ.get('ROS_DOMAIN_ID') or '0'}
         try:
             for name in self.names:
                 command = [name, '--ros-args', '-r', f'__ns:={self.namespace}'] + self.ros_args
-                self.procs.append(NodeProcess(command, env={'ROS_DOMAIN_ID': domain},
-                                              name=name, log_dir=self.log_dir,
+                self.procs.append(NodeProcess(command, env=env, name=name,
+                                              log_dir=self.log_dir,
                                               inherit_output=True).start())
         except BaseException:
             self.__exit__()
