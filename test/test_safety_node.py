@@ -173,7 +173,8 @@ def test_rearm_accepted_then_relay_opening_kills_and_latches(executor, ros_conte
 
 
 def test_lost_heartbeat_kills(executor, ros_context, shore, capfd):
-    node = make_safety_node(executor, ros_context, heartbeat_timeout_s=0.3)
+    node = make_safety_node(executor, ros_context, heartbeat_timeout_s=0.3,
+                            heartbeat_qos_deadline=True)
     sim = shore(rate_hz=20.0)
     probe = Probe(executor, ros_context)
     arm(probe, sim)
@@ -183,7 +184,7 @@ def test_lost_heartbeat_kills(executor, ros_context, shore, capfd):
     assert any(c.startswith('heartbeat') for c in node.latch.causes)
     # the operator is told why, whichever path (watchdog or DDS deadline) latched the kill
     assert 'killed: heartbeat' in capfd.readouterr().err
-    # The requested DDS deadline is in force: its event fires as well as the watchdog.
+    # The requested DDS deadline (an option) is in force: its event fires as well.
     spin_until(executor, lambda: node.deadline_misses > 0, 5.0, 'deadline missed event')
     ok, message = probe.call(topics.SAFETY_REARM)
     assert not ok and 'heartbeat lost' in message
