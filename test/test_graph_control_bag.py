@@ -30,6 +30,11 @@ from watercraft_msgs_py.testing import spin_until
 
 BAG = Path(__file__).resolve().parent.parent / 'bags' / 'turn_crossing'
 NS = '/watercraft'
+# The operator's neutral command stops when the player starts; the player's start-up (it
+# waits for its subscriber) must not count as a command timeout, which would close the
+# neutral-first gate again before the bag's first command.
+CMD_TIMEOUT_S = 3.0
+EXTRA_ARGS = {'thrust_node': ['-p', f'cmd_timeout_s:={CMD_TIMEOUT_S}']}
 
 
 def model_detents(commands, t_end_s, step_s=0.01):
@@ -37,7 +42,7 @@ def model_detents(commands, t_end_s, step_s=0.01):
     p = THRUST_PARAMETERS.defaults()
     controller = ThrustController(ThrustConfig(
         detent_interval_s=p['detent_interval_s'], reverse_delay_s=p['reverse_delay_s'],
-        cmd_timeout_s=p['cmd_timeout_s'], kill_timeout_s=p['kill_timeout_s'],
+        cmd_timeout_s=CMD_TIMEOUT_S, kill_timeout_s=p['kill_timeout_s'],
         hysteresis=p['hysteresis']))
     controller.on_positions_established(-2.0)
     controller.on_kill_state(-1.0, False)
@@ -80,7 +85,8 @@ def test_bag_headings_and_commands_through_the_control_nodes(ros_context, execut
     with SimWorld(camera=False, compass_profile=RecordedProfile(profile_file, loop=True),
                   shore_drives=False) as world:
         procs = [NodeProcess([name, '--ros-args', '-r', f'__ns:={NS}', '--params-file',
-                              world.params_file], name=name, log_dir=tmp_path).start()
+                              world.params_file] + EXTRA_ARGS.get(name, []), name=name,
+                             log_dir=tmp_path).start()
                  for name in ('heading_node', 'thrust_node', 'safety_node', 'link_node')]
         try:
             node = rclpy.create_node('control_probe', namespace=NS, context=ros_context)
@@ -99,25 +105,26 @@ def test_bag_headings_and_commands_through_the_control_nodes(ros_context, execut
                 assert time.monotonic() < deadline, 'the boat could not be re-armed'
                 executor.spin_once(timeout_sec=0.2)
 
-            # neutral first: zero until thrust_node reports that it may move, and on until
-            # the bag's first command is out (so no command timeout falls in between)
-            operator = NeutralFirst(node)
-            neutral = node.create_publisher(Twist, 'cmd_vel', 10)
-            bag_started = []
-            node.create_subscription(Twist, 'cmd_vel', lambda m: m.linear.x and
-                                     bag_started.append(True), 10)
-            node.create_timer(0.1, lambda: bag_started or neutral.publish(Twist()))
-            spin_until(executor, lambda: operator.may_move, 20, 'thrust_node ready to move')
             context = Context()
             rclpy.init(context=context)
             try:
                 player = BagPlayer(context, BAG, topics=[f'{NS}/cmd_vel'], wait_for_subscribers=1)
                 thread = threading.Thread(target=player.play, daemon=True)
+                # neutral first: zero until thrust_node reports that it may move, and on
+                # until the bag's first command is out (no command timeout in between)
+                operator = NeutralFirst(node)
+                neutral = node.create_publisher(Twist, 'cmd_vel', 10)
+                bag_started = []
+                node.create_subscription(Twist, 'cmd_vel', lambda m: m.linear.x and
+                                         bag_started.append(True), 10)
+                node.create_timer(0.1, lambda: bag_started or neutral.publish(Twist()))
+                spin_until(executor, lambda: operator.may_move, 20, 'thrust_node may move')
+                bag_started.append(True)         # the operator's hand off the stick
                 detents.clear()
                 thread.start()
                 spin_until(executor, lambda: not thread.is_alive(), 30, 'bag played')
-                ended = time.monotonic()
-                spin_until(executor, lambda: time.monotonic() - ended > 1.5, 5, 'settle')
+                spin_until(executor, lambda: detents and detents[-1][1] == (0, 0),
+                           CMD_TIMEOUT_S + 5, 'off after the commands stopped')
                 player.close()
             finally:
                 rclpy.try_shutdown(context=context)

@@ -240,9 +240,14 @@ def test_a_cmd_vel_flood_is_coalesced(rig):
     r = rig(cmd_timeout_s=2.0)
     r.arm()
     r.drive_to(0.4, 0.4, (2, 2))
-    for _ in range(2000):                    # far faster than command_min_interval_s
-        r.twist_pub.publish(Twist(linear=dict_to_vector(0.6 * 1.5)))
-    r.spin_until(lambda: r.node.controller.detents == (3, 3), 5.0, 'the newest command')
+
+    def flood():                             # bursts far faster than command_min_interval_s
+        surge = 0.0 if r.node.controller.needs_neutral else 0.6 * 1.5
+        for _ in range(200):
+            r.twist_pub.publish(Twist(linear=dict_to_vector(surge)))
+        r.publish_kill(False)
+        return r.node.controller.detents == (3, 3)
+    r.spin_until(flood, 10.0, 'the newest command')
     assert r.node.commands_dropped > 0
 
 
