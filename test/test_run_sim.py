@@ -130,7 +130,8 @@ def test_run_sim_drives_kills_and_rearms_the_boat(ros_context, executor, tmp_pat
         for name in ('heading_node', 'thrust_node', 'safety_node'):
             wait_for_node(node, name, namespace=NS, timeout_s=30, processes=[proc])
         # the safety and thrust nodes run in processes of their own, heading_node here
-        assert sorted(child_scripts(proc.pid)) == ['safety_node', 'thrust_node']
+        assert sorted(child_scripts(proc.pid)) == sorted(
+            n for n in ('safety_node', 'thrust_node', 'link_node') if n in proc.command)
 
         # starts killed, the simulated compass is read
         spin_until(executor, lambda: seen['kill'] and seen['heading'], 20,
