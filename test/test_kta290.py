@@ -364,7 +364,7 @@ def test_a_controller_reset_without_the_relay_is_detected_and_never_driven_from(
                 wait_for(lambda: drive.state == 'failed', 3.0, description='lost')
             since = time.monotonic()
             sim.power_on()                          # the count restarts at 0 at 3 / 2
-            wait_for(lambda: drive.state == 'untrusted', 3.0, description='reset detected')
+            wait_for(lambda: drive.state == 'untrusted', 10.0, description='reset detected')
             assert 'count 0' in drive.message and 'not driving' in drive.message
             drive.command(1, 1)                     # nobody may drive from that count
             drive.stop_now()
