@@ -83,6 +83,10 @@
     detent_interval_s: 0.25       # s: at most one detent step per switch per interval
     reverse_delay_s: 1.0          # s at off before reversing (ArduPilot MOT_REV_DELAY)
     hysteresis: 0.2               # detents: extra band before leaving a detent (0..0.5)
+    neutral_hold_s: 0.2           # s of neutral command needed after a kill, re-arm,
+                                  # timeout or refusal before motion (< cmd_timeout_s)
+    command_refuse_ratio: 1.5     # cmd_vel beyond 1.5 x the maxima is refused, not clipped
+    command_min_interval_s: 0.01  # s; faster commands are coalesced (the newest wins)
     update_period_s: 0.05         # s, control update (slew, timeouts), steady clock
     poll_period_s: 0.2            # s, PSTT position poll; also the liveness check
     reply_timeout_s: 0.1          # s to wait for one reply line
@@ -98,8 +102,9 @@
     heartbeat_timeout_s: 0.5      # s without safety/heartbeat -> kill (10 Hz shore
                                   # heartbeat; a 1 Hz ground station such as MAVProxy
                                   # needs 3.0, or `set heartbeat 10` there)
-    heartbeat_qos_deadline: true  # request a DDS deadline of heartbeat_timeout_s (the shore
-                                  # publisher must offer <= it; `watercraft sim shore` does)
+    heartbeat_qos_deadline: false # true: also request a DDS deadline of heartbeat_timeout_s
+                                  # (the publisher must offer <= it); false accepts any
+                                  # reliable publisher (the watchdog times it either way)
     relay_port: ''                # serial port sensing the relay on a modem-status pin;
                                   # '' = relay state from safety/relay_input
     relay_pin: cts                # cts | dsr | cd: asserted = relay closed (loop from DTR/RTS)
