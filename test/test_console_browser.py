@@ -129,13 +129,25 @@ def _text(driver, element_id):
     return driver.find_element(By.ID, element_id).text
 
 
-def _rearm(driver):
+def _rearm(driver, timeout_s=40.0):
+    """RE-ARM and confirm, as an operator would, again while the boat refuses (its graph
+    may still be starting: 'safety_node not reachable')."""
     from selenium.webdriver.common.by import By
 
-    wait_for(lambda: driver.find_element(By.ID, 'rearm').is_enabled(), 30, 'RE-ARM enabled')
-    driver.find_element(By.ID, 'rearm').click()
-    wait_for(lambda: driver.find_element(By.ID, 'confirm-yes'), 5, 'the confirmation')
-    driver.find_element(By.ID, 'confirm-yes').click()
+    deadline = time.monotonic() + timeout_s
+    while True:
+        wait_for(lambda: driver.find_element(By.ID, 'rearm').is_enabled(), 30,
+                 'RE-ARM enabled')
+        driver.find_element(By.ID, 'rearm').click()
+        wait_for(lambda: driver.find_element(By.ID, 'confirm-yes'), 5, 'the confirmation')
+        driver.find_element(By.ID, 'confirm-yes').click()
+        answer = wait_for(lambda: _text(driver, 'rearm-result') not in ('', 're-arming…')
+                          and _text(driver, 'rearm-result'), 15, 'the answer to RE-ARM')
+        if not answer.startswith('refused'):
+            break
+        if time.monotonic() > deadline:
+            raise AssertionError(f'the boat kept refusing the re-arm: {answer}')
+        time.sleep(0.5)
     wait_for(lambda: _text(driver, 'state') == 'ARMED', 10, 'ARMED')
 
 
