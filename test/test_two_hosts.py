@@ -88,17 +88,23 @@ def test_visitor_without_the_key_cannot_arm_keep_armed_or_drive():
         ahead = session.pack(m.manual_control_encode(1, 800, 0, 500, 0, 0))
         captured = [heartbeat, relay, arm, neutral, ahead]
         # The session itself, once: the boat accepts it and moves (the frames are potent).
+        # It arms with the stick at neutral for a while (the boat moves only on a command
+        # that follows a held neutral), then pushes it ahead; repeated until the graph is up.
         start = time.monotonic()
         deadline = start + 30.0
+        tick = 0
         while not rig.motion_since(start):
             assert time.monotonic() < deadline, 'the genuine session never moved the boat'
             rig.check_running()
+            stick = 800 if tick % 10 >= 6 else 0
             fresh = [session.pack(m.heartbeat_encode(mavlink.MAV_TYPE_GCS, 8, 0, 0, 0)),
-                     session.pack(m.named_value_int_encode(0, b'RELAY', 1)),
-                     session.pack(m.command_long_encode(1, 0, 400, 0, 1, 0, 0, 0, 0, 0, 0)),
-                     session.pack(m.manual_control_encode(1, 0, 0, 500, 0, 0)),
-                     session.pack(m.manual_control_encode(1, 800, 0, 500, 0, 0))]
+                     session.pack(m.named_value_int_encode(0, b'RELAY', 1))]
+            if tick % 10 == 0:
+                fresh.append(session.pack(m.command_long_encode(1, 0, 400, 0, 1, 0, 0, 0, 0,
+                                                                0, 0)))
+            fresh.append(session.pack(m.manual_control_encode(1, stick, 0, 500, 0, 0)))
             send_from_shore(rig, fresh)
+            tick += 1
             time.sleep(0.1)     # the session's own 10 Hz pace
         last_genuine = time.monotonic()
         # The session ends (the shore station died): the boat kills itself.

@@ -36,6 +36,7 @@ from watercraft_msgs_py.ros_env import isolated_ros_env
 from watercraft_msgs_py.udp_impairment import UdpImpairment
 
 BOAT_PORT = 14550
+NEUTRAL_HOLD_MARGIN_S = 0.4     # thrust_node's neutral_hold_s (0.2 s) and a margin
 BOAT_NODES = ('safety_node', 'thrust_node', 'link_node', 'heading_node')
 
 
@@ -283,6 +284,9 @@ class TwoHostRig:
                 snap = self.station.wait_for(
                     lambda s: s.armed is False or s.drive_gate == 'open', 10.0)
             if snap is not None and snap.armed:
+                # thrust_node also wants the neutral held for its neutral_hold_s (0.2 s)
+                # after the re-arm before a command moves the boat
+                time.sleep(NEUTRAL_HOLD_MARGIN_S)
                 self.station.drive(surge, 0.0)
                 moving = self.wait(lambda: self.motion_since(start) or
                                    self.station.state().armed is False, 10.0,
