@@ -8,13 +8,19 @@ imports (rclpy, OpenCV) happen inside the handlers.
 """
 
 import argparse
+import signal
 import sys
+import threading
 
 from watercraft_msgs_py.ros_env import apply_discovery_default
 
 
 class CommandError(Exception):
     """A user-facing failure: printed as ``watercraft: error: <message>``, exit status 2."""
+
+
+def _sigterm_as_interrupt(signum, frame):
+    raise KeyboardInterrupt
 
 
 def build_parser(command_modules, prog='watercraft', description=None):
@@ -32,17 +38,24 @@ def register_all(command_modules, subparsers):
 
 
 def run(parser, argv=None):
-    """Parse ``argv`` and run the chosen handler; return the process exit status."""
+    """Parse ``argv`` and run the chosen handler; return the process exit status.
+
+    Ctrl-C and SIGTERM are the ordinary way to stop a command: both reach the handler as
+    KeyboardInterrupt (so its ``finally`` blocks close what it writes), and a command
+    stopped so exits 0.
+    """
     args = parser.parse_args(argv)
     apply_discovery_default()   # every DDS tool of the command stays on this host by default
     if not getattr(args, 'handler', None):
         parser.print_help()
         return 0 if args.command is None else 2
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
     try:
         status = args.handler(args)
     except CommandError as exc:
         print(f'{parser.prog}: error: {exc}', file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        return 130
+        return 0
     return 0 if status is None else int(status)

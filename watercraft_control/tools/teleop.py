@@ -146,9 +146,11 @@ class TeleopPublisher:
         self.state.apply('stop')
         self._publish()  # a last explicit stop rather than waiting for the timeout
         self.executor.shutdown()
+        self._thread.join()
         self.node.destroy_node()
         if self._own_context:
             rclpy.try_shutdown(context=self.context)
+            self.context.destroy()
 
 
 def _read_keys(stream):

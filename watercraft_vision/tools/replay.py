@@ -5,10 +5,14 @@
 
 The nodes run as their own processes (their console scripts), in the isolated ROS
 environment, in the bag's namespace.  Everything they publish is recorded, with the input,
-into a new rosbag2 MCAP bag ``DIR``; then a summary is printed (frames in and out per node,
-latency per stage, detections against the ground-truth sidecar ``<bag>.truth.json`` where
-there is one) and pictures are written to ``DIR/pictures`` (overlay frames, a contact sheet,
-and Otsu-threshold traces across scale).
+into a new rosbag2 MCAP bag DIR; then a summary is printed (frames in and out per node,
+latency per stage, detections against the ground-truth sidecar <bag>.truth.json where
+there is one) and pictures are written to DIR/pictures (overlay frames, a contact sheet,
+and Otsu-threshold traces across scale); the nodes' logs go to DIR/logs.
+
+An existing DIR is refused; --force replaces it when it is a previous replay (a bag
+directory), never any other folder.  Ctrl-C or SIGTERM stops the replay: the nodes are
+stopped, the bag is closed and the summary covers the frames played so far.
 """
 
 import argparse
@@ -16,7 +20,10 @@ import json
 import math
 from pathlib import Path
 import shutil
+import signal
 import sys
+import tempfile
+import threading
 import time
 
 from watercraft_msgs_py import topics as T
@@ -40,7 +47,9 @@ def register(subparsers):
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('bag', help='rosbag2 directory or .mcap file')
     parser.add_argument('--out', help='output bag directory (default: next to the input, '
-                        'suffixed _replay; a previous replay there is replaced)')
+                        'suffixed _replay); it must not exist, unless --force')
+    parser.add_argument('--force', action='store_true',
+                        help='replace the output directory when it holds a previous replay')
     parser.add_argument('--rate', type=float, default=1.0, help='playback rate (default 1)')
     parser.add_argument('--namespace', help="namespace of the nodes (default: the bag's, "
                         'else /watercraft)')
@@ -82,14 +91,26 @@ def _namespace_of(topic_names):
     return None
 
 
-def _prepare_out(out):
+def _looks_like_a_replay(path):
+    # A replay output is a bag directory (an interrupted one may lack the summary); --force
+    # must never remove a folder that is not one, whatever path it is given.
+    return any((path / name).exists() for name in (SUMMARY_FILE, 'metadata.yaml', 'pictures'))
+
+
+def _prepare_out(out, force=False):
+    from watercraft_msgs_py.cli import CommandError
+
     out = Path(out)
-    if out.exists():
-        if (out / SUMMARY_FILE).is_file() or not any(out.iterdir()):
-            shutil.rmtree(out)  # our own previous replay
-        else:
-            from watercraft_msgs_py.cli import CommandError
-            raise CommandError(f'{out} exists and is not a previous replay; choose --out')
+    if not out.exists():
+        return out
+    if not out.is_dir():
+        raise CommandError(f'{out} exists and is not a directory; choose another --out')
+    if any(out.iterdir()) and not _looks_like_a_replay(out):
+        raise CommandError(f'{out} exists and is not a previous replay; choose another --out')
+    if any(out.iterdir()) and not force:
+        raise CommandError(f'{out} holds a previous replay; add --force to replace it, or '
+                           'choose another --out')
+    shutil.rmtree(out)
     return out
 
 
@@ -127,19 +148,23 @@ def replay_command(args):
         raise CommandError(f'{args.bag} has no {camera_topic} topic (topics: '
                            f'{", ".join(names) or "none"})')
     check_node_params(args.params_file, VISION_PROCESSES, namespace)
-    out = _prepare_out(args.out or default_out_dir(args.bag))
+    out = _prepare_out(args.out or default_out_dir(args.bag), force=args.force)
     truth = truth_sidecar(args.bag)
     result = run_replay(args.bag, out, namespace=namespace, rate=args.rate,
                         params_file=args.params_file, timeout_s=args.timeout,
                         extra_params=params_from_truth(truth), pace=not args.no_pace)
+    if not (out / 'metadata.yaml').is_file():
+        print('replay: interrupted before recording began; nothing written', file=sys.stderr)
+        return 0
     summary = summarise(out, namespace, truth)
     summary['run'] = result
     pictures = write_pictures(out, namespace, max_pictures=args.max_pictures)
     summary['pictures'] = [str(p) for p in pictures]
     (out / SUMMARY_FILE).write_text(json.dumps(summary, indent=2, default=_json_default))
     print(format_summary(summary, out))
-    problems = summary.get('problems', [])
-    return 1 if problems else 0
+    if result['interrupted']:
+        return 0  # stopped by the user: the partial replay is complete as far as it went
+    return 1 if summary.get('problems') else 0
 
 
 def params_from_truth(truth):
@@ -168,13 +193,15 @@ def run_replay(bag, out, namespace, rate=1.0, params_file=None, timeout_s=60.0,
     ``extra_params`` (``{node_name: {param: value}}``) go into a second params file after
     ``params_file``, so they win over it.  With ``pace`` each frame waits (at most 10 s)
     for the last stage's answer (the overlay, else the obstacles) before the next is played,
-    on top of the recorded timing.
+    on top of the recorded timing.  A KeyboardInterrupt (Ctrl-C; SIGTERM is turned into
+    one) ends the playing early: the nodes are stopped and the bag is closed either way.
+    The nodes' logs end up in ``out/logs`` (nowhere else once this returns).
 
     Returns
     -------
     dict
         ``published`` (messages played), ``recorded`` (per topic), ``wall_s``, ``logs``
-        (stderr log per node) and ``exit_codes``.
+        (stderr log per node), ``exit_codes`` and ``interrupted``.
     """
     import rclpy
     from rclpy.context import Context
@@ -199,8 +226,8 @@ def run_replay(bag, out, namespace, rate=1.0, params_file=None, timeout_s=60.0,
     info = bag_info(bag)
     frames = next(t.count for t in info.topics if t.name == _join(namespace, T.CAMERA_IMAGE))
     params = params_file or str(find_share_file('config', 'watercraft.yaml'))
-    log_dir = Path(out).parent / f'.{Path(out).name}_logs'
-    shutil.rmtree(log_dir, ignore_errors=True)
+    # the logs live in a temporary folder until the bag exists, then move into it
+    log_dir = Path(tempfile.mkdtemp(prefix='watercraft_replay_logs_'))
     params_args = ['--params-file', params]
     if extra_params:
         import yaml
@@ -216,9 +243,13 @@ def run_replay(bag, out, namespace, rate=1.0, params_file=None, timeout_s=60.0,
     context = Context()
     rclpy.init(context=context)
     started = time.monotonic()
-    recorder = player = None
+    recorder = player = node = executor = pacer = progress = None
     exit_codes = {}
     paced = None
+    interrupted = False
+    in_main_thread = threading.current_thread() is threading.main_thread()
+    previous_sigterm = signal.signal(signal.SIGTERM, _raise_interrupt) if in_main_thread \
+        else None
     try:
         node = rclpy.create_node('watercraft_replay', context=context)
         executor = SingleThreadedExecutor(context=context)
@@ -264,6 +295,7 @@ def run_replay(bag, out, namespace, rate=1.0, params_file=None, timeout_s=60.0,
                              timeout_s=timeout_s, processes=processes)
         if pacer is not None:
             pacer.wait_for_publisher(timeout_s)
+        log(f'replay: playing {frames} camera frames into {out}')
         player.play()
         progress.close()
         if pacer is not None:
@@ -278,22 +310,66 @@ def run_replay(bag, out, namespace, rate=1.0, params_file=None, timeout_s=60.0,
         except TimeoutError as exc:
             log(f'warning: {exc} (some frames were dropped or a node lagged)')
         recorder.drain(timeout_s=0.5)
+    except KeyboardInterrupt:
+        interrupted = True
+        log('replay: interrupted; stopping the nodes and closing the bag')
     finally:
-        if recorder is not None:
-            recorder.stop()
-        if player is not None:
-            player.close()
-        for proc in processes:
-            exit_codes[proc.name] = proc.stop() if proc.running else proc.poll()
-        rclpy.try_shutdown(context=context)
+        # A second Ctrl-C must not cut the closing short (a half-written bag, orphan nodes);
+        # every step below is bounded by its own timeout.
+        previous_sigint = signal.signal(signal.SIGINT, signal.SIG_IGN) if in_main_thread \
+            else None
+        try:
+            if progress is not None:
+                progress.close()
+            if player is not None:
+                player.stop()
+            if pacer is not None and paced is None:
+                pacer.close()
+            if recorder is not None:
+                recorder.stop()
+            if player is not None:
+                player.close()
+            if recorder is None and Path(out).is_dir():
+                shutil.rmtree(out, ignore_errors=True)  # stopped while the bag was created
+            for proc in processes:
+                exit_codes[proc.name] = proc.stop() if proc.running else proc.poll()
+            if executor is not None:
+                executor.shutdown()
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown(context=context)
+            # destroying the context releases the DDS participant (and its shared memory)
+            # now, not in the interpreter's teardown, where Fast DDS aborts
+            context.destroy()
+            logs = _move_logs(log_dir, Path(out), processes)
+        finally:
+            if in_main_thread:
+                signal.signal(signal.SIGINT, previous_sigint)
+                signal.signal(signal.SIGTERM, previous_sigterm)
     return {
         'published': getattr(player, 'published', 0),
         'recorded': dict(getattr(recorder, 'counts', {})),
         'wall_s': round(time.monotonic() - started, 2),
-        'logs': {p.name: str(p.stderr_path) for p in processes},
+        'logs': logs,
         'exit_codes': exit_codes,
         'paced': paced,
+        'interrupted': interrupted,
     }
+
+
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def _move_logs(log_dir, out, processes):
+    """Move the nodes' logs into ``out/logs`` (or drop them if no bag was written)."""
+    if not out.is_dir():
+        shutil.rmtree(log_dir, ignore_errors=True)
+        return {}
+    target = out / 'logs'
+    shutil.rmtree(target, ignore_errors=True)
+    shutil.move(str(log_dir), str(target))
+    return {p.name: str(target / p.stderr_path.name) for p in processes}
 
 
 def _stamp_ns(msg):
@@ -480,6 +556,7 @@ def _otsu_trace_pictures(out, namespace, pictures_dir, how_many=3):
     import cv2
     import numpy as np
 
+    from watercraft_msgs_py.bag import bag_info
     from watercraft_msgs_py.bag import read_messages
     from watercraft_msgs_py.image import image_to_array
     from watercraft_vision.core.camera import CameraModel
@@ -488,7 +565,11 @@ def _otsu_trace_pictures(out, namespace, pictures_dir, how_many=3):
     from watercraft_vision.drawing.plots import plot_otsu_trace
 
     psi, horizons, camera = {}, {}, None
-    wanted = [_join(namespace, t) for t in (T.PSI, T.HORIZON, T.CAMERA_INFO)]
+    present = {t.name for t in bag_info(out, scan=False).topics}
+    # camera_info is optional (a camera without calibration): then, as the obstacle node
+    # does, an ideal camera of the default field of view
+    wanted = [name for name in (_join(namespace, t) for t in (T.PSI, T.HORIZON, T.CAMERA_INFO))
+              if name in present]
     for topic, _, _, msg in read_messages(out, topics=wanted):
         if topic.endswith(T.CAMERA_INFO) and camera is None:
             camera = CameraModel.from_camera_info(msg)
@@ -519,14 +600,20 @@ def _fmt(value, unit='', digits=1):
 
 
 def format_summary(summary, out):
-    lines = [f'replay: {summary["frames_in"]} camera frames in; outputs in {out}']
-    lines.append(f'  {"node":<14}{"topic":<22}{"frames":>7}{"stage ms (med/max)":>22}'
-                 f'{"end-to-end ms (med/max)":>26}')
+    run = summary.get('run') or {}
+    head = f'replay: {summary["frames_in"]} camera frames in; outputs in {out}'
+    if run.get('interrupted'):
+        head = f'replay: INTERRUPTED after {summary["frames_in"]} camera frames; outputs in {out}'
+    lines = [head]
+    lines.append(f'  {"node":<14}{"topic":<22}{"frames":>7}  {"after input":<18}'
+                 f'{"ms after input":>16}{"ms after camera":>17}')
     for s in summary['stages']:
         lines.append(
-            f'  {s["node"]:<14}{s["topic"]:<22}{s["frames_out"]:>7}'
-            f'{_fmt(s["latency_ms_median"]) + " / " + _fmt(s["latency_ms_max"]):>22}'
-            f'{_fmt(s["end_to_end_ms_median"]) + " / " + _fmt(s["end_to_end_ms_max"]):>26}')
+            f'  {s["node"]:<14}{s["topic"]:<22}{s["frames_out"]:>7}  {s["after"]:<18}'
+            f'{_fmt(s["latency_ms_median"]) + " / " + _fmt(s["latency_ms_max"]):>16}'
+            f'{_fmt(s["end_to_end_ms_median"]) + " / " + _fmt(s["end_to_end_ms_max"]):>17}')
+    lines.append('  ms: median / max over the frames of the time the output was received less '
+                 'the time\n  the same frame was received on the input topic (or the camera)')
     truth = summary.get('truth')
     if truth:
         lines.append('  against the ground truth:')
