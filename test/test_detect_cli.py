@@ -145,3 +145,33 @@ def test_user_errors(tmp_path, capsys):
     assert main(['detect', str(bad), '--out', str(tmp_path / 'o')]) == 2
     assert 'cannot read' in capsys.readouterr().err
     assert main(['eval', str(tmp_path), str(tmp_path / 'nothing.jsonl')]) == 2
+
+
+def test_detect_skips_unreadable_images_and_ends_with_a_summary(tmp_path, capsys):
+    names = write_frames(tmp_path / 'images')
+    (tmp_path / 'images' / 'frame_01b.png').write_bytes(b'truncated')   # between two good
+    out = tmp_path / 'pred.jsonl'
+    assert main(['detect', str(tmp_path / 'images'), '--out', str(out), '--quiet']) == 0
+    assert [os.path.basename(r['image']) for r in read_lines(out)] == names
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[0] == (f'watercraft detect: skipping {tmp_path / "images" / "frame_01b.png"}: '
+                      'cannot read as an image')
+    assert err[-1].startswith(f'watercraft detect: 3 images -> {out} (1 skipped); '
+                              'horizon found in 3; ')
+    assert err[-1].endswith(' obstacles')
+
+
+@pytest.mark.parametrize('kind', ['horizon', 'boxes'])
+def test_eval_refuses_predictions_that_match_no_image(tmp_path, capsys, kind):
+    label = {'image': 'images/a.png', 'width': 100, 'height': 80}
+    label.update({'horizon': [[0, 40], [99, 40]]} if kind == 'horizon' else
+                 {'boxes': [{'class': 'watercraft', 'bbox': [10.0, 20.0, 8.0, 6.0]}]})
+    (tmp_path / 'labels.jsonl').write_text(json.dumps(label) + '\n')
+    pred = {'image': 'elsewhere/b.png', 'width': 100, 'height': 80,
+            'horizon': [[0, 40], [99, 40]], 'water_edge': [], 'obstacles': []}
+    (tmp_path / 'p.jsonl').write_text(json.dumps(pred) + '\n')
+    assert main(['eval', str(tmp_path), str(tmp_path / 'p.jsonl')]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ''
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and 'no prediction matches an image' in lines[0], lines

@@ -202,11 +202,19 @@ def run_detect(args):
         bar = tqdm(total=n_images or None, unit='img', file=sys.stderr,
                    desc='watercraft detect')
     out = sys.stdout if args.out == '-' else open(args.out, 'w', encoding='utf-8')
-    written = 0
+    written = skipped = horizons = obstacles = 0
     try:
         for kind, path in items:
             if kind == 'image':
-                frames = [(path,) + read_image(path) + (None,)]
+                try:
+                    frames = [(path,) + read_image(path) + (None,)]
+                except CommandError as exc:
+                    # one unreadable file in a folder must not lose the rest of the run
+                    print(f'watercraft detect: skipping {exc}', file=sys.stderr)
+                    skipped += 1
+                    if bar is not None:
+                        bar.update(1)
+                    continue
                 # an unrelated picture: with wavelength 0, choose again for it
                 pipeline.choose_wavelength_again()
             else:
@@ -217,9 +225,13 @@ def run_detect(args):
                     analysis = pipeline.process(image, encoding, camera)
                 except (ValueError, ImageFormatError) as exc:
                     print(f'watercraft detect: skipping {name}: {exc}', file=sys.stderr)
+                    skipped += 1
                     continue
                 out.write(json.dumps(analysis_to_record(name, analysis)) + '\n')
                 written += 1
+                horizons += bool(analysis.horizon.found)
+                if analysis.obstacles is not None:
+                    obstacles += len(analysis.obstacles.obstacles)
                 if args.overlay:
                     _write_overlay(args.overlay, name, image, encoding, analysis, written)
                 if bar is not None:
@@ -235,6 +247,11 @@ def run_detect(args):
         print(f'watercraft detect: automatic wavelengths: {summary}', file=sys.stderr)
     if written == 0:
         raise CommandError('no image could be processed')
+    where = 'standard output' if args.out == '-' else args.out
+    found = 'obstacles not sought' if args.no_obstacles else f'{obstacles} obstacles'
+    print(f'watercraft detect: {written} images -> {where}'
+          f'{f" ({skipped} skipped)" if skipped else ""}; horizon found in {horizons}; '
+          f'{found}', file=sys.stderr)
     return 0
 
 

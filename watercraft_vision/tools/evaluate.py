@@ -55,11 +55,18 @@ def run_eval(args):
             report = evaluate_boxes(labels_path, args.predictions,
                                     _half_images(labels_path, args.half))
             text = format_box_report(report)
+            matched = report['images'] - report['missing_predictions']
         else:
             report = eval_horizon.evaluate(args.dataset, args.predictions)
             text = eval_horizon.format_report(report)
+            matched = report['matched']
     except (ValueError, OSError) as exc:
         raise CommandError(str(exc)) from None
+    if matched == 0:
+        # scores of a dataset against nothing would read as a real (zero) result
+        raise CommandError(f'{args.predictions}: no prediction matches an image of '
+                           f'{labels_path} (first label: {labels[0].get("image")!r}); '
+                           'were they made from this dataset?')
     print(text)
     if args.json:
         with open(args.json, 'w', encoding='utf-8') as f:
