@@ -49,3 +49,62 @@ def test_replay_interrupted_closes_its_bag_and_leaves_nothing_beside_it(tmp_path
     assert sorted(p.name for p in tmp_path.iterdir()) == ['interrupted'], 'nothing beside'
     assert (out / 'logs' / 'psi_node.stderr.log').is_file()
     assert left == [], f'shared-memory segments left: {left}'
+
+
+def test_run_sim_stops_on_sigint_without_a_failed_callback():
+    probe = ExitProbe([_watercraft(), 'run', '--sim'])
+    probe.wait_output('the boat starts KILLED')
+    # the nodes are up and publishing once the safety node has said it started killed
+    probe.wait_output('killed at start-up')
+    probe.stop(signal.SIGINT)
+    code, text, left = probe.finish()
+    assert code == 0, text
+    assert 'never retrieved' not in text and 'callback failed' not in text, text
+    assert 'sim camera stopped' not in text, text
+    assert left == [], f'shared-memory segments left: {left}'
+
+
+SLOW_CALLBACK_NODE = r'''
+import gc, sys, threading
+from rclpy.node import Node
+from std_msgs.msg import Bool
+from watercraft_msgs_py.node_main import spin_nodes
+
+ended = threading.Event()
+
+class Slow(Node):
+    def __init__(self, **kwargs):
+        super().__init__('slow_callback', **kwargs)
+        self.pub = self.create_publisher(Bool, 'slow', 1)
+        self.create_timer(0.05, self.tick)
+
+    def tick(self):
+        try:
+            print('in callback', flush=True)
+            threading.Event().wait(0.5)        # a long callback, running at the interrupt
+            self.pub.publish(Bool(data=True))  # needs its node: not destroyed under it
+        finally:
+            ended.set()
+
+class Ticking(Node):
+    # keeps the spin waking up (so it sees the interrupt) while the slow callback runs
+    def __init__(self, **kwargs):
+        super().__init__('ticking', **kwargs)
+        self.create_timer(0.01, lambda: None)
+
+code = spin_nodes([Slow, Ticking], args=['x'])
+ended.wait(5.0)
+gc.collect()   # a failed callback's task reports here, as in a longer-lived process
+sys.exit(code)
+'''
+
+
+def test_an_interrupt_lets_running_callbacks_finish_before_the_nodes_go():
+    import sys
+    probe = ExitProbe([sys.executable, '-c', SLOW_CALLBACK_NODE])
+    probe.wait_output('in callback')
+    probe.stop(signal.SIGINT)
+    code, text, left = probe.finish()
+    assert code == 0, text
+    assert 'never retrieved' not in text and 'failed' not in text, text
+    assert left == []

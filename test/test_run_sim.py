@@ -196,6 +196,9 @@ def test_sim_world_shore_keys_act_and_q_quits():
     with SimWorld(camera=False, shore=False) as world:
         assert world.shore is None and world.start_keys() is None
         assert 'none (run your own)' in world.describe()
+        # no shore keys in this terminal: the banner must not offer them
+        assert 'key r here' not in world.describe()
+        assert 'from your shore station' in world.describe()
 
 
 @pytest.mark.graph

@@ -13,6 +13,7 @@ override, the node, the parameter and what it expects, and exit status 2 (``para
 import os
 import signal
 import sys
+import time
 
 from watercraft_msgs_py.params import check_arguments
 from watercraft_msgs_py.params import ParameterError
@@ -100,6 +101,8 @@ def spin_nodes(node_classes, args=None, namespace=None, multithreaded=True):
         # what the checks before rclpy.init could not see (rclpy's own parameters)
         status = _refuse(prog, exc)
     finally:
+        # nothing spins any more; the callbacks already handed to worker threads end first
+        _finish_running_callbacks(executor)
         for node in nodes:
             shutdown_hook = getattr(node, 'on_shutdown', None)
             if shutdown_hook is not None:
@@ -112,6 +115,23 @@ def spin_nodes(node_classes, args=None, namespace=None, multithreaded=True):
         executor.shutdown()
         rclpy.try_shutdown()
     return status
+
+
+def _finish_running_callbacks(executor, timeout_s=2.0):
+    """Let the callbacks a MultiThreadedExecutor still runs end while their nodes exist.
+
+    The interrupt leaves the spin in the main thread while worker threads may still be in a
+    callback; destroying the nodes under them makes those callbacks fail ("cannot use
+    Destroyable") and rclpy prints each unretrieved failure at exit.  rclpy keeps the
+    running tasks in ``_futures`` and has no public way to wait for them (its
+    ``shutdown`` does not wait either).
+    """
+    deadline = time.monotonic() + timeout_s
+    for task in list(getattr(executor, '_futures', ())):
+        while not task.done() and time.monotonic() < deadline:
+            time.sleep(0.005)
+        if task.done() and task.exception() is not None:
+            print(f'callback failed while stopping: {task.exception()}', file=sys.stderr)
 
 
 def node_main_for(node_class):

@@ -182,9 +182,14 @@ class SimWorld:
                   f'  shore station: none (run your own): watercraft shore --boat '
                   f'127.0.0.1:{self.link_port} --key-file {self.key_file} --view-port '
                   f'{self.view_port} [--console]'),
-                 f'  camera: {self.bag or "off"} (looped)',
-                 '  the boat starts KILLED: re-arm it with key r here, then drive it with '
-                 'w/s/a/d (space = neutral, k = kill, q = quit)']
+                 f'  camera: {self.bag or "off"} (looped)']
+        if self.shore:
+            lines.append('  the boat starts KILLED: re-arm it with key r here, then drive it '
+                         'with w/s/a/d (space = neutral, k = kill, q = quit)')
+        else:
+            # no shore keys in this terminal: the banner must not offer them
+            lines.append('  the boat starts KILLED: re-arm it from your shore station (its '
+                         'key r), then drive it from there')
         return '\n'.join(lines)
 
     def start_keys(self, stream=None, on_quit=None):
@@ -210,6 +215,10 @@ class SimWorld:
 
         if self._player is not None:
             self._player.stop()
+            if self._player_thread is not None:
+                # close the bag only once its reader is done with it
+                self._player_thread.join(5.0)
+                self._player_thread = None
             self._player.close()
             self._player = None
         if self._player_context is not None:
