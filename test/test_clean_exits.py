@@ -64,7 +64,7 @@ def test_run_sim_stops_on_sigint_without_a_failed_callback():
     assert left == [], f'shared-memory segments left: {left}'
 
 
-SLOW_CALLBACK_NODE = r'''
+SLOW_CALLBACK_NODE = r"""
 import gc, sys, threading
 from rclpy.node import Node
 from std_msgs.msg import Bool
@@ -96,7 +96,7 @@ code = spin_nodes([Slow, Ticking], args=['x'])
 ended.wait(5.0)
 gc.collect()   # a failed callback's task reports here, as in a longer-lived process
 sys.exit(code)
-'''
+"""
 
 
 def test_an_interrupt_lets_running_callbacks_finish_before_the_nodes_go():
