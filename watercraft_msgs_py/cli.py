@@ -8,6 +8,7 @@ imports (rclpy, OpenCV) happen inside the handlers.
 """
 
 import argparse
+import re
 import signal
 import sys
 import threading
@@ -21,6 +22,11 @@ class CommandError(Exception):
 
 def _sigterm_as_interrupt(signum, frame):
     raise KeyboardInterrupt
+
+
+def plain_text(docstring):
+    """A module docstring as plain text for ``--help`` (no reST double backticks)."""
+    return re.sub(r'``(.+?)``', r'\1', docstring or '')
 
 
 def build_parser(command_modules, prog='watercraft', description=None):

@@ -36,6 +36,7 @@ from watercraft_control.core.calibration import SIDES
 from watercraft_control.core.kta290 import DeviceError
 from watercraft_control.core.kta290 import KTA290
 from watercraft_control.core.kta290 import open_serial
+from watercraft_msgs_py.cli import plain_text
 
 
 class WizardAbort(Exception):
@@ -252,7 +253,7 @@ def _handler(args):
 def register(subparsers):
     parser = subparsers.add_parser(
         'calibrate', help='measure the rotary switches (interactive; writes the YAML)',
-        description=__doc__.split('\n\n')[0])
+        description=plain_text(__doc__.split('\n\n')[0]))
     parser.add_argument('--port', required=True, help='serial port of the stepper controller')
     parser.add_argument('--baud', type=int, default=57600)
     parser.add_argument('--side', choices=('port', 'starboard', 'both'), default='both')

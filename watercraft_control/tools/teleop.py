@@ -16,6 +16,7 @@ import threading
 import time
 
 from watercraft_msgs_py import topics as T
+from watercraft_msgs_py.cli import plain_text
 
 KEYS = {'w': 'faster', 's': 'slower', 'a': 'left', 'd': 'right', ' ': 'stop', 'x': 'stop',
         'q': 'quit'}
@@ -195,7 +196,7 @@ def teleop_command(args):
                 if action == 'quit':
                     break
         else:
-            print(__doc__.split('\n\n')[1], flush=True)
+            print(plain_text(__doc__.split('\n\n')[1]), flush=True)
             for key in _read_keys(sys.stdin):
                 action = KEYS.get(key.lower())
                 if action is None:
@@ -212,7 +213,7 @@ def teleop_command(args):
 def register(subparsers):
     parser = subparsers.add_parser(
         'teleop', help='drive the boat by cmd_vel from the keyboard or a script',
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+        description=plain_text(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--namespace', default=T.DEFAULT_NAMESPACE)
     parser.add_argument('--max-surge-speed', type=float, default=1.0, help='m/s')
     parser.add_argument('--max-yaw-rate', type=float, default=0.5, help='rad/s')

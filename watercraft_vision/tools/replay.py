@@ -27,6 +27,7 @@ import threading
 import time
 
 from watercraft_msgs_py import topics as T
+from watercraft_msgs_py.cli import plain_text
 
 VISION_PROCESSES = ('psi_node', 'horizon_node', 'obstacle_node', 'overlay_node')
 # (output topic, input topic it answers) per stage, for counts and latencies
@@ -44,7 +45,7 @@ SUMMARY_FILE = 'replay_summary.json'
 def register(subparsers):
     parser = subparsers.add_parser(
         'replay', help='play a bag through the vision node processes and record the outputs',
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+        description=plain_text(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('bag', help='rosbag2 directory or .mcap file')
     parser.add_argument('--out', help='output bag directory (default: next to the input, '
                         'suffixed _replay); it must not exist, unless --force')

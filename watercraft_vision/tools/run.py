@@ -16,6 +16,7 @@ import os
 import signal
 import sys
 
+from watercraft_msgs_py.cli import plain_text
 from watercraft_msgs_py.topics import DEFAULT_NAMESPACE
 from watercraft_vision.tools.node_table import CONTROL_NODES
 from watercraft_vision.tools.node_table import load_node_class
@@ -30,7 +31,7 @@ OWN_PROCESS_NODES = ('safety_node', 'thrust_node', 'link_node')
 def register(subparsers):
     parser = subparsers.add_parser(
         'run', help='run a set of nodes in one process (MultiThreadedExecutor)',
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+        description=plain_text(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('nodes', nargs='*', metavar='NODE',
                         help=f'nodes to run (default: all). Known: {", ".join(NODES)}')
     parser.add_argument('--params-file', help='ROS 2 parameters YAML (default: the installed '
