@@ -50,6 +50,12 @@ class RecordingSim:
     def status_line(self):
         return 'status'
 
+    def watch_status(self, out):
+        out(self.status_line())
+
+    def show_status_change(self):
+        pass
+
 
 def test_run_script_waits_until_each_time():
     clock = [0.0]
@@ -165,3 +171,35 @@ def test_cli_script_in_a_process(executor, ros_context):
     assert proc.returncode == 0, err
     assert 'open   -> relay OPEN' in out
     assert 'quit' in out
+
+
+@pytest.mark.graph
+def test_status_line_follows_the_boat_without_a_key(executor, ros_context):
+    from rclpy.parameter import Parameter
+
+    from watercraft_control.nodes.safety_node import SafetyNode
+
+    node = SafetyNode(context=ros_context, parameter_overrides=[
+        Parameter('rearm_holdoff_s', value=0.0), Parameter('diagnostics_period_s', value=0.2)])
+    executor.add_node(node)
+    lines = []
+    with ShoreSimulator(context=ros_context) as sim:
+        sim.watch_status(lines.append)
+        assert lines[0].startswith('boat: unknown (no safety/kill heard yet)')
+        # the start-up kill and its cause reach the line by themselves
+        spin_until(executor, lambda: any(line.startswith('boat: KILLED (start-up')
+                                         for line in lines), 20.0, 'start-up kill shown')
+        spin_until(executor, lambda: node.heartbeats > 0 and node.latch.relay_closed, 5.0,
+                   'heartbeat and relay seen')
+        import threading
+        answer = []
+        thread = threading.Thread(target=lambda: answer.append(sim.rearm(timeout_s=10.0)))
+        thread.start()
+        spin_until(executor, lambda: not thread.is_alive(), 20.0, 'rearm answered')
+        assert answer[0][0], answer
+        spin_until(executor, lambda: lines[-1].startswith('boat: armed'), 10.0, 'armed shown')
+        # the boat kills itself on the lost heartbeat: no key, the line says so and why
+        sim.stop_heartbeat()
+        spin_until(executor, lambda: lines[-1].startswith('boat: KILLED (heartbeat'), 10.0,
+                   'the own kill of the boat and its cause shown')
+        assert len(lines) == len(set(lines)), 'each line once'

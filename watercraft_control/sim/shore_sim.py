@@ -119,7 +119,10 @@ class ShoreSimulator:
         self._kill_event = threading.Condition(self._lock)
         self.killed = None                 # last safety/kill seen (None = none yet)
         self.killed_seen_s = None          # when safety/kill last turned true (monotonic)
+        self.kill_causes = None            # the safety node's causes (its /diagnostics)
         self.relay_state = None            # last safety/relay seen
+        self._status_out = None            # where status changes are shown (watch_status)
+        self._status_shown = None
         self.heartbeats_sent = 0
         self.last_heartbeat_sent_s = None
         self.relay_changed_s = None
@@ -135,6 +138,7 @@ class ShoreSimulator:
         from rclpy.clock import ClockType
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
+        from diagnostic_msgs.msg import DiagnosticArray
         from std_msgs.msg import Bool
         from std_msgs.msg import Header
         from std_srvs.srv import Trigger
@@ -158,6 +162,8 @@ class ShoreSimulator:
         self._relay_pub = node.create_publisher(Bool, topics.SAFETY_RELAY_INPUT, LATCHED_QOS)
         node.create_subscription(Bool, topics.SAFETY_KILL, self._kill_callback, LATCHED_QOS)
         node.create_subscription(Bool, topics.SAFETY_RELAY, self._relay_callback, LATCHED_QOS)
+        node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS,
+                                 self._diagnostics_callback, 10)
         self._trigger_client = node.create_client(Trigger, topics.SAFETY_TRIGGER_KILL)
         self._rearm_client = node.create_client(Trigger, topics.SAFETY_REARM)
         self._Trigger = Trigger
@@ -282,9 +288,41 @@ class ShoreSimulator:
                 self.killed_seen_s = now
             self.killed = killed
             self._kill_event.notify_all()
+        self.show_status_change()
 
     def _relay_callback(self, msg):
         self.relay_state = bool(msg.data)
+
+    def _diagnostics_callback(self, msg):
+        for status in msg.status:
+            if not status.name.endswith('safety_node'):
+                continue
+            values = {kv.key: kv.value for kv in status.values}
+            if 'causes' in values:
+                self.kill_causes = values['causes']
+                self.show_status_change()
+
+    def watch_status(self, out):
+        """Show the status line now with ``out`` and again whenever it changes.
+
+        The boat's own kills (a lost heartbeat, the relay, a stalled node) and their causes
+        arrive on ``safety/kill`` and ``/diagnostics`` without any key being pressed; the
+        line is shown from the executor's thread as they come.
+        """
+        with self._lock:
+            self._status_out = out
+            self._status_shown = None
+        self.show_status_change()
+
+    def show_status_change(self):
+        """Show the status line if it differs from the one shown last (see watch_status)."""
+        with self._lock:
+            out = self._status_out
+            line = self.status_line()
+            if out is None or line == self._status_shown:
+                return
+            self._status_shown = line
+        out(line)
 
     def wait_for_kill_state(self, killed, timeout_s=2.0):
         """Wait until ``safety/kill`` says ``killed``; returns True if it did in time."""
@@ -325,7 +363,14 @@ class ShoreSimulator:
         raise ValueError(f'unknown action {action!r}')
 
     def status_line(self):
-        kill = {None: 'unknown', True: 'KILLED', False: 'armed'}[self.killed]
+        if self.killed is None:
+            kill = 'unknown (no safety/kill heard yet)'
+        elif self.killed:
+            # the causes come with the safety node's diagnostics (about 1 Hz), after the kill
+            known = self.kill_causes not in (None, '', 'none')
+            kill = f'KILLED ({self.kill_causes})' if known else 'KILLED'
+        else:
+            kill = 'armed'
         relay = 'closed' if self._relay_closed else 'OPEN'
         heartbeat = f'on ({self.rate_hz:g} Hz)' if self._heartbeat_on else 'STOPPED'
         return f'boat: {kill} | relay: {relay} | heartbeat: {heartbeat}'
@@ -341,7 +386,8 @@ def run_script(sim, steps, out=print, clock=time.monotonic, sleep=time.sleep):
         out(f'{clock() - start:7.2f} s  {action:6s} -> {sim.do(action)}')
         if action == 'quit':
             return
-    out(sim.status_line())
+        sim.show_status_change()
+    sim.show_status_change()
 
 
 def run_interactive(sim, stream=None, out=print):
@@ -351,7 +397,7 @@ def run_interactive(sim, stream=None, out=print):
     """
     stream = stream or sys.stdin
     out(HELP)
-    out(sim.status_line())
+    sim.watch_status(out)
     restore = None
     if hasattr(stream, 'isatty') and stream.isatty():
         import termios
@@ -376,7 +422,7 @@ def run_interactive(sim, stream=None, out=print):
             if action == 'quit':
                 return 'quit'
             out(result)
-            out(sim.status_line())
+            sim.show_status_change()
     finally:
         if restore is not None:
             fd, saved, termios = restore
@@ -410,6 +456,8 @@ def shore_command(args):
         prefix = args.namespace.rstrip('/')
         print(f'shore station: heartbeat on {prefix}/{topics.SAFETY_HEARTBEAT} at '
               f'{args.rate:g} Hz, relay on {prefix}/{topics.SAFETY_RELAY_INPUT}', flush=True)
+        if steps is not None:
+            sim.watch_status(lambda line: print(line, flush=True))
         if args.rearm:
             sim.wait_for_kill_state(True, timeout_s=5.0)
             print(sim.do('rearm'), flush=True)
