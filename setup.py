@@ -18,6 +18,18 @@ def share(*parts):
     return os.path.join('share', PACKAGE, *parts)
 
 
+def sample_bags():
+    """(share/watercraft/bags/<name>, files) per bundled bag folder (a bag with metadata)."""
+    entries = []
+    for folder in sorted(glob('bags/*/metadata.yaml')):
+        name = os.path.basename(os.path.dirname(folder))
+        if name.endswith('_replay'):
+            continue  # a replay's output in a working tree, not a sample
+        files = sorted(glob(f'bags/{name}/*.mcap') + [folder])
+        entries.append((share('bags', name), files))
+    return entries
+
+
 setup(
     name=PACKAGE,
     version='0.1.0',
@@ -32,7 +44,7 @@ setup(
         (share('config'), glob('config/*.yaml') + glob('config/*.xml')),
         (share('launch'), glob('launch/*.launch.py')),
         (share('bags'), glob('bags/*.json')),
-    ],
+    ] + sample_bags(),
     # The ROS wheels (rclpy, message packages) are deliberately not listed: on a ROS
     # install they come from apt and pip must not pull PyPI wheels over them.  See
     # requirements-ros-wheels.txt for a plain machine.

@@ -52,8 +52,10 @@
 /**/heading_node:
   ros__parameters:
     # Fluxgate compass, NMEA 0183 HDG/HDM/HDT (README, "Compass").
-    port: /dev/ttyUSB0            # serial device or pty link (`watercraft sim compass`:
-                                  # /tmp/watercraft/compass); absent at start is fine
+    # A placeholder: set the compass adapter's stable name (ls -l /dev/serial/by-id/) in
+    # your own params file; the compass and the stepper controller are two devices.
+    port: /dev/serial/by-id/SET-ME-compass-adapter  # or a pty link (`watercraft sim
+                                  # compass`: /tmp/watercraft/compass); absent at start is fine
     baud: 4800                    # 8N1; KVH 4800, Honeywell HMR3000 19200
     timeout_s: 1.5                # s: no heading older than this is published; ERROR after
     heading_reference: magnetic   # magnetic | true
@@ -69,8 +71,9 @@
   ros__parameters:
     # Two rotary speed switches turned by a KTA-290 style stepper controller
     # (README, "Propulsion"; port axis 1, starboard axis 2).
-    port: /dev/ttyUSB0            # serial device or pty link (`watercraft sim steppers`:
-                                  # /tmp/watercraft_steppers); absent at start is fine
+    # A placeholder, like the compass's: the stepper controller's stable name.
+    port: /dev/serial/by-id/SET-ME-stepper-controller  # or a pty link (`watercraft sim
+                                  # steppers`: /tmp/watercraft_steppers); absent at start is fine
     baud: 57600                   # 8N1
     calibration_file: ''          # '' = the installed config/rotary_switches.yaml
     max_surge_speed: 1.5          # m/s of cmd_vel linear.x that means full throttle

@@ -12,7 +12,6 @@ import signal
 import subprocess
 import sys
 import sysconfig
-import time
 
 import pytest
 
@@ -128,20 +127,94 @@ def test_an_installed_node_console_script_starts_and_stops_on_sigint(fresh_venv,
     assert code == 0, f'exit {code}:\n{log.read_text()}'
 
 
-def test_colcon_build_installs_nodes_into_lib_and_share(tmp_path):
+@pytest.fixture(scope='module')
+def colcon_install(tmp_path_factory):
     colcon = shutil.which('colcon') or str(Path(sys.executable).parent / 'colcon')
     if not Path(colcon).exists():
         pytest.fail('colcon is not installed (requirements-test.txt installs it)')
-    workspace = tmp_path / 'ws'
+    workspace = tmp_path_factory.mktemp('colcon') / 'ws'
     _copy_tracked_tree(workspace / 'src' / 'watercraft')
-    start = time.monotonic()
     result = subprocess.run(
         [colcon, 'build', '--event-handlers', 'console_direct-'], cwd=workspace,
         capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stdout + result.stderr
-    install = workspace / 'install' / 'watercraft'
+    return workspace / 'install' / 'watercraft'
+
+
+def test_colcon_build_installs_nodes_into_lib_and_share(colcon_install):
+    install = colcon_install
     for name in NODES + ('watercraft',):
         assert (install / 'lib' / 'watercraft' / name).is_file(), name
     for rel in ('package.xml', 'config/watercraft.yaml', 'launch/watercraft.launch.py'):
         assert (install / 'share' / 'watercraft' / rel).is_file(), rel
-    assert time.monotonic() - start < 300
+    # the sample bags as bag folders, not only their truth sidecars
+    for bag in sorted((ROOT / 'bags').glob('*/metadata.yaml')):
+        if bag.parent.name.endswith('_replay'):
+            continue
+        installed = install / 'share' / 'watercraft' / 'bags' / bag.parent.name
+        assert (installed / 'metadata.yaml').is_file(), installed
+        assert list(installed.glob('*.mcap')), installed
+
+
+def test_package_xml_names_only_resolvable_dependencies():
+    import xml.etree.ElementTree as ET
+    depends = [e.text for e in ET.parse(ROOT / 'package.xml').getroot()
+               if e.tag.endswith('depend')]
+    # rosdep has no "-pip" keys for these: a rosdep install would fail on them
+    assert not [d for d in depends if d.endswith('-pip')], depends
+    assert {'launch', 'launch_ros'} <= set(depends), 'the launch file needs them'
+
+
+def test_shipped_config_gives_the_compass_and_the_steppers_different_ports():
+    import yaml
+    config = yaml.safe_load((ROOT / 'config' / 'watercraft.yaml').read_text())
+    compass = config['/**/heading_node']['ros__parameters']['port']
+    steppers = config['/**/thrust_node']['ros__parameters']['port']
+    assert compass != steppers
+
+
+def test_launch_file_runs_the_node_table_with_the_shipped_then_the_extra_params():
+    import ast
+
+    from watercraft_vision.tools import node_table
+
+    source = (ROOT / 'launch' / 'watercraft.launch.py').read_text()
+    tree = ast.parse(source)
+    imported = {alias.name for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)
+                and node.module == 'watercraft_vision.tools.node_table'
+                for alias in node.names}
+    assert {'VISION_NODES', 'CONTROL_NODES'} <= imported
+    assert set(node_table.VISION_NODES + node_table.CONTROL_NODES) == set(NODES) | {
+        'overlay_node'}
+    declared = [call.args[0].value for call in ast.walk(tree) if isinstance(call, ast.Call)
+                and getattr(call.func, 'id', '') == 'DeclareLaunchArgument']
+    assert {'params_file', 'extra_params_file', 'namespace'} <= set(declared)
+    try:
+        from launch import LaunchContext
+    except ImportError:
+        return  # the launch packages come with a ROS install, not with the PyPI wheels
+    import runpy
+    module = runpy.run_path(str(ROOT / 'launch' / 'watercraft.launch.py'))
+    context = LaunchContext()
+    context.launch_configurations.update({'params_file': '/a.yaml',
+                                          'extra_params_file': '/b.yaml'})
+    nodes = module['node_actions'](context)
+    assert [n.node_executable for n in nodes] == list(
+        node_table.VISION_NODES + node_table.CONTROL_NODES)
+
+
+def test_run_sim_from_the_colcon_install_finds_its_bag(colcon_install, tmp_path):
+    from exit_probe import ExitProbe
+
+    install = colcon_install
+    site = next((install / 'lib').glob('python3*/site-packages'))
+    env = {'PYTHONPATH': f'{site}{os.pathsep}{os.environ.get("PYTHONPATH", "")}',
+           'AMENT_PREFIX_PATH': f'{install}{os.pathsep}{os.environ.get("AMENT_PREFIX_PATH")}'}
+    probe = ExitProbe([install / 'lib' / 'watercraft' / 'watercraft', 'run', '--sim'],
+                      cwd=tmp_path, env=env)
+    probe.wait_output('the boat starts KILLED')
+    probe.stop(signal.SIGINT)
+    code, text, _ = probe.finish()
+    assert code == 0, text
+    bag = install / 'share' / 'watercraft' / 'bags' / 'turn_crossing'
+    assert f'camera: {bag} (looped)' in text, text
