@@ -20,6 +20,9 @@ from watercraft_msgs_py.testing import wait_for
 
 FAST = WizardSettings(sweep_from=-115, sweep_to=190, increment=1,
                       ramp=Ramp(accs=4000, acci=100, accf=8000))
+# a prompt at every step in one pass each way (what the coarse and fine passes replace)
+EVERY_STEP = WizardSettings(sweep_from=-115, sweep_to=190, increment=1, coarse_step=1,
+                            ramp=FAST.ramp)
 
 
 class Operator:
@@ -65,8 +68,15 @@ def driver(sim):
 def test_wizard_measures_the_hidden_truth_and_targets_engage(sim, driver, tmp_path):
     out = tmp_path / 'rotary_switches.yaml'
     said = []
-    cal = calibrate(driver, SIDES, out, Operator(sim, 'port'), said.append, FAST)
+    operator = Operator(sim, 'port')
+    cal = calibrate(driver, SIDES, out, operator, said.append, FAST)
     assert out.exists() and load_calibration(out) == cal
+    # coarse, then fine only around each change: a fraction of the 4 x 305 prompts of a
+    # prompt per step, and every prompt says how far the wizard has got
+    sweeps = [p for p in operator.prompts if ' cw ' in p or ' ccw ' in p]
+    assert len(sweeps) < 500, len(sweeps)
+    assert all('(coarse ' in p or '(fine, change ' in p for p in sweeps)
+    assert any('(coarse 39/39)' in p for p in sweeps)
     assert any('wrote' in line for line in said)
     for side in SIDES:
         truth = sim.truth.switch(side)
@@ -128,7 +138,7 @@ def test_non_overlapping_marks_are_refused_naming_the_detent(sim, driver):
         return late.pop(0) if len(late) > 12 else '\n'
 
     with pytest.raises(CalibrationError, match=r'port detent -2: .*do not overlap'):
-        run_wizard(driver, 'port', 1, slow, lambda text: None, FAST)
+        run_wizard(driver, 'port', 1, slow, lambda text: None, EVERY_STEP)
 
 
 def test_cli_registers_calibrate():
@@ -167,4 +177,4 @@ def test_cli_wizard_over_stdin_and_stdout(sim, tmp_path, monkeypatch):
     assert written.starboard.targets == {d: t - shift
                                          for d, t in sim.truth.starboard.targets.items()}
     assert 'wrote' in screen.getvalue()
-    assert len(operator.prompts) > 2 * 300
+    assert len(operator.prompts) < 300

@@ -1,8 +1,10 @@
 """``watercraft calibrate``: measure the rotary switches' engagement ranges on the boat.
 
-The wizard turns one switch at a time slowly, one increment per prompt, first clockwise over
-the whole travel and then anticlockwise back, and the operator says, at each position, what
-the switch did there (watching the switch or listening for the motor):
+The wizard turns one switch at a time slowly, first clockwise over the whole travel and then
+anticlockwise back, stopping every ``--coarse-step`` steps; then it goes over the travel once
+more each way, stopping at every ``--increment`` only where the switch changed in the coarse
+pass.  At each stop the operator says what the switch did since the last stop (watching the
+switch or listening for the motor), and each prompt shows how far the wizard has got:
 
 - Enter: nothing changed;
 - ``e``: a position has just engaged here;
@@ -21,6 +23,7 @@ plain lines on stdin, so a program can run the wizard (the tests do, against the
 """
 
 from dataclasses import dataclass
+from dataclasses import replace
 from pathlib import Path
 import sys
 import time
@@ -47,7 +50,9 @@ class WizardAbort(Exception):
 class WizardSettings:
     sweep_from: int = -120        # steps, below detent -2 (relative to off at start)
     sweep_to: int = 200           # steps, above detent 5
-    increment: int = 1            # steps per prompt
+    increment: int = 1            # steps per prompt of the fine pass
+    coarse_step: int = 8          # steps per prompt of the coarse pass (below the narrowest
+                                  # engagement range; <= increment: one pass at increment)
     start_position: int = 0       # step count given to the off position at the start
     ramp: Ramp = Ramp(accs=100, acci=10, accf=200)   # slow: the operator must see it
     move_timeout_s: float = 10.0
@@ -92,8 +97,83 @@ def _ranges_from_marks(marks, order, direction, sign, increment, side):
     return ranges
 
 
+ANSWERS = ('', 'e', 'd', 'de')
+
+
+def _grid(start, end, step):
+    """Positions after ``start`` up to ``end`` (both ways), ``step`` apart, ending at ``end``."""
+    sign = 1 if end > start else -1
+    points = list(range(start + sign * step, end, sign * step))
+    return points + [end] if not points or points[-1] != end else points
+
+
+def _ask_change(ask, prompt):
+    key = ask(prompt).strip().lower()
+    if key not in ANSWERS + ('q',):
+        key = ask(f'{prompt.rstrip(": ")} (Enter, e, d, de or q): ').strip().lower()
+        if key not in ANSWERS + ('q',):
+            raise WizardAbort(f'unknown answer {key!r}')
+    if key == 'q':
+        raise WizardAbort('quit')
+    return key
+
+
+def _move(driver, axis, position, s):
+    driver.move_to(axis, position)
+    _wait_at(driver, axis, position, s.move_timeout_s)
+
+
+def _coarse_pass(driver, axis, side, direction, start, end, ask, s):
+    """Prompt every ``coarse_step``; return the intervals ``(before, at, answer)`` that changed."""
+    changes = []
+    positions = _grid(start, end, s.coarse_step)
+    before = start
+    for k, position in enumerate(positions, 1):
+        _move(driver, axis, position, s)
+        key = _ask_change(ask, f'{side} {direction} {position} (coarse {k}/{len(positions)}): ')
+        if key:
+            changes.append((before, position, key))
+        before = position
+    return changes
+
+
+def _fine_pass(driver, axis, side, direction, end, changes, ask, s):
+    """Travel to ``end`` again, prompting every ``increment`` only inside the
+    intervals where the coarse pass saw a change; return the marks ``(position, answer)``.
+
+    The travel is in one direction from a position below (or above) every detent, as the
+    coarse pass's was, so the spring-loaded switch is in the same state at each position:
+    hysteresis makes a switch approached from the other side engage elsewhere.
+    """
+    marks = []
+    for n, (before, at, expected) in enumerate(changes, 1):
+        _move(driver, axis, before, s)   # nothing changed on the way here (coarse pass)
+        seen = ''
+        for position in _grid(before, at, s.increment):
+            _move(driver, axis, position, s)
+            key = _ask_change(ask, f'{side} {direction} {position} (fine, change {n}/'
+                                   f'{len(changes)}): ')
+            if key:
+                marks.append((position, key))
+                seen += key
+            if sorted(seen) == sorted(expected):
+                break
+        if sorted(seen) != sorted(expected):
+            raise WizardAbort(f'{side} {direction}: between {before} and {at} the coarse pass '
+                              f'saw "{expected}", the fine pass "{seen}"; run the wizard again')
+    _move(driver, axis, end, s)
+    return marks
+
+
 def run_wizard(driver, side, axis, ask, say, settings=None):
     """Measure one switch; return its :class:`SwitchCalibration`.
+
+    A coarse pass each way (a prompt every ``coarse_step``) finds the intervals where the
+    switch changed; a fine pass each way then prompts every ``increment`` only inside them.
+    The ranges are those a prompt at every increment would give, for about a sixth of the
+    prompts at the defaults.  ``coarse_step`` must stay below the narrowest engagement
+    range, or an engagement and its let-go could fall in one coarse interval unseen;
+    ``coarse_step <= increment`` prompts at every increment in one pass each way.
 
     Parameters
     ----------
@@ -118,8 +198,8 @@ def run_wizard(driver, side, axis, ask, say, settings=None):
         overlap); the message names the detent.
     """
     s = settings or WizardSettings()
-    if s.increment <= 0 or s.sweep_from >= s.sweep_to:
-        raise ValueError('need increment > 0 and sweep_from < sweep_to')
+    if s.increment <= 0 or s.coarse_step <= 0 or s.sweep_from >= s.sweep_to:
+        raise ValueError('need increment > 0, coarse_step > 0 and sweep_from < sweep_to')
     say(f'{side}: the wizard turns the switch through every speed, ahead and astern; with '
         'the relay closed the propeller WILL turn: moor the boat, keep people clear')
     answer = ask(f'Set the {side} switch at OFF by hand (stepper axis {axis}), then press '
@@ -130,42 +210,46 @@ def run_wizard(driver, side, axis, ask, say, settings=None):
     driver.set_ramp(axis, s.ramp)
     driver.define_position(axis, s.start_position)
     say(f'{side}: moving to {s.sweep_from} (anticlockwise) to start the clockwise sweep')
-    driver.move_to(axis, s.sweep_from)
-    _wait_at(driver, axis, s.sweep_from, s.move_timeout_s)
+    _move(driver, axis, s.sweep_from, s)
     answer = ask(f'{side}: at {s.sweep_from}, below every position (nothing engaged); press '
                  'Enter to start the clockwise sweep (q to quit): ').strip().lower()
     if answer == 'q':
         raise WizardAbort('quit')
+    say('At each position, what changed since the last prompt: Enter = nothing, '
+        'e = a position engaged, d = it let go, de = both, q = quit')
+    ends = {'cw': (s.sweep_from, s.sweep_to), 'ccw': (s.sweep_to, s.sweep_from)}
+    two_level = s.coarse_step > s.increment
+    try:
+        if two_level:
+            coarse = {}
+            for direction in ('cw', 'ccw'):
+                coarse[direction] = _coarse_pass(driver, axis, side, direction,
+                                                 *ends[direction], ask, s)
+            say(f'{side}: {len(coarse["cw"]) + len(coarse["ccw"])} changes found; now in '
+                f'steps of {s.increment} around each')
+            marks = {direction: _fine_pass(driver, axis, side, direction, ends[direction][1],
+                                           coarse[direction], ask, s)
+                     for direction in ('cw', 'ccw')}
+        else:
+            marks = {}
+            for direction in ('cw', 'ccw'):
+                fine = replace(s, coarse_step=s.increment)
+                changes = _coarse_pass(driver, axis, side, direction, *ends[direction],
+                                       ask, fine)
+                marks[direction] = [(at, key) for _, at, key in changes]
+    except WizardAbort:
+        driver.stop()
+        raise
     sweeps = {}
-    plan = (('cw', 1, range(s.sweep_from + s.increment, s.sweep_to + 1, s.increment)),
-            ('ccw', -1, range(s.sweep_to - s.increment, s.sweep_from - 1, -s.increment)))
-    say('At each position: Enter = no change, e = engaged here, d = let go here, '
-        'de = both, q = quit')
-    for direction, sign, positions in plan:
-        marks = []
-        for position in positions:
-            driver.move_to(axis, position)
-            _wait_at(driver, axis, position, s.move_timeout_s)
-            key = ask(f'{side} {direction} {position}: ').strip().lower()
-            if key == 'q':
-                driver.stop()
-                raise WizardAbort('quit')
-            if key not in ('', 'e', 'd', 'de'):
-                key = ask(f'{side} {direction} {position} (Enter, e, d, de or q): ')
-                key = key.strip().lower()
-                if key not in ('', 'e', 'd', 'de'):
-                    raise WizardAbort(f'unknown answer {key!r}')
-            if key:
-                marks.append((position, key))
+    for direction, sign in (('cw', 1), ('ccw', -1)):
         order = DETENTS if direction == 'cw' else tuple(reversed(DETENTS))
-        sweeps[direction] = _ranges_from_marks(marks, order, direction, sign, s.increment,
-                                               side)
+        sweeps[direction] = _ranges_from_marks(marks[direction], order, direction, sign,
+                                               s.increment, side)
     data = {'axis': axis, 'detents': {
         d: {'cw': list(sweeps['cw'][d]), 'ccw': list(sweeps['ccw'][d])} for d in DETENTS}}
     switch = parse_switch(side, data)
     off = switch.target(0)
-    driver.move_to(axis, off)
-    _wait_at(driver, axis, off, s.move_timeout_s)
+    _move(driver, axis, off, s)
     for detent in DETENTS:
         r = switch.detents[detent]
         say(f'{side} detent {detent:+d}: cw {list(r.cw)} ccw {list(r.ccw)} -> target '
@@ -222,7 +306,8 @@ def _handler(args):
         raise CommandError('--speed-hz must be in (0, 40000]')
     speed = int(args.speed_hz)
     settings = WizardSettings(sweep_from=args.sweep_from, sweep_to=args.sweep_to,
-                              increment=args.increment, start_position=args.start_position,
+                              increment=args.increment, coarse_step=args.coarse_step,
+                              start_position=args.start_position,
                               ramp=Ramp(accs=max(1, speed // 2), acci=10, accf=speed))
 
     def ask(prompt):
@@ -262,7 +347,10 @@ def register(subparsers):
     parser.add_argument('--sweep-from', type=int, default=WizardSettings.sweep_from)
     parser.add_argument('--sweep-to', type=int, default=WizardSettings.sweep_to)
     parser.add_argument('--increment', type=int, default=WizardSettings.increment,
-                        help='steps per prompt (1 for exact ranges)')
+                        help='steps per prompt of the fine pass (1 for exact ranges)')
+    parser.add_argument('--coarse-step', type=int, default=WizardSettings.coarse_step,
+                        help='steps per prompt of the coarse pass, below the narrowest '
+                        'engagement range (default: %(default)s; <= --increment: one pass)')
     parser.add_argument('--start-position', type=int, default=0,
                         help='step count of the off position at the start')
     parser.add_argument('--speed-hz', type=int, default=200,
