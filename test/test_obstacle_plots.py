@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from watercraft_vision.drawing.plots import draw_obstacles
+from watercraft_vision.drawing.overlay import draw_obstacles
 from watercraft_vision.drawing.plots import plot_otsu_trace
 from watercraft_vision.core.obstacles import Obstacle
 from watercraft_vision.core.obstacles import ObstacleResult
@@ -34,7 +34,7 @@ def test_plot_otsu_trace_marks_the_choice():
     red = (img[:, :, 2] > 200) & (img[:, :, 1] < 80) & (img[:, :, 0] < 80)
     assert red.any()                                  # the chosen point's circle
     flat = plot_otsu_trace(ObstacleResult.empty(10, 10))
-    assert flat.shape == (320, 480, 3)
+    assert flat.shape == (420, 640, 3)
     none = ObstacleResult([], np.zeros((5, 5), np.uint8), None, None, np.array([1.0, 2.0]),
                           np.array([3.0, 2.0]))
     img = plot_otsu_trace(none)

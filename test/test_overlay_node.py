@@ -9,6 +9,8 @@ import pytest
 from watercraft_msgs_py.frames import heading_deg_to_enu_yaw
 from watercraft_msgs_py.frames import yaw_to_quaternion
 from watercraft_vision.drawing import inputs as overlay_inputs
+from watercraft_vision.drawing import palette
+from watercraft_vision.drawing.overlay import draw_overlay
 from watercraft_vision.scenes import LABEL_FIRST_OBSTACLE
 from watercraft_vision.scenes import make_scene
 from watercraft_vision.scenes import ObstacleSpec
@@ -103,23 +105,27 @@ def test_enu_targets_give_bearing_from_north():
     assert t['range_m'] == pytest.approx(20.0)
 
 
-def test_draw_basic_marks_horizon_and_boxes_without_touching_input(scene):
+def test_the_overlay_marks_horizon_and_boxes_without_touching_input(scene):
     bgr = np.ascontiguousarray(scene.image_rgb[:, :, ::-1])
     before = bgr.copy()
     analysis = overlay_inputs.build_analysis(W, H, scene.truth['horizon'])
     obs = overlay_inputs.obstacles_from_poses(_truth_poses(scene), scene.camera,
                                               analysis.horizon, _truth_mask(scene), CAM_H)
     analysis = overlay_inputs.build_analysis(W, H, scene.truth['horizon'], obs)
-    out = overlay_inputs.draw_basic(bgr, analysis, heading_deg=123.4)
+    out = draw_overlay(bgr, analysis, heading_deg=123.4, legend=False)
     assert np.array_equal(bgr, before)
     assert out.shape == bgr.shape and out.dtype == np.uint8
-    col = W // 2
+    col = 20   # left of every obstacle and its label
     row = int(round(scene.horizon_rows([col])[0]))
-    assert any(tuple(out[r, col]) == overlay_inputs.HORIZON_BGR for r in (row - 1, row, row + 1))
+    # antialiased: the line's core within a few levels of its colour
+    assert min(np.abs(out[r, col].astype(int) - palette.HORIZON).max()
+               for r in range(row - 2, row + 3)) < 40
     x, y, w, h = obs[0].bbox
-    assert tuple(out[y + h - 1, x + w // 2]) == overlay_inputs.BOX_BGR
-    # far from every drawing the picture is unchanged
-    assert np.array_equal(out[H - 20:, :40], bgr[H - 20:, :40])
+    assert tuple(out[y + h - 1, x + w // 2]) == palette.OBSTACLE_BOX
+    # in the sky at the left, below the heading and away from every drawing: unchanged
+    style = palette.text_style(bgr.shape)
+    sky = slice(2 * style.line_height + 4, int(scene.horizon_rows([0])[0]) - 8)
+    assert np.array_equal(out[sky, :30], bgr[sky, :30])
 
 
 # -- the node in process ------------------------------------------------------------------

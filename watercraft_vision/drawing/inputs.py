@@ -5,8 +5,7 @@ obstacles as poses (bearing as yaw, position on the water where a range is known
 unit distance), the boundary-edge mask, the compass heading and the obstacles in ENU.  This
 module turns those plain values back into the objects that ``draw_overlay`` of
 ``watercraft_vision.drawing.overlay`` takes (a ``FrameAnalysis``-like namespace with a
-``HorizonResult`` and an ``ObstacleResult``) and holds a small fallback drawer the node
-uses if drawing the full overlay fails.
+``HorizonResult`` and an ``ObstacleResult``).
 
 Image coordinates: x = column, y = row, origin top-left.  Bearings REP 103 (left
 positive); headings and bearings from north in degrees clockwise.
@@ -20,7 +19,6 @@ import numpy as np
 
 from watercraft_vision.core.camera import CameraModel
 from watercraft_vision.core.components import boxes_from_mask
-from watercraft_msgs_py.frames import bearing_from_north_deg
 from watercraft_msgs_py.frames import enu_yaw_to_heading_deg
 from watercraft_vision.core.horizon import horizon_from_points
 from watercraft_vision.core.horizon import HorizonResult
@@ -30,12 +28,6 @@ from watercraft_vision.core.pipeline import water_edge
 
 # A pose at exactly unit distance means "range unknown" (as obstacle_node publishes it).
 UNIT_RANGE_TOLERANCE = 1e-6
-
-HORIZON_BGR = (0, 255, 255)
-WATER_EDGE_BGR = (255, 255, 0)
-BOX_BGR = (0, 0, 255)
-MASK_BGR = (255, 0, 255)
-TEXT_BGR = (255, 255, 255)
 
 
 def _distorted_column(camera, column_ideal, row):
@@ -108,7 +100,9 @@ def build_analysis(width, height, horizon_points=None, obstacles=None, mask=None
     if horizon_points is None or len(horizon_points) == 0:
         horizon = HorizonResult.none(width, height)
     else:
-        horizon = horizon_from_points(np.asarray(horizon_points, float), width, height)
+        # a line from points has no confidence: NaN, so nothing shows one
+        horizon = horizon_from_points(np.asarray(horizon_points, float), width, height,
+                                      confidence=math.nan)
     mask = np.zeros((height, width), np.uint8) if mask is None else np.asarray(mask)
     result = ObstacleResult(obstacles=list(obstacles or []), mask=mask)
     return SimpleNamespace(width=int(width), height=int(height), grey=None, horizon=horizon,
@@ -134,46 +128,6 @@ def enu_targets(poses_enu):
                     'east_m': float(x), 'north_m': float(y),
                     'range_m': None if abs(dist - 1.0) <= UNIT_RANGE_TOLERANCE else dist})
     return out
-
-
-def draw_basic(image_bgr, analysis, heading_deg=None, obstacles_enu=None):
-    """Fallback drawer: horizon, water edge, mask, boxes with bearing and range, heading.
-
-    Returns a new bgr uint8 image; the input is not modified.
-    """
-    canvas = np.ascontiguousarray(image_bgr, dtype=np.uint8).copy()
-    mask = analysis.obstacles.mask
-    if mask is not None and mask.shape == canvas.shape[:2] and mask.any():
-        canvas[mask > 0] = MASK_BGR
-    # the water edge first: where it is the horizon, the horizon is drawn over it
-    if analysis.water_edge:
-        pts = np.round(np.asarray(analysis.water_edge, float) * 16).astype(np.int32)
-        cv2.polylines(canvas, [pts], False, WATER_EDGE_BGR, 1, cv2.LINE_8, shift=4)
-    if analysis.horizon.found:
-        pts = np.round(analysis.horizon.points * 16).astype(np.int32)
-        cv2.polylines(canvas, [pts], False, HORIZON_BGR, 2, cv2.LINE_8, shift=4)
-    enu = list(obstacles_enu or [])
-    for i, ob in enumerate(analysis.obstacles.obstacles):
-        x, y, w, h = ob.bbox
-        cv2.rectangle(canvas, (x, y), (x + w - 1, y + h - 1), BOX_BGR, 2)
-        text = f'{math.degrees(ob.bearing_rad):+.1f} deg'
-        text += f' {ob.range_m:.0f} m' if ob.range_m is not None else ' ? m'
-        if i < len(enu):
-            text += f' N{enu[i]["bearing_from_north_deg"]:03.0f}'
-        elif heading_deg is not None:
-            text += f' N{bearing_from_north_deg(heading_deg, ob.bearing_rad):03.0f}'
-        cv2.putText(canvas, text, (max(0, x), max(12, y - 4)), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
-                    TEXT_BGR, 1, cv2.LINE_AA)
-    label = 'HDG ---.-' if heading_deg is None else f'HDG {heading_deg:05.1f}'
-    cv2.putText(canvas, label, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.6, TEXT_BGR, 2,
-                cv2.LINE_AA)
-    return canvas
-
-
-def overlay_drawer():
-    """The overlay drawer (``watercraft_vision.drawing.overlay.draw_overlay``)."""
-    from watercraft_vision.drawing.overlay import draw_overlay
-    return draw_overlay
 
 
 def camera_for(camera, width, height, horizontal_fov_deg):

@@ -32,6 +32,7 @@ from watercraft_msgs_py.qos import IMAGE_QOS
 from watercraft_msgs_py.qos import IMAGE_RELIABLE_QOS
 from watercraft_msgs_py.qos import TOLERANT_SUB_QOS
 from watercraft_vision.drawing import inputs as overlay_inputs
+from watercraft_vision.drawing.overlay import draw_overlay
 
 # The overlay is the operator's picture, not an input of the boat: its parameters may change
 # any time (buffer_size sizes the queues at start).
@@ -134,7 +135,6 @@ class OverlayNode(Node):
         self._heading = None                  # (heading_deg, received_s)
         self._camera = None
         self._errors = ErrorCounter()
-        self._draw = overlay_inputs.overlay_drawer()
         self.images_in = 0
         self.overlays_out = 0
         self.drawn_without_obstacles = 0
@@ -292,13 +292,11 @@ class OverlayNode(Node):
         enu = overlay_inputs.enu_targets(self._enu.get(stamp, []))
         heading = self._current_heading()
         try:
-            canvas = self._draw(bgr, analysis, heading_deg=heading, obstacles_enu=enu)
+            canvas = draw_overlay(bgr, analysis, heading_deg=heading, obstacles_enu=enu)
         except Exception as exc:  # noqa: BLE001 - a drawing bug must not stop the overlay
-            self._bad_input('draw_failed', f'{type(exc).__name__}: {exc}; using the basic '
-                                           'drawer')
-            self._draw = overlay_inputs.draw_basic
-            canvas = overlay_inputs.draw_basic(bgr, analysis, heading_deg=heading,
-                                               obstacles_enu=enu)
+            # the camera image undrawn rather than no picture; the fault is on /diagnostics
+            self._bad_input('draw_failed', f'{type(exc).__name__}: {exc}; image sent undrawn')
+            canvas = bgr
         out = array_to_image(canvas, 'bgr8', msg=Image(), header=header)
         self._pub.publish(out)
         self.overlays_out += 1
@@ -312,8 +310,6 @@ class OverlayNode(Node):
             'drawn_without_obstacles': self.drawn_without_obstacles,
             'skipped_for_rate': self.skipped_for_rate,
             'waiting': len(self._images),
-            'drawer': getattr(self._draw, '__module__', '?') + '.' +
-            getattr(self._draw, '__name__', '?'),
             'camera_info': 'yes' if self._camera is not None else 'no (fov)',
         })
         report.values.update(self._errors.as_values())

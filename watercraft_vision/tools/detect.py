@@ -263,8 +263,9 @@ def _write_overlay(folder, name, image, encoding, analysis, index):
 
     rgb = to_rgb(image, encoding)
     bgr = rgb[:, :, ::-1] if rgb is not None else image
-    picture = draw_overlay(bgr, analysis)
+    in_bag = '#' in name
+    picture = draw_overlay(bgr, analysis, frame=index - 1 if in_bag else None)
     base = os.path.splitext(os.path.basename(name.split('#')[0]))[0]
-    if '#' in name:
+    if in_bag:
         base = f'{base}_{index:06d}'
     cv2.imwrite(os.path.join(folder, base + '.png'), picture)

@@ -520,6 +520,15 @@ def compare_with_truth(truth, horizons, obstacles, obstacles_enu,
     }
 
 
+def _frame_numbers(out, namespace):
+    """{stamp_ns: frame number} of the camera frames in a replay bag (0 = the first)."""
+    from watercraft_msgs_py.bag import read_messages
+
+    stamps = sorted({_stamp_ns(msg) for _, _, _, msg in read_messages(
+        out, topics=[_join(namespace, T.CAMERA_IMAGE)])})
+    return {stamp: i for i, stamp in enumerate(stamps)}
+
+
 def write_pictures(out, namespace, max_pictures=24):
     """Overlay frames (PNG), a contact sheet and Otsu traces from a replay bag."""
     import cv2
@@ -527,32 +536,32 @@ def write_pictures(out, namespace, max_pictures=24):
 
     from watercraft_msgs_py.bag import read_messages
     from watercraft_msgs_py.image import image_to_array
+    from watercraft_vision.drawing.plots import contact_sheet
 
     pictures_dir = Path(out) / 'pictures'
     pictures_dir.mkdir(parents=True, exist_ok=True)
+    frame_of = _frame_numbers(out, namespace)
     overlays = [msg for _, _, _, msg in read_messages(out, topics=[_join(namespace, T.OVERLAY)])]
     written = []
     if overlays:
         picks = np.unique(np.linspace(0, len(overlays) - 1, min(max_pictures, len(overlays)))
                           .round().astype(int))
-        thumbs = []
+        thumbs, labels = [], []
         for i in picks:
             frame = np.ascontiguousarray(image_to_array(overlays[i]))
-            path = pictures_dir / f'overlay_{i:04d}.png'
+            number = frame_of.get(_stamp_ns(overlays[i]), i)
+            path = pictures_dir / f'overlay_{number:04d}.png'
             cv2.imwrite(str(path), frame)
             written.append(path)
-            thumbs.append(cv2.resize(frame, (320, int(320 * frame.shape[0] / frame.shape[1]))))
-        cols = min(4, len(thumbs))
-        rows = [thumbs[r:r + cols] for r in range(0, len(thumbs), cols)]
-        blank = np.zeros_like(thumbs[0])
-        sheet = np.vstack([np.hstack(r + [blank] * (cols - len(r))) for r in rows])
-        cv2.imwrite(str(pictures_dir / 'contact_sheet.png'), sheet)
+            thumbs.append(frame)
+            labels.append(f'frame {number}')
+        cv2.imwrite(str(pictures_dir / 'contact_sheet.png'), contact_sheet(thumbs, labels))
         written.append(pictures_dir / 'contact_sheet.png')
-    written += _otsu_trace_pictures(out, namespace, pictures_dir)
+    written += _otsu_trace_pictures(out, namespace, pictures_dir, frame_of)
     return written
 
 
-def _otsu_trace_pictures(out, namespace, pictures_dir, how_many=3):
+def _otsu_trace_pictures(out, namespace, pictures_dir, frame_of, how_many=3):
     """Re-run the obstacle step on a few recorded PSI frames to plot its Otsu trace."""
     import cv2
     import numpy as np
@@ -588,8 +597,9 @@ def _otsu_trace_pictures(out, namespace, pictures_dir, how_many=3):
         points = [(p.x, p.y) for p in horizons[stamps[k]].polygon.points]
         horizon = horizon_from_points(np.array(points, dtype=float).reshape(-1, 2), w, h)
         result = ObstacleDetector().detect(grey, horizon, cam)
-        path = pictures_dir / f'otsu_trace_{k:04d}.png'
-        cv2.imwrite(str(path), plot_otsu_trace(result))
+        number = frame_of.get(stamps[k], int(k))
+        path = pictures_dir / f'otsu_trace_{number:04d}.png'
+        cv2.imwrite(str(path), plot_otsu_trace(result, frame=number))
         written.append(path)
     return written
 
