@@ -56,3 +56,21 @@ def test_sigterm_reaches_the_command_and_the_folder_goes(tmp_path):
             proc.terminate()
             proc.wait(30)
     assert not Path(out.read_text().strip()).exists()
+
+
+def test_ctrl_c_reaches_the_command():
+    # a terminal's Ctrl-C: SIGINT to the whole foreground process group
+    child = ('import signal, sys, threading; print(signal.getsignal(signal.SIGINT), '
+             'flush=True); threading.Event().wait()')
+    proc = subprocess.Popen([str(ROOT / 'bootstrap'), 'run', sys.executable, '-c', child],
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+                            env=_env(), start_new_session=True)
+    try:
+        first = proc.stdout.readline()
+        assert 'default_int_handler' in first, f'SIGINT not handled by the command: {first}'
+        os.killpg(proc.pid, signal.SIGINT)
+        assert proc.wait(60) == 130   # the command died of its KeyboardInterrupt
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGTERM)
+            proc.wait(30)
