@@ -108,3 +108,18 @@ def test_an_interrupt_lets_running_callbacks_finish_before_the_nodes_go():
     assert code == 0, text
     assert 'never retrieved' not in text and 'failed' not in text, text
     assert left == []
+
+
+@pytest.mark.parametrize('how', ['SIGINT', 'SIGTERM'])
+@pytest.mark.parametrize('command, ready', [
+    (['sim', 'shore'], 'shore station: heartbeat on'),
+    (['bag', 'record', '{tmp}/rec', '--all'], 'recording into'),
+])
+def test_device_and_bag_commands_exit_cleanly(command, ready, how, tmp_path):
+    probe = ExitProbe([_watercraft()] + [c.format(tmp=tmp_path) for c in command])
+    probe.wait_output(ready)
+    probe.stop(getattr(signal, how))
+    code, text, left = probe.finish()
+    assert code == 0, text
+    assert 'terminate called' not in text
+    assert left == [], f'shared-memory segments left: {left}'
