@@ -14,6 +14,8 @@ import sys
 import threading
 import time
 
+from watercraft_msgs_py.cli import plain_text
+
 # Registration stays cheap (the command table imports this module): pymavlink is imported
 # by the handlers.
 DEFAULT_BOAT_PORT = 14550
@@ -241,7 +243,7 @@ def station_command(args):
 def register(subparsers):
     parser = subparsers.add_parser(
         'shore', help='the shore station over the signed MAVLink 2 link (keygen: the key file)',
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+        description=plain_text(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--boat', default=f'127.0.0.1:{DEFAULT_BOAT_PORT}',
                         help='the boat link node host:port (default: %(default)s)')
     parser.add_argument('--key-file', help=f'the passphrase file (default: {DEFAULT_KEY_HELP})')
