@@ -184,8 +184,8 @@ def test_launch_file_runs_the_node_table_with_the_shipped_then_the_extra_params(
                 and node.module == 'watercraft_vision.tools.node_table'
                 for alias in node.names}
     assert {'VISION_NODES', 'CONTROL_NODES'} <= imported
-    assert set(node_table.VISION_NODES + node_table.CONTROL_NODES) == set(NODES) | {
-        'overlay_node'}
+    # the launch file starts every node that has a console script (setup.py's table)
+    assert set(node_table.VISION_NODES + node_table.CONTROL_NODES) == set(node_table.NODES)
     declared = [call.args[0].value for call in ast.walk(tree) if isinstance(call, ast.Call)
                 and getattr(call.func, 'id', '') == 'DeclareLaunchArgument']
     assert {'params_file', 'extra_params_file', 'namespace'} <= set(declared)
