@@ -1,7 +1,6 @@
 """The bag layer: what BagWriter writes is a Jazzy rosbag2 bag that rosbags and mcap read back."""
 
 import json
-import os
 from pathlib import Path
 import sys
 
@@ -433,27 +432,20 @@ def test_closed_on_exception(tmp_path):
         [False, True, False, True, False]
 
 
-@pytest.mark.slow
-def test_benchmark_image_write_read(tmp_path):
-    """Prints write and read rates for 640x480 rgb8 images (no timed assert)."""
-    import time
-
+def test_image_stream_round_trip(tmp_path):
+    """640x480 rgb8 images written at camera rate come back whole and in order (the write
+    and read rates are figures of ``watercraft bag bench``, not asserted here)."""
     from sensor_msgs.msg import Image
 
-    n = int(os.environ.get('WATERCRAFT_BAG_BENCH_N', '100'))
-    img = Image(width=640, height=480, step=1920, encoding='rgb8', data=bytes(640 * 480 * 3))
-    start = time.perf_counter()
-    with BagWriter(tmp_path / 'bench') as bag:
+    frames = [bytes([i]) * (640 * 480 * 3) for i in range(12)]
+    with BagWriter(tmp_path / 'images') as bag:
         bag.add_topic('/img', 'sensor_msgs/msg/Image')
-        for i in range(n):
-            bag.write('/img', T0 + i * 33_000_000, img)
-    write_s = time.perf_counter() - start
-    start = time.perf_counter()
-    count = sum(1 for _ in read_messages(tmp_path / 'bench'))
-    read_s = time.perf_counter() - start
-    assert count == n
-    print(f'\nbag bench: {n} images 640x480 rgb8: write {n / write_s:.0f}/s, '
-          f'read+deserialise {n / read_s:.0f}/s')
+        for i, data in enumerate(frames):
+            bag.write('/img', T0 + i * 33_000_000, Image(width=640, height=480, step=1920,
+                                                         encoding='rgb8', data=data))
+    back = list(read_messages(tmp_path / 'images'))
+    assert [t for _, t, _, _ in back] == [T0 + i * 33_000_000 for i in range(12)]
+    assert [bytes(m.data) for _, _, _, m in back] == frames
 
 
 # -- recovery of a bag whose recorder never closed it -------------------------------------

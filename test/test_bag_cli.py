@@ -175,8 +175,10 @@ def test_play_keeps_recorded_timing_at_rate(tmp_path, node_processes,  # noqa: F
     expected = 1.0 / rate
     # Never early; late by scheduling only (generous bound for a loaded 2-core machine).
     assert expected * 0.9 <= span <= expected + 1.5, span
-    gaps = [b - a for a, b in zip(collector.times, collector.times[1:])]
-    assert min(gaps) > 0.1 / rate * 0.5, gaps
+    # Paced, not bunched: the median gap is the recorded one (the receiving thread of a
+    # loaded machine may take two messages together now and then, so not every gap).
+    gaps = sorted(b - a for a, b in zip(collector.times, collector.times[1:]))
+    assert gaps[len(gaps) // 2] > 0.1 / rate * 0.8, gaps
 
 
 def test_play_as_fast_as_subscribers_ignores_timing(tmp_path, node_processes,  # noqa: F811

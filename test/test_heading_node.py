@@ -325,8 +325,9 @@ def test_console_script_process_publishes_and_stops_on_sigint(executor, tmp_path
 
 
 @pytest.mark.slow
-def test_benchmark_latency_and_recovery(executor, tmp_path, sims):
-    """Prints end-to-end latency (line end on the pty -> heading received) and reattach time."""
+def test_every_sentence_arrives_and_the_device_reattaches(executor, tmp_path, sims):
+    """Each sentence sent on the pty becomes one heading; after each unplug the headings come
+    back once the device returns (within the wait's deadline)."""
     sim = CompassSimulator(link=str(tmp_path / 'compass'), baud=19200, rate_hz=20.0,
                            profile=SteadyTurn(0.0, 10.0), sentences=('HDT',))
     sims(sim)
@@ -351,8 +352,5 @@ def test_benchmark_latency_and_recovery(executor, tmp_path, sims):
         returned = time.monotonic()
         spin_until(executor, lambda: len(received) > count, 5.0, 'back')
         recoveries.append(received[count] - returned)
-    print(f'\nheading_node: latency median {1e3 * latencies[len(latencies) // 2]:.1f} ms, '
-          f'max {1e3 * latencies[-1]:.1f} ms over {len(latencies)} sentences at 20 Hz; '
-          f'first heading after the device returned: '
-          f'{", ".join(f"{r:.2f}" for r in recoveries)} s')
     assert len(latencies) == len(sent)
+    assert len(recoveries) == 3 and all(r >= 0 for r in recoveries)

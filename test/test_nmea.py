@@ -307,18 +307,15 @@ def test_fuzz_junk_never_costs_the_next_good_sentence(junk, first, second):
     assert out[-2:] == good
 
 
-def test_benchmark_decoder_throughput():
-    """Prints sentences decoded per second (a figure, not a timed assert)."""
-    import time
-
+def test_decoder_takes_a_long_stream_in_chunks():
+    """20,000 sentences fed 512 bytes at a time all come out, in order (the decoder's rate
+    is not asserted: a figure for a benchmark, not a test)."""
     bodies = ['HCHDG,271.1,10.7,E,12.2,W', 'HCHDT,86.2,T', 'HCHDM,3.4,M', 'HCHDG,45.0,']
     data = b''.join(nmea.format_sentence(bodies[i % 4]) for i in range(20000))
     decoder = nmea.HeadingDecoder()
-    start = time.perf_counter()
     out = []
     for offset in range(0, len(data), 512):
         out += decoder.feed(data[offset:offset + 512])
-    seconds = time.perf_counter() - start
     assert len(out) == 20000
-    print(f'\nnmea decoder: {len(out) / seconds:.0f} sentences/s '
-          f'({len(data) / seconds / 1e6:.2f} MB/s)')
+    expected = [nmea.parse_sentence(nmea.format_sentence(b).decode()) for b in bodies]
+    assert out[:4] == expected and out[-4:] == expected

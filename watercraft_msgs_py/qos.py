@@ -35,6 +35,11 @@ COMMAND_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=10,
     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
+# The newest command only (depth 1): a flood of commands is dropped in the middleware
+# instead of queueing behind the kill; otherwise as COMMAND_QOS.
+LATEST_COMMAND_QOS = QoSProfile(depth=1, reliability=COMMAND_QOS.reliability,
+                                durability=COMMAND_QOS.durability, history=COMMAND_QOS.history)
+
 # Compass and joint states: reliable, depth 10 (a reliable publisher also serves best-effort
 # subscribers; a best-effort one would not serve a reliable recorder).
 RELIABLE_SENSOR_QOS = COMMAND_QOS

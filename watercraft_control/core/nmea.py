@@ -20,7 +20,6 @@ from dataclasses import dataclass
 import re
 
 MAX_SENTENCE_CHARS = 82          # NMEA 0183: '$' to LF inclusive
-MAX_BODY_CHARS = MAX_SENTENCE_CHARS - 2   # without CR LF: '$' .. '*hh'
 
 # Kinds of rejected input, as counted by the framer and the parser (diagnostic keys).
 TOO_LONG = 'too_long'                # more than 82 characters before the line end

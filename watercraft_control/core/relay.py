@@ -15,15 +15,13 @@ import math
 import threading
 import time
 
+from serial import SerialException
+
 PINS = ('cts', 'dsr', 'cd')
 
 # Errors a lost or absent serial port raises (pyserial's SerialException is an OSError
-# subclass on current pyserial; listed for clarity and older versions).
-try:
-    from serial import SerialException as _SerialException
-except ImportError:  # pragma: no cover - pyserial is a dependency
-    _SerialException = OSError
-PORT_ERRORS = (OSError, ValueError, _SerialException)
+# subclass on current pyserial; listed for clarity).
+PORT_ERRORS = (OSError, ValueError, SerialException)
 
 
 def check_pin(pin):

@@ -46,8 +46,8 @@ def _sentence_set(text):
 
 
 PARAMETERS = NodeParameters('heading_node', (
-    Param('port', '/dev/ttyUSB0', 'serial device of the compass (or a pty link)',
-          change=STARTUP),
+    Param('port', '/dev/serial/by-id/SET-ME-compass-adapter', 'serial device of the compass '
+          '(or a pty link)', change=STARTUP),
     Param('baud', 4800, 'baud rate, 8N1 (KVH 4800, HMR3000 19200)', low=50, high=4_000_000,
           change=STARTUP),
     Param('timeout_s', 1.5, 'a heading older than this is stale, in s',
@@ -100,7 +100,7 @@ class HeadingNode(Node):
     From ``PARAMETERS``; read only while running, but ``allow_runtime_changes`` lets the
     ones not marked read only below change.
 
-    port : str ('/dev/ttyUSB0'), read only
+    port : str ('/dev/serial/by-id/SET-ME-compass-adapter': a placeholder), read only
     baud : int (4800), read only; 8N1
     timeout_s : float (1.5)
         A heading older than this is never published; no valid sentence for this long is

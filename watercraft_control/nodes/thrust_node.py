@@ -13,7 +13,6 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_msgs.msg import Float32MultiArray
@@ -42,11 +41,8 @@ from watercraft_msgs_py.params import Param
 from watercraft_msgs_py.params import STARTUP
 from watercraft_msgs_py.qos import COMMAND_QOS
 from watercraft_msgs_py.qos import LATCHED_QOS
+from watercraft_msgs_py.qos import LATEST_COMMAND_QOS
 from watercraft_msgs_py.qos import RELIABLE_SENSOR_QOS
-
-LATEST_COMMAND_QOS = QoSProfile(depth=1, reliability=COMMAND_QOS.reliability,
-                                durability=COMMAND_QOS.durability, history=COMMAND_QOS.history)
-
 
 def _below_half(value):
     if value >= 0.5:
@@ -57,7 +53,7 @@ def _below_half(value):
 # Everything the controller and the serial drive are built from is read only (held by them
 # from the start); the cmd_vel scaling and mixing are guarded (read per command).
 PARAMETERS = NodeParameters('thrust_node', (
-    Param('port', '/dev/ttyUSB0',
+    Param('port', '/dev/serial/by-id/SET-ME-stepper-controller',
           'serial port of the stepper controller (KTA-290 style, port axis 1, starboard 2)',
           change=STARTUP),
     Param('baud', 57600, 'baud rate of the stepper controller, 8N1', low=50, high=4_000_000,
