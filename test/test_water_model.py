@@ -1,0 +1,176 @@
+"""The sky/shore/water model on scenes drawn here: sky, a textured shore band, water, a boat."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from watercraft_vision.core.water import WaterModel
+from watercraft_vision.core.water import WaterParams
+from watercraft_vision.core.water import WaterResult
+
+WIDTH, HEIGHT = 320, 240
+
+
+def shore_line(width=WIDTH):
+    """The true water edge of the drawn scene: a gently uneven shoreline, rows 110 to 126."""
+    x = np.arange(width)
+    return (118 + 8 * np.sin(x / 37.0)).astype(int)
+
+
+def draw_scene(seed=0, boat=True, grey=False):
+    """An RGB frame: bright sky, textured green-brown shore, blue-grey water with waves."""
+    rng = np.random.default_rng(seed)
+    img = np.zeros((HEIGHT, WIDTH, 3), np.float64)
+    rows = np.arange(HEIGHT)[:, None] + np.zeros((1, WIDTH))
+    edge = shore_line()[None, :]
+    sky = rows < 70
+    shore = (rows >= 70) & (rows < edge)
+    water = rows >= edge
+    sky_colour = np.array([170, 200, 235]) + rows[:, :, None] * np.array([0.3, 0.2, 0.0])
+    img = np.where(sky[:, :, None], sky_colour, img)
+    leaves = rng.normal(0, 28, (HEIGHT, WIDTH, 1)) + np.array([60, 95, 45])
+    img = np.where(shore[:, :, None], leaves, img)
+    waves = 6 * np.sin(rows / 3.0 + rng.uniform(0, 6)) + rng.normal(0, 4, (HEIGHT, WIDTH))
+    water_colour = np.array([70, 95, 120]) + waves[:, :, None] - 0.1 * (rows[:, :, None] - 120)
+    img = np.where(water[:, :, None], water_colour, img)
+    if boat:
+        img[160:178, 150:200] = [235, 235, 230]     # hull
+        img[150:160, 165:185] = [40, 40, 45]        # cabin
+    img = np.clip(img, 0, 255).astype(np.uint8)
+    if grey:
+        return img.mean(axis=2).astype(np.uint8)
+    return img
+
+
+def edge_errors(result):
+    return np.abs(result.edge_rows - shore_line())
+
+
+def test_colour_scene_edge_mask_and_boat():
+    result = WaterModel().segment(draw_scene())
+    assert isinstance(result, WaterResult)
+    assert result.mask.shape == (HEIGHT, WIDTH) and result.mask.dtype == np.uint8
+    assert set(np.unique(result.mask)) <= {0, 255}
+    errors = edge_errors(result)
+    assert np.median(errors) <= 3.0, np.median(errors)
+    assert np.percentile(errors, 90) <= 8.0
+    # The mask is water below the edge and not above it.
+    assert result.mask[HEIGHT - 1].all() and not result.mask[40].any()
+    # The boat is a non-water blob inside the water, and the mask leaves it out.
+    boxes = [b.bbox for b in result.blobs]
+    assert any(x <= 160 and x + w >= 190 and y <= 165 and y + h >= 172
+               for x, y, w, h in boxes), boxes
+    assert result.mask[168, 175] == 0
+    assert 0.0 < result.confidence <= 1.0
+
+
+def test_refined_edge_is_not_the_grid_staircase():
+    image = draw_scene(boat=False)
+    faithful = WaterModel(WaterParams.faithful()).segment(image)
+    improved = WaterModel(WaterParams.improved()).segment(image)
+    cell = HEIGHT / WaterParams.faithful().grid_rows
+    # The faithful edge is the grid's: whole cells only.
+    assert np.allclose(faithful.edge_rows / cell, np.round(faithful.edge_rows / cell))
+    assert np.median(edge_errors(improved)) < np.median(edge_errors(faithful))
+
+
+def test_grey_input_degrades_gracefully():
+    result = WaterModel().segment(draw_scene(grey=True, boat=False))
+    assert result.mask.shape == (HEIGHT, WIDTH)
+    assert np.median(edge_errors(result)) <= 4.0
+
+
+def test_bgr_encoding_matches_rgb():
+    rgb = draw_scene(boat=False)
+    a = WaterModel().segment(rgb, encoding='rgb8')
+    b = WaterModel().segment(np.ascontiguousarray(rgb[:, :, ::-1]), encoding='bgr8')
+    assert np.array_equal(a.edge_rows, b.edge_rows)
+
+
+def test_warm_start_and_reset():
+    model = WaterModel()
+    first = model.segment(draw_scene(seed=1))
+    second = model.segment(draw_scene(seed=2))
+    assert not first.warm and second.warm
+    assert second.iterations <= model.params.warm_iterations
+    assert np.median(edge_errors(second)) <= 3.0
+    model.reset()
+    assert not model.segment(draw_scene(seed=3)).warm
+    # A frame of another size starts cold.
+    small = draw_scene(seed=4)[::2, ::2]
+    assert not model.segment(np.ascontiguousarray(small)).warm
+
+
+class Line:
+    """A horizon stand-in (the duck type the model reads)."""
+
+    found = True
+    confidence = 1.0
+
+    def __init__(self, row):
+        self.row = row
+
+    def row_at(self, x):
+        return np.full(np.shape(x), float(self.row))
+
+
+def test_horizon_prior_rules_out_water_above_it():
+    # A sky-coloured lake: without a prior the bright band at rows 90 to 118 reads as water.
+    image = draw_scene(boat=False)
+    image[70:118] = [80, 100, 125]
+    result = WaterModel().segment(image, horizon=Line(118))
+    top = WaterParams.improved().horizon_margin * HEIGHT
+    assert (result.edge_rows >= 118 - top - HEIGHT / 48 - 1).all()
+
+
+@pytest.mark.parametrize('image, message', [
+    (np.zeros((240, 320, 3), np.float32), 'uint8'),
+    (np.zeros((240, 320, 2), np.uint8), 'image'),
+    (np.zeros((10, 320, 3), np.uint8), 'too small'),
+    (np.zeros((240, 320, 5), np.uint8), 'image'),
+])
+def test_bad_images_are_refused_clearly(image, message):
+    with pytest.raises(ValueError, match=message):
+        WaterModel().segment(image)
+
+
+def test_bad_input_keeps_the_warm_start():
+    model = WaterModel()
+    model.segment(draw_scene(seed=1))
+    with pytest.raises(ValueError):
+        model.segment(draw_scene(seed=2), encoding='yuv422')
+    assert model.segment(draw_scene(seed=3)).warm
+
+
+def test_bad_psi_is_refused():
+    with pytest.raises(ValueError, match='PSI'):
+        WaterModel(WaterParams.improved(use_psi=True)).segment(
+            draw_scene(), psi=np.zeros((10, 10), np.uint8))
+
+
+def test_params_presets_and_validation():
+    faithful, improved = WaterParams.faithful(), WaterParams.improved()
+    assert faithful.variant == 'faithful' and not faithful.refine_edge
+    assert improved.variant == 'improved' and improved.refine_edge
+    assert WaterParams.preset('faithful', grid_cols=32).grid_cols == 32
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        improved.grid_cols = 10
+    with pytest.raises(TypeError):
+        WaterParams(64)      # keyword-only
+    for bad in ({'grid_cols': 4}, {'edge_median_px': 4}, {'warm_blend': 2.0},
+                {'outlier_density': 0.0}, {'water_start': 1.0}):
+        with pytest.raises(ValueError):
+            WaterParams.improved(**bad)
+    with pytest.raises(ValueError, match='preset'):
+        WaterParams.preset('best')
+    with pytest.raises(TypeError):
+        WaterModel({'grid_cols': 64})
+
+
+def test_edge_points_sample_the_columns():
+    result = WaterModel().segment(draw_scene())
+    points = result.edge_points(step=8)
+    assert points[0][0] == 0 and points[-1][0] == WIDTH - 1
+    assert all(b[0] - a[0] <= 8 for a, b in zip(points, points[1:]))
+    assert points[3][1] == pytest.approx(result.edge_rows[24])

@@ -1,0 +1,221 @@
+"""From the fitted grid to the water region, its edge per column and its full-resolution mask.
+
+The anchor (water.md): the water mask is the cells where water wins, cleaned to the largest
+connected water region and large companions; the water edge is the top of that region per
+column.  A grid edge moves in steps of one cell (10 to 20 px on a 640 x 480 frame), so the
+edge is then refined at full resolution: in a band of a cell or two around it, every column
+is split where the pixels above are best explained by the non-water parts and those below by
+the water part (the fitted Gaussians' colour and row marginals, a per-pixel log-likelihood
+ratio, summed by prefix sums; the split that maximises the sum is the edge).
+"""
+
+import cv2
+import numpy as np
+
+from watercraft_vision.core.water.em import WATER
+
+GRADIENT_SCALE = 16.0     # grey levels of step across 2 px that count as one unit
+COMPANION_SHARE = 0.25     # a water region this share of the largest is kept too
+
+
+def clean_water(winner):
+    """Water cells after cleaning (largest connected region and large companions).
+
+    Parameters
+    ----------
+    winner : (rows, cols) int ndarray
+        The part with the largest posterior per cell.
+
+    Returns
+    -------
+    (rows, cols) bool ndarray
+    """
+    water = (winner == WATER).astype(np.uint8)
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(water, connectivity=4)
+    if count <= 1:
+        return np.zeros(water.shape, bool)
+    areas = stats[1:, cv2.CC_STAT_AREA]
+    keep = np.flatnonzero(areas >= COMPANION_SHARE * areas.max()) + 1
+    return np.isin(labels, keep)
+
+
+def grid_edge(water):
+    """First water row of each grid column (rows where a column has none)."""
+    has = water.any(axis=0)
+    return np.where(has, np.argmax(water, axis=0), water.shape[0]).astype(np.float64)
+
+
+def split_edge(probability, smoothness, allowed=None):
+    """The water edge as the best split of every grid column, continuous across columns.
+
+    Each column is split at the row s (0 to rows) above which cells count as non-water
+    and from which down as water; the unary score is the sum of the cells' log odds of
+    water below s minus that above s (isolated water-like cells above a non-water band,
+    a white hull or a bright wall, no longer lift the edge).  Neighbouring columns pay
+    ``smoothness`` per row of jump (a chain Markov field along the edge), solved exactly
+    by dynamic programming.
+
+    Parameters
+    ----------
+    probability : (rows, cols) ndarray
+        Water posterior of each cell.
+    smoothness : float
+        Cost per row of difference between neighbouring columns' edges (log-odds units).
+    allowed : (cols,) bool ndarray, optional
+        Columns that may hold water; the others get the edge ``rows`` (none).
+
+    Returns
+    -------
+    (cols,) float ndarray
+        The first water row of each column (``rows`` where a column has no water).
+    """
+    rows, cols = probability.shape
+    p = np.clip(probability.astype(np.float64), 1e-4, 1 - 1e-4)
+    odds = np.log(p) - np.log1p(-p)
+    prefix = np.vstack([np.zeros((1, cols)), np.cumsum(odds, axis=0)])
+    # cost(s) = -(sum below s - sum above s) = 2 prefix(s) - total
+    unary = 2.0 * prefix - prefix[-1][None, :]
+    if allowed is not None:
+        unary[:, ~allowed] = np.where(np.arange(rows + 1)[:, None] == rows, -1e6, 1e6)
+    states = np.arange(rows + 1, dtype=np.float64)
+    jump = smoothness * np.abs(states[:, None] - states[None, :])
+    total = unary[:, 0].copy()
+    back = np.zeros((cols, rows + 1), int)
+    for c in range(1, cols):
+        cand = total[None, :] + jump          # [to, from]
+        back[c] = np.argmin(cand, axis=1)
+        total = cand[np.arange(rows + 1), back[c]] + unary[:, c]
+    edge = np.empty(cols)
+    s = int(np.argmin(total))
+    for c in range(cols - 1, -1, -1):
+        edge[c] = s
+        s = back[c, s]
+    return edge
+
+
+def edge_to_columns(edge_cells, grid_shape, width, height):
+    """A grid edge (top of its cell) as a row per full-resolution column, in steps."""
+    rows, cols = grid_shape
+    cell_of_column = np.minimum((np.arange(width) * cols) // width, cols - 1)
+    return edge_cells[cell_of_column] * (height / rows)
+
+
+def _marginal(mean, cov, index):
+    index = np.asarray(index)
+    return mean[index], cov[np.ix_(index, index)]
+
+
+def _log_gauss(x, mean, cov):
+    chol = np.linalg.cholesky(cov)
+    z = np.linalg.solve(chol, (x - mean).T)
+    return -0.5 * (np.einsum('ij,ij->j', z, z) + 2.0 * np.log(np.diag(chol)).sum()
+                   + len(mean) * np.log(2.0 * np.pi))
+
+
+def pixel_features(colour, rows_px, cols_px, grid_shape, position_weight, colour_channels):
+    """Feature vectors (row, col, colour...) of full-resolution pixels, as the grid scales them.
+
+    ``rows_px`` and ``cols_px`` are integer arrays of one shape; the result has that shape
+    plus the feature axis.
+    """
+    height, width = colour.shape[:2]
+    g_rows, g_cols = grid_shape
+    r = ((rows_px + 0.5) * g_rows / height - 0.5) / (g_rows - 1) * position_weight
+    c = ((cols_px + 0.5) * g_cols / width - 0.5) / (g_cols - 1) * position_weight
+    pix = colour[rows_px, cols_px, :colour_channels].astype(np.float64) / 255.0
+    return np.concatenate([r[..., None], c[..., None], pix], axis=-1)
+
+
+def water_log_ratio(x, state, features, log_outlier):
+    """log p(x | water) - log sum over the other parts, from the colour and row marginals."""
+    index = features.colour_index
+    if state.means.shape[1] == len(features.names):
+        index = [0, 1] + index
+    else:
+        x = x[..., 2:]
+        index = [i - 2 for i in index]
+    flat = x.reshape(-1, x.shape[-1])
+    logs = [_log_gauss(flat, *_marginal(state.means[k], state.covariances[k], index))
+            for k in range(3)]
+    others = np.logaddexp(np.logaddexp(logs[0], logs[1]), log_outlier)
+    return (logs[WATER] - others).reshape(x.shape[:-1])
+
+
+def running_median(values, size):
+    """Median over a window of ``size`` columns (edges replicated); ``size`` odd."""
+    if size <= 1:
+        return values
+    pad = size // 2
+    padded = np.pad(values, pad, mode='edge')
+    windows = np.lib.stride_tricks.sliding_window_view(padded, size)
+    return np.median(windows, axis=1)
+
+
+def refine(edge_px, has_water, features, state, params):
+    """The water edge refined at full resolution (see the module docstring).
+
+    Parameters
+    ----------
+    edge_px : (W,) float ndarray
+        The grid edge per full-resolution column (``edge_to_columns``).
+    has_water : (W,) bool ndarray
+        Columns where the grid has water (the others are left as they are).
+    features : GridFeatures
+    state : MixtureState
+    params : WaterParams
+
+    Returns
+    -------
+    (W,) float ndarray
+        Rows of the edge: the first water row of each column.
+    """
+    colour = features.colour
+    height, width = colour.shape[:2]
+    g_rows = features.grid_shape[0]
+    cell_px = height / g_rows
+    half = max(2, int(round(params.refine_band_cells * cell_px)))
+    # The grid edge is the top of the first water cell: the true edge lies within a cell
+    # above or below it, so the band is centred there.
+    top = np.clip(np.round(edge_px).astype(int) - half, 0, height - 1)
+    offsets = np.arange(2 * half + 1)
+    rows_px = np.minimum(top[None, :] + offsets[:, None], height - 1)
+    cols_px = np.broadcast_to(np.arange(width)[None, :], rows_px.shape)
+    x = pixel_features(colour, rows_px, cols_px, features.grid_shape, params.position_weight,
+                       len(features.colour_index))
+    ratio = water_log_ratio(x, state, features, np.log(params.outlier_density))
+    ratio = np.clip(ratio, -params.refine_ratio_clip, params.refine_ratio_clip)
+    ratio = cv2.blur(ratio.astype(np.float32), (5, 3), borderType=cv2.BORDER_REPLICATE)
+    # Split s: rows above are non-water, rows from s down are water.  Score(s) = sum of the
+    # ratio below s minus the sum above it = total - 2 prefix(s): minimise the prefix.
+    prefix = np.vstack([np.zeros((1, width), np.float32), np.cumsum(ratio, axis=0)])
+    cost = 2.0 * prefix
+    if params.refine_gradient_weight > 0:
+        luma = colour[:, :, 0]
+        above = luma[np.maximum(rows_px - 2, 0), cols_px].astype(np.float32)
+        below = luma[rows_px, cols_px].astype(np.float32)
+        step = cv2.blur(np.abs(below - above), (5, 1), borderType=cv2.BORDER_REPLICATE)
+        gain = np.minimum(step / GRADIENT_SCALE, 3.0)
+        cost[:-1] -= params.refine_gradient_weight * gain * (2 * half + 1)
+    split = np.argmin(cost, axis=0)
+    refined = (top + split).astype(np.float64)
+    refined = running_median(refined, params.edge_median_px)
+    return np.where(has_water, np.minimum(refined, height), edge_px)
+
+
+def full_mask(edge_px, holes, height, width):
+    """The full-resolution water mask: below the edge in every column, minus the holes.
+
+    Parameters
+    ----------
+    edge_px : (W,) float ndarray
+        First water row of each column (``height`` where none).
+    holes : (rows, cols) bool ndarray
+        Non-water grid cells below the edge (obstacles inside the water).
+    """
+    rows = np.arange(height)[:, None]
+    mask = rows >= np.ceil(edge_px - 1e-6)[None, :]
+    if holes.any():
+        up = cv2.resize(holes.astype(np.float32), (width, height),
+                        interpolation=cv2.INTER_LINEAR)
+        mask &= up < 0.5
+    return mask.astype(np.uint8) * 255

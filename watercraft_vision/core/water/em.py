@@ -1,0 +1,206 @@
+"""Expectation-maximisation of the sky/shore/water mixture on the feature grid.
+
+The anchor (water.md; Kristan et al. 2016, after Diplaros and Vlassis's spatially coherent
+mixture): cell i has the feature vector y_i and its own prior pi_i over four parts, three
+Gaussians N(mu_k, Sigma_k) (sky, shore, water) and a uniform outlier of density u:
+
+    p(y_i) = sum_k pi_ik N(y_i; mu_k, Sigma_k) + pi_i4 u
+
+E-step: the posteriors p_ik = pi_ik N_ik / p(y_i).
+Markov random field, approximated: the posteriors and the priors are smoothed with a small
+Gaussian kernel G and multiplied, pi_i <- normalise((G * p)_i (G * pi)_i), and the
+M-step uses the smoothed posteriors q_i = normalise((G * p)_i).
+M-step: the weighted mean and covariance of each Gaussian, then the mean's row pulled
+toward the hyperprior row m0_k with weight kappa (in cells):
+mu_k,row <- (n_k mu_k,row + kappa m0_k) / (n_k + kappa), n_k = sum_i q_ik.
+
+A structural prior (the horizon: no water above it, no sky below it) multiplies the priors
+at every iteration; it is a fixed factor per cell, 1 where it says nothing.
+"""
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+SKY, SHORE, WATER, OUTLIER = 0, 1, 2, 3
+PARTS = 4
+COVARIANCE_FLOOR = 1e-4    # variance floor per feature (features scaled to about [0, 1])
+PRIOR_FLOOR = 1e-4
+
+
+@dataclass
+class MixtureState:
+    """What one frame hands the next (the warm start) and what the result reads.
+
+    Attributes
+    ----------
+    priors : (rows, cols, 4) float32 ndarray
+        Per-cell priors of sky, shore, water, outlier.
+    posteriors : (rows, cols, 4) float32 ndarray
+        Posteriors of the last E-step.
+    means : (3, D) float ndarray
+    covariances : (3, D, D) float ndarray
+    names : tuple of str
+        Feature names (a warm start needs the same features).
+    iterations : int
+        EM iterations run on this frame.
+    log_likelihood : float
+        Mean log p(y_i) of the cells at the last E-step (to compare restarts).
+    """
+
+    priors: np.ndarray
+    posteriors: np.ndarray
+    means: np.ndarray
+    covariances: np.ndarray
+    names: tuple
+    iterations: int = 0
+    log_likelihood: float = float('-inf')
+
+
+def normalise(parts):
+    """Divide by the sum over the last axis (rows summing to 0 become uniform)."""
+    total = parts.sum(axis=-1, keepdims=True)
+    return np.where(total > 0, parts / np.maximum(total, 1e-30), 1.0 / parts.shape[-1])
+
+
+def smooth(field, sigma):
+    """Gaussian smoothing of each part of a (rows, cols, K) field (edges replicated)."""
+    if sigma <= 0:
+        return field
+    out = np.empty_like(field)
+    for k in range(field.shape[2]):
+        out[:, :, k] = cv2.GaussianBlur(field[:, :, k], (0, 0), sigma,
+                                        borderType=cv2.BORDER_REPLICATE)
+    return out
+
+
+def band_priors(grid_shape, boundaries, sharpness_cells=1.5, outlier=0.05):
+    """Priors from horizontal (or tilted) bands: sky above, shore between, water below.
+
+    Parameters
+    ----------
+    grid_shape : (int, int)
+        (rows, cols).
+    boundaries : (2, cols) float ndarray
+        Per column, the sky/shore and shore/water boundary rows, in cells.
+    sharpness_cells : float
+        Width of the logistic step between two bands, cells.
+    outlier : float
+        Constant prior of the outlier part.
+    """
+    rows, cols = grid_shape
+    r = np.arange(rows, dtype=np.float32)[:, None] + 0.5
+
+    def step(b):
+        return 1.0 / (1.0 + np.exp(-(r - b[None, :]) / sharpness_cells))
+
+    below_1, below_2 = step(boundaries[0]), step(boundaries[1])
+    sky = 1.0 - below_1
+    water = below_2
+    shore = np.clip(below_1 - below_2, 0.0, 1.0)
+    parts = np.stack([sky, shore, water], axis=-1) * (1.0 - outlier)
+    parts = np.concatenate([parts, np.full((rows, cols, 1), outlier)], axis=-1)
+    return normalise(np.maximum(parts, PRIOR_FLOOR)).astype(np.float32)
+
+
+def log_gaussians(values, means, covariances):
+    """(N, 3) log densities of every cell under each Gaussian."""
+    n, d = values.shape
+    out = np.empty((n, len(means)))
+    for k, (mu, cov) in enumerate(zip(means, covariances)):
+        chol = np.linalg.cholesky(cov)
+        z = (values - mu) @ np.linalg.inv(chol).T
+        maha = np.einsum('ij,ij->i', z, z)
+        log_det = 2.0 * np.log(np.diag(chol)).sum()
+        out[:, k] = -0.5 * (maha + log_det + d * np.log(2.0 * np.pi))
+    return out
+
+
+def weighted_moments(values, weights):
+    """Means (3, D) and covariances (3, D, D) of the cells under (N, 3) weights."""
+    d = values.shape[1]
+    means = np.empty((weights.shape[1], d))
+    covs = np.empty((weights.shape[1], d, d))
+    floor = COVARIANCE_FLOOR * np.eye(d)
+    for k in range(weights.shape[1]):
+        w = weights[:, k]
+        n = max(float(w.sum()), 1e-6)
+        mu = (w[:, None] * values).sum(axis=0) / n
+        x = values - mu
+        covs[k] = (w[:, None] * x).T @ x / n + floor
+        means[k] = mu
+    return means, covs
+
+
+def pull_rows(means, counts, hyper_rows, strength):
+    """The M-step's hyperprior on the rows of the means (feature 0 is the row)."""
+    means = means.copy()
+    means[:, 0] = (counts * means[:, 0] + strength * hyper_rows) / (counts + strength)
+    return means
+
+
+def model_values(features, params):
+    """The (N, D) feature matrix the Gaussians see (without row and column if so chosen)."""
+    values = features.values.astype(np.float64)
+    return values if params.position_features else values[:, 2:]
+
+
+def fit(features, priors, params, structure=None, iterations=None, start=None):
+    """Run EM on one frame's grid.
+
+    Parameters
+    ----------
+    features : GridFeatures
+    priors : (rows, cols, 4) float32 ndarray
+        Starting priors.
+    params : WaterParams
+    structure : (rows, cols, 4) float32 ndarray, optional
+        Fixed multiplicative prior (the horizon's), 1 where it says nothing.
+    iterations : int, optional
+        Default ``params.iterations``.
+    start : (means, covariances), optional
+        Starting components (a warm start); default the band statistics of ``priors``.
+
+    Returns
+    -------
+    MixtureState
+    """
+    rows, cols = features.grid_shape
+    values = model_values(features, params)
+    n_cells = rows * cols
+    if structure is not None:
+        priors = normalise(priors * structure)
+    if start is None:
+        means, covs = weighted_moments(values, priors.reshape(n_cells, PARTS)[:, :3])
+    else:
+        means, covs = start
+    hyper_rows = np.asarray(params.hyperprior_rows, float) * params.position_weight
+    strength = params.hyperprior_strength * n_cells
+    log_u = np.log(params.outlier_density)
+    posteriors = priors
+    iterations = iterations or params.iterations
+    done = 0
+    for done in range(1, iterations + 1):
+        log_g = log_gaussians(values, means, covs)
+        if params.position_conditional and params.position_features:
+            log_g -= log_gaussians(values[:, :2], means[:, :2], covs[:, :2, :2])
+        log_like = np.concatenate([log_g, np.full((n_cells, 1), log_u)], axis=1)
+        top = log_like.max(axis=1, keepdims=True)
+        joint = priors.reshape(n_cells, PARTS) * np.exp(log_like - top)
+        log_evidence = float(np.mean(np.log(joint.sum(axis=1) + 1e-300) + top[:, 0]))
+        new_post = normalise(joint).reshape(rows, cols, PARTS).astype(np.float32)
+        smoothed_post = normalise(smooth(new_post, params.smoothing_cells))
+        priors = normalise(smoothed_post * normalise(smooth(priors, params.smoothing_cells)))
+        if structure is not None:
+            priors = normalise(priors * structure)
+        priors = normalise(np.maximum(priors, PRIOR_FLOOR)).astype(np.float32)
+        weights = smoothed_post.reshape(n_cells, PARTS)[:, :3]
+        means, covs = weighted_moments(values, weights)
+        if params.position_features:
+            means = pull_rows(means, weights.sum(axis=0), hyper_rows, strength)
+        change = float(np.abs(new_post - posteriors).mean())
+        posteriors = new_post
+        if change < params.tolerance:
+            break
+    return MixtureState(priors, posteriors, means, covs, features.names, done, log_evidence)

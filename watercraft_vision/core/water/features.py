@@ -1,0 +1,137 @@
+"""Cell features of the scene model: colour, PSI, texture and position on a small grid.
+
+The anchor (water.md, first step) works on a small copy of the frame in which every cell
+has a feature vector: its position (row, column) and its colour in a luminance/chroma
+space.  Here the colour space is OpenCV's YCrCb (the anchor's choice), each cell's colour
+is the area average of its pixels, and two optional channels are added: the luminance's
+standard deviation inside the cell (texture) and the PSI.  A grey or infrared image has
+luminance only: the model then works with intensity, texture and position.
+
+All features are scaled to about [0, 1] so one outlier density fits every scene.
+"""
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+COLOUR_CODES = {
+    'rgb8': cv2.COLOR_RGB2YCrCb, 'bgr8': cv2.COLOR_BGR2YCrCb,
+    'rgba8': cv2.COLOR_RGB2YCrCb, 'bgra8': cv2.COLOR_BGR2YCrCb, '8UC3': cv2.COLOR_BGR2YCrCb,
+}
+GREY_ENCODINGS = ('mono8', '8UC1')
+TEXTURE_SCALE = 48.0      # grey levels of cell standard deviation that map to 1
+MIN_IMAGE_PX = 16
+
+
+@dataclass
+class GridFeatures:
+    """Features of one frame.
+
+    Attributes
+    ----------
+    values : (rows * cols, D) float32 ndarray
+        One feature vector per cell, row-major.
+    names : tuple of str
+        Feature names, e.g. ``('row', 'col', 'Y', 'Cr', 'Cb', 'texture')``.
+    colour : (H, W, C) uint8 ndarray
+        The full-resolution luminance (and chroma) image the colour features came from
+        (for the edge refinement).
+    grid_shape : (int, int)
+        (rows, cols) of the grid.
+    """
+
+    values: np.ndarray
+    names: tuple
+    colour: np.ndarray
+    grid_shape: tuple
+
+    @property
+    def colour_index(self):
+        """Indices of the colour features (those the full-resolution image also has)."""
+        return [self.names.index(n) for n in ('Y', 'Cr', 'Cb') if n in self.names]
+
+
+def to_colour_space(image, encoding=None):
+    """The image in YCrCb (H, W, 3) uint8, or its luminance (H, W, 1) for grey input.
+
+    Parameters
+    ----------
+    image : ndarray
+        (H, W) or (H, W, 1) grey, or (H, W, 3|4) colour, uint8.
+    encoding : str, optional
+        ``rgb8``, ``bgr8``, ``rgba8``, ``bgra8``, ``mono8`` (default: ``mono8`` for a
+        single channel, ``rgb8`` otherwise).
+
+    Raises
+    ------
+    ValueError
+        For another dtype or shape, an image smaller than 16 x 16 px, or an encoding that
+        does not match the channels.
+    """
+    image = np.asarray(image)
+    if image.dtype != np.uint8:
+        raise ValueError(f'the water model needs a uint8 image, got {image.dtype}')
+    if image.ndim == 3 and image.shape[2] == 1:
+        image = image[:, :, 0]
+    if image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] not in (3, 4)):
+        raise ValueError(f'the water model needs an (H, W) or (H, W, 3|4) image, got '
+                         f'{image.shape}')
+    if min(image.shape[:2]) < MIN_IMAGE_PX:
+        raise ValueError(f'image too small for the water model: {image.shape[:2]}')
+    if encoding is None:
+        encoding = 'mono8' if image.ndim == 2 else 'rgb8'
+    if image.ndim == 2:
+        if encoding not in GREY_ENCODINGS:
+            raise ValueError(f'a single-channel image cannot be {encoding!r}')
+        return image[:, :, None]
+    if encoding not in COLOUR_CODES:
+        raise ValueError(f'unsupported encoding {encoding!r} for a colour image (one of '
+                         f'{", ".join(COLOUR_CODES)})')
+    return cv2.cvtColor(np.ascontiguousarray(image[:, :, :3]), COLOUR_CODES[encoding])
+
+
+def grid_features(image, params, encoding=None, psi=None):
+    """The cell features of ``image`` (see the module docstring).
+
+    Parameters
+    ----------
+    image : ndarray
+        The camera image (``to_colour_space``).
+    params : WaterParams
+        Grid size, ``use_texture``, ``use_psi``, ``position_weight``.
+    encoding : str, optional
+    psi : (H, W) uint8 ndarray, optional
+        The mono8 PSI of the same frame (used when ``params.use_psi``).
+
+    Returns
+    -------
+    GridFeatures
+    """
+    colour = to_colour_space(image, encoding)
+    rows, cols = params.grid_rows, params.grid_cols
+    size = (cols, rows)
+    small = cv2.resize(colour, size, interpolation=cv2.INTER_AREA)
+    small = small.reshape(rows, cols, -1).astype(np.float32) / 255.0
+    channels = [small[:, :, i] for i in range(small.shape[2])]
+    names = ['Y', 'Cr', 'Cb'][:len(channels)]
+    if params.use_texture:
+        y = colour[:, :, 0].astype(np.float32)
+        mean = cv2.resize(y, size, interpolation=cv2.INTER_AREA)
+        mean_sq = cv2.resize(y * y, size, interpolation=cv2.INTER_AREA)
+        std = np.sqrt(np.maximum(mean_sq - mean * mean, 0.0))
+        channels.append(np.minimum(std / TEXTURE_SCALE, 2.0))
+        names.append('texture')
+    if params.use_psi and psi is not None:
+        psi = np.asarray(psi)
+        if psi.shape != colour.shape[:2] or psi.dtype != np.uint8:
+            raise ValueError(f'the PSI must be uint8 of the image size {colour.shape[:2]}, '
+                             f'got {psi.dtype} {psi.shape}')
+        channels.append(cv2.resize(psi, size, interpolation=cv2.INTER_AREA)
+                        .astype(np.float32) / 255.0)
+        names.append('psi')
+    r, c = np.mgrid[0:rows, 0:cols].astype(np.float32)
+    w = float(params.position_weight)
+    position = [w * r / (rows - 1), w * c / (cols - 1)]
+    values = np.stack(position + channels, axis=-1).reshape(rows * cols, -1)
+    return GridFeatures(values, tuple(['row', 'col'] + names), colour, (rows, cols))

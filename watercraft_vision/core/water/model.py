@@ -1,0 +1,223 @@
+"""The water model of one camera: fit each frame, started from the previous one.
+
+``WaterModel(params).segment(image, psi=..., horizon=...)`` runs the anchor's steps
+(water.md) in order: the feature grid (``features``), the band or warm-start priors and the
+horizon prior, EM (``em.fit``), the cleaned water region and its edge (``edge``), refined at
+full resolution, and the non-water blobs inside the water (``blobs``).  The only state is
+the warm start; ``reset()`` forgets it.
+"""
+
+from dataclasses import dataclass
+from dataclasses import field
+
+import numpy as np
+
+from watercraft_vision.core.water import edge as edge_ops
+from watercraft_vision.core.water.blobs import find_blobs
+from watercraft_vision.core.water.blobs import holes_below_edge
+from watercraft_vision.core.water.em import band_priors
+from watercraft_vision.core.water.em import fit
+from watercraft_vision.core.water.em import model_values
+from watercraft_vision.core.water.em import normalise
+from watercraft_vision.core.water.em import SKY
+from watercraft_vision.core.water.em import WATER
+from watercraft_vision.core.water.em import weighted_moments
+from watercraft_vision.core.water.features import grid_features
+from watercraft_vision.core.water.params import WaterParams
+
+STRUCTURE_FLOOR = 0.02     # prior factor of a part the horizon rules out
+
+
+@dataclass
+class WaterResult:
+    """The free water in one frame.
+
+    Attributes
+    ----------
+    mask : (H, W) uint8 ndarray
+        255 = water, 0 = anything else, at full resolution.
+    edge_rows : (W,) float ndarray
+        Per column, the first row of free water (``height`` where a column has none).
+    confidence : float
+        In [0, 1]: how clearly the water differs from what is above its edge.
+    blobs : list of WaterBlob
+        Non-water blobs enclosed by the water (obstacle candidates).
+    water_probability : (rows, cols) float ndarray
+        The grid's water posterior (for drawing and diagnostics).
+    variant : str
+        The preset that produced it.
+    iterations : int
+        EM iterations run on this frame.
+    warm : bool
+        Whether the frame was started from the previous one.
+    """
+
+    mask: np.ndarray
+    edge_rows: np.ndarray
+    confidence: float
+    blobs: list = field(default_factory=list)
+    water_probability: np.ndarray = None
+    variant: str = ''
+    iterations: int = 0
+    warm: bool = False
+
+    @property
+    def height(self):
+        return int(self.mask.shape[0])
+
+    @property
+    def width(self):
+        return int(self.mask.shape[1])
+
+    @property
+    def found(self):
+        """Whether any column has free water."""
+        return bool(np.any(self.edge_rows < self.height))
+
+    def edge_points(self, step=8):
+        """[[column, row], ...] every ``step`` columns and at the last one ([] when no water).
+
+        Columns without water carry the row ``height`` (no free water there).
+        """
+        if not self.found:
+            return []
+        cols = list(range(0, self.width, int(step)))
+        if cols[-1] != self.width - 1:
+            cols.append(self.width - 1)
+        return [[int(c), float(self.edge_rows[c])] for c in cols]
+
+
+def horizon_rows(horizon, width):
+    """Rows of a usable horizon at every column, or None (duck-typed ``HorizonResult``)."""
+    if horizon is None or not getattr(horizon, 'found', False):
+        return None
+    return np.asarray(horizon.row_at(np.arange(width, dtype=float)), float)
+
+
+class WaterModel:
+    """Sky/shore/water segmentation with a warm start (see the module docstring).
+
+    Parameters
+    ----------
+    params : WaterParams, optional
+        Default ``WaterParams.improved()``.
+    """
+
+    def __init__(self, params=None):
+        self.params = params if params is not None else WaterParams.improved()
+        if not isinstance(self.params, WaterParams):
+            raise TypeError(f'params must be a WaterParams, got {type(self.params).__name__}')
+        self._state = None
+        self._shape = None
+
+    def reset(self):
+        """Forget the previous frame (a new sequence, or a camera that moved)."""
+        self._state = None
+        self._shape = None
+
+    def _bands(self, grid_shape, height, h_rows):
+        rows, cols = grid_shape
+        if h_rows is None:
+            h = np.full(cols, self.params.sky_band * rows)
+        else:
+            centres = ((np.arange(cols) + 0.5) * len(h_rows) / cols).astype(int)
+            h = np.clip(h_rows[centres] / height * rows, 0.0, rows)
+        return np.stack([h, h + self.params.water_start * (rows - h)])
+
+    def _structure(self, grid_shape, height, h_rows):
+        rows, cols = grid_shape
+        centres = ((np.arange(cols) + 0.5) * len(h_rows) / cols).astype(int)
+        h = h_rows[centres][None, :]
+        y = (np.arange(rows)[:, None] + 0.5) * height / rows
+        margin = self.params.horizon_margin * height
+        factor = np.ones((rows, cols, 4), np.float32)
+        factor[:, :, WATER] = np.where(y < h - margin, STRUCTURE_FLOOR, 1.0)
+        factor[:, :, SKY] = np.where(y > h + margin, STRUCTURE_FLOOR, 1.0)
+        return factor
+
+    def segment(self, image, *, encoding=None, psi=None, horizon=None):
+        """Find the free water in the next frame.
+
+        Parameters
+        ----------
+        image : ndarray
+            uint8 colour (H, W, 3|4) or grey (H, W).
+        encoding : str, optional
+            ``rgb8`` (default for colour), ``bgr8``, ``rgba8``, ``bgra8``, ``mono8``.
+        psi : (H, W) uint8 ndarray, optional
+            The frame's PSI (a feature when ``params.use_psi``).
+        horizon : HorizonResult, optional
+            The sea horizon of this frame: a prior when found and confident enough.
+
+        Returns
+        -------
+        WaterResult
+
+        Raises
+        ------
+        ValueError
+            For an image the model cannot use (dtype, shape, size, encoding); the warm
+            start is kept.
+        """
+        p = self.params
+        features = grid_features(image, p, encoding, psi)
+        height, width = features.colour.shape[:2]
+        grid_shape = features.grid_shape
+        h_rows = None
+        if p.horizon_prior and horizon is not None and \
+                getattr(horizon, 'confidence', 0.0) >= p.horizon_min_confidence:
+            h_rows = horizon_rows(horizon, width)
+        structure = self._structure(grid_shape, height, h_rows) if h_rows is not None else None
+        priors = band_priors(grid_shape, self._bands(grid_shape, height, h_rows),
+                             p.band_softness_cells)
+        previous = self._state
+        warm = previous is not None and self._shape == (height, width) and \
+            previous.names == features.names
+        start = None
+        if warm:
+            priors = normalise(p.warm_blend * previous.priors + (1 - p.warm_blend) * priors)
+            fresh = weighted_moments(model_values(features, p),
+                                     priors.reshape(-1, 4)[:, :3])
+            start = (0.5 * (previous.means + fresh[0]),
+                     0.5 * (previous.covariances + fresh[1]))
+        state = fit(features, priors.astype(np.float32), p, structure,
+                    p.warm_iterations if warm else p.iterations, start)
+        winner = np.argmax(state.posteriors, axis=2)
+        water = edge_ops.clean_water(winner)
+        edge_cells = edge_ops.grid_edge(water)
+        if p.column_split:
+            probability = np.where(water | (np.arange(grid_shape[0])[:, None] <
+                                            edge_cells[None, :]),
+                                   state.posteriors[:, :, WATER], 0.0)
+            edge_cells = edge_ops.split_edge(probability, p.edge_smoothness,
+                                             edge_cells < grid_shape[0])
+            rows_idx = np.arange(grid_shape[0])[:, None]
+            water = water & (rows_idx >= edge_cells[None, :])
+        has_water = edge_ops.edge_to_columns(edge_cells < grid_shape[0], grid_shape,
+                                             width, 1).astype(bool)
+        edge_px = edge_ops.edge_to_columns(edge_cells, grid_shape, width, height)
+        if p.refine_edge and has_water.any():
+            edge_px = edge_ops.refine(edge_px, has_water, features, state, p)
+        holes = holes_below_edge(water, edge_cells)
+        mask = edge_ops.full_mask(edge_px, holes, height, width)
+        self._state, self._shape = state, (height, width)
+        probability = state.posteriors[:, :, WATER]
+        return WaterResult(mask, edge_px, _confidence(probability, water, edge_cells),
+                           find_blobs(holes, width, height, p.min_blob_cells),
+                           probability, p.variant, state.iterations, warm)
+
+
+def _confidence(probability, water, edge_cells):
+    """Mean contrast of the water posterior across the edge (two cells each side)."""
+    rows, cols = water.shape
+    if not water.any():
+        return 0.0
+    scores = []
+    for c in range(cols):
+        e = int(edge_cells[c])
+        if e >= rows:
+            continue
+        below = probability[e:min(rows, e + 2), c].mean()
+        above = probability[max(0, e - 2):e, c].mean() if e > 0 else 0.0
+        scores.append(below - above)
+    return float(np.clip(np.mean(scores), 0.0, 1.0)) if scores else 0.0

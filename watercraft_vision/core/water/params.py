@@ -1,0 +1,170 @@
+"""Parameters of the sky/shore/water scene model, as a typed preset.
+
+``WaterParams.faithful()`` is the model of Kristan et al. (2016) as water.md restates it:
+position and a luminance/chroma colour per grid cell, three Gaussians and a uniform
+outlier, smoothed priors and posteriors, weak hyperpriors on the components' rows, a warm
+start, and the water edge read from the grid.  ``WaterParams.improved()`` (the default)
+adds what measurement on the halves of ../shared/data asked for; each field's comment
+says which.  Every option is keyword-only so a preset can be varied by name
+(``dataclasses.replace`` or ``WaterParams.improved(grid_cols=48)``).
+"""
+
+from dataclasses import dataclass
+from dataclasses import fields
+from dataclasses import replace
+
+COMPONENTS = ('sky', 'shore', 'water')
+
+
+@dataclass(frozen=True, kw_only=True)
+class WaterParams:
+    """Options of ``WaterModel`` (see the module docstring for the two presets).
+
+    Attributes
+    ----------
+    variant : str
+        Name shown in results and diagnostics.
+    grid_cols, grid_rows : int
+        Size of the small copy the model is fitted on (cells).
+    iterations : int
+        EM iterations on the first frame.
+    warm_iterations : int
+        EM iterations on a frame started from the previous one.
+    tolerance : float
+        Stop early when the mean absolute change of the posteriors is below this.
+    smoothing_cells : float
+        Standard deviation of the Gaussian kernel that smooths priors and posteriors
+        (the mean-field stand-in for the Markov random field), in cells.
+    outlier_density : float
+        Density of the uniform outlier component in the normalised feature space.
+    sky_band : float
+        Initial sky/shore boundary, as a fraction of the height (the horizon instead when
+        one is known).
+    band_softness_cells : float
+        Width of the logistic step between two initial bands, in cells.
+    water_start : float
+        Initial shore/water boundary, as a share of the distance from the sky/shore
+        boundary to the bottom.
+    hyperprior_rows : tuple of float
+        Typical row (fraction of the height) of the sky, shore and water means.
+    hyperprior_strength : float
+        Weight of the row hyperprior in equivalent cells (weak: a few per cent of the grid).
+    position_weight : float
+        Scale of the position features against the colour ones (1 = unit range both).
+    position_features : bool
+        Whether row and column are features of the Gaussians (the anchor's choice); without
+        them position acts through the priors only.
+    position_conditional : bool
+        Score a cell by its features given its position, p(colour | row, column), instead
+        of the joint density: a region that is a half-plane (the water below its edge) is
+        not Gaussian in its row, and the joint density pushes its far rows, the ones at the
+        edge, into the shore; the trend of colour with distance is kept.
+    use_texture : bool
+        Add the cell's luminance standard deviation as a feature (shore is textured,
+        sky and water mostly not).
+    use_psi : bool
+        Add the PSI (mono8) as a feature when it is given.
+    warm_blend : float
+        Share of the previous frame's priors in a warm start (the rest: fresh bands).
+    horizon_prior : bool
+        Use a given sea horizon as a prior: no water above it, no sky below it.
+    horizon_margin : float
+        Margin of that prior, as a fraction of the height.
+    horizon_min_confidence : float
+        Horizons less confident than this are not used as a prior.
+    column_split : bool
+        Read the edge as the best split of each grid column, continuous across columns
+        (``edge.split_edge``), instead of the top of the cleaned water region.
+    edge_smoothness : float
+        Cost per row of jump between neighbouring columns of that split (log-odds units).
+    refine_edge : bool
+        Refine the water edge at full resolution (else the grid's edge, in steps).
+    refine_band_cells : float
+        Half height of the full-resolution search band around the grid edge, in cells.
+    refine_ratio_clip : float
+        Clip of the per-pixel log-likelihood ratio (one odd pixel must not decide).
+    refine_gradient_weight : float
+        Weight of the luminance step at the split against the ratio sums (the water edge is
+        usually a contrast edge too).
+    edge_median_px : int
+        Median filter along the refined edge (columns; odd, 1 = none).
+    min_blob_cells : int
+        Smallest non-water blob inside the water that is reported.
+    """
+
+    variant: str = 'improved'
+    grid_cols: int = 64
+    grid_rows: int = 48
+    iterations: int = 12
+    warm_iterations: int = 6
+    tolerance: float = 1e-3
+    smoothing_cells: float = 1.0
+    outlier_density: float = 0.05
+    sky_band: float = 0.3
+    band_softness_cells: float = 1.5
+    water_start: float = 0.3
+    hyperprior_rows: tuple = (0.15, 0.4, 0.75)
+    hyperprior_strength: float = 0.02
+    position_weight: float = 1.0
+    position_features: bool = True
+    position_conditional: bool = True
+    use_texture: bool = True
+    use_psi: bool = False
+    warm_blend: float = 0.5
+    horizon_prior: bool = True
+    horizon_margin: float = 0.02
+    horizon_min_confidence: float = 0.2
+    column_split: bool = True
+    edge_smoothness: float = 1.0
+    refine_edge: bool = True
+    refine_band_cells: float = 1.5
+    refine_ratio_clip: float = 10.0
+    refine_gradient_weight: float = 0.0
+    edge_median_px: int = 9
+    min_blob_cells: int = 2
+
+    def __post_init__(self):
+        if self.grid_cols < 8 or self.grid_rows < 8:
+            raise ValueError(f'the grid must be at least 8 x 8 cells, got '
+                             f'{self.grid_cols} x {self.grid_rows}')
+        if self.iterations < 1 or self.warm_iterations < 1:
+            raise ValueError('iterations and warm_iterations must be >= 1')
+        if not self.smoothing_cells >= 0:
+            raise ValueError(f'smoothing_cells must be >= 0, got {self.smoothing_cells}')
+        if not self.outlier_density > 0:
+            raise ValueError(f'outlier_density must be > 0, got {self.outlier_density}')
+        if not 0 < self.sky_band < 1:
+            raise ValueError(f'sky_band must be in (0, 1), got {self.sky_band}')
+        if not 0 <= self.water_start < 1:
+            raise ValueError(f'water_start must be in [0, 1), got {self.water_start}')
+        if len(self.hyperprior_rows) != len(COMPONENTS):
+            raise ValueError('hyperprior_rows needs one row per component (sky, shore, water)')
+        if not 0 <= self.warm_blend <= 1:
+            raise ValueError(f'warm_blend must be in [0, 1], got {self.warm_blend}')
+        if self.edge_median_px < 1 or self.edge_median_px % 2 == 0:
+            raise ValueError(f'edge_median_px must be odd and >= 1, got {self.edge_median_px}')
+
+    @classmethod
+    def faithful(cls, **overrides):
+        """The anchor's model as restated in water.md (grid edge, colour and position)."""
+        base = cls(variant='faithful', position_conditional=False, use_texture=False,
+                   use_psi=False, horizon_prior=False, column_split=False,
+                   refine_edge=False, edge_median_px=1)
+        return replace(base, **overrides)
+
+    @classmethod
+    def improved(cls, **overrides):
+        """The default: texture feature, horizon prior, full-resolution edge refinement."""
+        return replace(cls(), **overrides)
+
+    @classmethod
+    def preset(cls, name, **overrides):
+        """``faithful`` or ``improved`` by name (for configuration files and the CLI)."""
+        if name not in ('faithful', 'improved'):
+            raise ValueError(f'unknown water model preset {name!r} (faithful or improved)')
+        return getattr(cls, name)(**overrides)
+
+    @classmethod
+    def field_names(cls):
+        """Names of the options (for parameter validation in nodes)."""
+        return tuple(f.name for f in fields(cls))
