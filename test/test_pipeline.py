@@ -54,8 +54,12 @@ def test_pipeline_on_a_synthetic_frame(encoding):
     assert analysis.grey.dtype == np.uint8 and analysis.grey.shape == (240, 320)
     assert analysis.horizon.found
     assert abs(analysis.horizon.row_at(160.0) - 100.0) < 1.0
-    assert set(analysis.ms) == {'psi', 'horizon'}
+    assert set(analysis.ms) == {'psi', 'horizon', 'water'}
     assert analysis.water_edge[0][0] == 0 and analysis.water_edge[-1][0] == 319
+    # The water edge is the water model's: the sea meets the sky at the horizon.
+    assert analysis.water is not None and analysis.water.mask.shape == (240, 320)
+    rows = np.array([r for _, r in analysis.water_edge])
+    assert np.median(np.abs(rows - 100.0)) <= 3.0
     record = analysis_to_record('frame.png', analysis)
     assert set(record) == RECORD_KEYS
     json.dumps(record)      # serialisable as is
@@ -85,9 +89,30 @@ def test_pipeline_keeps_temporal_state_and_resets():
 
 def test_record_without_horizon():
     grey = np.full((48, 64), 128, np.uint8)
-    analysis = Pipeline({'detect_obstacles': False}).process(grey, 'mono8')
+    analysis = Pipeline({'detect_obstacles': False,
+                         'water': {'variant': 'thesis'}}).process(grey, 'mono8')
     record = analysis_to_record('flat.png', analysis)
     assert record['horizon'] == [] and record['water_edge'] == []
+    assert analysis.water is None and 'water' not in analysis.ms
+
+
+def test_water_variants_and_bad_water_options():
+    faithful = Pipeline({'detect_obstacles': False, 'water': {'variant': 'faithful'}})
+    assert faithful.water_model.params.variant == 'faithful'
+    tuned = Pipeline({'detect_obstacles': False, 'water': {'grid_cols': 32}})
+    assert tuned.water_model.params.grid_cols == 32
+    with pytest.raises(ValueError, match='water variant'):
+        Pipeline({'water': {'variant': 'best'}})
+    with pytest.raises(ValueError, match='water option'):
+        Pipeline({'water': {'variant': 'improved', 'grid': 3}})
+
+
+def test_reset_forgets_the_water_warm_start():
+    pipeline = Pipeline({'detect_obstacles': False})
+    pipeline.process(sky_sea_rgb(), 'rgb8')
+    assert pipeline.process(sky_sea_rgb(), 'rgb8').water.warm
+    pipeline.reset()
+    assert not pipeline.process(sky_sea_rgb(), 'rgb8').water.warm
 
 
 def test_bad_input_raises():

@@ -25,17 +25,17 @@ import cv2
 import numpy as np
 
 from watercraft_msgs_py.paths import shared_data_dir
-from watercraft_vision.baselines import hough_horizon
+from watercraft_vision.core.horizon import HorizonDetector
+from watercraft_vision.core.psi import grey_for_vision
 from watercraft_vision.core.water import WaterModel
 from watercraft_vision.core.water import WaterParams
-from watercraft_vision.eval_horizon import edge_rmse
-from watercraft_vision.eval_horizon import evaluate_horizon
-from watercraft_vision.eval_horizon import read_jsonl
-from watercraft_vision.eval_horizon import read_mask
-from watercraft_vision.eval_horizon import row_at
-from watercraft_vision.eval_horizon import water_top_rows
-from watercraft_vision.horizon import HorizonDetector
-from watercraft_vision.psi import grey_for_vision
+from watercraft_vision.evaluation.baselines import hough_horizon
+from watercraft_vision.evaluation.horizon import edge_rmse
+from watercraft_vision.evaluation.horizon import evaluate_horizon
+from watercraft_vision.evaluation.horizon import read_jsonl
+from watercraft_vision.evaluation.horizon import read_mask
+from watercraft_vision.evaluation.horizon import row_at
+from watercraft_vision.evaluation.horizon import water_top_rows
 
 WATER_SETS = ('water/intcatch_lake', 'water/usvinland_river', 'water/oasis_onboard')
 IR_SET = 'horizon/infml_hdd_ir'

@@ -1,4 +1,8 @@
-"""The vision pipeline without ROS: PSI, horizon, obstacles, water edge for one frame.
+"""The vision pipeline without ROS: PSI, horizon, water, obstacles for one frame.
+
+The water edge of a frame comes from the water model (``core.water``: the sky/shore/water
+scene model, ``water.variant`` ``improved`` or ``faithful``); ``thesis`` keeps the thesis's
+chain for comparison (the horizon, lowered to obstacle feet: ``water_edge``).
 
 ``watercraft detect`` and tests use it; the nodes run the same stages one per process.
 Pure (numpy/OpenCV); the only clock read is ``time.perf_counter`` for the per-stage ``ms``
@@ -18,6 +22,8 @@ from watercraft_vision.core.horizon import HorizonParams
 from watercraft_vision.core.horizon import HorizonResult
 from watercraft_vision.core.psi import DEFAULT_WAVELENGTH_NM
 from watercraft_vision.core.psi import grey_for_vision
+from watercraft_vision.core.water import WaterModel
+from watercraft_vision.core.water import WaterParams
 
 WATER_EDGE_STEP_PX = 8
 
@@ -29,7 +35,9 @@ DEFAULT_CONFIG = {
     'camera_height_m': 1.0,
     'horizontal_fov_deg': 60.0,
     'detect_obstacles': True,
+    'water': {'variant': 'improved'},          # improved | faithful | thesis (+ WaterParams)
 }
+WATER_VARIANTS = ('improved', 'faithful', 'thesis')
 
 
 @dataclass
@@ -46,10 +54,14 @@ class FrameAnalysis:
     obstacles : ObstacleResult or None
         None when the obstacle stage is off or not installed.
     water_edge : list of [int, float]
-        [column, row] every 8 px and at the last column: the horizon row, lowered to an
-        obstacle's foot row inside its box ([] when there is no horizon).
+        [column, row] every 8 px and at the last column: the first row of free water
+        (``height`` where a column has none; [] when no water was found).  With the
+        ``thesis`` water variant: the horizon row lowered to an obstacle's foot row inside
+        its box ([] when there is no horizon).
     ms : dict
-        Milliseconds per stage: ``psi``, ``horizon``, ``obstacles``.
+        Milliseconds per stage: ``psi``, ``horizon``, ``water``, ``obstacles``.
+    water : WaterResult or None
+        The water model's result (None with the ``thesis`` variant).
     """
 
     width: int
@@ -59,6 +71,7 @@ class FrameAnalysis:
     obstacles: object = None
     water_edge: list = field(default_factory=list)
     ms: dict = field(default_factory=dict)
+    water: object = None
 
 
 def water_edge_columns(width, step=WATER_EDGE_STEP_PX):
@@ -121,7 +134,9 @@ class Pipeline:
         ``choose_wavelength_again()``; the last choice is ``wavelength_in_use``),
         ``horizon`` (fields of HorizonParams, ``variant`` choosing the preset),
         ``obstacles`` (kwargs of ObstacleDetector), ``camera_height_m``,
-        ``horizontal_fov_deg`` (camera used when none is given), ``detect_obstacles``.
+        ``horizontal_fov_deg`` (camera used when none is given), ``detect_obstacles``,
+        ``water`` (``variant``: improved, faithful or thesis; other keys are
+        ``WaterParams`` options of that preset).
     """
 
     def __init__(self, config=None):
@@ -130,6 +145,7 @@ class Pipeline:
         self.wavelengths_chosen = []     # every automatic choice, for reports
         self._frames_since_choice = None
         self.horizon_detector = HorizonDetector(HorizonParams(**self.config['horizon']))
+        self.water_model = water_model_for(self.config['water'])
         self.obstacle_detector = None
         if self.config['detect_obstacles']:
             try:
@@ -161,6 +177,8 @@ class Pipeline:
         """Forget temporal state (a new sequence)."""
         self.choose_wavelength_again()
         self.horizon_detector.reset()
+        if self.water_model is not None:
+            self.water_model.reset()
         if self.obstacle_detector is not None and hasattr(self.obstacle_detector, 'reset'):
             self.obstacle_detector.reset()
 
@@ -188,6 +206,13 @@ class Pipeline:
         ms['psi'] = (t1 - t0) * 1e3
         ms['horizon'] = (t2 - t1) * 1e3
         height, width = grey.shape
+        water = None
+        if self.water_model is not None:
+            water = self.water_model.segment(grey if encoding in ('mono8', '8UC1') else image,
+                                             encoding=_water_encoding(encoding), psi=grey,
+                                             horizon=horizon)
+            ms['water'] = (time.perf_counter() - t2) * 1e3
+        t2 = time.perf_counter()
         obstacles = None
         if self.obstacle_detector is not None:
             if camera is None:
@@ -197,9 +222,37 @@ class Pipeline:
             obstacles = self.obstacle_detector.detect(
                 grey, horizon, camera, self.config['camera_height_m'])
             ms['obstacles'] = (time.perf_counter() - t2) * 1e3
-        edge = water_edge(horizon, obstacles.obstacles if obstacles is not None else [],
-                          width)
-        return FrameAnalysis(width, height, grey, horizon, obstacles, edge, ms)
+        if water is not None:
+            edge = water.edge_points(WATER_EDGE_STEP_PX)
+        else:
+            edge = water_edge(horizon, obstacles.obstacles if obstacles is not None else [],
+                              width)
+        return FrameAnalysis(width, height, grey, horizon, obstacles, edge, ms, water)
+
+
+def water_model_for(config):
+    """The water model of a ``water`` configuration, or None for the ``thesis`` chain.
+
+    Raises
+    ------
+    ValueError
+        For an unknown variant or option (the message names the known ones).
+    """
+    options = dict(config or {})
+    variant = options.pop('variant', 'improved')
+    if variant not in WATER_VARIANTS:
+        raise ValueError(f'unknown water variant {variant!r} (one of '
+                         f'{", ".join(WATER_VARIANTS)})')
+    if variant == 'thesis':
+        return None
+    unknown = sorted(set(options) - set(WaterParams.field_names()))
+    if unknown:
+        raise ValueError(f'unknown water option(s) {", ".join(unknown)}')
+    return WaterModel(WaterParams.preset(variant, **options))
+
+
+def _water_encoding(encoding):
+    return 'mono8' if encoding in ('mono8', '8UC1') else encoding
 
 
 def _num(value, digits=3):

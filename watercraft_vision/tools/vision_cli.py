@@ -39,6 +39,10 @@ def register(subparsers):
     p.add_argument('--blur-sigma', type=float, default=1.0)
     p.add_argument('--candidates', type=int, default=10)
     p.add_argument('--no-obstacles', action='store_true', help='skip the obstacle stage')
+    p.add_argument('--water-variant', choices=('improved', 'faithful', 'thesis'),
+                   default='improved',
+                   help='water edge from the sky/shore/water model (improved, faithful) or '
+                   "the thesis's chain (the horizon lowered to obstacle feet)")
     p.add_argument('--camera-height-m', type=float, default=1.0)
     p.add_argument('--horizontal-fov-deg', type=float, default=60.0,
                    help='field of view used without CameraInfo')
@@ -189,6 +193,7 @@ def run_detect(args):
         'horizon': {'variant': args.horizon_variant, 'blur_sigma': args.blur_sigma,
                     'candidates': args.candidates, 'temporal': not args.no_temporal},
         'detect_obstacles': not args.no_obstacles,
+        'water': {'variant': args.water_variant},
         'camera_height_m': args.camera_height_m,
         'horizontal_fov_deg': args.horizontal_fov_deg,
     }

@@ -126,19 +126,33 @@ def pixel_features(colour, rows_px, cols_px, grid_shape, position_weight, colour
     return np.concatenate([r[..., None], c[..., None], pix], axis=-1)
 
 
-def water_log_ratio(x, state, features, log_outlier):
-    """log p(x | water) - log sum over the other parts, from the colour and row marginals."""
+def water_log_ratio(x, state, features, log_outlier, conditional=False, shore_is_water=False):
+    """log p(x | water) - log sum over the other parts, from the colour and row marginals.
+
+    With ``conditional`` the densities are those of the colour given the position (as the
+    EM scored the cells); with ``shore_is_water`` the shore part counts as water.
+    """
     index = features.colour_index
-    if state.means.shape[1] == len(features.names):
+    with_position = state.means.shape[1] == len(features.names)
+    if with_position:
         index = [0, 1] + index
     else:
         x = x[..., 2:]
         index = [i - 2 for i in index]
     flat = x.reshape(-1, x.shape[-1])
-    logs = [_log_gauss(flat, *_marginal(state.means[k], state.covariances[k], index))
-            for k in range(3)]
-    others = np.logaddexp(np.logaddexp(logs[0], logs[1]), log_outlier)
-    return (logs[WATER] - others).reshape(x.shape[:-1])
+    logs = []
+    for k in range(3):
+        value = _log_gauss(flat, *_marginal(state.means[k], state.covariances[k], index))
+        if conditional and with_position:
+            value -= _log_gauss(flat[:, :2], *_marginal(state.means[k], state.covariances[k],
+                                                        [0, 1]))
+        logs.append(value)
+    if shore_is_water:
+        water, others = np.logaddexp(logs[WATER], logs[1]), np.logaddexp(logs[0], log_outlier)
+    else:
+        water = logs[WATER]
+        others = np.logaddexp(np.logaddexp(logs[0], logs[1]), log_outlier)
+    return (water - others).reshape(x.shape[:-1])
 
 
 def running_median(values, size):
@@ -151,7 +165,8 @@ def running_median(values, size):
     return np.median(windows, axis=1)
 
 
-def refine(edge_px, has_water, features, state, params):
+def refine(edge_px, has_water, features, state, params, shore_is_water=False,
+           highest=None):
     """The water edge refined at full resolution (see the module docstring).
 
     Parameters
@@ -163,6 +178,10 @@ def refine(edge_px, has_water, features, state, params):
     features : GridFeatures
     state : MixtureState
     params : WaterParams
+    shore_is_water : bool
+        The shore part is the far water (``em.shore_is_water``).
+    highest : (W,) float ndarray, optional
+        The highest row the edge may take per column (the horizon prior's limit).
 
     Returns
     -------
@@ -182,7 +201,8 @@ def refine(edge_px, has_water, features, state, params):
     cols_px = np.broadcast_to(np.arange(width)[None, :], rows_px.shape)
     x = pixel_features(colour, rows_px, cols_px, features.grid_shape, params.position_weight,
                        len(features.colour_index))
-    ratio = water_log_ratio(x, state, features, np.log(params.outlier_density))
+    ratio = water_log_ratio(x, state, features, np.log(params.outlier_density),
+                            params.position_conditional, shore_is_water)
     ratio = np.clip(ratio, -params.refine_ratio_clip, params.refine_ratio_clip)
     ratio = cv2.blur(ratio.astype(np.float32), (5, 3), borderType=cv2.BORDER_REPLICATE)
     # Split s: rows above are non-water, rows from s down are water.  Score(s) = sum of the
@@ -199,6 +219,8 @@ def refine(edge_px, has_water, features, state, params):
     split = np.argmin(cost, axis=0)
     refined = (top + split).astype(np.float64)
     refined = running_median(refined, params.edge_median_px)
+    if highest is not None:
+        refined = np.maximum(refined, np.ceil(highest))
     return np.where(has_water, np.minimum(refined, height), edge_px)
 
 

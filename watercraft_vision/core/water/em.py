@@ -204,3 +204,28 @@ def fit(features, priors, params, structure=None, iterations=None, start=None):
         if change < params.tolerance:
             break
     return MixtureState(priors, posteriors, means, covs, features.names, done, log_evidence)
+
+
+def bhattacharyya(mean_a, cov_a, mean_b, cov_b):
+    """Bhattacharyya distance between two Gaussians (0 for identical ones)."""
+    cov = 0.5 * (cov_a + cov_b)
+    diff = mean_a - mean_b
+    term = 0.125 * diff @ np.linalg.solve(cov, diff)
+    _, logdet = np.linalg.slogdet(cov)
+    _, logdet_a = np.linalg.slogdet(cov_a)
+    _, logdet_b = np.linalg.slogdet(cov_b)
+    return float(term + 0.5 * (logdet - 0.5 * (logdet_a + logdet_b)))
+
+
+def shore_is_water(state, params):
+    """Whether the fitted shore is the water's own far part (no shore in view).
+
+    On the open sea the shore part has nothing of its own to take and settles on the far
+    water under the horizon; its appearance (the features other than position) is then
+    the water's.  Measured by the Bhattacharyya distance of the two parts' appearance.
+    """
+    start = 2 if params.position_features else 0
+    index = np.arange(start, state.means.shape[1])
+    a = state.means[SHORE, index], state.covariances[SHORE][np.ix_(index, index)]
+    b = state.means[WATER, index], state.covariances[WATER][np.ix_(index, index)]
+    return bhattacharyya(*a, *b) < params.merge_distance

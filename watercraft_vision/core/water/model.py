@@ -19,6 +19,8 @@ from watercraft_vision.core.water.em import band_priors
 from watercraft_vision.core.water.em import fit
 from watercraft_vision.core.water.em import model_values
 from watercraft_vision.core.water.em import normalise
+from watercraft_vision.core.water.em import SHORE
+from watercraft_vision.core.water.em import shore_is_water
 from watercraft_vision.core.water.em import SKY
 from watercraft_vision.core.water.em import WATER
 from watercraft_vision.core.water.em import weighted_moments
@@ -183,12 +185,17 @@ class WaterModel:
         state = fit(features, priors.astype(np.float32), p, structure,
                     p.warm_iterations if warm else p.iterations, start)
         winner = np.argmax(state.posteriors, axis=2)
+        water_parts = state.posteriors[:, :, WATER]
+        merged = p.merge_distance > 0 and shore_is_water(state, p)
+        if merged:
+            winner = np.where(winner == SHORE, WATER, winner)
+            water_parts = water_parts + state.posteriors[:, :, SHORE]
         water = edge_ops.clean_water(winner)
         edge_cells = edge_ops.grid_edge(water)
         if p.column_split:
             probability = np.where(water | (np.arange(grid_shape[0])[:, None] <
                                             edge_cells[None, :]),
-                                   state.posteriors[:, :, WATER], 0.0)
+                                   water_parts, 0.0)
             edge_cells = edge_ops.split_edge(probability, p.edge_smoothness,
                                              edge_cells < grid_shape[0])
             rows_idx = np.arange(grid_shape[0])[:, None]
@@ -197,11 +204,12 @@ class WaterModel:
                                              width, 1).astype(bool)
         edge_px = edge_ops.edge_to_columns(edge_cells, grid_shape, width, height)
         if p.refine_edge and has_water.any():
-            edge_px = edge_ops.refine(edge_px, has_water, features, state, p)
+            highest = None if h_rows is None else h_rows - p.horizon_margin * height
+            edge_px = edge_ops.refine(edge_px, has_water, features, state, p, merged, highest)
         holes = holes_below_edge(water, edge_cells)
         mask = edge_ops.full_mask(edge_px, holes, height, width)
         self._state, self._shape = state, (height, width)
-        probability = state.posteriors[:, :, WATER]
+        probability = water_parts
         return WaterResult(mask, edge_px, _confidence(probability, water, edge_cells),
                            find_blobs(holes, width, height, p.min_blob_cells),
                            probability, p.variant, state.iterations, warm)

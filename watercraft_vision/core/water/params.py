@@ -77,6 +77,9 @@ class WaterParams:
         (``edge.split_edge``), instead of the top of the cleaned water region.
     edge_smoothness : float
         Cost per row of jump between neighbouring columns of that split (log-odds units).
+    merge_distance : float
+        A shore whose appearance is closer to the water's than this Bhattacharyya distance
+        is water (the open sea has no shore; 0 = never merge).
     refine_edge : bool
         Refine the water edge at full resolution (else the grid's edge, in steps).
     refine_band_cells : float
@@ -116,6 +119,7 @@ class WaterParams:
     horizon_min_confidence: float = 0.2
     column_split: bool = True
     edge_smoothness: float = 1.0
+    merge_distance: float = 0.3
     refine_edge: bool = True
     refine_band_cells: float = 1.5
     refine_ratio_clip: float = 10.0
@@ -148,7 +152,7 @@ class WaterParams:
     def faithful(cls, **overrides):
         """The anchor's model as restated in water.md (grid edge, colour and position)."""
         base = cls(variant='faithful', position_conditional=False, use_texture=False,
-                   use_psi=False, horizon_prior=False, column_split=False,
+                   use_psi=False, horizon_prior=False, column_split=False, merge_distance=0.0,
                    refine_edge=False, edge_median_px=1)
         return replace(base, **overrides)
 
