@@ -86,6 +86,47 @@ def test_water_top_rows_and_rmse(tmp_path):
         math.sqrt((20 * 60 ** 2 + 10 * 70 ** 2) / 30.0))
 
 
+def test_water_off_share_iou_contact_and_outline_figures(tmp_path):
+    # A 100 x 40 frame: smooth bright sky over water on the left (columns 0..19, edge at
+    # row 50), a textured shore on the right (columns 20..39, edge at row 70).
+    rng = np.random.default_rng(0)
+    image = np.full((100, 40), 200, np.uint8)
+    image[:70, 20:] = rng.integers(0, 120, (70, 20))
+    image[50:, :20] = 60
+    image[70:, 20:] = 60
+    mask = np.zeros((100, 40), np.uint8)
+    mask[50:, :20] = 1
+    mask[70:, 20:] = 1
+    mask[30, 30:35] = 1          # a 1 px annotation outline above the shore
+    (tmp_path / 'masks').mkdir()
+    (tmp_path / 'images').mkdir()
+    cv2.imwrite(str(tmp_path / 'masks/m.png'), mask)
+    cv2.imwrite(str(tmp_path / 'images/m.png'), image)
+    top = ev.water_top_rows(mask)
+    sky = ev.sky_columns(image, top)
+    assert sky[5:15].all() and not sky[25:35].any()
+    assert ev.water_top_rows(mask, ev.OUTLINE_RUN_PX)[32] == 70
+    labels = [{'image': 'images/m.png', 'mask': 'masks/m.png', 'width': 40, 'height': 100}]
+    write_jsonl(tmp_path / 'labels.jsonl', labels)
+    # Right at the sky line, 5 rows low along the shore.
+    edge = [[x, 50.0 if x < 20 else 75.0] for x in range(40)]
+    write_jsonl(tmp_path / 'pred.jsonl', [{'image': 'images/m.png', 'width': 40,
+                                           'height': 100, 'water_edge': edge}])
+    report = ev.evaluate(str(tmp_path), str(tmp_path / 'pred.jsonl'))
+    row = report['per_image'][0]
+    assert row['off_share'] == pytest.approx(0.5)          # the 20 shore columns
+    # Contact columns: the shore's 20 and up to 4 of the sky's next to it (9-column window).
+    n_contact = int((~sky).sum())
+    assert 20 <= n_contact <= 24
+    assert row['contact_rmse_pct'] == pytest.approx(
+        math.sqrt((15 * 25 + 5 * 45 ** 2) / n_contact))
+    assert row['outline_free_rmse_pct'] == pytest.approx(math.sqrt(20 * 25 / 40.0))
+    claimed = 20 * 50 + 20 * 25
+    assert row['iou'] == pytest.approx(claimed / (20 * 50 + 20 * 30 + 5))
+    text = ev.format_report(report)
+    assert 'obstacles or shore' in text and 'IoU' in text and '> 2 %' in text
+
+
 def test_mask_resized_with_nearest_neighbour(tmp_path):
     mask = np.zeros((50, 20), np.uint8)
     mask[25:] = 1

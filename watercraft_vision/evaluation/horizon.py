@@ -17,6 +17,17 @@ Water edge: per image, the RMSE between the predicted water edge (interpolated t
 column) and the top-most water row of each column of the mask (columns without water are
 left out), in px and % of the height.  A missing prediction, or one without a water edge,
 counts as an edge at row 0 (the whole column claimed free): the worst honest guess.
+Also, per image (median / mean / p90 over images):
+
+- the share of columns whose edge is off by more than 2 % of the height;
+- the RMSE over the contact columns only, where the water meets an obstacle or the shore
+  rather than the sky (``sky_columns``: the labelled edge has a smooth band above it that
+  is brighter than the water below; judged on the dataset's image);
+- the mask IoU of the free water the edge claims (every row below it) against the
+  labelled water;
+- the RMSE against the labels with runs of water thinner than ``OUTLINE_RUN_PX`` ignored
+  (some annotations trace obstacles with a 1 px line of water above them, which makes the
+  top-most water row jump to the obstacle's top).
 
 Pure: json, numpy and OpenCV (to read masks).
 """
@@ -29,6 +40,10 @@ import numpy as np
 
 SUCCESS_POSITION_FRACTION = 0.01
 SUCCESS_ANGLE_DEG = 1.0
+OFF_FRACTION = 0.02          # a column's edge is off when further than this share of height
+OUTLINE_RUN_PX = 3           # thinner vertical water runs are annotation outlines
+SKY_BAND_FRACTION = 0.02     # band above the labelled edge judged for sky, share of height
+SKY_TEXTURE = 8.0            # grey-level standard deviation of a smooth (sky) band
 
 
 def read_jsonl(path):
@@ -190,9 +205,17 @@ def evaluate_horizon(labels, predictions):
             'angle_deg': summary(ang), 'per_image': per_image}
 
 
-def water_top_rows(mask):
-    """Top-most water row of each column of a mask (1 = water); -1 where a column has none."""
+def water_top_rows(mask, min_run_px=1):
+    """Top-most water row of each column of a mask (1 = water); -1 where a column has none.
+
+    With ``min_run_px`` > 1, vertical runs of water thinner than that are ignored first.
+    """
     water = np.asarray(mask) > 0
+    if min_run_px > 1:
+        import cv2
+
+        kernel = np.ones((int(min_run_px), 1), np.uint8)
+        water = cv2.morphologyEx(water.astype(np.uint8), cv2.MORPH_OPEN, kernel) > 0
     has = water.any(axis=0)
     top = np.argmax(water, axis=0)
     return np.where(has, top, -1)
@@ -222,45 +245,119 @@ def edge_rmse(top_rows, edge, width, height, pred_width=None, pred_height=None):
     cols = np.flatnonzero(top_rows >= 0)
     if cols.size == 0:
         return math.nan
-    if edge:
-        pts = np.asarray(edge, dtype=float).reshape(-1, 2)
-        pts = pts[np.argsort(pts[:, 0], kind='stable')]
-        sx = width / float(pred_width or width)
-        sy = height / float(pred_height or height)
-        predicted = np.interp(cols, pts[:, 0] * sx, pts[:, 1] * sy)
-    else:
-        predicted = np.zeros(cols.size)
+    predicted = predicted_rows(edge, cols, width, height, pred_width, pred_height)
     return float(np.sqrt(np.mean((predicted - top_rows[cols]) ** 2)))
 
 
+def predicted_rows(edge, cols, width, height, pred_width=None, pred_height=None):
+    """Rows of a predicted edge [[x, row], ...] at columns ``cols`` of the label's size.
+
+    Scaled from the prediction's size, interpolated linearly (constant beyond the ends);
+    row 0 everywhere when there is no edge.
+    """
+    cols = np.asarray(cols, dtype=float)
+    if not edge:
+        return np.zeros(cols.size)
+    pts = np.asarray(edge, dtype=float).reshape(-1, 2)
+    pts = pts[np.argsort(pts[:, 0], kind='stable')]
+    sx = width / float(pred_width or width)
+    sy = height / float(pred_height or height)
+    return np.interp(cols, pts[:, 0] * sx, pts[:, 1] * sy)
+
+
+def sky_columns(grey, top_rows, band_fraction=SKY_BAND_FRACTION, texture=SKY_TEXTURE):
+    """Columns where the labelled water edge meets the sky (True) rather than a shore or an
+    obstacle.
+
+    The band of ``band_fraction`` of the height just above the edge (at least 3 px),
+    averaged over 9 columns, is sky when it is smooth (standard deviation below
+    ``texture`` grey levels) and at least as bright as the same band just below the edge.
+
+    Parameters
+    ----------
+    grey : (H, W) uint8 ndarray
+        The dataset's image in grey.
+    top_rows : (W,) int ndarray
+        ``water_top_rows`` of the label (-1 where a column has no water: False).
+    """
+    import cv2
+
+    grey = np.asarray(grey, dtype=np.float32)
+    height, width = grey.shape
+    band = max(3, int(round(band_fraction * height)))
+    mean = cv2.blur(grey, (9, band), borderType=cv2.BORDER_REPLICATE)
+    sq = cv2.blur(grey * grey, (9, band), borderType=cv2.BORDER_REPLICATE)
+    std = np.sqrt(np.maximum(sq - mean * mean, 0.0))
+    cols = np.arange(width)
+    above = np.clip(top_rows - band // 2 - 1, 0, height - 1)
+    below = np.clip(top_rows + band // 2 + 1, 0, height - 1)
+    sky = (std[above, cols] < texture) & (mean[above, cols] >= mean[below, cols])
+    return sky & (top_rows > band)
+
+
+def edge_iou(mask, edge, width, height, pred_width=None, pred_height=None):
+    """IoU of the free water a predicted edge claims (rows below it) and the labelled water."""
+    rows = predicted_rows(edge, np.arange(width), width, height, pred_width, pred_height)
+    claimed = np.arange(height)[:, None] >= np.ceil(rows - 1e-6)[None, :]
+    water = np.asarray(mask) > 0
+    union = (claimed | water).sum()
+    return float((claimed & water).sum() / union) if union else math.nan
+
+
+def _read_grey(path):
+    import cv2
+
+    return cv2.imread(path, cv2.IMREAD_GRAYSCALE)
+
+
 def evaluate_water(labels, predictions, dataset_dir):
-    """Water-edge RMSE per image (see the module docstring).
+    """Water-edge figures per image (see the module docstring).
 
     Returns
     -------
     dict
-        ``images``, ``predicted`` (with a water edge), ``rmse_px`` and ``rmse_pct`` (median /
-        mean / p90 over images whose mask has water), ``per_image``.
+        ``images``, ``predicted`` (with a water edge); median / mean / p90 over images whose
+        mask has water of ``rmse_px``, ``rmse_pct``, ``off_share`` (share of columns off by
+        more than 2 % of the height), ``contact_rmse_pct`` (contact columns only, over
+        images that have some), ``iou``, ``outline_free_rmse_pct``; ``per_image``.
     """
-    per_image, px, pct = [], [], []
+    per_image = []
+    figures = {k: [] for k in ('rmse_px', 'rmse_pct', 'off_share', 'contact_rmse_pct', 'iou',
+                               'outline_free_rmse_pct')}
     predicted = 0
     for label, pred in zip(labels, predictions):
         width, height = label['width'], label['height']
         mask = read_mask(os.path.join(dataset_dir, label['mask']), width, height)
         top = water_top_rows(mask)
         edge = pred.get('water_edge') if pred else None
+        size = (pred and pred.get('width'), pred and pred.get('height'))
         predicted += bool(edge)
-        rmse = edge_rmse(top, edge, width, height, pred and pred.get('width'),
-                         pred and pred.get('height'))
+        rmse = edge_rmse(top, edge, width, height, *size)
         if math.isnan(rmse):
             per_image.append({'image': label['image'], 'rmse_px': None})
             continue
-        px.append(rmse)
-        pct.append(100.0 * rmse / height)
-        per_image.append({'image': label['image'], 'rmse_px': rmse,
-                          'rmse_pct': 100.0 * rmse / height})
-    return {'kind': 'water', 'images': len(labels), 'predicted': predicted,
-            'rmse_px': summary(px), 'rmse_pct': summary(pct), 'per_image': per_image}
+        cols = np.flatnonzero(top >= 0)
+        errors = np.abs(predicted_rows(edge, cols, width, height, *size) - top[cols])
+        row = {'image': label['image'], 'rmse_px': rmse, 'rmse_pct': 100.0 * rmse / height,
+               'off_share': float(np.mean(errors > OFF_FRACTION * height)),
+               'iou': edge_iou(mask, edge, width, height, *size),
+               'outline_free_rmse_pct': 100.0 * edge_rmse(
+                   water_top_rows(mask, OUTLINE_RUN_PX), edge, width, height, *size) / height}
+        grey = _read_grey(os.path.join(dataset_dir, label['image']))
+        if grey is not None and grey.shape == (height, width):
+            contact = ~sky_columns(grey, top)[cols]
+            row['contact_share'] = float(contact.mean())
+            if contact.any():
+                row['contact_rmse_pct'] = 100.0 * float(
+                    np.sqrt(np.mean(errors[contact] ** 2))) / height
+        for key in figures:
+            if row.get(key) is not None and not math.isnan(row[key]):
+                figures[key].append(row[key])
+        per_image.append(row)
+    report = {'kind': 'water', 'images': len(labels), 'predicted': predicted,
+              'per_image': per_image}
+    report.update({key: summary(values) for key, values in figures.items()})
+    return report
 
 
 def evaluate(dataset, predictions_path):
@@ -324,5 +421,12 @@ def format_report(report):
             f'water edge predicted in {report["predicted"]} images',
             f'water-edge RMSE: {_fmt(report["rmse_px"], " px", 1)}',
             f'          as % of height: {_fmt(report["rmse_pct"], " %")}',
+            f'  where water meets obstacles or shore: '
+            f'{_fmt(report["contact_rmse_pct"], " %")}',
+            f'  labels without 1-2 px outline runs: '
+            f'{_fmt(report["outline_free_rmse_pct"], " %")}',
+            f'columns off by > 2 % of height: '
+            f'{_fmt({k: 100 * v for k, v in report["off_share"].items()}, " %", 1)}',
+            f'mask IoU (water below the edge): {_fmt(report["iou"], "", 3)}',
         ]
     return '\n'.join(lines)
