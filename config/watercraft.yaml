@@ -40,6 +40,16 @@
     heading_timeout_s: 2.0      # s; an older compass heading gives no vision/obstacles_enu
     allow_runtime_changes: false  # true: all but frame_buffer may change while running
 
+/**/water_node:
+  ros__parameters:
+    variant: improved           # improved | faithful (the sky/shore/water model as restated)
+    grid_cols: 0                # cells of the model's grid; 0 = the preset's (64 x 48)
+    grid_rows: 0
+    edge_step_px: 8             # column step of vision/water_edge
+    use_horizon: true           # the frame's horizon as a prior (matched by stamp)
+    frame_buffer: 3             # camera frames waiting for their horizon
+    stale_after_s: 2.0          # s without a camera frame: WARN in diagnostics
+
 /**/overlay_node:
   ros__parameters:
     camera_height_m: 1.5        # m above the water: an obstacle's foot row from its range

@@ -19,6 +19,10 @@ OBSTACLES = 'vision/obstacles'
 OBSTACLE_SCAN = 'vision/obstacle_scan'
 OBSTACLES_ENU = 'vision/obstacles_enu'
 OVERLAY = 'vision/overlay'
+# The free water (water_node): mono8 mask, 255 = water, header of the camera frame; and its
+# edge as a PolygonStamped, one image point [column, row] per column step, empty when unknown.
+WATER_MASK = 'vision/water_mask'
+WATER_EDGE = 'vision/water_edge'
 
 # Compass
 HEADING_DEG = 'compass/heading_deg'
@@ -69,6 +73,8 @@ TOPIC_TYPES = {
     OBSTACLE_SCAN: 'sensor_msgs/msg/LaserScan',
     OBSTACLES_ENU: 'geometry_msgs/msg/PoseArray',
     OVERLAY: 'sensor_msgs/msg/Image',
+    WATER_MASK: 'sensor_msgs/msg/Image',
+    WATER_EDGE: 'geometry_msgs/msg/PolygonStamped',
     HEADING_DEG: 'std_msgs/msg/Float64',
     COMPASS_IMU: 'sensor_msgs/msg/Imu',
     CMD_VEL: 'geometry_msgs/msg/Twist',

@@ -10,13 +10,14 @@ NODES = {
     'psi_node': 'watercraft_vision.nodes.psi_node:PsiNode',
     'horizon_node': 'watercraft_vision.nodes.horizon_node:HorizonNode',
     'obstacle_node': 'watercraft_vision.nodes.obstacle_node:ObstacleNode',
+    'water_node': 'watercraft_vision.nodes.water_node:WaterNode',
     'overlay_node': 'watercraft_vision.nodes.overlay_node:OverlayNode',
     'heading_node': 'watercraft_control.nodes.heading_node:HeadingNode',
     'thrust_node': 'watercraft_control.nodes.thrust_node:ThrustNode',
     'safety_node': 'watercraft_control.nodes.safety_node:SafetyNode',
 }
 
-VISION_NODES = ('psi_node', 'horizon_node', 'obstacle_node', 'overlay_node')
+VISION_NODES = ('psi_node', 'horizon_node', 'water_node', 'obstacle_node', 'overlay_node')
 CONTROL_NODES = ('heading_node', 'thrust_node', 'safety_node')
 
 
