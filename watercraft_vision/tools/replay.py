@@ -21,11 +21,13 @@ import time
 
 from watercraft_msgs_py import topics as T
 
-VISION_PROCESSES = ('psi_node', 'horizon_node', 'obstacle_node', 'overlay_node')
+VISION_PROCESSES = ('psi_node', 'horizon_node', 'water_node', 'obstacle_node', 'overlay_node')
 # (output topic, input topic it answers) per stage, for counts and latencies
 STAGES = (
     ('psi_node', T.PSI, T.CAMERA_IMAGE),
     ('horizon_node', T.HORIZON, T.PSI),
+    ('water_node', T.WATER_MASK, T.CAMERA_IMAGE),
+    ('water_node', T.WATER_EDGE, T.CAMERA_IMAGE),
     ('obstacle_node', T.OBSTACLES, T.HORIZON),
     ('obstacle_node', T.OBSTACLE_MASK, T.PSI),
     ('obstacle_node', T.OBSTACLE_SCAN, T.PSI),
@@ -259,7 +261,8 @@ def run_replay(bag, out, namespace, rate=1.0, params_file=None, timeout_s=60.0,
         # nodes, before the first message; outputs must be subscribed by the recorder.
         wait_for(lambda: set(inputs + outputs) <= set(recorder.subscribed), timeout_s,
                  description='the recorder subscribed to every topic')
-        image_readers = 1 + sum(n in node_names for n in ('psi_node', 'overlay_node'))
+        image_readers = 1 + sum(n in node_names
+                                for n in ('psi_node', 'water_node', 'overlay_node'))
         wait_for_subscribers(node, _join(namespace, T.CAMERA_IMAGE), count=image_readers,
                              timeout_s=timeout_s, processes=processes)
         if pacer is not None:
@@ -312,7 +315,8 @@ def summarise(out, namespace, truth=None):
 
     received = {}   # topic -> {stamp_ns: receive_ns}
     messages = {}   # topic -> {stamp_ns: msg} for the ones analysed
-    keep = {_join(namespace, t) for t in (T.HORIZON, T.OBSTACLES, T.OBSTACLES_ENU)}
+    keep = {_join(namespace, t) for t in (T.HORIZON, T.OBSTACLES, T.OBSTACLES_ENU,
+                                          T.WATER_EDGE)}
     counts = {}
     for topic, _, t_ns, msg in read_messages(out):
         counts[topic] = counts.get(topic, 0) + 1
@@ -350,7 +354,8 @@ def summarise(out, namespace, truth=None):
         summary['truth'] = compare_with_truth(
             truth, messages.get(_join(namespace, T.HORIZON), {}),
             messages.get(_join(namespace, T.OBSTACLES), {}),
-            messages.get(_join(namespace, T.OBSTACLES_ENU), {}))
+            messages.get(_join(namespace, T.OBSTACLES_ENU), {}),
+            messages.get(_join(namespace, T.WATER_EDGE), {}))
     return summary
 
 
@@ -376,16 +381,38 @@ def _pose_bearings(pose_array_msg):
                               p.orientation.w) for p in pose_array_msg.poses]
 
 
-def compare_with_truth(truth, horizons, obstacles, obstacles_enu,
+def _edge_rmse_pct(polygon_msg, truth_edge, height):
+    """RMSE (% of height) of a recorded water edge against the sidecar's, at its columns."""
+    import numpy as np
+    pts = np.array([[p.x, p.y] for p in polygon_msg.polygon.points], dtype=float)
+    want = np.asarray(truth_edge, dtype=float).reshape(-1, 2)
+    if len(pts) == 0 or len(want) == 0:
+        return None
+    rows = np.interp(want[:, 0], pts[:, 0], pts[:, 1])
+    return float(np.sqrt(np.mean((rows - want[:, 1]) ** 2))) / height * 100.0
+
+
+def compare_with_truth(truth, horizons, obstacles, obstacles_enu, water_edges=None,
                        bearing_tolerance_deg=2.0):
-    """Horizon, obstacle and compass figures of a replay against the bag's sidecar."""
+    """Horizon, water-edge, obstacle and compass figures of a replay against the sidecar.
+
+    The water edge is compared where the sidecar has one (the sea horizon lowered to the
+    obstacles' feet: the top of the free water in a rendered scene).
+    """
     import numpy as np
 
     height, width = truth['height'], truth['width']
     row_err, angle_err, found, missed, false, matched, bearing_err = [], [], 0, 0, 0, 0, []
     enu_err, range_err, missed_frames, false_frames = [], [], [], []
+    edge_err, edge_found = [], 0
     for frame in truth['frames']:
         stamp = frame['stamp_ns']
+        edge_msg = (water_edges or {}).get(stamp)
+        if edge_msg is not None and frame.get('water_edge'):
+            err = _edge_rmse_pct(edge_msg, frame['water_edge'], height)
+            if err is not None:
+                edge_found += 1
+                edge_err.append(err)
         horizon = horizons.get(stamp)
         if horizon is not None:
             row, angle = _horizon_row_and_angle(horizon, width)
@@ -431,6 +458,9 @@ def compare_with_truth(truth, horizons, obstacles, obstacles_enu,
         'horizon_row_error_pct_max': _percentile(row_err, 100),
         'horizon_angle_error_deg_median': _percentile(angle_err, 50),
         'horizon_angle_error_deg_max': _percentile(angle_err, 100),
+        'water_edge_found': edge_found,
+        'water_edge_rmse_pct_median': _percentile(edge_err, 50),
+        'water_edge_rmse_pct_max': _percentile(edge_err, 100),
         'obstacles_matched': matched,
         'obstacles_missed': missed,
         'missed_frames': sorted(set(missed_frames)),
@@ -538,6 +568,10 @@ def format_summary(summary, out):
                      f' (max {_fmt(truth["horizon_row_error_pct_max"], " %", 2)}), angle error'
                      f' median {_fmt(truth["horizon_angle_error_deg_median"], " deg", 2)}'
                      f' (max {_fmt(truth["horizon_angle_error_deg_max"], " deg", 2)})')
+        if truth.get('water_edge_found'):
+            lines.append(f'    water edge in {truth["water_edge_found"]} frames; RMSE median '
+                         f'{_fmt(truth["water_edge_rmse_pct_median"], " %", 2)} (max '
+                         f'{_fmt(truth["water_edge_rmse_pct_max"], " %", 2)}) of the height')
         lines.append(f'    obstacles: {truth["obstacles_matched"]} found within 2 deg, '
                      f'{truth["obstacles_missed"]} missed, {truth["false_obstacles"]} false; '
                      f'worst bearing error {_fmt(truth["bearing_error_deg_max"], " deg", 2)}; '
