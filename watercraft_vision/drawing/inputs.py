@@ -141,11 +141,14 @@ def obstacles_from_poses(poses, camera, horizon, mask=None, camera_height_m=1.5)
     return out
 
 
-def build_analysis(width, height, horizon_points=None, obstacles=None, mask=None):
+def build_analysis(width, height, horizon_points=None, obstacles=None, mask=None,
+                   water_edge_points=None, water_mask=None):
     """A ``FrameAnalysis``-like namespace for ``draw_overlay``.
 
     Attributes: ``width``, ``height``, ``grey`` (None), ``horizon`` (HorizonResult),
-    ``obstacles`` (ObstacleResult), ``water_edge``, ``ms`` ({}).
+    ``obstacles`` (ObstacleResult), ``water_edge`` (the water model's points when given,
+    else the horizon lowered to obstacle feet), ``water_mask`` (mono8 or None), ``ms``
+    ({}).
     """
     if horizon_points is None or len(horizon_points) == 0:
         horizon = HorizonResult.none(width, height)
@@ -153,9 +156,12 @@ def build_analysis(width, height, horizon_points=None, obstacles=None, mask=None
         horizon = horizon_from_points(np.asarray(horizon_points, float), width, height)
     mask = np.zeros((height, width), np.uint8) if mask is None else np.asarray(mask)
     result = ObstacleResult(obstacles=list(obstacles or []), mask=mask)
+    if water_edge_points:
+        edge = [[float(x), float(y)] for x, y in water_edge_points]
+    else:
+        edge = water_edge(horizon, result.obstacles, width)
     return SimpleNamespace(width=int(width), height=int(height), grey=None, horizon=horizon,
-                           obstacles=result, water_edge=water_edge(horizon, result.obstacles,
-                                                                   width), ms={})
+                           obstacles=result, water_edge=edge, water_mask=water_mask, ms={})
 
 
 def enu_targets(poses_enu):
@@ -178,12 +184,18 @@ def enu_targets(poses_enu):
     return out
 
 
+WATER_HALF_BGR = (127, 60, 0)    # half of a blue tint, added to half the pixel
+
+
 def draw_basic(image_bgr, analysis, heading_deg=None, obstacles_enu=None):
     """Fallback drawer: horizon, water edge, mask, boxes with bearing and range, heading.
 
     Returns a new bgr uint8 image; the input is not modified.
     """
     canvas = np.ascontiguousarray(image_bgr, dtype=np.uint8).copy()
+    water = getattr(analysis, 'water_mask', None)
+    if water is not None and water.shape == canvas.shape[:2]:
+        canvas[water > 0] = canvas[water > 0] // 2 + np.array(WATER_HALF_BGR, np.uint8)
     mask = analysis.obstacles.mask
     if mask is not None and mask.shape == canvas.shape[:2] and mask.any():
         canvas[mask > 0] = MASK_BGR

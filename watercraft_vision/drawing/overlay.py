@@ -1,4 +1,4 @@
-"""Pictures of what the pipeline saw: horizon, chosen edge and ellipse, water edge, obstacles.
+"""Pictures of what the pipeline saw: horizon, chosen edge and ellipse, water, obstacles.
 
 Pure OpenCV drawing on a copy of the camera image (bgr8); used by ``watercraft detect
 --overlay`` and the overlay node.
@@ -15,6 +15,8 @@ HORIZON_BGR = (0, 255, 255)      # yellow
 EDGE_BGR = (255, 0, 255)         # magenta: the edge points the line was fitted to
 ELLIPSE_BGR = (255, 255, 0)      # cyan
 WATER_EDGE_BGR = (0, 200, 0)     # green
+WATER_BGR = (255, 120, 0)        # blue, blended over the free water
+WATER_ALPHA = 0.35
 BOX_BGR = (0, 0, 255)            # red
 TEXT_BGR = (255, 255, 255)
 
@@ -27,7 +29,8 @@ def draw_overlay(image_bgr, analysis, heading_deg=None, obstacles_enu=None):
     image_bgr : (H, W, 3) uint8 or (H, W) uint8 ndarray
         The camera image (BGR; grey is converted).
     analysis : FrameAnalysis or a namespace with ``horizon``, ``water_edge``,
-        ``obstacles`` (ObstacleResult or None)
+        ``obstacles`` (ObstacleResult or None), optionally ``water_mask`` (mono8, 255 =
+        water) or ``water`` (a WaterResult)
     heading_deg : float, optional
         Compass heading, degrees clockwise from north (printed; obstacle bearings from north
         are then shown as N###).
@@ -37,14 +40,20 @@ def draw_overlay(image_bgr, analysis, heading_deg=None, obstacles_enu=None):
     Returns
     -------
     (H, W, 3) uint8 ndarray
-        The picture (BGR).  Horizon yellow, its fitted edge points magenta and the moment
-        ellipse cyan, the water edge green, obstacle boxes red with bearing (degrees, left
-        positive) and range.
+        The picture (BGR).  The free water translucent blue, its edge a green line,
+        horizon yellow, its fitted edge points magenta and the moment ellipse cyan,
+        obstacle boxes red with bearing (degrees, left positive) and range; a legend of
+        what is drawn in the top right corner.
     """
     canvas = np.asarray(image_bgr)
     if canvas.ndim == 2:
         canvas = cv2.cvtColor(canvas, cv2.COLOR_GRAY2BGR)
     canvas = np.ascontiguousarray(canvas[:, :, :3], dtype=np.uint8).copy()
+    legend = []
+    water = water_mask_of(analysis)
+    if water is not None and water.shape == canvas.shape[:2] and water.any():
+        blend_water(canvas, water)
+        legend.append(('free water', WATER_BGR, 'fill'))
     result = getattr(analysis, 'obstacles', None)
     mask = getattr(result, 'mask', None) if result is not None else None
     if mask is not None and mask.shape == canvas.shape[:2] and mask.any():
@@ -52,9 +61,11 @@ def draw_overlay(image_bgr, analysis, heading_deg=None, obstacles_enu=None):
     edge = getattr(analysis, 'water_edge', None)
     if edge:
         pts = np.round(np.asarray(edge, float) * 16).astype(np.int32)
-        cv2.polylines(canvas, [pts], False, WATER_EDGE_BGR, 1, cv2.LINE_AA, shift=4)
+        cv2.polylines(canvas, [pts], False, WATER_EDGE_BGR, 2, cv2.LINE_AA, shift=4)
+        legend.append(('water edge', WATER_EDGE_BGR, 'line'))
     horizon = analysis.horizon
     if horizon.found:
+        legend.append(('horizon', HORIZON_BGR, 'line'))
         for x, y in np.asarray(horizon.edge_points)[::2]:
             cv2.circle(canvas, (int(round(x)), int(round(y))), 1, EDGE_BGR, -1)
         if horizon.ellipse is not None:
@@ -74,7 +85,51 @@ def draw_overlay(image_bgr, analysis, heading_deg=None, obstacles_enu=None):
                     cv2.FONT_HERSHEY_SIMPLEX, 0.5, TEXT_BGR, 1, cv2.LINE_AA)
     if result is not None:
         canvas = draw_obstacles(canvas, result, heading_deg=heading_deg)
+        if getattr(result, 'obstacles', None):
+            legend.append(('obstacle', BOX_BGR, 'box'))
+    draw_legend(canvas, legend)
     label = 'HDG ---.-' if heading_deg is None else f'HDG {heading_deg:05.1f}'
     cv2.putText(canvas, label, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.6, TEXT_BGR, 2,
                 cv2.LINE_AA)
+    return canvas
+
+
+def water_mask_of(analysis):
+    """The water mask an analysis carries (``water_mask``, else ``water.mask``), or None."""
+    mask = getattr(analysis, 'water_mask', None)
+    if mask is None and getattr(analysis, 'water', None) is not None:
+        mask = analysis.water.mask
+    return None if mask is None else np.asarray(mask)
+
+
+def blend_water(canvas, mask, colour=WATER_BGR, alpha=WATER_ALPHA):
+    """Tint the water pixels of ``canvas`` (in place): translucent, the scene stays visible."""
+    on = mask > 0
+    tint = np.asarray(colour, np.float32)
+    canvas[on] = (canvas[on].astype(np.float32) * (1.0 - alpha) + tint * alpha).astype(np.uint8)
+    return canvas
+
+
+def draw_legend(canvas, entries, scale=0.45):
+    """A legend of (label, BGR, kind) entries, kind 'line', 'fill' or 'box', top right."""
+    if not entries:
+        return canvas
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    sizes = [cv2.getTextSize(label, font, scale, 1)[0] for label, _, _ in entries]
+    line_h = max(h for _, h in sizes) + 8
+    width = max(w for w, _ in sizes) + 36
+    x0 = max(0, canvas.shape[1] - width - 6)
+    y0 = 6
+    height = line_h * len(entries) + 6
+    box = canvas[y0:y0 + height, x0:x0 + width]
+    box[:] = (box.astype(np.float32) * 0.4).astype(np.uint8)
+    for i, (label, colour, kind) in enumerate(entries):
+        y = y0 + 4 + line_h * i + line_h // 2
+        if kind == 'fill':
+            cv2.rectangle(canvas, (x0 + 6, y - 5), (x0 + 24, y + 5), colour, -1)
+        elif kind == 'box':
+            cv2.rectangle(canvas, (x0 + 6, y - 5), (x0 + 24, y + 5), colour, 2)
+        else:
+            cv2.line(canvas, (x0 + 6, y), (x0 + 24, y), colour, 2, cv2.LINE_AA)
+        cv2.putText(canvas, label, (x0 + 30, y + 4), font, scale, TEXT_BGR, 1, cv2.LINE_AA)
     return canvas

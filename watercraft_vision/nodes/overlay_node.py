@@ -91,6 +91,9 @@ class OverlayNode(Node):
         IMAGE_QOS (best effort, depth 1).
         ``camera/camera_info`` (sensor_msgs/CameraInfo), CAMERA_INFO_SUB_QOS (reliable,
         volatile: matches latched and volatile publishers).
+        ``vision/water_mask`` (sensor_msgs/Image mono8, drawn translucent) and
+        ``vision/water_edge`` (geometry_msgs/PolygonStamped, drawn as a line; without it
+        the horizon lowered to obstacle feet is drawn),
         ``vision/horizon`` (geometry_msgs/PolygonStamped), ``vision/obstacles`` and
         ``vision/obstacles_enu`` (geometry_msgs/PoseArray), ``vision/obstacle_mask``
         (sensor_msgs/Image mono8), ``compass/heading_deg`` (std_msgs/Float64): best
@@ -131,6 +134,8 @@ class OverlayNode(Node):
         self._masks = _Keyed(limit)           # stamp -> mono8 array
         self._obstacles = _Keyed(4 * limit)   # stamp -> (poses, received_s)
         self._enu = _Keyed(4 * limit)         # stamp -> poses
+        self._water_masks = _Keyed(limit)     # stamp -> mono8 array (255 = water)
+        self._water_edges = _Keyed(4 * limit)  # stamp -> [(column, row), ...]
         self._heading = None                  # (heading_deg, received_s)
         self._camera = None
         self._errors = ErrorCounter()
@@ -156,6 +161,10 @@ class OverlayNode(Node):
         self.create_subscription(Image, topics.OBSTACLE_MASK, self._mask_callback,
                                  TOLERANT_SUB_QOS)
         self.create_subscription(Float64, topics.HEADING_DEG, self._heading_callback,
+                                 TOLERANT_SUB_QOS)
+        self.create_subscription(Image, topics.WATER_MASK, self._water_mask_callback,
+                                 TOLERANT_SUB_QOS)
+        self.create_subscription(PolygonStamped, topics.WATER_EDGE, self._water_edge_callback,
                                  TOLERANT_SUB_QOS)
         self.create_timer(0.05, self._flush_callback)
         self.create_timer(1.0, self._diagnostics_callback)
@@ -222,6 +231,20 @@ class OverlayNode(Node):
         self._masks.put(stamp, mask)
         self._try_render(stamp)
 
+    def _water_mask_callback(self, msg):
+        try:
+            mask = image_to_array(msg)
+        except ImageFormatError as exc:
+            self._bad_input('bad_water_mask', str(exc))
+            return
+        if mask.ndim != 2:
+            self._bad_input('bad_water_mask', f'water mask must be mono8, got {msg.encoding}')
+            return
+        self._water_masks.put(_stamp_ns(msg.header), mask)
+
+    def _water_edge_callback(self, msg):
+        self._water_edges.put(_stamp_ns(msg.header), [(p.x, p.y) for p in msg.polygon.points])
+
     def _obstacles_callback(self, msg):
         stamp = _stamp_ns(msg.header)
         self._obstacles.put(stamp, (_poses(msg), self._now_s()))
@@ -260,6 +283,10 @@ class OverlayNode(Node):
                 stamp not in self._masks
                 or (self._current_heading() is not None and stamp not in self._enu)):
             return
+        # The water of this stamp (when a water_node runs): one tick too.
+        if self._water_edges and stamp not in self._water_edges and \
+                self._now_s() - at < 0.05:
+            return
         self._render(stamp)
 
     def _flush_callback(self):
@@ -288,7 +315,13 @@ class OverlayNode(Node):
         obstacles = overlay_inputs.obstacles_from_poses(
             poses, camera, analysis.horizon, mask,
             self.params['camera_height_m'])
-        analysis = overlay_inputs.build_analysis(width, height, horizon_pts, obstacles, mask)
+        water_mask = self._water_masks.get(stamp)
+        if water_mask is not None and water_mask.shape != (height, width):
+            self._bad_input('water_mask_size', f'water mask {water_mask.shape} for a '
+                                               f'{width}x{height} image')
+            water_mask = None
+        analysis = overlay_inputs.build_analysis(width, height, horizon_pts, obstacles, mask,
+                                                 self._water_edges.get(stamp), water_mask)
         enu = overlay_inputs.enu_targets(self._enu.get(stamp, []))
         heading = self._current_heading()
         try:
