@@ -8,8 +8,8 @@ import sys
 import pytest
 
 from watercraft_vision.tools import bench
-STAGES = ('psi', 'horizon', 'horizon_hough', 'obstacles', 'obstacles_plain_otsu',
-          'sweep_fast', 'sweep_reference')
+STAGES = ('psi', 'horizon', 'horizon_hough', 'water', 'water_faithful', 'obstacles',
+          'obstacles_plain_otsu', 'sweep_fast', 'sweep_reference')
 RATIOS = {'horizon_vs_hough': ('horizon', 'horizon_hough'),
           'obstacles_vs_plain_otsu': ('obstacles', 'obstacles_plain_otsu'),
           'sweep_fast_vs_reference': ('sweep_fast', 'sweep_reference')}
@@ -35,6 +35,27 @@ def test_stage_timings_report_every_stage_and_ratios():
     for label in RATIOS:
         assert label in table
     assert f'{part["stages"]["psi"]["ms"]:.2f}' in table
+
+
+def test_real_frame_timings_report_the_whole_vision_step(tmp_path):
+    missing = bench.real_frame_timings(data_dir=tmp_path)
+    assert missing == {'available': False, 'reason': 'no ../shared/data water sets'}
+    assert 'real frames: not run' in bench.format_table({'real_frames': missing})
+    import cv2
+    import numpy as np
+
+    folder = tmp_path / 'water' / 'intcatch_lake'
+    (folder / 'images').mkdir(parents=True)
+    frame = np.zeros((240, 320, 3), np.uint8)
+    frame[:100] = (230, 170, 120)
+    frame[100:] = (90, 60, 30)
+    cv2.imwrite(str(folder / 'images' / 'a.png'), frame)
+    (folder / 'labels.jsonl').write_text('{"image": "images/a.png"}\n')
+    real = bench.real_frame_timings(n_frames=3, data_dir=tmp_path)
+    assert real['available'] and real['frames'] == 1 and real['size'] == '640x480'
+    assert {'psi', 'horizon', 'water', 'obstacles'} <= set(real['stages'])
+    assert real['total_ms'] >= real['stages']['water'] > 0
+    assert 'whole vision step' in bench.format_table({'real_frames': real})
 
 
 def test_cpu_seconds_and_peak_rss_of_this_process():

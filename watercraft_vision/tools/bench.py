@@ -131,6 +131,8 @@ def stage_timings(sizes=SIZES, n_scenes=3, repeats=3, include_faithful=True, pro
     import cv2
 
     from watercraft_vision.core.psi import grey_for_vision
+    from watercraft_vision.core.water import WaterModel
+    from watercraft_vision.core.water import WaterParams
 
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
@@ -175,6 +177,12 @@ def stage_timings(sizes=SIZES, n_scenes=3, repeats=3, include_faithful=True, pro
                 if horizon is None or not horizon.found:
                     from watercraft_vision.core.horizon import horizon_from_points
                     horizon = horizon_from_points(scene.truth['horizon'], width, height)
+                for name, preset in (('water', 'improved'), ('water_faithful', 'faithful')):
+                    # Warm (the previous frame's start), as in a sequence.
+                    model = WaterModel(WaterParams.preset(preset))
+                    ms, _ = _timed(model.segment, rgb, encoding='rgb8', psi=grey,
+                                   horizon=horizon, repeats=repeats)
+                    add(name, ms)
                 truth_bearings = [o['bearing_rad'] for o in scene.truth['obstacles']]
                 if ObstacleDetector is not None:
                     variants = ['improved'] + (['faithful'] if include_faithful else [])
@@ -561,6 +569,57 @@ def kill_latency(trials=3, timeout_s=300.0):
 # Everything, and the table
 
 
+def real_frame_timings(n_frames=12, size=(640, 480), data_dir=None):
+    """The pipeline's stage times on real frames resized to ``size`` (one core).
+
+    Frames of ../shared/data's water sets (evenly spread over each set, resized with area
+    averaging), through ``Pipeline`` with every stage on, processed as one sequence per set.
+
+    Returns
+    -------
+    dict
+        ``available``; ``frames``, ``stages`` ({name: median ms}) and ``total_ms``
+        (median of the per-frame sum of PSI, horizon, water and obstacles) when the data
+        is there.
+    """
+    import cv2
+
+    from watercraft_msgs_py.paths import shared_data_dir
+    from watercraft_vision.core.pipeline import Pipeline
+
+    base = Path(data_dir) if data_dir else shared_data_dir()
+    folders = [base / 'water' / name for name in ('intcatch_lake', 'usvinland_river',
+                                                  'oasis_onboard')] if base else []
+    folders = [f for f in folders if (f / 'labels.jsonl').is_file()]
+    if not folders:
+        return {'available': False, 'reason': 'no ../shared/data water sets'}
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        per_stage, totals = {}, []
+        per_set = max(1, n_frames // len(folders))
+        for folder in folders:
+            labels = [json.loads(line) for line in
+                      (folder / 'labels.jsonl').read_text().splitlines() if line.strip()]
+            pipeline = Pipeline()
+            picks = np.unique(np.linspace(0, len(labels) - 1, per_set).round().astype(int))
+            for i in picks:
+                bgr = cv2.imread(str(folder / labels[i]['image']), cv2.IMREAD_COLOR)
+                if bgr is None:
+                    continue
+                bgr = cv2.resize(bgr, size, interpolation=cv2.INTER_AREA)
+                pipeline.process(bgr, 'bgr8')          # untimed: first-call costs
+                ms = pipeline.process(bgr, 'bgr8').ms
+                for name, value in ms.items():
+                    per_stage.setdefault(name, []).append(value)
+                totals.append(sum(ms.values()))
+        return {'available': True, 'frames': len(totals), 'size': f'{size[0]}x{size[1]}',
+                'stages': {k: _median(v) for k, v in per_stage.items()},
+                'total_ms': _median(totals)}
+    finally:
+        cv2.setNumThreads(threads)
+
+
 def run_bench(quick=False, graph=True, kill=True, sizes=SIZES, graph_frames=None,
               progress=None):
     """Run the benchmark; return one JSON-serialisable dict (see the module docstring)."""
@@ -572,6 +631,9 @@ def run_bench(quick=False, graph=True, kill=True, sizes=SIZES, graph_frames=None
     result['stages'] = stage_timings(sizes=sizes, n_scenes=1 if quick else 3,
                                      repeats=1 if quick else 5, include_faithful=not quick,
                                      progress=progress)
+    if progress:
+        progress('real frames: the pipeline on the water sets at 640x480')
+    result['real_frames'] = real_frame_timings(n_frames=6 if quick else 24)
     if graph:
         n = graph_frames or (60 if quick else 300)
         try:
@@ -604,6 +666,15 @@ def format_table(result):
                         for k, v in part['accuracy'].items())
         lines.extend(textwrap.wrap(f'accuracy against the scene truth: {acc}', 96,
                                    initial_indent='  ', subsequent_indent='    '))
+    real = result.get('real_frames')
+    if real is not None:
+        if not real.get('available'):
+            lines.append(f'real frames: not run ({real.get("reason")})')
+        else:
+            lines.append(f'real frames at {real["size"]}, one core (median ms over '
+                         f'{real["frames"]} water-set frames, through Pipeline): ' + ', '.join(
+                             f'{k} {_fmt(v)}' for k, v in real['stages'].items())
+                         + f'; whole vision step {_fmt(real["total_ms"])}')
     graph = result.get('graph')
     if graph is not None:
         if not graph.get('available'):

@@ -170,6 +170,8 @@ class WaterModel:
                 getattr(horizon, 'confidence', 0.0) >= p.horizon_min_confidence:
             h_rows = horizon_rows(horizon, width)
         structure = self._structure(grid_shape, height, h_rows) if h_rows is not None else None
+        if structure is not None and p.grey_two_regions and features.colour.shape[2] == 1:
+            structure[:, :, SHORE] = STRUCTURE_FLOOR
         priors = band_priors(grid_shape, self._bands(grid_shape, height, h_rows),
                              p.band_softness_cells)
         previous = self._state

@@ -68,6 +68,10 @@ class WaterParams:
         Share of the previous frame's priors in a warm start (the rest: fresh bands).
     horizon_prior : bool
         Use a given sea horizon as a prior: no water above it, no sky below it.
+    grey_two_regions : bool
+        On a grey image with a usable horizon, fit two regions (sky above it, water below)
+        and no shore: without chroma, a shore part takes the far sea, which is darker or
+        brighter than the near water only by distance.
     horizon_margin : float
         Margin of that prior, as a fraction of the height.
     horizon_min_confidence : float
@@ -115,6 +119,7 @@ class WaterParams:
     use_psi: bool = False
     warm_blend: float = 0.5
     horizon_prior: bool = True
+    grey_two_regions: bool = True
     horizon_margin: float = 0.02
     horizon_min_confidence: float = 0.2
     column_split: bool = True
@@ -153,6 +158,7 @@ class WaterParams:
         """The anchor's model as restated in water.md (grid edge, colour and position)."""
         base = cls(variant='faithful', position_conditional=False, use_texture=False,
                    use_psi=False, horizon_prior=False, column_split=False, merge_distance=0.0,
+                   grey_two_regions=False,
                    refine_edge=False, edge_median_px=1)
         return replace(base, **overrides)
 
