@@ -14,6 +14,7 @@ import numpy as np
 
 from watercraft_vision.core.water.em import WATER
 
+REFINE_COLUMN_STEP = 2
 GRADIENT_SCALE = 16.0     # grey levels of step across 2 px that count as one unit
 COMPANION_SHARE = 0.25     # a water region this share of the largest is kept too
 
@@ -107,22 +108,24 @@ def _marginal(mean, cov, index):
 
 def _log_gauss(x, mean, cov):
     chol = np.linalg.cholesky(cov)
-    z = np.linalg.solve(chol, (x - mean).T)
-    return -0.5 * (np.einsum('ij,ij->j', z, z) + 2.0 * np.log(np.diag(chol)).sum()
+    z = (x - mean) @ np.linalg.inv(chol).T
+    return -0.5 * (np.einsum('ij,ij->i', z, z) + 2.0 * np.log(np.diag(chol)).sum()
                    + len(mean) * np.log(2.0 * np.pi))
 
 
-def pixel_features(colour, rows_px, cols_px, grid_shape, position_weight, colour_channels):
+def pixel_features(features, rows_px, cols_px, position_weight):
     """Feature vectors (row, col, colour...) of full-resolution pixels, as the grid scales them.
 
     ``rows_px`` and ``cols_px`` are integer arrays of one shape; the result has that shape
     plus the feature axis.
     """
-    height, width = colour.shape[:2]
-    g_rows, g_cols = grid_shape
-    r = ((rows_px + 0.5) * g_rows / height - 0.5) / (g_rows - 1) * position_weight
-    c = ((cols_px + 0.5) * g_cols / width - 0.5) / (g_cols - 1) * position_weight
-    pix = colour[rows_px, cols_px, :colour_channels].astype(np.float64) / 255.0
+    height, width = features.shape
+    g_rows, g_cols = features.grid_shape
+    r = (((rows_px + 0.5) * g_rows / height - 0.5) / (g_rows - 1) * position_weight
+         ).astype(np.float32)
+    c = (((cols_px + 0.5) * g_cols / width - 0.5) / (g_cols - 1) * position_weight
+         ).astype(np.float32)
+    pix = features.colour_at(rows_px, cols_px).astype(np.float32) / np.float32(255.0)
     return np.concatenate([r[..., None], c[..., None], pix], axis=-1)
 
 
@@ -162,7 +165,7 @@ def running_median(values, size):
     pad = size // 2
     padded = np.pad(values, pad, mode='edge')
     windows = np.lib.stride_tricks.sliding_window_view(padded, size)
-    return np.median(windows, axis=1)
+    return np.partition(windows, pad, axis=1)[:, pad]
 
 
 def refine(edge_px, has_water, features, state, params, shore_is_water=False,
@@ -188,36 +191,39 @@ def refine(edge_px, has_water, features, state, params, shore_is_water=False,
     (W,) float ndarray
         Rows of the edge: the first water row of each column.
     """
-    colour = features.colour
-    height, width = colour.shape[:2]
+    height, width = features.shape
     g_rows = features.grid_shape[0]
     cell_px = height / g_rows
     half = max(2, int(round(params.refine_band_cells * cell_px)))
     # The grid edge is the top of the first water cell: the true edge lies within a cell
     # above or below it, so the band is centred there.
-    top = np.clip(np.round(edge_px).astype(int) - half, 0, height - 1)
+    # Every REFINE_COLUMN_STEP-th column is searched, the others interpolated (half the
+    # cost; the median filter after it spans several columns anyway).
+    columns = np.arange(0, width, REFINE_COLUMN_STEP)
+    if columns[-1] != width - 1:
+        columns = np.append(columns, width - 1)
+    top = np.clip(np.round(edge_px[columns]).astype(int) - half, 0, height - 1)
     offsets = np.arange(2 * half + 1)
     rows_px = np.minimum(top[None, :] + offsets[:, None], height - 1)
-    cols_px = np.broadcast_to(np.arange(width)[None, :], rows_px.shape)
-    x = pixel_features(colour, rows_px, cols_px, features.grid_shape, params.position_weight,
-                       len(features.colour_index))
+    cols_px = np.broadcast_to(columns[None, :], rows_px.shape)
+    x = pixel_features(features, rows_px, cols_px, params.position_weight)
     ratio = water_log_ratio(x, state, features, np.log(params.outlier_density),
                             params.position_conditional, shore_is_water)
     ratio = np.clip(ratio, -params.refine_ratio_clip, params.refine_ratio_clip)
-    ratio = cv2.blur(ratio.astype(np.float32), (5, 3), borderType=cv2.BORDER_REPLICATE)
+    ratio = cv2.blur(ratio.astype(np.float32), (3, 3), borderType=cv2.BORDER_REPLICATE)
     # Split s: rows above are non-water, rows from s down are water.  Score(s) = sum of the
     # ratio below s minus the sum above it = total - 2 prefix(s): minimise the prefix.
-    prefix = np.vstack([np.zeros((1, width), np.float32), np.cumsum(ratio, axis=0)])
+    prefix = np.vstack([np.zeros((1, len(columns)), np.float32), np.cumsum(ratio, axis=0)])
     cost = 2.0 * prefix
     if params.refine_gradient_weight > 0:
-        luma = colour[:, :, 0]
-        above = luma[np.maximum(rows_px - 2, 0), cols_px].astype(np.float32)
-        below = luma[rows_px, cols_px].astype(np.float32)
-        step = cv2.blur(np.abs(below - above), (5, 1), borderType=cv2.BORDER_REPLICATE)
+        luma = x[..., 2] * np.float32(255.0)
+        above = np.vstack([luma[:1], luma[:1], luma[:-2]])
+        below = luma
+        step = cv2.blur(np.abs(below - above), (3, 1), borderType=cv2.BORDER_REPLICATE)
         gain = np.minimum(step / GRADIENT_SCALE, 3.0)
         cost[:-1] -= params.refine_gradient_weight * gain * (2 * half + 1)
     split = np.argmin(cost, axis=0)
-    refined = (top + split).astype(np.float64)
+    refined = np.interp(np.arange(width), columns, (top + split).astype(np.float64))
     refined = running_median(refined, params.edge_median_px)
     if highest is not None:
         refined = np.maximum(refined, np.ceil(highest))

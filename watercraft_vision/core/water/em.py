@@ -59,9 +59,8 @@ class MixtureState:
 
 
 def normalise(parts):
-    """Divide by the sum over the last axis (rows summing to 0 become uniform)."""
-    total = parts.sum(axis=-1, keepdims=True)
-    return np.where(total > 0, parts / np.maximum(total, 1e-30), 1.0 / parts.shape[-1])
+    """Divide by the sum over the last axis (the parts are kept positive by floors)."""
+    return parts / np.maximum(parts.sum(axis=-1, keepdims=True), 1e-30)
 
 
 def smooth(field, sigma):
@@ -118,19 +117,15 @@ def log_gaussians(values, means, covariances):
 
 
 def weighted_moments(values, weights):
-    """Means (3, D) and covariances (3, D, D) of the cells under (N, 3) weights."""
+    """Means (K, D) and covariances (K, D, D) of the cells under (N, K) weights."""
     d = values.shape[1]
-    means = np.empty((weights.shape[1], d))
+    counts = np.maximum(weights.sum(axis=0), 1e-6)
+    means = (weights.T @ values) / counts[:, None]
     covs = np.empty((weights.shape[1], d, d))
-    floor = COVARIANCE_FLOOR * np.eye(d)
     for k in range(weights.shape[1]):
-        w = weights[:, k]
-        n = max(float(w.sum()), 1e-6)
-        mu = (w[:, None] * values).sum(axis=0) / n
-        x = values - mu
-        covs[k] = (w[:, None] * x).T @ x / n + floor
-        means[k] = mu
-    return means, covs
+        x = values - means[k]
+        covs[k] = (x * weights[:, k:k + 1]).T @ x / counts[k]
+    return means, covs + COVARIANCE_FLOOR * np.eye(d)[None]
 
 
 def pull_rows(means, counts, hyper_rows, strength):

@@ -34,17 +34,35 @@ class GridFeatures:
         One feature vector per cell, row-major.
     names : tuple of str
         Feature names, e.g. ``('row', 'col', 'Y', 'Cr', 'Cb', 'texture')``.
-    colour : (H, W, C) uint8 ndarray
-        The full-resolution luminance (and chroma) image the colour features came from
-        (for the edge refinement).
+    image : (H, W, C) uint8 ndarray
+        The full-resolution image (its own channel order; C = 1 for grey).
+    code : int or None
+        OpenCV's conversion of ``image`` to YCrCb (None for grey).
     grid_shape : (int, int)
         (rows, cols) of the grid.
     """
 
     values: np.ndarray
     names: tuple
-    colour: np.ndarray
+    image: np.ndarray
+    code: object
     grid_shape: tuple
+
+    @property
+    def shape(self):
+        """(H, W) of the full-resolution image."""
+        return self.image.shape[:2]
+
+    def colour_at(self, rows, cols):
+        """YCrCb (or Y) of the full-resolution pixels at ``rows``, ``cols`` (uint8, (..., C)).
+
+        Converting only the pixels asked for keeps the edge refinement's cost to its band.
+        """
+        pixels = self.image[rows, cols]
+        if self.code is None:
+            return pixels
+        flat = np.ascontiguousarray(pixels.reshape(-1, 1, pixels.shape[-1]))
+        return cv2.cvtColor(flat, self.code).reshape(pixels.shape[:-1] + (3,))
 
     @property
     def colour_index(self):
@@ -52,8 +70,8 @@ class GridFeatures:
         return [self.names.index(n) for n in ('Y', 'Cr', 'Cb') if n in self.names]
 
 
-def to_colour_space(image, encoding=None):
-    """The image in YCrCb (H, W, 3) uint8, or its luminance (H, W, 1) for grey input.
+def checked_image(image, encoding=None):
+    """The image as (H, W, C) uint8 and its YCrCb conversion code (None for grey).
 
     Parameters
     ----------
@@ -84,11 +102,13 @@ def to_colour_space(image, encoding=None):
     if image.ndim == 2:
         if encoding not in GREY_ENCODINGS:
             raise ValueError(f'a single-channel image cannot be {encoding!r}')
-        return image[:, :, None]
+        return image[:, :, None], None
     if encoding not in COLOUR_CODES:
         raise ValueError(f'unsupported encoding {encoding!r} for a colour image (one of '
                          f'{", ".join(COLOUR_CODES)})')
-    return cv2.cvtColor(np.ascontiguousarray(image[:, :, :3]), COLOUR_CODES[encoding])
+    if image.shape[2] == 4:
+        image = np.ascontiguousarray(image[:, :, :3])
+    return image, COLOUR_CODES[encoding]
 
 
 def grid_features(image, params, encoding=None, psi=None):
@@ -108,15 +128,25 @@ def grid_features(image, params, encoding=None, psi=None):
     -------
     GridFeatures
     """
-    colour = to_colour_space(image, encoding)
+    image, code = checked_image(image, encoding)
     rows, cols = params.grid_rows, params.grid_cols
     size = (cols, rows)
-    small = cv2.resize(colour, size, interpolation=cv2.INTER_AREA)
+    # YCrCb is affine in RGB: the area average of the colours converted is the conversion
+    # of the area average, so the full frame is never converted.
+    small = cv2.resize(image if code is not None else image[:, :, 0], size,
+                       interpolation=cv2.INTER_AREA)
+    if code is not None:
+        small = cv2.cvtColor(small, code)
     small = small.reshape(rows, cols, -1).astype(np.float32) / 255.0
     channels = [small[:, :, i] for i in range(small.shape[2])]
     names = ['Y', 'Cr', 'Cb'][:len(channels)]
     if params.use_texture:
-        y = colour[:, :, 0].astype(np.float32)
+        if code is None:
+            y = image[:, :, 0]
+        else:
+            y = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY if code == cv2.COLOR_BGR2YCrCb
+                             else cv2.COLOR_RGB2GRAY)
+        y = y.astype(np.float32)
         mean = cv2.resize(y, size, interpolation=cv2.INTER_AREA)
         mean_sq = cv2.resize(y * y, size, interpolation=cv2.INTER_AREA)
         std = np.sqrt(np.maximum(mean_sq - mean * mean, 0.0))
@@ -124,8 +154,8 @@ def grid_features(image, params, encoding=None, psi=None):
         names.append('texture')
     if params.use_psi and psi is not None:
         psi = np.asarray(psi)
-        if psi.shape != colour.shape[:2] or psi.dtype != np.uint8:
-            raise ValueError(f'the PSI must be uint8 of the image size {colour.shape[:2]}, '
+        if psi.shape != image.shape[:2] or psi.dtype != np.uint8:
+            raise ValueError(f'the PSI must be uint8 of the image size {image.shape[:2]}, '
                              f'got {psi.dtype} {psi.shape}')
         channels.append(cv2.resize(psi, size, interpolation=cv2.INTER_AREA)
                         .astype(np.float32) / 255.0)
@@ -134,4 +164,4 @@ def grid_features(image, params, encoding=None, psi=None):
     w = float(params.position_weight)
     position = [w * r / (rows - 1), w * c / (cols - 1)]
     values = np.stack(position + channels, axis=-1).reshape(rows * cols, -1)
-    return GridFeatures(values, tuple(['row', 'col'] + names), colour, (rows, cols))
+    return GridFeatures(values, tuple(['row', 'col'] + names), image, code, (rows, cols))

@@ -163,14 +163,14 @@ class WaterModel:
         """
         p = self.params
         features = grid_features(image, p, encoding, psi)
-        height, width = features.colour.shape[:2]
+        height, width = features.shape
         grid_shape = features.grid_shape
         h_rows = None
         if p.horizon_prior and horizon is not None and \
                 getattr(horizon, 'confidence', 0.0) >= p.horizon_min_confidence:
             h_rows = horizon_rows(horizon, width)
         structure = self._structure(grid_shape, height, h_rows) if h_rows is not None else None
-        if structure is not None and p.grey_two_regions and features.colour.shape[2] == 1:
+        if structure is not None and p.grey_two_regions and features.code is None:
             structure[:, :, SHORE] = STRUCTURE_FLOOR
         priors = band_priors(grid_shape, self._bands(grid_shape, height, h_rows),
                              p.band_softness_cells)
@@ -220,14 +220,15 @@ class WaterModel:
 def _confidence(probability, water, edge_cells):
     """Mean contrast of the water posterior across the edge (two cells each side)."""
     rows, cols = water.shape
-    if not water.any():
+    edge = edge_cells.astype(int)
+    valid = edge < rows
+    if not water.any() or not valid.any():
         return 0.0
-    scores = []
-    for c in range(cols):
-        e = int(edge_cells[c])
-        if e >= rows:
-            continue
-        below = probability[e:min(rows, e + 2), c].mean()
-        above = probability[max(0, e - 2):e, c].mean() if e > 0 else 0.0
-        scores.append(below - above)
-    return float(np.clip(np.mean(scores), 0.0, 1.0)) if scores else 0.0
+    r = np.arange(rows)[:, None]
+    below = (r >= edge[None, :]) & (r < edge[None, :] + 2)
+    above = (r < edge[None, :]) & (r >= edge[None, :] - 2)
+    n_below = np.maximum(below.sum(axis=0), 1)
+    n_above = np.maximum(above.sum(axis=0), 1)
+    contrast = (probability * below).sum(axis=0) / n_below - \
+        (probability * above).sum(axis=0) / n_above
+    return float(np.clip(contrast[valid].mean(), 0.0, 1.0))

@@ -114,7 +114,7 @@ class WaterParams:
     hyperprior_strength: float = 0.02
     position_weight: float = 1.0
     position_features: bool = True
-    position_conditional: bool = True
+    position_conditional: bool = False
     use_texture: bool = True
     use_psi: bool = False
     warm_blend: float = 0.5
@@ -124,7 +124,7 @@ class WaterParams:
     horizon_min_confidence: float = 0.2
     column_split: bool = True
     edge_smoothness: float = 1.0
-    merge_distance: float = 0.3
+    merge_distance: float = 0.0
     refine_edge: bool = True
     refine_band_cells: float = 1.5
     refine_ratio_clip: float = 10.0
@@ -156,8 +156,8 @@ class WaterParams:
     @classmethod
     def faithful(cls, **overrides):
         """The anchor's model as restated in water.md (grid edge, colour and position)."""
-        base = cls(variant='faithful', position_conditional=False, use_texture=False,
-                   use_psi=False, horizon_prior=False, column_split=False, merge_distance=0.0,
+        base = cls(variant='faithful', use_texture=False,
+                   use_psi=False, horizon_prior=False, column_split=False,
                    grey_two_regions=False,
                    refine_edge=False, edge_median_px=1)
         return replace(base, **overrides)
