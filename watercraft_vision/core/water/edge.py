@@ -129,11 +129,12 @@ def pixel_features(features, rows_px, cols_px, position_weight):
     return np.concatenate([r[..., None], c[..., None], pix], axis=-1)
 
 
-def water_log_ratio(x, state, features, log_outlier, conditional=False, shore_is_water=False):
+def water_log_ratio(x, state, features, log_outlier, conditional=False, shore='other'):
     """log p(x | water) - log sum over the other parts, from the colour and row marginals.
 
     With ``conditional`` the densities are those of the colour given the position (as the
-    EM scored the cells); with ``shore_is_water`` the shore part counts as water.
+    EM scored the cells).  ``shore``: 'other' (a part that is not water), 'water' (the
+    far water of an open sea) or 'none' (a two-region fit: left out).
     """
     index = features.colour_index
     with_position = state.means.shape[1] == len(features.names)
@@ -150,8 +151,10 @@ def water_log_ratio(x, state, features, log_outlier, conditional=False, shore_is
             value -= _log_gauss(flat[:, :2], *_marginal(state.means[k], state.covariances[k],
                                                         [0, 1]))
         logs.append(value)
-    if shore_is_water:
+    if shore == 'water':
         water, others = np.logaddexp(logs[WATER], logs[1]), np.logaddexp(logs[0], log_outlier)
+    elif shore == 'none':
+        water, others = logs[WATER], np.logaddexp(logs[0], log_outlier)
     else:
         water = logs[WATER]
         others = np.logaddexp(np.logaddexp(logs[0], logs[1]), log_outlier)
@@ -168,8 +171,7 @@ def running_median(values, size):
     return np.partition(windows, pad, axis=1)[:, pad]
 
 
-def refine(edge_px, has_water, features, state, params, shore_is_water=False,
-           highest=None):
+def refine(edge_px, has_water, features, state, params, shore='other', highest=None):
     """The water edge refined at full resolution (see the module docstring).
 
     Parameters
@@ -181,8 +183,8 @@ def refine(edge_px, has_water, features, state, params, shore_is_water=False,
     features : GridFeatures
     state : MixtureState
     params : WaterParams
-    shore_is_water : bool
-        The shore part is the far water (``em.shore_is_water``).
+    shore : str
+        How the shore part counts (``water_log_ratio``).
     highest : (W,) float ndarray, optional
         The highest row the edge may take per column (the horizon prior's limit).
 
@@ -208,7 +210,7 @@ def refine(edge_px, has_water, features, state, params, shore_is_water=False,
     cols_px = np.broadcast_to(columns[None, :], rows_px.shape)
     x = pixel_features(features, rows_px, cols_px, params.position_weight)
     ratio = water_log_ratio(x, state, features, np.log(params.outlier_density),
-                            params.position_conditional, shore_is_water)
+                            params.position_conditional, shore)
     ratio = np.clip(ratio, -params.refine_ratio_clip, params.refine_ratio_clip)
     ratio = cv2.blur(ratio.astype(np.float32), (3, 3), borderType=cv2.BORDER_REPLICATE)
     # Split s: rows above are non-water, rows from s down are water.  Score(s) = sum of the

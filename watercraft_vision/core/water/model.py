@@ -170,7 +170,8 @@ class WaterModel:
                 getattr(horizon, 'confidence', 0.0) >= p.horizon_min_confidence:
             h_rows = horizon_rows(horizon, width)
         structure = self._structure(grid_shape, height, h_rows) if h_rows is not None else None
-        if structure is not None and p.grey_two_regions and features.code is None:
+        two_regions = structure is not None and p.grey_two_regions and features.code is None
+        if two_regions:
             structure[:, :, SHORE] = STRUCTURE_FLOOR
         priors = band_priors(grid_shape, self._bands(grid_shape, height, h_rows),
                              p.band_softness_cells)
@@ -186,7 +187,12 @@ class WaterModel:
                      0.5 * (previous.covariances + fresh[1]))
         state = fit(features, priors.astype(np.float32), p, structure,
                     p.warm_iterations if warm else p.iterations, start)
-        winner = np.argmax(state.posteriors, axis=2)
+        posteriors = state.posteriors
+        if two_regions:
+            # The shore's Gaussian is fitted to almost no weight: it takes no cell.
+            posteriors = posteriors.copy()
+            posteriors[:, :, SHORE] = 0.0
+        winner = np.argmax(posteriors, axis=2)
         water_parts = state.posteriors[:, :, WATER]
         merged = p.merge_distance > 0 and shore_is_water(state, p)
         if merged:
@@ -207,7 +213,9 @@ class WaterModel:
         edge_px = edge_ops.edge_to_columns(edge_cells, grid_shape, width, height)
         if p.refine_edge and has_water.any():
             highest = None if h_rows is None else h_rows - p.horizon_margin * height
-            edge_px = edge_ops.refine(edge_px, has_water, features, state, p, merged, highest)
+            edge_px = edge_ops.refine(edge_px, has_water, features, state, p,
+                                      'water' if merged else 'none' if two_regions else 'other',
+                                      highest)
         holes = holes_below_edge(water, edge_cells)
         mask = edge_ops.full_mask(edge_px, holes, height, width)
         self._state, self._shape = state, (height, width)
