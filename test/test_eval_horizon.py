@@ -169,3 +169,22 @@ def test_real_infrared_horizon():
     assert report['success_rate'] >= 0.95
     assert report['position_pct']['median'] <= 0.5
     assert report['angle_deg']['median'] <= 0.3
+
+
+def test_evaluate_one_half_of_the_dataset(tmp_path):
+    labels = [{'image': f'images/{i}.png', 'width': 100, 'height': 100,
+               'horizon': [[0, 50.0], [99, 50.0]]} for i in range(4)]
+    write_jsonl(tmp_path / 'labels.jsonl', labels)
+    (tmp_path / 'halves.json').write_text(
+        '{"rule": "test", "a": ["images/0.png", "images/1.png"], "b": ["images/2.png"]}')
+    preds = [{'image': f'images/{i}.png', 'width': 100, 'height': 100,
+              'horizon': [[0, 50.0 + 5 * (i >= 2)], [99, 50.0 + 5 * (i >= 2)]]}
+             for i in range(4)]
+    write_jsonl(tmp_path / 'pred.jsonl', preds)
+    a = ev.evaluate(str(tmp_path), str(tmp_path / 'pred.jsonl'), half='a')
+    b = ev.evaluate(str(tmp_path), str(tmp_path / 'pred.jsonl'), half='b')
+    assert (a['images'], a['success_rate']) == (2, 1.0)
+    assert (b['images'], b['success_rate']) == (1, 0.0)
+    assert 'half b' in b['dataset']
+    with pytest.raises(ValueError, match='no half'):
+        ev.evaluate(str(tmp_path), str(tmp_path / 'pred.jsonl'), half='c')

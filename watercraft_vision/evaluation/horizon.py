@@ -360,7 +360,26 @@ def evaluate_water(labels, predictions, dataset_dir):
     return report
 
 
-def evaluate(dataset, predictions_path):
+def labels_of_half(labels, dataset_dir, half):
+    """The labels of one half (``a`` or ``b``) of the dataset's ``halves.json``.
+
+    Raises
+    ------
+    ValueError
+        When the dataset has no halves.json or it lacks that half.
+    """
+    path = os.path.join(dataset_dir, 'halves.json')
+    if not os.path.isfile(path):
+        raise ValueError(f'{dataset_dir}: no halves.json')
+    with open(path, encoding='utf-8') as f:
+        halves = json.load(f)
+    if half not in halves:
+        raise ValueError(f'{path}: no half {half!r}')
+    keep = {_norm(name) for name in halves[half]}
+    return [label for label in labels if _norm(label['image']) in keep]
+
+
+def evaluate(dataset, predictions_path, half=None):
     """Evaluate the predictions of ``watercraft detect`` against a horizon or water dataset.
 
     Parameters
@@ -369,6 +388,8 @@ def evaluate(dataset, predictions_path):
         Dataset folder (with ``labels.jsonl``) or the labels file itself.
     predictions_path : str
         JSON lines of ``watercraft detect``.
+    half : {'a', 'b'}, optional
+        Only the images of that half of the dataset's ``halves.json``.
 
     Returns
     -------
@@ -384,6 +405,8 @@ def evaluate(dataset, predictions_path):
     dataset_dir = os.path.dirname(os.path.abspath(labels_path))
     labels = read_jsonl(labels_path)
     kind = dataset_kind(labels)
+    if half is not None:
+        labels = labels_of_half(labels, dataset_dir, half)
     predictions = read_jsonl(predictions_path)
     matched = match_predictions(labels, predictions, dataset_dir)
     if kind == 'horizon':
@@ -392,7 +415,7 @@ def evaluate(dataset, predictions_path):
         report = evaluate_water(labels, matched, dataset_dir)
     else:
         raise ValueError('a box dataset: use watercraft_vision.evaluation.boxes')
-    report['dataset'] = dataset
+    report['dataset'] = dataset if half is None else f'{dataset} (half {half})'
     report['matched'] = sum(p is not None for p in matched)
     return report
 

@@ -57,6 +57,8 @@ def register(subparsers):
     e.add_argument('dataset', metavar='DATASET', help='dataset folder (labels.jsonl) or file')
     e.add_argument('predictions', metavar='PREDICTIONS', help='output of watercraft detect')
     e.add_argument('--json', metavar='FILE', help='also write the full report as JSON')
+    e.add_argument('--half', choices=('a', 'b'),
+                   help="only the images of this half of the dataset's halves.json")
     e.set_defaults(handler=run_eval)
 
 
@@ -290,7 +292,7 @@ def run_eval(args):
             report = evaluate_boxes(labels_path, args.predictions)
             text = format_box_report(report)
         else:
-            report = eval_horizon.evaluate(args.dataset, args.predictions)
+            report = eval_horizon.evaluate(args.dataset, args.predictions, half=args.half)
             text = eval_horizon.format_report(report)
     except (ValueError, OSError) as exc:
         raise CommandError(str(exc)) from None
