@@ -49,6 +49,7 @@
     use_horizon: true           # the frame's horizon as a prior (matched by stamp)
     frame_buffer: 3             # camera frames waiting for their horizon
     stale_after_s: 2.0          # s without a camera frame: WARN in diagnostics
+    allow_runtime_changes: false  # true: the model settings may change while running
 
 /**/overlay_node:
   ros__parameters:

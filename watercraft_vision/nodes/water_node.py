@@ -7,12 +7,10 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point32
 from geometry_msgs.msg import PolygonStamped
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 
 from watercraft_msgs_py import topics
-from watercraft_msgs_py.diagnostics import ERROR
 from watercraft_msgs_py.diagnostics import ErrorCounter
 from watercraft_msgs_py.diagnostics import HealthReport
 from watercraft_msgs_py.diagnostics import OK
@@ -23,6 +21,11 @@ from watercraft_msgs_py.image import array_to_image
 from watercraft_msgs_py.image import image_to_array
 from watercraft_msgs_py.image import ImageFormatError
 from watercraft_msgs_py.node_main import node_main_for
+from watercraft_msgs_py.params import GUARDED
+from watercraft_msgs_py.params import LIVE
+from watercraft_msgs_py.params import NodeParameters
+from watercraft_msgs_py.params import Param
+from watercraft_msgs_py.params import STARTUP
 from watercraft_msgs_py.qos import IMAGE_QOS
 from watercraft_msgs_py.qos import TOLERANT_SUB_QOS
 from watercraft_msgs_py.qos import VISION_OUTPUT_QOS
@@ -31,6 +34,23 @@ from watercraft_vision.core.water import WaterModel
 from watercraft_vision.core.water import WaterParams
 
 HORIZON_STALE_S = 2.0     # without a horizon for this long, frames go on without its prior
+
+PARAMETERS = NodeParameters('water_node', (
+    Param('variant', 'improved', 'improved or faithful (the scene model as restated)',
+          choices=('improved', 'faithful'), change=GUARDED),
+    Param('grid_cols', 0, "cells across the model's grid; 0 = the preset's", low=0, high=1024,
+          change=GUARDED),
+    Param('grid_rows', 0, "cells down the model's grid; 0 = the preset's", low=0, high=1024,
+          change=GUARDED),
+    Param('edge_step_px', 8, 'column step of vision/water_edge, px', low=1, high=4096,
+          change=GUARDED),
+    Param('use_horizon', True, "the frame's horizon as a prior (matched by stamp)",
+          change=GUARDED),
+    Param('frame_buffer', 3, 'camera frames kept while waiting for their horizon', low=1,
+          high=100, change=STARTUP),
+    Param('stale_after_s', 2.0, 'no camera frame for this long: WARN, s',
+          low=0.0, high=3600.0, low_open=True, change=LIVE),
+))
 
 
 def _stamp_key(header):
@@ -66,49 +86,35 @@ class WaterNode(Node):
 
     Parameters
     ----------
+    From ``PARAMETERS``; read only while running unless ``allow_runtime_changes``.
+
     variant : str ('improved')
         ``WaterParams`` preset: 'improved' or 'faithful' (the anchor's model as restated).
     grid_cols, grid_rows : int (0 = the preset's)
-        Size of the model's grid.
+        Size of the model's grid (at least 8 each when set).
     edge_step_px : int (8)
         Column step of vision/water_edge.
     use_horizon : bool (true)
         Wait for each frame's horizon (up to ``frame_buffer`` frames) and use it as a prior;
         while no horizon has come for 2 s, frames are processed without it.
     frame_buffer : int (3)
-        Camera frames kept while waiting for their horizon.
+        Camera frames kept while waiting for their horizon (read only).
     stale_after_s : float (2.0)
-        No camera frame for this long: WARN.
+        No camera frame for this long: WARN (may change any time).
 
-    Bad frames are logged once per kind, counted and skipped; bad parameters are reported
-    (ERROR) and the defaults used.
+    Changing a model parameter rebuilds the model (its warm start starts afresh).  Bad
+    frames are logged once per kind, counted and skipped.
     """
 
+    PARAMETERS = PARAMETERS
+
     def __init__(self, **kwargs):
-        super().__init__('water_node', **kwargs)
-
-        def declare(name, default, description):
-            return self.declare_parameter(
-                name, default, ParameterDescriptor(description=description)).value
-
-        variant = str(declare('variant', 'improved', 'improved or faithful'))
-        cols = int(declare('grid_cols', 0, "grid columns; 0 = the preset's"))
-        rows = int(declare('grid_rows', 0, "grid rows; 0 = the preset's"))
-        self._step = max(1, int(declare('edge_step_px', 8, 'column step of the water edge')))
-        self._use_horizon = bool(declare('use_horizon', True, 'use the horizon as a prior'))
-        self._buffer = max(1, int(declare('frame_buffer', 3,
-                                          'frames kept while waiting for their horizon')))
-        self._stale_after_s = float(declare('stale_after_s', 2.0,
-                                            'no camera frame for this long: WARN, s'))
+        super().__init__(PARAMETERS.node, **kwargs)
+        self._settings = self.model = None
         self.errors = ErrorCounter()
-        overrides = {k: v for k, v in (('grid_cols', cols), ('grid_rows', rows)) if v > 0}
-        try:
-            params = WaterParams.preset(variant, **overrides)
-        except (TypeError, ValueError) as exc:
-            self.get_logger().error(f'bad water parameters ({exc}); using the defaults')
-            self.errors.add('bad_parameters')
-            params = WaterParams.improved()
-        self.model = WaterModel(params)
+        self.params = PARAMETERS.declare(self, apply=self._apply_parameters)
+        self._apply_parameters(self.params, frozenset(self.params))
+        self._buffer = self.params['frame_buffer']
 
         self._frames = OrderedDict()       # stamp -> Image waiting for its horizon
         self._horizons = OrderedDict()     # stamp -> PolygonStamped waiting for its frame
@@ -131,6 +137,22 @@ class WaterNode(Node):
         self.create_subscription(PolygonStamped, topics.HORIZON, self.horizon_callback,
                                  TOLERANT_SUB_QOS)
         self.create_timer(1.0, self._diagnostics_callback)
+
+    @staticmethod
+    def _make_model(settings):
+        overrides = {k: settings[k] for k in ('grid_cols', 'grid_rows') if settings[k] > 0}
+        return WaterModel(WaterParams.preset(settings['variant'], **overrides))
+
+    def _apply_parameters(self, values, changed):
+        settings = {name: values[name] for name in ('variant', 'grid_cols', 'grid_rows')}
+        # Build first (a grid under 8 cells raises ValueError, refusing the batch), then swap.
+        model = self.model
+        if settings != self._settings:
+            model = self._make_model(settings)
+        self._settings, self.model = settings, model
+        self._step = values['edge_step_px']
+        self._use_horizon = values['use_horizon']
+        self._stale_after_s = values['stale_after_s']
 
     def _now_s(self):
         return self.get_clock().now().nanoseconds * 1e-9
@@ -220,8 +242,6 @@ class WaterNode(Node):
             report.values['blobs'] = len(self._last.blobs)
         report_input_health(report, self.errors, now_s, self._last_frame_s, self._start_s,
                             self._stale_after_s, 'camera frame')
-        if 'bad_parameters' in self.errors.counts:
-            report.escalate(ERROR, 'bad parameters, running the defaults')
         if self._last is not None and not self._last.found:
             report.escalate(WARN, 'no water in the last frame')
         if report.level == OK:
