@@ -120,7 +120,7 @@ class WaterParams:
     warm_blend: float = 0.5
     horizon_prior: bool = True
     grey_two_regions: bool = True
-    horizon_margin: float = 0.02
+    horizon_margin: float = 0.01
     horizon_min_confidence: float = 0.2
     column_split: bool = True
     edge_smoothness: float = 1.0
