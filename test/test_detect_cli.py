@@ -107,3 +107,38 @@ def test_user_errors(tmp_path, capsys):
     assert main(['detect', str(bad), '--out', str(tmp_path / 'o')]) == 2
     assert 'cannot read' in capsys.readouterr().err
     assert main(['eval', str(tmp_path), str(tmp_path / 'nothing.jsonl')]) == 2
+
+
+def test_detect_water_variants_and_eval_by_half(tmp_path, capsys):
+    names = write_frames(tmp_path / 'images')
+    labels, rows = [], (90, 100, 110)
+    (tmp_path / 'masks').mkdir()
+    for n, row in zip(names, rows):
+        mask = np.zeros((120, 160), np.uint8)
+        mask[row:] = 1
+        cv2.imwrite(str(tmp_path / 'masks' / n), mask)
+        labels.append({'image': f'images/{n}', 'mask': f'masks/{n}', 'width': 160,
+                       'height': 120})
+    (tmp_path / 'labels.jsonl').write_text(''.join(json.dumps(x) + '\n' for x in labels))
+    (tmp_path / 'halves.json').write_text(json.dumps(
+        {'rule': 'test', 'a': [f'images/{names[0]}'], 'b': [f'images/{n}' for n in names[1:]]}))
+    edges = {}
+    for variant in ('improved', 'faithful', 'thesis'):
+        out = tmp_path / f'{variant}.jsonl'
+        assert main(['detect', str(tmp_path / 'images'), '--out', str(out), '--no-obstacles',
+                     '--quiet', '--water-variant', variant]) == 0
+        records = read_lines(out)
+        edges[variant] = [np.asarray(r['water_edge'], float) for r in records]
+        assert ('water' in records[0]['ms']) == (variant != 'thesis')
+    # The thesis chain is the horizon (no obstacles); the faithful model's edge moves in
+    # whole grid cells (120 / 48 = 2.5 px).
+    for edge, row in zip(edges['thesis'], rows):
+        assert np.allclose(edge[:, 1], row, atol=1.0)
+    assert np.allclose(edges['faithful'][0][:, 1] / 2.5, np.round(edges['faithful'][0][:, 1] / 2.5))
+    capsys.readouterr()
+    assert main(['eval', str(tmp_path), str(tmp_path / 'improved.jsonl'), '--half', 'b',
+                 '--json', str(tmp_path / 'r.json')]) == 0
+    report = json.loads((tmp_path / 'r.json').read_text())
+    assert report['images'] == 2 and 'half b' in report['dataset']
+    assert report['rmse_pct']['median'] < 5.0
+    assert 'IoU' in capsys.readouterr().out
