@@ -134,7 +134,8 @@ def test_detect_water_variants_and_eval_by_half(tmp_path, capsys):
     # whole grid cells (120 / 48 = 2.5 px).
     for edge, row in zip(edges['thesis'], rows):
         assert np.allclose(edge[:, 1], row, atol=1.0)
-    assert np.allclose(edges['faithful'][0][:, 1] / 2.5, np.round(edges['faithful'][0][:, 1] / 2.5))
+    cells = edges['faithful'][0][:, 1] / 2.5
+    assert np.allclose(cells, np.round(cells))
     capsys.readouterr()
     assert main(['eval', str(tmp_path), str(tmp_path / 'improved.jsonl'), '--half', 'b',
                  '--json', str(tmp_path / 'r.json')]) == 0
