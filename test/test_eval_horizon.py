@@ -147,7 +147,7 @@ def test_bad_files(tmp_path):
 def test_real_infrared_horizon():
     """horizon/infml_hdd_ir as a sequence (the detector's temporal prior on), all frames."""
     folder = shared_data_or_skip('horizon', 'infml_hdd_ir')
-    from watercraft_vision.tools.vision_cli import read_image
+    from watercraft_vision.tools.detect import read_image
     from watercraft_vision.core.horizon import HorizonDetector
     from watercraft_vision.core.psi import grey_for_vision
 
@@ -164,7 +164,7 @@ def test_real_infrared_horizon():
           f'{report["position_pct"]["median"]:.2f} %, median angle '
           f'{report["angle_deg"]["median"]:.2f} deg')
     # Measured when written: 97.4 % success, medians 0.23 % of height and 0.24 deg; the
-    # issue's targets are 95 %, 0.5 % and 0.3 deg.
+    # targets are 95 %, 0.5 % and 0.3 deg.
     assert report['detection_rate'] == 1.0
     assert report['success_rate'] >= 0.95
     assert report['position_pct']['median'] <= 0.5

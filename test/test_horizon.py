@@ -8,8 +8,9 @@ import pytest
 
 from watercraft_vision.core.camera import CameraModel
 from watercraft_vision.core import horizon as hz
-from watercraft_vision.core.horizon.faithful import otsu_threshold
+from watercraft_vision.core.psi import grey_for_vision
 from watercraft_vision.evaluation.baselines import hough_horizon
+from watercraft_vision.scenes import make_scene
 
 
 def line_pixels(length, angle_deg, thickness=1):
@@ -86,12 +87,6 @@ def test_opencv_moments_match_the_direct_sums():
     direct = hz.moment_ellipse(xs, ys)
     for name in ('m00', 'cx', 'cy', 'dxx', 'dyy', 'dxy', 'theta', 'horizon_measure'):
         assert getattr(m, name) == pytest.approx(getattr(direct, name), rel=1e-6, abs=1e-6)
-
-
-def test_otsu_threshold_splits_two_modes():
-    values = np.concatenate([np.full(900, 10.0), np.full(100, 50.0)])
-    t = otsu_threshold(values)
-    assert 10.0 <= t < 50.0
 
 
 # --- the detectors on synthetic horizons ---------------------------------------------
@@ -223,8 +218,8 @@ def test_prior_breaks_a_tie_towards_the_last_horizon():
     img[70:] = 120.0
     img[170:] = 180.0
     img = (img + np.random.default_rng(0).normal(0, 1, img.shape)).astype(np.uint8)
-    near_low = hz.detect_improved(img, prior=(169.5, 0.0, 1.0))
-    near_high = hz.detect_improved(img, prior=(69.5, 0.0, 1.0))
+    near_low = hz.detect_improved(img, prior=(169.5, 1.0))
+    near_high = hz.detect_improved(img, prior=(69.5, 1.0))
     assert abs(near_low.row_at(160.0) - 169.5) < 1.0
     assert abs(near_high.row_at(160.0) - 69.5) < 1.0
 
@@ -238,9 +233,9 @@ def test_detector_keeps_and_resets_state():
     assert det._last is None
     # Losing the horizon fades the prior instead of holding it.
     det.detect(img)
-    conf = det._last[2]
+    conf = det._last[1]
     det.detect(np.full_like(img, 128))
-    assert det._last is None or det._last[2] < conf
+    assert det._last is None or det._last[1] < conf
     faithful = hz.HorizonDetector(hz.HorizonParams.faithful())
     faithful.detect(img)
     assert faithful._last is None
@@ -290,31 +285,11 @@ def test_hough_baseline_finds_a_clean_line():
 
 
 def test_synthetic_scenes_improved_within_half_a_pixel():
-    scenes = pytest.importorskip('watercraft_vision.scenes')
     worst = []
     for seed in range(4):
-        sc = scenes.make_scene(seed, width=320, height=240, roll_deg=2.0 * (seed - 1.5),
+        sc = make_scene(seed, width=320, height=240, roll_deg=2.0 * (seed - 1.5),
                                water='sea' if seed % 2 else 'lake')
-        from watercraft_vision.core.psi import grey_for_vision
         r = hz.HorizonDetector().detect(grey_for_vision(sc.image_rgb, 'rgb8'))
         truth = np.asarray(sc.truth['horizon'], float)
         worst.append(np.abs(r.row_at(truth[:, 0]) - truth[:, 1]).max())
     assert max(worst) < 0.5
-
-
-def test_benchmark_horizon_640x480(capsys):
-    """Prints improved, faithful and Hough times at 640x480 (figures, not asserts)."""
-    import time
-
-    img = scene(lambda x: 230.0 + 0.02 * x, width=640, height=480, noise=4.0)
-    figures = {}
-    for name, fn in (('improved', hz.detect_improved), ('faithful', hz.detect_faithful),
-                     ('hough', hough_horizon)):
-        fn(img)
-        t0 = time.perf_counter()
-        for _ in range(10):
-            r = fn(img)
-        figures[name] = (time.perf_counter() - t0) / 10 * 1e3
-        assert r.found
-    with capsys.disabled():
-        print('\nhorizon 640x480: ' + ', '.join(f'{k} {v:.2f} ms' for k, v in figures.items()))

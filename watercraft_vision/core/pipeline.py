@@ -9,10 +9,17 @@ Pure (numpy/OpenCV); the only clock read is ``time.perf_counter`` for the per-st
 figures, which are reported, never used in a decision.
 """
 
+from __future__ import annotations
+
 from dataclasses import dataclass
 from dataclasses import field
 import math
 import time
+from typing import Any
+from typing import Dict
+from typing import List
+from typing import Optional
+from typing import Sequence
 
 import numpy as np
 
@@ -20,6 +27,7 @@ from watercraft_vision.core.camera import CameraModel
 from watercraft_vision.core.horizon import HorizonDetector
 from watercraft_vision.core.horizon import HorizonParams
 from watercraft_vision.core.horizon import HorizonResult
+from watercraft_vision.core.obstacles import ObstacleDetector
 from watercraft_vision.core.psi import DEFAULT_WAVELENGTH_NM
 from watercraft_vision.core.psi import grey_for_vision
 from watercraft_vision.core.water import WaterModel
@@ -52,7 +60,7 @@ class FrameAnalysis:
         The mono8 PSI all stages used.
     horizon : HorizonResult
     obstacles : ObstacleResult or None
-        None when the obstacle stage is off or not installed.
+        None when the obstacle stage is off (``detect_obstacles`` False).
     water_edge : list of [int, float]
         [column, row] every 8 px and at the last column: the first row of free water
         (``height`` where a column has none; [] when no water was found).  With the
@@ -74,7 +82,7 @@ class FrameAnalysis:
     water: object = None
 
 
-def water_edge_columns(width, step=WATER_EDGE_STEP_PX):
+def water_edge_columns(width: int, step: int = WATER_EDGE_STEP_PX) -> List[int]:
     """Columns 0, step, 2 step, ... and the last column."""
     cols = list(range(0, int(width), step))
     if cols[-1] != width - 1:
@@ -82,7 +90,8 @@ def water_edge_columns(width, step=WATER_EDGE_STEP_PX):
     return cols
 
 
-def water_edge(horizon, obstacles, width, step=WATER_EDGE_STEP_PX):
+def water_edge(horizon: HorizonResult, obstacles: Optional[Sequence[Any]], width: int,
+               step: int = WATER_EDGE_STEP_PX) -> List[list]:
     """The water edge: the horizon row per sampled column, lowered to obstacle feet.
 
     Parameters
@@ -139,7 +148,7 @@ class Pipeline:
         ``WaterParams`` options of that preset).
     """
 
-    def __init__(self, config=None):
+    def __init__(self, config: Optional[Dict[str, Any]] = None):
         self.config = _merged(config)
         self.wavelength_in_use = self.config['wavelength_nm'] or None
         self.wavelengths_chosen = []     # every automatic choice, for reports
@@ -148,14 +157,9 @@ class Pipeline:
         self.water_model = water_model_for(self.config['water'])
         self.obstacle_detector = None
         if self.config['detect_obstacles']:
-            try:
-                from watercraft_vision.core.obstacles import ObstacleDetector
-            except ImportError:
-                ObstacleDetector = None
-            if ObstacleDetector is not None:
-                self.obstacle_detector = ObstacleDetector(**self.config['obstacles'])
+            self.obstacle_detector = ObstacleDetector(**self.config['obstacles'])
 
-    def choose_wavelength_again(self):
+    def choose_wavelength_again(self) -> None:
         """With wavelength 0: choose on the next colour frame (e.g. an unrelated picture)."""
         self._frames_since_choice = None
 
@@ -173,16 +177,17 @@ class Pipeline:
         self._frames_since_choice += 1
         return self.wavelength_in_use
 
-    def reset(self):
+    def reset(self) -> None:
         """Forget temporal state (a new sequence)."""
         self.choose_wavelength_again()
         self.horizon_detector.reset()
         if self.water_model is not None:
             self.water_model.reset()
-        if self.obstacle_detector is not None and hasattr(self.obstacle_detector, 'reset'):
+        if self.obstacle_detector is not None:
             self.obstacle_detector.reset()
 
-    def process(self, image, encoding, camera=None):
+    def process(self, image: np.ndarray, encoding: str,
+                camera: Optional[CameraModel] = None) -> FrameAnalysis:
         """Analyse one frame.
 
         Parameters
@@ -218,7 +223,6 @@ class Pipeline:
             if camera is None:
                 camera = CameraModel.from_fov(width, height,
                                               self.config['horizontal_fov_deg'])
-            # Obstacle stage (engineer B's).
             obstacles = self.obstacle_detector.detect(
                 grey, horizon, camera, self.config['camera_height_m'])
             ms['obstacles'] = (time.perf_counter() - t2) * 1e3
@@ -230,7 +234,7 @@ class Pipeline:
         return FrameAnalysis(width, height, grey, horizon, obstacles, edge, ms, water)
 
 
-def water_model_for(config):
+def water_model_for(config: Optional[Dict[str, Any]]) -> Optional[WaterModel]:
     """The water model of a ``water`` configuration, or None for the ``thesis`` chain.
 
     Raises
@@ -251,7 +255,7 @@ def water_model_for(config):
     return WaterModel(WaterParams.preset(variant, **options))
 
 
-def _water_encoding(encoding):
+def _water_encoding(encoding: str) -> str:
     return 'mono8' if encoding in ('mono8', '8UC1') else encoding
 
 
@@ -262,8 +266,8 @@ def _num(value, digits=3):
     return round(value, digits) if math.isfinite(value) else None
 
 
-def analysis_to_record(image_name, analysis):
-    """The JSON line of ``watercraft detect`` (interfaces.md) for one analysed frame.
+def analysis_to_record(image_name: str, analysis: FrameAnalysis) -> Dict[str, Any]:
+    """The JSON line of ``watercraft detect`` for one analysed frame.
 
     Returns
     -------

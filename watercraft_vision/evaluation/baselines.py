@@ -18,7 +18,7 @@ from watercraft_vision.core.images import require_grey
 from watercraft_vision.core.obstacles import ObstacleDetector
 from watercraft_vision.core.obstacles import ObstacleResult
 from watercraft_vision.core.obstacles import water_mask_below
-from watercraft_vision.core.scalespace import otsu_threshold
+from watercraft_vision.core.otsu import threshold_otsu
 from watercraft_vision.core.scalespace import reference_sweep
 from watercraft_vision.core.scalespace import sobel_magnitude
 
@@ -87,16 +87,14 @@ def plain_otsu_mask(grey, horizon, margin_px=2.0, bins=255):
     (H, W) bool ndarray
         Pixels whose Sobel magnitude exceeds Otsu's threshold of the region.
     """
-    grey = np.asarray(grey)
-    if grey.ndim != 2:
-        raise ValueError(f'grey image must be 2-D, got shape {grey.shape}')
+    grey = require_grey(grey, user='the plain Otsu baseline', dtype=None)
     h, w = grey.shape
     region = water_mask_below(horizon, w, h, margin_px)
     grad = sobel_magnitude(grey)
     grad[~region] = 0.0
     if not region.any():
         return np.zeros((h, w), bool)
-    t = otsu_threshold(grad[region], bins=bins, value_range=(0.0, float(grad[region].max())))
+    t = threshold_otsu(grad[region], bins, value_range=(0.0, float(grad[region].max())))
     if t is None:
         return np.zeros((h, w), bool)
     return (grad > t) & region
