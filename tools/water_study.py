@@ -110,7 +110,7 @@ class Runner:
             self.reset()
         horizon = self.horizon.detect(grey)
         h, w = grey.shape
-        out = {'horizon': horizon}
+        out = {'_horizon_result': horizon}
         for v in self.variants:
             t0 = time.perf_counter()
             if v == 'hough':
@@ -177,7 +177,7 @@ def study_ir(folder, runner, limit=None):
             top = np.ceil(truth).astype(int)
             mask_true = (np.arange(height)[:, None] >= top[None, :]).astype(np.uint8)
             out = runner.frame(os.path.join(folder, name))
-            hz = out['horizon']
+            hz = out['_horizon_result']
             horizon_labels.append(label)
             horizon_preds.append({'horizon': hz.points.tolist() if hz.found else [],
                                   'width': width, 'height': height})

@@ -46,7 +46,8 @@ def grid_edge(water):
     return np.where(has, np.argmax(water, axis=0), water.shape[0]).astype(np.float64)
 
 
-def split_edge(probability, smoothness, allowed=None):
+def split_edge(probability, smoothness, allowed=None, line=None, line_weight=0.0,
+               line_cap_cells=3.0):
     """The water edge as the best split of every grid column, continuous across columns.
 
     Each column is split at the row s (0 to rows) above which cells count as non-water
@@ -64,6 +65,12 @@ def split_edge(probability, smoothness, allowed=None):
         Cost per row of difference between neighbouring columns' edges (log-odds units).
     allowed : (cols,) bool ndarray, optional
         Columns that may hold water; the others get the edge ``rows`` (none).
+    line : (cols,) float ndarray, optional
+        A straight edge found in the frame (cells): each column's split pays
+        ``line_weight`` per row away from it, up to ``line_cap_cells`` rows (a robust
+        pull: where the parts clearly disagree, at an obstacle or a bend of the shore,
+        the cap lets them win).
+    line_weight, line_cap_cells : float
 
     Returns
     -------
@@ -76,6 +83,10 @@ def split_edge(probability, smoothness, allowed=None):
     prefix = np.vstack([np.zeros((1, cols)), np.cumsum(odds, axis=0)])
     # cost(s) = -(sum below s - sum above s) = 2 prefix(s) - total
     unary = 2.0 * prefix - prefix[-1][None, :]
+    if line is not None and line_weight > 0:
+        states_col = np.arange(rows + 1, dtype=np.float64)[:, None]
+        unary = unary + line_weight * np.minimum(np.abs(states_col - line[None, :]),
+                                                 line_cap_cells)
     if allowed is not None:
         unary[:, ~allowed] = np.where(np.arange(rows + 1)[:, None] == rows, -1e6, 1e6)
     states = np.arange(rows + 1, dtype=np.float64)
@@ -99,6 +110,13 @@ def edge_to_columns(edge_cells, grid_shape, width, height):
     rows, cols = grid_shape
     cell_of_column = np.minimum((np.arange(width) * cols) // width, cols - 1)
     return edge_cells[cell_of_column] * (height / rows)
+
+
+def columns_to_grid(rows_px, grid_shape, height):
+    """Full-resolution rows per column as rows in cells at each grid column's centre."""
+    rows, cols = grid_shape
+    centres = ((np.arange(cols) + 0.5) * len(rows_px) / cols).astype(int)
+    return np.asarray(rows_px, float)[centres] * rows / height
 
 
 def _marginal(mean, cov, index):

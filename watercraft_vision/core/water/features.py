@@ -111,6 +111,15 @@ def checked_image(image, encoding=None):
     return image, COLOUR_CODES[encoding]
 
 
+def luminance(features):
+    """The full-resolution luminance (grey) of the frame the features were taken from."""
+    image = features.image
+    if features.code is None:
+        return image[:, :, 0]
+    return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY if features.code == cv2.COLOR_BGR2YCrCb
+                        else cv2.COLOR_RGB2GRAY)
+
+
 def grid_features(image, params, encoding=None, psi=None):
     """The cell features of ``image`` (see the module docstring).
 

@@ -25,6 +25,8 @@ from watercraft_vision.core.water.em import SKY
 from watercraft_vision.core.water.em import WATER
 from watercraft_vision.core.water.em import weighted_moments
 from watercraft_vision.core.water.features import grid_features
+from watercraft_vision.core.water.features import luminance
+from watercraft_vision.core.water.lines import strongest_line
 from watercraft_vision.core.water.params import WaterParams
 
 STRUCTURE_FLOOR = 0.02     # prior factor of a part the horizon rules out
@@ -117,14 +119,26 @@ class WaterModel:
         self._state = None
         self._shape = None
 
-    def _bands(self, grid_shape, height, h_rows):
+    def _bands(self, grid_shape, height, h_rows, line_rows=None):
         rows, cols = grid_shape
+        centres = None
         if h_rows is None:
             h = np.full(cols, self.params.sky_band * rows)
         else:
             centres = ((np.arange(cols) + 0.5) * len(h_rows) / cols).astype(int)
             h = np.clip(h_rows[centres] / height * rows, 0.0, rows)
-        return np.stack([h, h + self.params.water_start * (rows - h)])
+        water_top = h + self.params.water_start * (rows - h)
+        if line_rows is not None:
+            if centres is None:
+                centres = ((np.arange(cols) + 0.5) * len(line_rows) / cols).astype(int)
+            line = np.clip(line_rows[centres] / height * rows, 0.0, rows)
+            # A line above the sky/shore boundary is a cloud or the horizon itself: then
+            # the shore band starts where it did and the line lowers only the sky.
+            if np.median(line - h) >= 0:
+                water_top = np.maximum(line, h)
+            else:
+                h = np.minimum(h, line)
+        return np.stack([h, water_top])
 
     def _structure(self, grid_shape, height, h_rows):
         rows, cols = grid_shape
@@ -173,7 +187,11 @@ class WaterModel:
         two_regions = structure is not None and p.grey_two_regions and features.code is None
         if two_regions:
             structure[:, :, SHORE] = STRUCTURE_FLOOR
-        priors = band_priors(grid_shape, self._bands(grid_shape, height, h_rows),
+        line_rows = None
+        if p.line_start or p.line_weight > 0:
+            line_rows = strongest_line(luminance(features))
+        priors = band_priors(grid_shape, self._bands(grid_shape, height, h_rows,
+                                                     line_rows if p.line_start else None),
                              p.band_softness_cells)
         previous = self._state
         warm = previous is not None and self._shape == (height, width) and \
@@ -204,8 +222,12 @@ class WaterModel:
             probability = np.where(water | (np.arange(grid_shape[0])[:, None] <
                                             edge_cells[None, :]),
                                    water_parts, 0.0)
+            line_cells = None
+            if line_rows is not None and p.line_weight > 0:
+                line_cells = edge_ops.columns_to_grid(line_rows, grid_shape, height)
             edge_cells = edge_ops.split_edge(probability, p.edge_smoothness,
-                                             edge_cells < grid_shape[0])
+                                             edge_cells < grid_shape[0], line_cells,
+                                             p.line_weight, p.line_cap_cells)
             rows_idx = np.arange(grid_shape[0])[:, None]
             water = water & (rows_idx >= edge_cells[None, :])
         has_water = edge_ops.edge_to_columns(edge_cells < grid_shape[0], grid_shape,

@@ -45,6 +45,16 @@ class WaterParams:
     water_start : float
         Initial shore/water boundary, as a share of the distance from the sky/shore
         boundary to the bottom.
+    line_start : bool
+        Start the shore/water boundary at the frame's strongest near-horizontal edge
+        in the luminance (``lines.strongest_line``) instead of ``water_start`` (when it lies
+        below the sky/shore boundary): EM stays near its start, so the start should come
+        from the frame.
+    line_weight : float
+        Pull of that line on the column split (log-odds units per cell away from it;
+        0 = none; ``edge.split_edge``).
+    line_cap_cells : float
+        Distance (cells) beyond which the pull grows no more.
     hyperprior_rows : tuple of float
         Typical row (fraction of the height) of the sky, shore and water means.
     hyperprior_strength : float
@@ -110,6 +120,9 @@ class WaterParams:
     sky_band: float = 0.3
     band_softness_cells: float = 1.5
     water_start: float = 0.3
+    line_start: bool = True
+    line_weight: float = 0.0
+    line_cap_cells: float = 3.0
     hyperprior_rows: tuple = (0.15, 0.4, 0.75)
     hyperprior_strength: float = 0.02
     position_weight: float = 1.0
@@ -156,7 +169,7 @@ class WaterParams:
     @classmethod
     def faithful(cls, **overrides):
         """The anchor's model as restated in water.md (grid edge, colour and position)."""
-        base = cls(variant='faithful', use_texture=False,
+        base = cls(variant='faithful', use_texture=False, line_start=False,
                    use_psi=False, horizon_prior=False, column_split=False,
                    grey_two_regions=False,
                    refine_edge=False, edge_median_px=1)
@@ -164,7 +177,8 @@ class WaterParams:
 
     @classmethod
     def improved(cls, **overrides):
-        """The default: texture feature, horizon prior, full-resolution edge refinement."""
+        """The default: texture feature, horizon prior, a start from the frame's strongest
+        near-horizontal edge, full-resolution edge refinement."""
         return replace(cls(), **overrides)
 
     @classmethod

@@ -1,0 +1,50 @@
+"""The strongest near-horizontal edge that starts the water model's bands."""
+
+import math
+
+import numpy as np
+
+from watercraft_vision.core.water import WaterModel
+from watercraft_vision.core.water import WaterParams
+from watercraft_vision.core.water.lines import strongest_line
+
+
+def tilted_step(width=640, height=480, row0=300.0, tilt_deg=5.0, seed=0):
+    """Bright above, dark below a tilted line, with noise; the line's rows per column."""
+    rng = np.random.default_rng(seed)
+    cols = np.arange(width, dtype=float)
+    rows = row0 + math.tan(math.radians(tilt_deg)) * (cols - width / 2)
+    grid = np.arange(height, dtype=float)[:, None]
+    image = np.where(grid < rows[None, :], 170.0, 70.0) + rng.normal(0, 6, (height, width))
+    return np.clip(image, 0, 255).astype(np.uint8), rows
+
+
+def test_the_line_follows_a_tilted_step_at_full_resolution():
+    grey, rows = tilted_step()
+    found = strongest_line(grey)
+    assert found.shape == (640,)
+    assert np.abs(found - rows).max() < 3.0
+
+
+def test_no_line_in_a_flat_frame_and_none_steeper_than_the_limit():
+    assert strongest_line(np.full((240, 320), 128, np.uint8)) is None
+    grey, _ = tilted_step(320, 240, 120.0, tilt_deg=45.0)
+    assert strongest_line(grey, max_tilt_deg=30.0) is None
+
+
+def test_the_line_starts_the_water_below_a_shore_far_from_the_default_bands():
+    # Sky (flat, bright) in the top 10 %, a textured shore down to 80 %, calm water below:
+    # the default bands put the water's start at half the height, far above the shore's
+    # foot; started at the frame's strongest edge, the fit finds the foot.
+    rng = np.random.default_rng(3)
+    height, width = 240, 320
+    image = np.zeros((height, width, 3), np.uint8)
+    image[:24] = (95, 100, 110)
+    shore = rng.integers(40, 160, (168, width // 4, 1)).repeat(4, axis=1)
+    image[24:192] = np.clip(shore * np.array([0.6, 0.9, 0.5]), 0, 255).astype(np.uint8)
+    image[192:] = (20, 30, 45)
+    image[192:] = np.clip(image[192:] + rng.normal(0, 2, (48, width, 3)), 0, 255)
+    started = WaterModel(WaterParams.improved()).segment(image, encoding='rgb8')
+    assert np.median(np.abs(started.edge_rows - 192)) <= 3.0
+    banded = WaterModel(WaterParams.improved(line_start=False)).segment(image, encoding='rgb8')
+    assert np.median(np.abs(banded.edge_rows - 192)) > 10.0

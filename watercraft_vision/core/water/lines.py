@@ -1,0 +1,60 @@
+"""The strongest long near-horizontal edge of a frame, as a first split of the scene.
+
+The EM of the scene model stays near where it starts (started from the labelled regions it
+finds the water edge within 2 % of the height, from fixed bands 6 to 7 %), so the start
+should come from the frame: the water edge is, on most frames, the longest straight
+contrast edge within a few tens of degrees of horizontal (a shore line, a quay's foot, the
+sea horizon).  This is the Canny + Hough line of the baseline (Canny 1986; Duda and Hart
+1972, rho = x cos(theta) + y sin(theta)), on a reduced copy so it costs about a
+millisecond.
+"""
+
+import math
+
+import cv2
+import numpy as np
+
+WORK_WIDTH = 320           # px: the line is found on a copy this wide
+CANNY_LOW, CANNY_HIGH = 20, 60
+THETA_STEP_DEG = 0.5
+
+
+def strongest_line(grey, max_tilt_deg=30.0, work_width=WORK_WIDTH):
+    """Rows of the strongest near-horizontal Hough line at every column, or None.
+
+    Parameters
+    ----------
+    grey : (H, W) uint8 ndarray
+    max_tilt_deg : float
+        Lines steeper than this are not considered.
+    work_width : int
+        Width of the reduced copy (no reduction for narrower frames).
+
+    Returns
+    -------
+    (W,) float ndarray or None
+        The line's row per full-resolution column (clipped to the image), None when
+        no line has the votes of a tenth of the width.
+    """
+    height, width = grey.shape
+    scale = min(1.0, work_width / width)
+    if scale < 1.0:
+        small = cv2.resize(grey, (int(round(width * scale)), int(round(height * scale))),
+                           interpolation=cv2.INTER_AREA)
+    else:
+        small = grey
+    small = cv2.GaussianBlur(small, (0, 0), 1.0)
+    edges = cv2.Canny(small, CANNY_LOW, CANNY_HIGH)
+    w_small = small.shape[1]
+    lines = cv2.HoughLines(edges, 1.0, math.radians(THETA_STEP_DEG),
+                           threshold=max(10, w_small // 10),
+                           min_theta=math.radians(90.0 - max_tilt_deg),
+                           max_theta=math.radians(90.0 + max_tilt_deg))
+    if lines is None or len(lines) == 0:
+        return None
+    # Sorted by votes: the first is the strongest.
+    rho, theta = (float(v) for v in lines[0][0])
+    sin_t, cos_t = math.sin(theta), math.cos(theta)
+    x_small = (np.arange(width, dtype=np.float64) + 0.5) * scale - 0.5
+    y_small = (rho - x_small * cos_t) / sin_t
+    return np.clip((y_small + 0.5) / scale - 0.5, 0.0, float(height))
