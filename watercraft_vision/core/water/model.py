@@ -120,25 +120,27 @@ class WaterModel:
         self._shape = None
 
     def _bands(self, grid_shape, height, h_rows, line_rows=None):
+        """Per column, the starting sky/shore and shore/water boundaries (cells), and
+        whether ``line_rows`` lies a cell or more below the sky/shore boundary (a shore's
+        foot rather than the sea horizon)."""
         rows, cols = grid_shape
-        centres = None
         if h_rows is None:
             h = np.full(cols, self.params.sky_band * rows)
         else:
-            centres = ((np.arange(cols) + 0.5) * len(h_rows) / cols).astype(int)
-            h = np.clip(h_rows[centres] / height * rows, 0.0, rows)
+            h = np.clip(edge_ops.columns_to_grid(h_rows, grid_shape, height), 0.0, rows)
         water_top = h + self.params.water_start * (rows - h)
+        foot = False
         if line_rows is not None:
-            if centres is None:
-                centres = ((np.arange(cols) + 0.5) * len(line_rows) / cols).astype(int)
-            line = np.clip(line_rows[centres] / height * rows, 0.0, rows)
+            line = np.clip(edge_ops.columns_to_grid(line_rows, grid_shape, height), 0.0, rows)
             # A line above the sky/shore boundary is a cloud or the horizon itself: then
             # the shore band starts where it did and the line lowers only the sky.
-            if np.median(line - h) >= 0:
+            below = float(np.median(line - h))
+            foot = below >= 1.0
+            if below >= 0:
                 water_top = np.maximum(line, h)
             else:
                 h = np.minimum(h, line)
-        return np.stack([h, water_top])
+        return np.stack([h, water_top]), foot
 
     def _structure(self, grid_shape, height, h_rows):
         rows, cols = grid_shape
@@ -188,11 +190,12 @@ class WaterModel:
         if two_regions:
             structure[:, :, SHORE] = STRUCTURE_FLOOR
         line_rows = None
-        if p.line_start or p.line_weight > 0:
+        if p.line_start or (p.line_weight > 0 and not two_regions):
             line_rows = strongest_line(luminance(features))
-        priors = band_priors(grid_shape, self._bands(grid_shape, height, h_rows,
-                                                     line_rows if p.line_start else None),
-                             p.band_softness_cells)
+        bands, foot = self._bands(grid_shape, height, h_rows, line_rows)
+        if not p.line_start:
+            bands, _ = self._bands(grid_shape, height, h_rows)
+        priors = band_priors(grid_shape, bands, p.band_softness_cells)
         previous = self._state
         warm = previous is not None and self._shape == (height, width) and \
             previous.names == features.names
@@ -223,7 +226,9 @@ class WaterModel:
                                             edge_cells[None, :]),
                                    water_parts, 0.0)
             line_cells = None
-            if line_rows is not None and p.line_weight > 0:
+            # The line stands for the shore's foot: with no shore part (two regions) the
+            # edge is the sky/water boundary, which the horizon already places.
+            if foot and p.line_weight > 0 and not two_regions:
                 line_cells = edge_ops.columns_to_grid(line_rows, grid_shape, height)
             edge_cells = edge_ops.split_edge(probability, p.edge_smoothness,
                                              edge_cells < grid_shape[0], line_cells,

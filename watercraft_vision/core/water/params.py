@@ -52,7 +52,7 @@ class WaterParams:
         from the frame.
     line_weight : float
         Pull of that line on the column split (log-odds units per cell away from it;
-        0 = none; ``edge.split_edge``).
+        0 = none; ``edge.split_edge``); not on a two-region fit, which has no shore.
     line_cap_cells : float
         Distance (cells) beyond which the pull grows no more.
     hyperprior_rows : tuple of float
@@ -121,7 +121,7 @@ class WaterParams:
     band_softness_cells: float = 1.5
     water_start: float = 0.3
     line_start: bool = True
-    line_weight: float = 0.0
+    line_weight: float = 50.0
     line_cap_cells: float = 3.0
     hyperprior_rows: tuple = (0.15, 0.4, 0.75)
     hyperprior_strength: float = 0.02
@@ -169,7 +169,7 @@ class WaterParams:
     @classmethod
     def faithful(cls, **overrides):
         """The anchor's model as restated in water.md (grid edge, colour and position)."""
-        base = cls(variant='faithful', use_texture=False, line_start=False,
+        base = cls(variant='faithful', use_texture=False, line_start=False, line_weight=0.0,
                    use_psi=False, horizon_prior=False, column_split=False,
                    grey_two_regions=False,
                    refine_edge=False, edge_median_px=1)
