@@ -63,8 +63,10 @@
 /**/heading_node:
   ros__parameters:
     # Fluxgate compass, NMEA 0183 HDG/HDM/HDT (README, "Compass").
-    port: /dev/ttyUSB0            # serial device or pty link (`watercraft sim compass`:
-                                  # /tmp/watercraft/compass); absent at start is fine
+    # A placeholder: set the compass adapter's stable name (ls -l /dev/serial/by-id/) in
+    # your own params file; the compass and the stepper controller are two devices.
+    port: /dev/serial/by-id/SET-ME-compass-adapter  # or a pty link (`watercraft sim
+                                  # compass`: /tmp/watercraft/compass); absent at start is fine
     baud: 4800                    # 8N1; KVH 4800, Honeywell HMR3000 19200
     timeout_s: 1.5                # s: no heading older than this is published; ERROR after
     heading_reference: magnetic   # magnetic | true
@@ -80,8 +82,9 @@
   ros__parameters:
     # Two rotary speed switches turned by a KTA-290 style stepper controller
     # (README, "Propulsion"; port axis 1, starboard axis 2).
-    port: /dev/ttyUSB0            # serial device or pty link (`watercraft sim steppers`:
-                                  # /tmp/watercraft_steppers); absent at start is fine
+    # A placeholder, like the compass's: the stepper controller's stable name.
+    port: /dev/serial/by-id/SET-ME-stepper-controller  # or a pty link (`watercraft sim
+                                  # steppers`: /tmp/watercraft_steppers); absent at start is fine
     baud: 57600                   # 8N1
     calibration_file: ''          # '' = the installed config/rotary_switches.yaml
     max_surge_speed: 1.5          # m/s of cmd_vel linear.x that means full throttle
@@ -94,6 +97,10 @@
     detent_interval_s: 0.25       # s: at most one detent step per switch per interval
     reverse_delay_s: 1.0          # s at off before reversing (ArduPilot MOT_REV_DELAY)
     hysteresis: 0.2               # detents: extra band before leaving a detent (0..0.5)
+    neutral_hold_s: 0.2           # s of neutral command needed after a kill, re-arm,
+                                  # timeout or refusal before motion (< cmd_timeout_s)
+    command_refuse_ratio: 1.5     # cmd_vel beyond 1.5 x the maxima is refused, not clipped
+    command_min_interval_s: 0.01  # s; faster commands are coalesced (the newest wins)
     update_period_s: 0.05         # s, control update (slew, timeouts), steady clock
     poll_period_s: 0.2            # s, PSTT position poll; also the liveness check
     reply_timeout_s: 0.1          # s to wait for one reply line
@@ -106,9 +113,12 @@
     # The shore kill switch (thesis appendix A): the relay in both power circuits, the
     # shore heartbeat, software triggers.  Starts killed; `safety/rearm` clears the kill only
     # when every source is clear.
-    heartbeat_timeout_s: 0.5      # s without safety/heartbeat -> kill
-    heartbeat_qos_deadline: true  # request a DDS deadline of heartbeat_timeout_s (the shore
-                                  # publisher must offer <= it; `watercraft sim shore` does)
+    heartbeat_timeout_s: 0.5      # s without safety/heartbeat -> kill (10 Hz shore
+                                  # heartbeat; a 1 Hz ground station such as MAVProxy
+                                  # needs 3.0, or `set heartbeat 10` there)
+    heartbeat_qos_deadline: false # true: also request a DDS deadline of heartbeat_timeout_s
+                                  # (the publisher must offer <= it); false accepts any
+                                  # reliable publisher (the watchdog times it either way)
     relay_port: ''                # serial port sensing the relay on a modem-status pin;
                                   # '' = relay state from safety/relay_input
     relay_pin: cts                # cts | dsr | cd: asserted = relay closed (loop from DTR/RTS)
@@ -128,3 +138,39 @@
                                   # heard it)
     kill_publish_period_s: 0.1    # s, kill state republished (thrust_node kill_timeout_s)
     diagnostics_period_s: 1.0     # s
+
+/**/link_node:
+  ros__parameters:
+    # The boat's end of the shore link: signed MAVLink 2 over UDP, the only thing on the LAN.
+    # Unsigned, wrongly signed, replayed and stale frames are dropped and counted.
+    port: 14550                   # UDP port the boat listens on
+    bind_address: 0.0.0.0         # every interface of the boat
+    peers: ''                     # host:port,... that always get telemetry (senders of
+                                  # signed frames get it anyway)
+    key_file: ~/.config/watercraft/shore_link.key   # 0600; `watercraft shore keygen`
+    timestamp_file: ''            # '' = key_file + .timestamps (replay protection)
+    system_id: 1                  # the boat's MAVLink system id
+    link_id: 0                    # its signing link id
+    max_delay_s: 1.0              # s a frame may be held back beyond its best transit time
+    peer_timeout_s: 5.0           # s; a silent sender gets no more telemetry
+    telemetry_period_s: 0.2       # s, HEARTBEAT, SYS_STATUS, ATTITUDE, VFR_HUD, detents, ...
+    heartbeat_deadline_s: 0.5     # s, deadline offered on safety/heartbeat (<= safety_node's
+                                  # heartbeat_timeout_s)
+    max_surge_speed: 1.5          # m/s of a full MANUAL_CONTROL x (as thrust_node)
+    max_yaw_rate: 0.6             # rad/s of a full MANUAL_CONTROL r (as thrust_node)
+    neutral_band: 0.05            # MANUAL_CONTROL within this fraction of full scale = neutral
+    safety_diagnostic_name: safety_node   # its status on /diagnostics (kill causes)
+    diagnostics_period_s: 1.0     # s
+
+/**/view_stream_node:
+  ros__parameters:
+    # The boat's picture and diagnostics for the shore console: a read-only TCP stream,
+    # newest frame only, to clients that prove the shore link's key.
+    port: 14560                   # TCP port of the view stream
+    bind_address: 0.0.0.0         # every interface of the boat
+    key_file: ~/.config/watercraft/shore_link.key   # the same file as link_node's
+    image_topic: vision/overlay   # the picture to send
+    rate_hz: 5.0                  # pictures per second at most
+    jpeg_quality: 70              # 1..100
+    max_width: 640                # px; wider pictures are scaled down
+    diagnostics_period_s: 1.0     # s, the diagnostics summary to the shore

@@ -91,7 +91,7 @@ def test_pipeline_with_the_obstacle_stage_reports_the_scene_obstacles():
     assert len(record['obstacles']) == len(truth) == 2
     assert record['scale'] > 0 and record['threshold'] > 0
     for ob in record['obstacles']:
-        assert set(ob) == {'bbox', 'bearing_rad', 'range_m'} and len(ob['bbox']) == 4
+        assert set(ob) == {'bbox', 'bearing_rad', 'range_m', 'danger'} and len(ob['bbox']) == 4
         x, y, w, h = ob['bbox']
         assert 0 <= x and x + w <= 320 and 0 <= y and y + h <= 240 and w > 0 and h > 0
         match = min(truth, key=lambda t: abs(t['bearing_rad'] - ob['bearing_rad']))
@@ -99,6 +99,7 @@ def test_pipeline_with_the_obstacle_stage_reports_the_scene_obstacles():
         tx, _, tw, _ = match['bbox']
         assert x < tx + tw and tx < x + w                 # the columns overlap the truth's
         assert ob['range_m'] == pytest.approx(match['range_m'], rel=0.2)
+        assert ob['danger'] == (ob['range_m'] <= 30.0)      # the default danger range
         # The water edge drops to the obstacle's foot inside its box.
         edge = dict((c, r) for c, r in record['water_edge'])
         inside = [c for c in edge if x <= c < x + w]

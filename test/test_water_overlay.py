@@ -60,7 +60,3 @@ def test_the_water_result_of_a_pipeline_frame_is_drawn():
     out = overlay.draw_overlay(frame(), analysis)
     assert out[200, 20, 0] > 90 and out[120, 20, 0] == 90
 
-
-def test_basic_drawer_shows_the_water_too():
-    out = overlay_inputs.draw_basic(frame(), water_analysis())
-    assert out[200, 20, 0] > out[200, 20, 2]

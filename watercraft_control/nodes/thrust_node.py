@@ -13,19 +13,21 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_msgs.msg import Float32MultiArray
 from std_msgs.msg import Int8MultiArray
+from std_srvs.srv import Trigger
 
 from watercraft_control.core.calibration import CalibrationError
 from watercraft_control.core.calibration import load_calibration
 from watercraft_control.core.calibration import SIDES
 from watercraft_control.core.kta290 import open_serial
 from watercraft_control.core.kta290 import ProtocolConfig
-from watercraft_control.core.kta290 import SwitchDrive
 from watercraft_control.core.mixer import mix_skid_steer
 from watercraft_control.core.mixer import twist_to_throttle_steering
+from watercraft_control.core.switch_drive import SwitchDrive
 from watercraft_control.core.thrust_logic import ThrustConfig
 from watercraft_control.core.thrust_logic import ThrustController
 from watercraft_msgs_py import diagnostics
@@ -41,6 +43,10 @@ from watercraft_msgs_py.params import STARTUP
 from watercraft_msgs_py.qos import COMMAND_QOS
 from watercraft_msgs_py.qos import LATCHED_QOS
 from watercraft_msgs_py.qos import RELIABLE_SENSOR_QOS
+
+LATEST_COMMAND_QOS = QoSProfile(depth=1, reliability=COMMAND_QOS.reliability,
+                                durability=COMMAND_QOS.durability, history=COMMAND_QOS.history)
+
 
 def _below_half(value):
     if value >= 0.5:
@@ -77,6 +83,15 @@ PARAMETERS = NodeParameters('thrust_node', (
           'MOT_REV_DELAY', low=0.0, high=60.0, change=STARTUP),
     Param('hysteresis', 0.2, 'extra band, in detents, before the quantiser leaves a detent '
           '(0..0.5)', low=0.0, high=0.5, check=_below_half, change=STARTUP),
+    Param('neutral_hold_s', 0.2, 'after a kill, re-arm, timeout or refusal, the command must '
+          'be neutral this long before a non-zero one moves the switches (s, < cmd_timeout_s)',
+          low=0.0, high=5.0, change=STARTUP),
+    Param('command_refuse_ratio', 1.5, 'cmd_vel beyond this many times max_surge_speed / '
+          'max_yaw_rate is refused (and stops) instead of saturating', low=1.0, high=1e6,
+          change=GUARDED),
+    Param('command_min_interval_s', 0.01, 'commands are processed at most this often (s); the '
+          'latest of a faster stream is taken at the next update, the rest dropped',
+          low=0.0, high=1.0, change=STARTUP),
     Param('update_period_s', 0.05, 'period of the control update (slew, timeouts), steady '
           'clock (s)', low=0.0, high=1.0, low_open=True, change=STARTUP),
     Param('poll_period_s', 0.2, 'period of the PSTT position poll, also the liveness check (s)',
@@ -119,8 +134,14 @@ class ThrustNode(Node):
     Safety: starts stopped and killed until a ``safety/kill`` false is heard; stops at once
     (overriding the slew) on a kill, on a kill state unheard for ``kill_timeout_s``, on a
     command older than ``cmd_timeout_s`` and when the controller is lost; after any of the
-    first and the last it moves only on a command newer than the clear.  A kill is handed to
-    the serial thread from the subscription callback itself (not the next timer tick).
+    first and the last it moves only on a command newer than the clear, and after every stop
+    (a re-arm, a timeout, a refused command included) only once the command has been neutral
+    for ``neutral_hold_s`` first.  A kill is handed to the serial thread from the
+    subscription callback itself (not the next timer tick).  Commands are processed at most
+    every ``command_min_interval_s`` (the newest wins), so a flood cannot starve the kill.
+    ``safety/kill`` is the safety node's alone: while the graph shows more than one
+    publisher on it the boat is killed (whatever they say) and ``safety/trigger_kill`` is
+    called, so the kill stays latched until a re-arm.
     """
 
     PARAMETERS = PARAMETERS
@@ -137,11 +158,16 @@ class ThrustNode(Node):
             reverse_delay_s=float(p['reverse_delay_s']),
             cmd_timeout_s=float(p['cmd_timeout_s']),
             kill_timeout_s=float(p['kill_timeout_s']),
-            hysteresis=float(p['hysteresis'])))
+            hysteresis=float(p['hysteresis']),
+            neutral_hold_s=float(p['neutral_hold_s'])))
+        self._pending = None        # the latest command not processed yet (rate limit)
+        self._last_command_s = -math.inf
+        self.commands_dropped = 0
         self.calibration = None
         self.calibration_error = ''
         self.drive = None
         self._sent = None
+        self._drive_epoch = None     # the drive's epoch at the last 'ready' handled here
         self._relay_closed = None
         self._last_detents_pub_s = -math.inf
 
@@ -161,11 +187,18 @@ class ThrustNode(Node):
         self.joint_pub = self.create_publisher(JointState, topics.THRUST_JOINT_STATES,
                                                RELIABLE_SENSOR_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
-        self.create_subscription(Twist, topics.CMD_VEL, self._cmd_vel_callback, COMMAND_QOS)
+        # Depth 1: under a flood the middleware keeps only the newest command, so the
+        # executor never works through a backlog in front of a kill.
+        self.create_subscription(Twist, topics.CMD_VEL, self._cmd_vel_callback,
+                                 LATEST_COMMAND_QOS)
         self.create_subscription(Float32MultiArray, topics.THRUST_DIFFERENTIAL,
-                                 self._differential_callback, COMMAND_QOS)
+                                 self._differential_callback, LATEST_COMMAND_QOS)
         self.create_subscription(Bool, topics.SAFETY_KILL, self._kill_callback, LATCHED_QOS)
+        self._kill_topic = self.resolve_topic_name(topics.SAFETY_KILL)
+        self.kill_publisher_problem = ''
+        self.trigger_client = self.create_client(Trigger, topics.SAFETY_TRIGGER_KILL)
         self.create_subscription(Bool, topics.SAFETY_RELAY, self._relay_callback, LATCHED_QOS)
+        self.create_service(Trigger, topics.THRUST_SWITCHES_AT_OFF, self._switches_at_off)
 
         if self.calibration is not None:
             protocol = ProtocolConfig(reply_timeout_s=float(p['reply_timeout_s']),
@@ -187,40 +220,71 @@ class ThrustNode(Node):
         return time.monotonic()
 
     # --- inputs ---------------------------------------------------------------------------
+    def _cmd_vel_callback(self, msg):
+        self._take(self._cmd_vel, msg)
+
+    def _differential_callback(self, msg):
+        self._take(self._differential, msg)
+
+    def _take(self, handler, msg):
+        # Cheap under a flood: within command_min_interval_s of the last processed command
+        # the message only replaces the pending one (the update timer takes it).
+        now = self._now()
+        if now - self._last_command_s < self.params['command_min_interval_s']:
+            if self._pending is not None:
+                self.commands_dropped += 1
+            self._pending = (handler, msg)
+            return
+        self._pending = None
+        self._last_command_s = now
+        handler(msg)
+
+    def _take_pending(self):
+        pending, self._pending = self._pending, None
+        if pending is not None:
+            self._last_command_s = self._now()
+            pending[0](pending[1])
+
     def _command(self, port, starboard, kind):
         if not self.controller.on_command(self._now(), port, starboard):
             if self.errors.add(kind):
-                self.get_logger().warn(f'{kind}: [{port}, {starboard}] refused (counted)')
-            return
+                self.get_logger().warn(f'{kind}: [{port}, {starboard}] refused (counted); '
+                                       'stopped')
         self._apply(self.controller.update(self._now()))
 
-    def _cmd_vel_callback(self, msg):
+    def _refuse(self, kind, message):
+        self.controller.refuse(self._now(), kind)
+        if self.errors.add(kind):
+            self.get_logger().warn(f'{message}: refused (counted); stopped')
+        self._apply(self.controller.update(self._now()))
+
+    def _cmd_vel(self, msg):
         try:
             throttle, steering = twist_to_throttle_steering(
                 msg.linear.x, msg.angular.z, self.params['max_surge_speed'],
-                self.params['max_yaw_rate'])
-        except ValueError:
-            self.controller.rejected += 1
-            if self.errors.add('bad cmd_vel'):
-                self.get_logger().warn('cmd_vel with a non-finite value refused (counted)')
+                self.params['max_yaw_rate'], self.params['command_refuse_ratio'])
+        except ValueError as exc:
+            self._refuse('bad cmd_vel', f'cmd_vel {exc}')
             return
         mix = mix_skid_steer(throttle, steering, self.params['steering_throttle_mix'],
                              self.params['thrust_asymmetry'])
         self._command(mix.port, mix.starboard, 'bad cmd_vel')
 
-    def _differential_callback(self, msg):
+    def _differential(self, msg):
         if len(msg.data) != 2:
-            self.controller.rejected += 1
-            if self.errors.add('bad differential'):
-                self.get_logger().warn('thrust/differential needs [port, starboard] (counted)')
+            self._refuse('bad differential', 'thrust/differential needs [port, starboard]')
             return
         self._command(msg.data[0], msg.data[1], 'bad differential')
 
     def _kill_callback(self, msg):
+        problem = self._check_kill_publishers()
+        self._kill_state(bool(msg.data) or bool(problem))
+
+    def _kill_state(self, killed):
         now = self._now()
         was_killed = self.controller.killed
-        self.controller.on_kill_state(now, bool(msg.data))
-        if msg.data and (not was_killed or self._sent != (0, 0)):
+        self.controller.on_kill_state(now, killed)
+        if killed and (not was_killed or self._sent != (0, 0)):
             # straight to the serial thread: a kill must not wait for the next tick (the
             # state is republished periodically; only a change or motion needs the wire)
             if self.drive is not None:
@@ -228,6 +292,27 @@ class ThrustNode(Node):
             self._sent = (0, 0)
             self._publish_detents((0, 0))
         self._apply(self.controller.update(now))
+
+    def _check_kill_publishers(self):
+        """'' while safety/kill has at most one publisher; else why that is a kill.
+
+        Only the safety node may say whether the boat is killed: a second publisher (a
+        second safety node, or anything saying "not killed") is a kill, latched boat-wide
+        through safety/trigger_kill, until it is gone and the boat is re-armed.
+        """
+        infos = self.get_publishers_info_by_topic(self._kill_topic)
+        problem = ''
+        if len(infos) > 1:
+            names = sorted(f'{i.node_namespace.rstrip("/")}/{i.node_name}' for i in infos)
+            problem = (f'{len(infos)} publishers on {self._kill_topic} ({", ".join(names)}): '
+                       'only the safety node may publish it')
+        if problem and problem != self.kill_publisher_problem:
+            self.errors.add('second safety/kill publisher')
+            self.get_logger().error(f'killed: {problem}')
+            if self.trigger_client.service_is_ready():
+                self.trigger_client.call_async(Trigger.Request())
+        self.kill_publisher_problem = problem
+        return problem
 
     def _relay_callback(self, msg):
         closed = bool(msg.data)
@@ -239,10 +324,27 @@ class ThrustNode(Node):
             self._sent = (0, 0)
         self._relay_closed = closed
 
+    def _switches_at_off(self, request, response):
+        # The documented way back after a controller reset: someone has checked (or turned)
+        # both switches to off with the boat killed; the drive defines the counts there.
+        if self.drive is None:
+            response.success, response.message = False, 'no stepper drive (no calibration)'
+        elif not self.controller.killed:
+            response.success = False
+            response.message = 'refused: kill the boat first, then set both switches to off'
+        else:
+            self.drive.switches_at_off()
+            self.get_logger().warn('switches declared at off: positions defined there')
+            response.success = True
+            response.message = 'positions defined at off; re-arm, then neutral, then drive'
+        return response
+
     # --- from the serial thread ---------------------------------------------------------
     def _drive_state(self, state, message):
+        # the epoch is read here, in the drive's thread, as the state it belongs to is set
+        epoch = self.drive.epoch if self.drive is not None else None
         with self._lock:
-            self._events.append((state, message))
+            self._events.append((state, message, epoch))
 
     def _drive_positions(self, positions):
         with self._lock:
@@ -256,7 +358,7 @@ class ThrustNode(Node):
                 if detents == (0, 0) and self.controller.stopped_reason:
                     self.drive.stop_now()
                 else:
-                    self.drive.command(*detents)
+                    self.drive.command(*detents, epoch=self._drive_epoch)
             self._sent = detents
             self._publish_detents(detents)
 
@@ -265,13 +367,16 @@ class ThrustNode(Node):
         self.detents_pub.publish(Int8MultiArray(data=list(detents)))
 
     def _update_callback(self):
+        if self._check_kill_publishers() and not self.controller.killed:
+            self._kill_state(True)      # a second publisher that says nothing kills too
+        self._take_pending()
         now = self._now()
         with self._lock:
             events, self._events = self._events, []
             positions, self._positions = self._positions, None
-        for state, message in events:
-            if state == 'failed':
-                if self.controller.positions_known:
+        for state, message, epoch in events:
+            if state in ('failed', 'untrusted'):
+                if self.controller.positions_known or state == 'untrusted':
                     self.get_logger().error(message)
                 self.controller.on_device_lost(now)
                 self._sent = (0, 0)
@@ -279,8 +384,13 @@ class ThrustNode(Node):
                 self.get_logger().info(f'stepper controller ready on {self.params["port"]}')
                 if not self.controller.positions_known:
                     self.controller.on_positions_established(now)
+                self._drive_epoch = epoch
                 self._sent = (0, 0)    # the drive has just put both at off
         self._apply(self.controller.update(now))
+        if self.drive is not None and self._sent is not None:
+            # level-triggered: the drive is told the current target on every update, so it
+            # converges to it whatever it was doing when the target changed
+            self.drive.command(*self._sent, epoch=self._drive_epoch)
         if now - self._last_detents_pub_s >= float(self.params['diagnostics_period_s']):
             self._publish_detents(self.controller.detents)
         if positions is not None and self.calibration is not None:
@@ -297,15 +407,19 @@ class ThrustNode(Node):
         report.values.update({
             'detents': list(c.detents), 'killed': c.killed,
             'stopped_reason': c.stopped_reason or 'moving allowed',
-            'rejected_commands': c.rejected, 'calibration_file': self.calibration_path})
+            'rejected_commands': c.rejected, 'commands_dropped': self.commands_dropped,
+            'calibration_file': self.calibration_path,
+            'kill_publishers': self.kill_publisher_problem or 'one'})
         report.values.update(self.errors.as_values())
+        if self.kill_publisher_problem:
+            report.escalate(diagnostics.ERROR, self.kill_publisher_problem)
         if self.calibration is None:
             report.escalate(diagnostics.ERROR, f'calibration unusable: {self.calibration_error}')
             return report
         drive = self.drive
         report.values.update({'device_state': drive.state, 'device_message': drive.message,
                               'connects': drive.connects, 'device_failures': drive.failures})
-        if drive.state == 'failed':
+        if drive.state in ('failed', 'untrusted'):
             report.escalate(diagnostics.ERROR, drive.message)
         elif drive.state != 'ready':
             report.escalate(diagnostics.WARN, drive.message)

@@ -44,6 +44,10 @@ DEFAULT_CONFIG = {
     'horizontal_fov_deg': 60.0,
     'detect_obstacles': True,
     'water': {'variant': 'improved'},          # improved | faithful | thesis (+ WaterParams)
+    # The obstacle step searches the water model's mask (and takes its blobs) instead of
+    # everything below the horizon.  Off: measured worse on both box sets' half a
+    # (docs/decisions/0005-obstacles-on-real-water.md).
+    'obstacles_in_water': False,
 }
 WATER_VARIANTS = ('improved', 'faithful', 'thesis')
 
@@ -145,7 +149,8 @@ class Pipeline:
         ``obstacles`` (kwargs of ObstacleDetector), ``camera_height_m``,
         ``horizontal_fov_deg`` (camera used when none is given), ``detect_obstacles``,
         ``water`` (``variant``: improved, faithful or thesis; other keys are
-        ``WaterParams`` options of that preset).
+        ``WaterParams`` options of that preset), ``obstacles_in_water`` (the obstacle step
+        searches the water model's mask and takes its blobs).
     """
 
     def __init__(self, config: Optional[Dict[str, Any]] = None):
@@ -183,7 +188,7 @@ class Pipeline:
         self.horizon_detector.reset()
         if self.water_model is not None:
             self.water_model.reset()
-        if self.obstacle_detector is not None:
+        if self.obstacle_detector is not None and hasattr(self.obstacle_detector, 'reset'):
             self.obstacle_detector.reset()
 
     def process(self, image: np.ndarray, encoding: str,
@@ -224,7 +229,8 @@ class Pipeline:
                 camera = CameraModel.from_fov(width, height,
                                               self.config['horizontal_fov_deg'])
             obstacles = self.obstacle_detector.detect(
-                grey, horizon, camera, self.config['camera_height_m'])
+                grey, horizon, camera, self.config['camera_height_m'],
+                **(obstacle_water_inputs(water) if self.config['obstacles_in_water'] else {}))
             ms['obstacles'] = (time.perf_counter() - t2) * 1e3
         if water is not None:
             edge = water.edge_points(WATER_EDGE_STEP_PX)
@@ -232,6 +238,17 @@ class Pipeline:
             edge = water_edge(horizon, obstacles.obstacles if obstacles is not None else [],
                               width)
         return FrameAnalysis(width, height, grey, horizon, obstacles, edge, ms, water)
+
+
+def obstacle_water_inputs(water):
+    """The obstacle step's water arguments from a WaterResult (none without one).
+
+    The water mask replaces the below-horizon region of the boundary test, the blobs it
+    encloses are candidates; a frame where the model found no water keeps the horizon's.
+    """
+    if water is None or not water.found:
+        return {}
+    return {'water_mask': water.mask > 0, 'water_blobs': [b.bbox for b in water.blobs]}
 
 
 def water_model_for(config: Optional[Dict[str, Any]]) -> Optional[WaterModel]:
@@ -273,7 +290,7 @@ def analysis_to_record(image_name: str, analysis: FrameAnalysis) -> Dict[str, An
     -------
     dict
         ``image, width, height, horizon, water_edge, obstacles [{bbox, bearing_rad,
-        range_m}], scale, threshold, ms``; numbers rounded to 3 decimals (ms to 2),
+        range_m, danger}], scale, threshold, ms``; numbers rounded to 3 decimals (ms to 2),
         non-finite values as null.
     """
     horizon = analysis.horizon
@@ -284,7 +301,8 @@ def analysis_to_record(image_name: str, analysis: FrameAnalysis) -> Dict[str, An
         for ob in result.obstacles:
             obstacles.append({'bbox': [int(v) for v in ob.bbox],
                               'bearing_rad': _num(ob.bearing_rad, 4),
-                              'range_m': _num(ob.range_m, 2)})
+                              'range_m': _num(ob.range_m, 2),
+                              'danger': bool(ob.danger)})
         scale, threshold = _num(result.scale), _num(result.threshold)
     return {
         'image': str(image_name),

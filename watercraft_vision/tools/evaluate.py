@@ -26,6 +26,18 @@ def register(subparsers):
     e.set_defaults(handler=run_eval)
 
 
+def _half_images(labels_path, half):
+    """Image paths of one half of the dataset's halves.json (None = all images)."""
+    if half is None:
+        return None
+    path = os.path.join(os.path.dirname(os.path.abspath(labels_path)), 'halves.json')
+    try:
+        with open(path, encoding='utf-8') as f:
+            return list(json.load(f)[half])
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise CommandError(f'--half {half}: cannot read {path}: {exc}') from None
+
+
 def run_eval(args):
     """Handler of ``watercraft eval``."""
     labels_path = eval_horizon.labels_path_of(args.dataset)
@@ -40,13 +52,21 @@ def run_eval(args):
         raise CommandError(str(exc)) from None
     try:
         if kind == 'boxes':
-            report = evaluate_boxes(labels_path, args.predictions)
+            report = evaluate_boxes(labels_path, args.predictions,
+                                    _half_images(labels_path, args.half))
             text = format_box_report(report)
+            matched = report['images'] - report['missing_predictions']
         else:
             report = eval_horizon.evaluate(args.dataset, args.predictions, half=args.half)
             text = eval_horizon.format_report(report)
+            matched = report['matched']
     except (ValueError, OSError) as exc:
         raise CommandError(str(exc)) from None
+    if matched == 0:
+        # scores of a dataset against nothing would read as a real (zero) result
+        raise CommandError(f'{args.predictions}: no prediction matches an image of '
+                           f'{labels_path} (first label: {labels[0].get("image")!r}); '
+                           'were they made from this dataset?')
     print(text)
     if args.json:
         with open(args.json, 'w', encoding='utf-8') as f:
