@@ -251,7 +251,7 @@ def obstacle_water_inputs(water):
     return {'water_mask': water.mask > 0, 'water_blobs': [b.bbox for b in water.blobs]}
 
 
-def water_model_for(config):
+def water_model_for(config: Optional[Dict[str, Any]]) -> Optional[WaterModel]:
     """The water model of a ``water`` configuration, or None for the ``thesis`` chain.
 
     Raises
@@ -272,7 +272,7 @@ def water_model_for(config):
     return WaterModel(WaterParams.preset(variant, **options))
 
 
-def _water_encoding(encoding):
+def _water_encoding(encoding: str) -> str:
     return 'mono8' if encoding in ('mono8', '8UC1') else encoding
 
 

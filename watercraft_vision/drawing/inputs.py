@@ -91,11 +91,14 @@ def obstacles_from_poses(poses, camera, horizon, mask=None, camera_height_m=1.5)
     return out
 
 
-def build_analysis(width, height, horizon_points=None, obstacles=None, mask=None):
+def build_analysis(width, height, horizon_points=None, obstacles=None, mask=None,
+                   water_edge_points=None, water_mask=None):
     """A ``FrameAnalysis``-like namespace for ``draw_overlay``.
 
     Attributes: ``width``, ``height``, ``grey`` (None), ``horizon`` (HorizonResult),
-    ``obstacles`` (ObstacleResult), ``water_edge``, ``ms`` ({}).
+    ``obstacles`` (ObstacleResult), ``water_edge`` (the water model's points when given,
+    else the horizon lowered to obstacle feet), ``water_mask`` (mono8 or None), ``ms``
+    ({}).
     """
     if horizon_points is None or len(horizon_points) == 0:
         horizon = HorizonResult.none(width, height)
@@ -105,9 +108,12 @@ def build_analysis(width, height, horizon_points=None, obstacles=None, mask=None
                                       confidence=math.nan)
     mask = np.zeros((height, width), np.uint8) if mask is None else np.asarray(mask)
     result = ObstacleResult(obstacles=list(obstacles or []), mask=mask)
+    if water_edge_points:
+        edge = [[float(x), float(y)] for x, y in water_edge_points]
+    else:
+        edge = water_edge(horizon, result.obstacles, width)
     return SimpleNamespace(width=int(width), height=int(height), grey=None, horizon=horizon,
-                           obstacles=result, water_edge=water_edge(horizon, result.obstacles,
-                                                                   width), ms={})
+                           obstacles=result, water_edge=edge, water_mask=water_mask, ms={})
 
 
 def enu_targets(poses_enu):

@@ -1,6 +1,7 @@
 """The one overlay drawer: what the pipeline saw, drawn on a copy of the camera image.
 
-Horizon, its fitted edge points and moment ellipse, the water edge, the obstacle mask
+Horizon, its fitted edge points and moment ellipse, the free water (translucent) and its
+edge, the obstacle mask
 (translucent) and boxes with bearing, range and bearing from north, the heading, a line of
 figures and a legend of what is drawn; text is sized to the image (``palette.text_style``).
 Only what is known is shown: no heading without a compass, no bearing from north without a
@@ -29,6 +30,24 @@ def tint_mask(canvas, mask, alpha=palette.MASK_ALPHA):
         return False
     on = mask > 0
     tint = np.array(palette.OBSTACLE_MASK, np.float32)
+    canvas[on] = (canvas[on] * (1.0 - alpha) + tint * alpha).astype(np.uint8)
+    return True
+
+
+def water_mask_of(analysis):
+    """The water mask an analysis carries (``water_mask``, else ``water.mask``), or None."""
+    mask = getattr(analysis, 'water_mask', None)
+    if mask is None and getattr(analysis, 'water', None) is not None:
+        mask = analysis.water.mask
+    return None if mask is None else np.asarray(mask)
+
+
+def tint_water(canvas, mask, alpha=palette.WATER_ALPHA):
+    """Mix the free-water colour into the water pixels (in place); True if any."""
+    if mask is None or mask.shape != canvas.shape[:2] or not mask.any() or alpha <= 0:
+        return False
+    on = mask > 0
+    tint = np.array(palette.FREE_WATER, np.float32)
     canvas[on] = (canvas[on] * (1.0 - alpha) + tint * alpha).astype(np.uint8)
     return True
 
@@ -106,7 +125,8 @@ def draw_overlay(image_bgr, analysis, heading_deg=None, obstacles_enu=None, fram
     image_bgr : (H, W, 3) uint8 or (H, W) uint8 ndarray
         The camera image (BGR; grey is converted).
     analysis : FrameAnalysis or a namespace with ``horizon``, ``water_edge``,
-        ``obstacles`` (ObstacleResult or None)
+        ``obstacles`` (ObstacleResult or None), optionally ``water_mask`` (mono8, 255 =
+        water) or ``water`` (a WaterResult)
     heading_deg : float, optional
         Compass heading, degrees clockwise from north; shown (``HDG 047.0``) only when given.
     obstacles_enu : list of dict, optional
@@ -128,6 +148,8 @@ def draw_overlay(image_bgr, analysis, heading_deg=None, obstacles_enu=None, fram
     style = palette.text_style(canvas.shape)
     line = _line_width(style)
     entries = []
+    if tint_water(canvas, water_mask_of(analysis)):
+        entries.append(LegendEntry('free water', palette.FREE_WATER, 'fill'))
     result = getattr(analysis, 'obstacles', None)
     if result is not None and tint_mask(canvas, getattr(result, 'mask', None)):
         entries.append(LegendEntry('obstacle mask', palette.OBSTACLE_MASK, 'fill'))

@@ -12,6 +12,7 @@ HORIZON = (0, 255, 255)          # yellow
 EDGE_POINTS = (255, 0, 255)      # magenta: the edge points the horizon was fitted to
 ELLIPSE = (255, 255, 0)          # cyan: the moment ellipse of those points
 WATER_EDGE = (0, 200, 0)         # green
+FREE_WATER = (255, 120, 0)       # blue, translucent over the free water
 OBSTACLE_MASK = (0, 140, 255)    # orange, translucent over the image
 OBSTACLE_BOX = (0, 0, 255)       # red
 TEXT = (255, 255, 255)
@@ -24,6 +25,7 @@ CHOSEN = (0, 0, 255)             # red, as the boxes it led to
 SHEET_BACKGROUND = (96, 96, 96)  # contact sheets: between tiles and where none is
 
 MASK_ALPHA = 0.45                # the obstacle mask tints, it never hides the object
+WATER_ALPHA = 0.35               # the free water tints less: the scene stays readable
 PLATE_ALPHA = 0.6
 
 FONT = cv2.FONT_HERSHEY_SIMPLEX

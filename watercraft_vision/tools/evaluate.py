@@ -57,7 +57,7 @@ def run_eval(args):
             text = format_box_report(report)
             matched = report['images'] - report['missing_predictions']
         else:
-            report = eval_horizon.evaluate(args.dataset, args.predictions)
+            report = eval_horizon.evaluate(args.dataset, args.predictions, half=args.half)
             text = eval_horizon.format_report(report)
             matched = report['matched']
     except (ValueError, OSError) as exc:

@@ -14,6 +14,7 @@ import numpy as np
 
 from watercraft_vision.core.water.em import WATER
 
+REFINE_COLUMN_STEP = 2
 GRADIENT_SCALE = 16.0     # grey levels of step across 2 px that count as one unit
 COMPANION_SHARE = 0.25     # a water region this share of the largest is kept too
 
@@ -45,7 +46,8 @@ def grid_edge(water):
     return np.where(has, np.argmax(water, axis=0), water.shape[0]).astype(np.float64)
 
 
-def split_edge(probability, smoothness, allowed=None):
+def split_edge(probability, smoothness, allowed=None, line=None, line_weight=0.0,
+               line_cap_cells=3.0):
     """The water edge as the best split of every grid column, continuous across columns.
 
     Each column is split at the row s (0 to rows) above which cells count as non-water
@@ -63,6 +65,12 @@ def split_edge(probability, smoothness, allowed=None):
         Cost per row of difference between neighbouring columns' edges (log-odds units).
     allowed : (cols,) bool ndarray, optional
         Columns that may hold water; the others get the edge ``rows`` (none).
+    line : (cols,) float ndarray, optional
+        A straight edge found in the frame (cells): each column's split pays
+        ``line_weight`` per row away from it, up to ``line_cap_cells`` rows (a robust
+        pull: where the parts clearly disagree, at an obstacle or a bend of the shore,
+        the cap lets them win).
+    line_weight, line_cap_cells : float
 
     Returns
     -------
@@ -75,6 +83,10 @@ def split_edge(probability, smoothness, allowed=None):
     prefix = np.vstack([np.zeros((1, cols)), np.cumsum(odds, axis=0)])
     # cost(s) = -(sum below s - sum above s) = 2 prefix(s) - total
     unary = 2.0 * prefix - prefix[-1][None, :]
+    if line is not None and line_weight > 0:
+        states_col = np.arange(rows + 1, dtype=np.float64)[:, None]
+        unary = unary + line_weight * np.minimum(np.abs(states_col - line[None, :]),
+                                                 line_cap_cells)
     if allowed is not None:
         unary[:, ~allowed] = np.where(np.arange(rows + 1)[:, None] == rows, -1e6, 1e6)
     states = np.arange(rows + 1, dtype=np.float64)
@@ -100,6 +112,13 @@ def edge_to_columns(edge_cells, grid_shape, width, height):
     return edge_cells[cell_of_column] * (height / rows)
 
 
+def columns_to_grid(rows_px, grid_shape, height):
+    """Full-resolution rows per column as rows in cells at each grid column's centre."""
+    rows, cols = grid_shape
+    centres = ((np.arange(cols) + 0.5) * len(rows_px) / cols).astype(int)
+    return np.asarray(rows_px, float)[centres] * rows / height
+
+
 def _marginal(mean, cov, index):
     index = np.asarray(index)
     return mean[index], cov[np.ix_(index, index)]
@@ -107,30 +126,33 @@ def _marginal(mean, cov, index):
 
 def _log_gauss(x, mean, cov):
     chol = np.linalg.cholesky(cov)
-    z = np.linalg.solve(chol, (x - mean).T)
-    return -0.5 * (np.einsum('ij,ij->j', z, z) + 2.0 * np.log(np.diag(chol)).sum()
+    z = (x - mean) @ np.linalg.inv(chol).T
+    return -0.5 * (np.einsum('ij,ij->i', z, z) + 2.0 * np.log(np.diag(chol)).sum()
                    + len(mean) * np.log(2.0 * np.pi))
 
 
-def pixel_features(colour, rows_px, cols_px, grid_shape, position_weight, colour_channels):
+def pixel_features(features, rows_px, cols_px, position_weight):
     """Feature vectors (row, col, colour...) of full-resolution pixels, as the grid scales them.
 
     ``rows_px`` and ``cols_px`` are integer arrays of one shape; the result has that shape
     plus the feature axis.
     """
-    height, width = colour.shape[:2]
-    g_rows, g_cols = grid_shape
-    r = ((rows_px + 0.5) * g_rows / height - 0.5) / (g_rows - 1) * position_weight
-    c = ((cols_px + 0.5) * g_cols / width - 0.5) / (g_cols - 1) * position_weight
-    pix = colour[rows_px, cols_px, :colour_channels].astype(np.float64) / 255.0
+    height, width = features.shape
+    g_rows, g_cols = features.grid_shape
+    r = (((rows_px + 0.5) * g_rows / height - 0.5) / (g_rows - 1) * position_weight
+         ).astype(np.float32)
+    c = (((cols_px + 0.5) * g_cols / width - 0.5) / (g_cols - 1) * position_weight
+         ).astype(np.float32)
+    pix = features.colour_at(rows_px, cols_px).astype(np.float32) / np.float32(255.0)
     return np.concatenate([r[..., None], c[..., None], pix], axis=-1)
 
 
-def water_log_ratio(x, state, features, log_outlier, conditional=False, shore_is_water=False):
+def water_log_ratio(x, state, features, log_outlier, conditional=False, shore='other'):
     """log p(x | water) - log sum over the other parts, from the colour and row marginals.
 
     With ``conditional`` the densities are those of the colour given the position (as the
-    EM scored the cells); with ``shore_is_water`` the shore part counts as water.
+    EM scored the cells).  ``shore``: 'other' (a part that is not water), 'water' (the
+    far water of an open sea) or 'none' (a two-region fit: left out).
     """
     index = features.colour_index
     with_position = state.means.shape[1] == len(features.names)
@@ -147,8 +169,10 @@ def water_log_ratio(x, state, features, log_outlier, conditional=False, shore_is
             value -= _log_gauss(flat[:, :2], *_marginal(state.means[k], state.covariances[k],
                                                         [0, 1]))
         logs.append(value)
-    if shore_is_water:
+    if shore == 'water':
         water, others = np.logaddexp(logs[WATER], logs[1]), np.logaddexp(logs[0], log_outlier)
+    elif shore == 'none':
+        water, others = logs[WATER], np.logaddexp(logs[0], log_outlier)
     else:
         water = logs[WATER]
         others = np.logaddexp(np.logaddexp(logs[0], logs[1]), log_outlier)
@@ -162,11 +186,10 @@ def running_median(values, size):
     pad = size // 2
     padded = np.pad(values, pad, mode='edge')
     windows = np.lib.stride_tricks.sliding_window_view(padded, size)
-    return np.median(windows, axis=1)
+    return np.partition(windows, pad, axis=1)[:, pad]
 
 
-def refine(edge_px, has_water, features, state, params, shore_is_water=False,
-           highest=None):
+def refine(edge_px, has_water, features, state, params, shore='other', highest=None):
     """The water edge refined at full resolution (see the module docstring).
 
     Parameters
@@ -178,8 +201,8 @@ def refine(edge_px, has_water, features, state, params, shore_is_water=False,
     features : GridFeatures
     state : MixtureState
     params : WaterParams
-    shore_is_water : bool
-        The shore part is the far water (``em.shore_is_water``).
+    shore : str
+        How the shore part counts (``water_log_ratio``).
     highest : (W,) float ndarray, optional
         The highest row the edge may take per column (the horizon prior's limit).
 
@@ -188,36 +211,39 @@ def refine(edge_px, has_water, features, state, params, shore_is_water=False,
     (W,) float ndarray
         Rows of the edge: the first water row of each column.
     """
-    colour = features.colour
-    height, width = colour.shape[:2]
+    height, width = features.shape
     g_rows = features.grid_shape[0]
     cell_px = height / g_rows
     half = max(2, int(round(params.refine_band_cells * cell_px)))
     # The grid edge is the top of the first water cell: the true edge lies within a cell
     # above or below it, so the band is centred there.
-    top = np.clip(np.round(edge_px).astype(int) - half, 0, height - 1)
+    # Every REFINE_COLUMN_STEP-th column is searched, the others interpolated (half the
+    # cost; the median filter after it spans several columns anyway).
+    columns = np.arange(0, width, REFINE_COLUMN_STEP)
+    if columns[-1] != width - 1:
+        columns = np.append(columns, width - 1)
+    top = np.clip(np.round(edge_px[columns]).astype(int) - half, 0, height - 1)
     offsets = np.arange(2 * half + 1)
     rows_px = np.minimum(top[None, :] + offsets[:, None], height - 1)
-    cols_px = np.broadcast_to(np.arange(width)[None, :], rows_px.shape)
-    x = pixel_features(colour, rows_px, cols_px, features.grid_shape, params.position_weight,
-                       len(features.colour_index))
+    cols_px = np.broadcast_to(columns[None, :], rows_px.shape)
+    x = pixel_features(features, rows_px, cols_px, params.position_weight)
     ratio = water_log_ratio(x, state, features, np.log(params.outlier_density),
-                            params.position_conditional, shore_is_water)
+                            params.position_conditional, shore)
     ratio = np.clip(ratio, -params.refine_ratio_clip, params.refine_ratio_clip)
-    ratio = cv2.blur(ratio.astype(np.float32), (5, 3), borderType=cv2.BORDER_REPLICATE)
+    ratio = cv2.blur(ratio.astype(np.float32), (3, 3), borderType=cv2.BORDER_REPLICATE)
     # Split s: rows above are non-water, rows from s down are water.  Score(s) = sum of the
     # ratio below s minus the sum above it = total - 2 prefix(s): minimise the prefix.
-    prefix = np.vstack([np.zeros((1, width), np.float32), np.cumsum(ratio, axis=0)])
+    prefix = np.vstack([np.zeros((1, len(columns)), np.float32), np.cumsum(ratio, axis=0)])
     cost = 2.0 * prefix
     if params.refine_gradient_weight > 0:
-        luma = colour[:, :, 0]
-        above = luma[np.maximum(rows_px - 2, 0), cols_px].astype(np.float32)
-        below = luma[rows_px, cols_px].astype(np.float32)
-        step = cv2.blur(np.abs(below - above), (5, 1), borderType=cv2.BORDER_REPLICATE)
+        luma = x[..., 2] * np.float32(255.0)
+        above = np.vstack([luma[:1], luma[:1], luma[:-2]])
+        below = luma
+        step = cv2.blur(np.abs(below - above), (3, 1), borderType=cv2.BORDER_REPLICATE)
         gain = np.minimum(step / GRADIENT_SCALE, 3.0)
         cost[:-1] -= params.refine_gradient_weight * gain * (2 * half + 1)
     split = np.argmin(cost, axis=0)
-    refined = (top + split).astype(np.float64)
+    refined = np.interp(np.arange(width), columns, (top + split).astype(np.float64))
     refined = running_median(refined, params.edge_median_px)
     if highest is not None:
         refined = np.maximum(refined, np.ceil(highest))

@@ -25,6 +25,8 @@ from watercraft_vision.core.water.em import SKY
 from watercraft_vision.core.water.em import WATER
 from watercraft_vision.core.water.em import weighted_moments
 from watercraft_vision.core.water.features import grid_features
+from watercraft_vision.core.water.features import luminance
+from watercraft_vision.core.water.lines import strongest_line
 from watercraft_vision.core.water.params import WaterParams
 
 STRUCTURE_FLOOR = 0.02     # prior factor of a part the horizon rules out
@@ -117,14 +119,28 @@ class WaterModel:
         self._state = None
         self._shape = None
 
-    def _bands(self, grid_shape, height, h_rows):
+    def _bands(self, grid_shape, height, h_rows, line_rows=None):
+        """Per column, the starting sky/shore and shore/water boundaries (cells), and
+        whether ``line_rows`` lies a cell or more below the sky/shore boundary (a shore's
+        foot rather than the sea horizon)."""
         rows, cols = grid_shape
         if h_rows is None:
             h = np.full(cols, self.params.sky_band * rows)
         else:
-            centres = ((np.arange(cols) + 0.5) * len(h_rows) / cols).astype(int)
-            h = np.clip(h_rows[centres] / height * rows, 0.0, rows)
-        return np.stack([h, h + self.params.water_start * (rows - h)])
+            h = np.clip(edge_ops.columns_to_grid(h_rows, grid_shape, height), 0.0, rows)
+        water_top = h + self.params.water_start * (rows - h)
+        foot = False
+        if line_rows is not None:
+            line = np.clip(edge_ops.columns_to_grid(line_rows, grid_shape, height), 0.0, rows)
+            # A line above the sky/shore boundary is a cloud or the horizon itself: then
+            # the shore band starts where it did and the line lowers only the sky.
+            below = float(np.median(line - h))
+            foot = below >= 1.0
+            if below >= 0:
+                water_top = np.maximum(line, h)
+            else:
+                h = np.minimum(h, line)
+        return np.stack([h, water_top]), foot
 
     def _structure(self, grid_shape, height, h_rows):
         rows, cols = grid_shape
@@ -163,15 +179,23 @@ class WaterModel:
         """
         p = self.params
         features = grid_features(image, p, encoding, psi)
-        height, width = features.colour.shape[:2]
+        height, width = features.shape
         grid_shape = features.grid_shape
         h_rows = None
         if p.horizon_prior and horizon is not None and \
                 getattr(horizon, 'confidence', 0.0) >= p.horizon_min_confidence:
             h_rows = horizon_rows(horizon, width)
         structure = self._structure(grid_shape, height, h_rows) if h_rows is not None else None
-        priors = band_priors(grid_shape, self._bands(grid_shape, height, h_rows),
-                             p.band_softness_cells)
+        two_regions = structure is not None and p.grey_two_regions and features.code is None
+        if two_regions:
+            structure[:, :, SHORE] = STRUCTURE_FLOOR
+        line_rows = None
+        if p.line_start or (p.line_weight > 0 and not two_regions):
+            line_rows = strongest_line(luminance(features))
+        bands, foot = self._bands(grid_shape, height, h_rows, line_rows)
+        if not p.line_start:
+            bands, _ = self._bands(grid_shape, height, h_rows)
+        priors = band_priors(grid_shape, bands, p.band_softness_cells)
         previous = self._state
         warm = previous is not None and self._shape == (height, width) and \
             previous.names == features.names
@@ -184,7 +208,12 @@ class WaterModel:
                      0.5 * (previous.covariances + fresh[1]))
         state = fit(features, priors.astype(np.float32), p, structure,
                     p.warm_iterations if warm else p.iterations, start)
-        winner = np.argmax(state.posteriors, axis=2)
+        posteriors = state.posteriors
+        if two_regions:
+            # The shore's Gaussian is fitted to almost no weight: it takes no cell.
+            posteriors = posteriors.copy()
+            posteriors[:, :, SHORE] = 0.0
+        winner = np.argmax(posteriors, axis=2)
         water_parts = state.posteriors[:, :, WATER]
         merged = p.merge_distance > 0 and shore_is_water(state, p)
         if merged:
@@ -196,8 +225,14 @@ class WaterModel:
             probability = np.where(water | (np.arange(grid_shape[0])[:, None] <
                                             edge_cells[None, :]),
                                    water_parts, 0.0)
+            line_cells = None
+            # The line stands for the shore's foot: with no shore part (two regions) the
+            # edge is the sky/water boundary, which the horizon already places.
+            if foot and p.line_weight > 0 and not two_regions:
+                line_cells = edge_ops.columns_to_grid(line_rows, grid_shape, height)
             edge_cells = edge_ops.split_edge(probability, p.edge_smoothness,
-                                             edge_cells < grid_shape[0])
+                                             edge_cells < grid_shape[0], line_cells,
+                                             p.line_weight, p.line_cap_cells)
             rows_idx = np.arange(grid_shape[0])[:, None]
             water = water & (rows_idx >= edge_cells[None, :])
         has_water = edge_ops.edge_to_columns(edge_cells < grid_shape[0], grid_shape,
@@ -205,7 +240,9 @@ class WaterModel:
         edge_px = edge_ops.edge_to_columns(edge_cells, grid_shape, width, height)
         if p.refine_edge and has_water.any():
             highest = None if h_rows is None else h_rows - p.horizon_margin * height
-            edge_px = edge_ops.refine(edge_px, has_water, features, state, p, merged, highest)
+            edge_px = edge_ops.refine(edge_px, has_water, features, state, p,
+                                      'water' if merged else 'none' if two_regions else 'other',
+                                      highest)
         holes = holes_below_edge(water, edge_cells)
         mask = edge_ops.full_mask(edge_px, holes, height, width)
         self._state, self._shape = state, (height, width)
@@ -218,14 +255,15 @@ class WaterModel:
 def _confidence(probability, water, edge_cells):
     """Mean contrast of the water posterior across the edge (two cells each side)."""
     rows, cols = water.shape
-    if not water.any():
+    edge = edge_cells.astype(int)
+    valid = edge < rows
+    if not water.any() or not valid.any():
         return 0.0
-    scores = []
-    for c in range(cols):
-        e = int(edge_cells[c])
-        if e >= rows:
-            continue
-        below = probability[e:min(rows, e + 2), c].mean()
-        above = probability[max(0, e - 2):e, c].mean() if e > 0 else 0.0
-        scores.append(below - above)
-    return float(np.clip(np.mean(scores), 0.0, 1.0)) if scores else 0.0
+    r = np.arange(rows)[:, None]
+    below = (r >= edge[None, :]) & (r < edge[None, :] + 2)
+    above = (r < edge[None, :]) & (r >= edge[None, :] - 2)
+    n_below = np.maximum(below.sum(axis=0), 1)
+    n_above = np.maximum(above.sum(axis=0), 1)
+    contrast = (probability * below).sum(axis=0) / n_below - \
+        (probability * above).sum(axis=0) / n_above
+    return float(np.clip(contrast[valid].mean(), 0.0, 1.0))

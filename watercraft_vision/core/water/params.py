@@ -45,6 +45,16 @@ class WaterParams:
     water_start : float
         Initial shore/water boundary, as a share of the distance from the sky/shore
         boundary to the bottom.
+    line_start : bool
+        Start the shore/water boundary at the frame's strongest near-horizontal edge
+        in the luminance (``lines.strongest_line``) instead of ``water_start`` (when it lies
+        below the sky/shore boundary): EM stays near its start, so the start should come
+        from the frame.
+    line_weight : float
+        Pull of that line on the column split (log-odds units per cell away from it;
+        0 = none; ``edge.split_edge``); not on a two-region fit, which has no shore.
+    line_cap_cells : float
+        Distance (cells) beyond which the pull grows no more.
     hyperprior_rows : tuple of float
         Typical row (fraction of the height) of the sky, shore and water means.
     hyperprior_strength : float
@@ -68,6 +78,10 @@ class WaterParams:
         Share of the previous frame's priors in a warm start (the rest: fresh bands).
     horizon_prior : bool
         Use a given sea horizon as a prior: no water above it, no sky below it.
+    grey_two_regions : bool
+        On a grey image with a usable horizon, fit two regions (sky above it, water below)
+        and no shore: without chroma, a shore part takes the far sea, which is darker or
+        brighter than the near water only by distance.
     horizon_margin : float
         Margin of that prior, as a fraction of the height.
     horizon_min_confidence : float
@@ -106,20 +120,24 @@ class WaterParams:
     sky_band: float = 0.3
     band_softness_cells: float = 1.5
     water_start: float = 0.3
+    line_start: bool = True
+    line_weight: float = 50.0
+    line_cap_cells: float = 3.0
     hyperprior_rows: tuple = (0.15, 0.4, 0.75)
     hyperprior_strength: float = 0.02
     position_weight: float = 1.0
     position_features: bool = True
-    position_conditional: bool = True
+    position_conditional: bool = False
     use_texture: bool = True
     use_psi: bool = False
     warm_blend: float = 0.5
     horizon_prior: bool = True
-    horizon_margin: float = 0.02
+    grey_two_regions: bool = True
+    horizon_margin: float = 0.01
     horizon_min_confidence: float = 0.2
     column_split: bool = True
     edge_smoothness: float = 1.0
-    merge_distance: float = 0.3
+    merge_distance: float = 0.0
     refine_edge: bool = True
     refine_band_cells: float = 1.5
     refine_ratio_clip: float = 10.0
@@ -151,14 +169,16 @@ class WaterParams:
     @classmethod
     def faithful(cls, **overrides):
         """The anchor's model as restated in water.md (grid edge, colour and position)."""
-        base = cls(variant='faithful', position_conditional=False, use_texture=False,
-                   use_psi=False, horizon_prior=False, column_split=False, merge_distance=0.0,
+        base = cls(variant='faithful', use_texture=False, line_start=False, line_weight=0.0,
+                   use_psi=False, horizon_prior=False, column_split=False,
+                   grey_two_regions=False,
                    refine_edge=False, edge_median_px=1)
         return replace(base, **overrides)
 
     @classmethod
     def improved(cls, **overrides):
-        """The default: texture feature, horizon prior, full-resolution edge refinement."""
+        """The default: texture feature, horizon prior, a start from the frame's strongest
+        near-horizontal edge, full-resolution edge refinement."""
         return replace(cls(), **overrides)
 
     @classmethod

@@ -1,7 +1,8 @@
 """``watercraft bench``: stage timings against baselines, the graph over DDS, memory, kill latency.
 
 ``stages``: per-stage times on one core against the baselines, on synthetic scenes with
-their truth beside the times; ``graph``: the vision nodes as processes over DDS at 30 Hz
+their truth beside the times; ``real_frames``: the whole vision step on real water-set
+frames; ``graph``: the vision nodes as processes over DDS at 30 Hz
 (drops, latencies, CPU); ``memory``: CPU time and peak memory from /proc; ``report``: the
 tables; ``command``: everything in one run, the JSON document and the handler.
 """

@@ -1,7 +1,8 @@
 """``watercraft bench``: every part in one run, one JSON document and the tables.
 
-The parts: the stages on one core (``stages``), the vision graph over DDS (``graph``), and
-benches of other packages run as child processes that write JSON: the kill latency
+The parts: the stages on one core (``stages``), the whole vision step on real water-set
+frames (``real_frames``), the vision graph over DDS (``graph``), and benches of other
+packages run as child processes that write JSON: the kill latency
 (``watercraft_control.tools.kill_bench``), the shore link over an emulated two-host link
 (``link_bench``: kill and cut latency; its soak runs on its own), the operator console
 (``console_bench``: KILL in a browser to the wire, shore CPU) and the bag layer
@@ -22,6 +23,7 @@ from watercraft_msgs_py.cli import CommandError
 from watercraft_msgs_py.ros_env import apply_isolated_ros_env
 from watercraft_msgs_py.ros_env import isolated_ros_env
 from watercraft_vision.tools.bench.graph import graph_benchmark
+from watercraft_vision.tools.bench.real_frames import real_frame_timings
 from watercraft_vision.tools.bench.report import format_table
 from watercraft_vision.tools.bench.stages import SIZES
 from watercraft_vision.tools.bench.stages import stage_timings
@@ -64,6 +66,9 @@ def run_bench(quick=False, graph=True, kill=True, sizes=SIZES, graph_frames=None
     result['stages'] = stage_timings(sizes=sizes, n_scenes=1 if quick else 3,
                                      repeats=1 if quick else 5, include_faithful=not quick,
                                      progress=progress)
+    if progress:
+        progress('real frames: the pipeline on the water sets at 640x480')
+    result['real_frames'] = real_frame_timings(n_frames=6 if quick else 24)
     if graph:
         n = graph_frames or (60 if quick else 300)
         try:

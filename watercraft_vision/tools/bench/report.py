@@ -25,6 +25,15 @@ def format_table(result):
                         for k, v in part['accuracy'].items())
         lines.extend(textwrap.wrap(f'accuracy against the scene truth: {acc}', 96,
                                    initial_indent='  ', subsequent_indent='    '))
+    real = result.get('real_frames')
+    if real is not None:
+        if not real.get('available'):
+            lines.append(f'real frames: not run ({real.get("reason")})')
+        else:
+            lines.append(f'real frames at {real["size"]}, one core (median ms over '
+                         f'{real["frames"]} water-set frames, through Pipeline): ' + ', '.join(
+                             f'{k} {_fmt(v)}' for k, v in real['stages'].items())
+                         + f'; whole vision step {_fmt(real["total_ms"])}')
     graph = result.get('graph')
     if graph is not None:
         if not graph.get('available'):

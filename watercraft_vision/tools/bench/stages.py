@@ -1,7 +1,8 @@
 """Stage timings on one core against the baselines, on synthetic scenes with truth.
 
 ``cv2.setNumThreads(1)``; at each size: the PSI, the horizon (improved and faithful) against
-OpenCV Canny + HoughLines (``baselines.hough_horizon``), the obstacle step against plain
+OpenCV Canny + HoughLines (``baselines.hough_horizon``), the water model (improved and
+faithful, warm as in a sequence), the obstacle step against plain
 Otsu (``baselines.plain_otsu_obstacles``), and the fast scale sweep against the
 straightforward one (``scalespace.reference_sweep``).  Each comparison is a ratio
 ``baseline_ms / ours_ms`` (above 1: ours is faster), measured in the same run on the same
@@ -24,6 +25,8 @@ from watercraft_vision.core.psi import grey_for_vision
 from watercraft_vision.core.scalespace import fast_sweep
 from watercraft_vision.core.scalespace import reference_sweep
 from watercraft_vision.core.scalespace import sobel_magnitude
+from watercraft_vision.core.water import WaterModel
+from watercraft_vision.core.water import WaterParams
 from watercraft_vision.evaluation.baselines import hough_horizon
 from watercraft_vision.evaluation.baselines import plain_otsu_obstacles
 from watercraft_vision.scenes import make_scene
@@ -127,6 +130,12 @@ def stage_timings(sizes=SIZES, n_scenes=3, repeats=3, include_faithful=True, pro
                         horizon = result
                 if not horizon.found:
                     horizon = horizon_from_points(scene.truth['horizon'], width, height)
+                for name, preset in (('water', 'improved'), ('water_faithful', 'faithful')):
+                    # Warm (the previous frame's start), as in a sequence.
+                    model = WaterModel(WaterParams.preset(preset))
+                    ms, _ = _timed(model.segment, scene.image_rgb, encoding='rgb8', psi=grey,
+                                   horizon=horizon, repeats=repeats)
+                    add(name, ms)
                 truth_bearings = [o['bearing_rad'] for o in scene.truth['obstacles']]
                 for variant in ['improved'] + (['faithful'] if include_faithful else []):
                     detector = ObstacleDetector(variant)
