@@ -444,7 +444,7 @@ def test_image_stream_round_trip(tmp_path):
             bag.write('/img', T0 + i * 33_000_000, Image(width=640, height=480, step=1920,
                                                          encoding='rgb8', data=data))
     back = list(read_messages(tmp_path / 'images'))
-    assert [t for _, t, _, _ in back] == [T0 + i * 33_000_000 for i in range(12)]
+    assert [t for _, _, t, _ in back] == [T0 + i * 33_000_000 for i in range(12)]
     assert [bytes(m.data) for _, _, _, m in back] == frames
 
 
