@@ -19,6 +19,7 @@ from launch.actions import OpaqueFunction
 from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
+
 from watercraft_vision.tools.node_table import CONTROL_NODES
 from watercraft_vision.tools.node_table import VISION_NODES
 

@@ -15,8 +15,8 @@ from rclpy.qos import DurabilityPolicy
 from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
 from std_msgs.msg import Bool
-from std_msgs.msg import Header
 from std_msgs.msg import Float32MultiArray
+from std_msgs.msg import Header
 from std_srvs.srv import Trigger
 
 

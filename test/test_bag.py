@@ -6,8 +6,8 @@ import sys
 
 import pytest
 
-from watercraft_msgs_py.bag import BagError
 from watercraft_msgs_py.bag import bag_info
+from watercraft_msgs_py.bag import BagError
 from watercraft_msgs_py.bag import BagWriter
 from watercraft_msgs_py.bag import ensure_type
 from watercraft_msgs_py.bag import jazzy_typestore

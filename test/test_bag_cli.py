@@ -12,9 +12,9 @@ import pytest
 from watercraft_msgs_py.bag import BagWriter
 from watercraft_msgs_py.bag import read_messages
 from watercraft_msgs_py.bag import read_metadata
-from watercraft_vision.tools.cli import main as watercraft_main
 from watercraft_msgs_py.procs import wait_for_matched
 from watercraft_msgs_py.testing import wait_for
+from watercraft_vision.tools.cli import main as watercraft_main
 
 # Most of these start processes and talk over DDS.
 pytestmark = pytest.mark.graph

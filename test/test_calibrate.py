@@ -2,10 +2,6 @@
 
 import pytest
 
-from watercraft_control.tools.calibrate import calibrate
-from watercraft_control.tools.calibrate import run_wizard
-from watercraft_control.tools.calibrate import WizardAbort
-from watercraft_control.tools.calibrate import WizardSettings
 from watercraft_control.core.calibration import CalibrationError
 from watercraft_control.core.calibration import DETENTS
 from watercraft_control.core.calibration import dump_calibration
@@ -16,6 +12,10 @@ from watercraft_control.core.kta290 import KTA290
 from watercraft_control.core.kta290 import open_serial
 from watercraft_control.sim.stepper_sim import make_true_calibration
 from watercraft_control.sim.stepper_sim import StepperSimulator
+from watercraft_control.tools.calibrate import calibrate
+from watercraft_control.tools.calibrate import run_wizard
+from watercraft_control.tools.calibrate import WizardAbort
+from watercraft_control.tools.calibrate import WizardSettings
 from watercraft_msgs_py.testing import wait_for
 
 FAST = WizardSettings(sweep_from=-115, sweep_to=190, increment=1,

@@ -8,10 +8,10 @@ from hypothesis import strategies as st
 import numpy as np
 import pytest
 
+from watercraft_msgs_py import frames
 from watercraft_vision.core.camera import CameraModel
 from watercraft_vision.core.camera import horizon_distance_m
 from watercraft_vision.core.camera import range_on_flat_sea
-from watercraft_msgs_py import frames
 
 
 def test_bearing_is_positive_left_of_the_optical_axis():

@@ -5,9 +5,8 @@ from pathlib import Path
 import shutil
 import signal
 
-import pytest
-
 from exit_probe import ExitProbe
+import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -19,8 +19,8 @@ import pytest
 import yaml
 
 from watercraft_control.core.link.keys import write_key_file
-from watercraft_msgs_py.netns import NetnsPair
 from watercraft_msgs_py.netns import netns_unavailable_reason
+from watercraft_msgs_py.netns import NetnsPair
 from watercraft_msgs_py.ros_env import isolated_ros_env
 
 CHROMIUM = shutil.which('chromium') or '/usr/bin/chromium'

@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 
 from watercraft_vision.evaluation import boxes as eb
+
+
 def test_iou_matrix_values():
     iou = eb.iou_matrix([[0, 0, 10, 10], [100, 100, 5, 5]], [[5, 0, 10, 10]])
     assert iou[0, 0] == pytest.approx(50 / 150)

@@ -3,12 +3,14 @@
 import json
 import math
 
+from conftest import shared_data_or_skip
 import cv2
 import numpy as np
 import pytest
 
-from conftest import shared_data_or_skip
 from watercraft_vision.evaluation import horizon as ev
+
+
 def write_jsonl(path, rows):
     path.write_text(''.join(json.dumps(r) + '\n' for r in rows))
     return path
@@ -147,9 +149,9 @@ def test_bad_files(tmp_path):
 def test_real_infrared_horizon():
     """horizon/infml_hdd_ir as a sequence (the detector's temporal prior on), all frames."""
     folder = shared_data_or_skip('horizon', 'infml_hdd_ir')
-    from watercraft_vision.tools.detect import read_image
     from watercraft_vision.core.horizon import HorizonDetector
     from watercraft_vision.core.psi import grey_for_vision
+    from watercraft_vision.tools.detect import read_image
 
     labels = sorted(ev.read_jsonl(folder / 'labels.jsonl'), key=lambda label: label['image'])
     detector = HorizonDetector()

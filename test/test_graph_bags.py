@@ -11,8 +11,8 @@ import pytest
 
 from watercraft_vision.tools.replay import params_from_truth
 from watercraft_vision.tools.replay import run_replay
-from watercraft_vision.tools.replay import summarise
 from watercraft_vision.tools.replay import truth_sidecar
+from watercraft_vision.tools.replay_summary import summarise
 
 BAGS = Path(__file__).resolve().parent.parent / 'bags'
 NAMES = sorted(p.name for p in BAGS.iterdir() if (p / 'metadata.yaml').is_file())

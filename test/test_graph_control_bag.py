@@ -19,11 +19,11 @@ from thrust_operator import NeutralFirst
 
 from watercraft_control.core.mixer import mix_skid_steer
 from watercraft_control.core.mixer import twist_to_throttle_steering
+from watercraft_control.core.thrust_logic import ThrustConfig
+from watercraft_control.core.thrust_logic import ThrustController
 from watercraft_control.nodes.thrust_node import PARAMETERS as THRUST_PARAMETERS
 from watercraft_control.sim.compass_sim import RecordedProfile
 from watercraft_control.sim.world import SimWorld
-from watercraft_control.core.thrust_logic import ThrustConfig
-from watercraft_control.core.thrust_logic import ThrustController
 from watercraft_msgs_py.procs import NodeProcess
 from watercraft_msgs_py.procs import wait_for_node
 from watercraft_msgs_py.testing import spin_until
@@ -65,9 +65,9 @@ def model_detents(commands, t_end_s, step_s=0.01):
 
 @pytest.mark.graph
 def test_bag_headings_and_commands_through_the_control_nodes(ros_context, executor, tmp_path):
+    from geometry_msgs.msg import Twist
     import rclpy
     from rclpy.context import Context
-    from geometry_msgs.msg import Twist
     from std_msgs.msg import Float64
     from std_msgs.msg import Int8MultiArray
 

@@ -6,8 +6,8 @@ import cv2
 import numpy as np
 import pytest
 
-from watercraft_vision.core.camera import CameraModel
 from watercraft_vision.core import horizon as hz
+from watercraft_vision.core.camera import CameraModel
 from watercraft_vision.core.psi import grey_for_vision
 from watercraft_vision.evaluation.baselines import hough_horizon
 from watercraft_vision.scenes import make_scene

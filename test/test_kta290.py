@@ -12,9 +12,9 @@ from watercraft_control.core.kta290 import open_serial
 from watercraft_control.core.kta290 import parse_reply
 from watercraft_control.core.kta290 import ProtocolConfig
 from watercraft_control.core.switch_drive import SwitchDrive
-from watercraft_control.sim.stepper_sim import StepperSimulator
 from watercraft_control.core.thrust_logic import ThrustConfig
 from watercraft_control.core.thrust_logic import ThrustController
+from watercraft_control.sim.stepper_sim import StepperSimulator
 from watercraft_msgs_py.testing import wait_for
 
 

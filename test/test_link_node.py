@@ -35,8 +35,8 @@ class Boat:
     def __init__(self, context, key_file, port):
         import threading
 
-        import rclpy
         from geometry_msgs.msg import Twist
+        import rclpy
         from rclpy.executors import MultiThreadedExecutor
         from std_msgs.msg import Bool
         from std_msgs.msg import Header

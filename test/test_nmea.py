@@ -6,6 +6,7 @@ from hypothesis import strategies as st
 import pytest
 
 from watercraft_control.core import nmea
+
 # From the Honeywell HMR3000 manual.
 HMR3000_VECTORS = [
     ('$HCHDG,85.8,0.0,E,0.0,E*77', 'HDG', 85.8, 0.0, 0.0),

@@ -5,8 +5,8 @@ import shutil
 import subprocess
 import sys
 
-from rclpy.parameter import Parameter
 import pytest
+from rclpy.parameter import Parameter
 import yaml
 
 from watercraft_msgs_py.params import ALLOW_RUNTIME_CHANGES

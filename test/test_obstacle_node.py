@@ -2,9 +2,10 @@
 
 import math
 
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point32
-from geometry_msgs.msg import PoseArray
 from geometry_msgs.msg import PolygonStamped
+from geometry_msgs.msg import PoseArray
 import numpy as np
 import pytest
 from rclpy.node import Node
@@ -13,19 +14,18 @@ from sensor_msgs.msg import CameraInfo
 from sensor_msgs.msg import Image
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import Float64
-
-from diagnostic_msgs.msg import DiagnosticArray
 from test_obstacles import as_u8
 from test_obstacles import sea
 from test_obstacles import with_boat
+
 from watercraft_msgs_py import frames
 from watercraft_msgs_py import topics
-from watercraft_vision.core.camera import CameraModel
 from watercraft_msgs_py.image import array_to_image
 from watercraft_msgs_py.image import image_to_array
 from watercraft_msgs_py.qos import IMAGE_QOS
 from watercraft_msgs_py.qos import LATCHED_QOS
 from watercraft_msgs_py.testing import spin_until
+from watercraft_vision.core.camera import CameraModel
 from watercraft_vision.nodes.obstacle_node import ObstacleNode
 
 W, H, HORIZON_ROW = 640, 480, 200.0

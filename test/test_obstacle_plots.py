@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from watercraft_vision.drawing.overlay import draw_obstacles
-from watercraft_vision.drawing.plots import plot_otsu_trace
 from watercraft_vision.core.obstacles import Obstacle
 from watercraft_vision.core.obstacles import ObstacleResult
+from watercraft_vision.drawing.overlay import draw_obstacles
+from watercraft_vision.drawing.plots import plot_otsu_trace
 
 
 def result_with_one():

@@ -6,16 +6,16 @@ Skipped with a message where ../shared/data is absent.  Images are reduced to 12
 
 import json
 
+from conftest import shared_data_or_skip
 import cv2
 import numpy as np
 import pytest
 
-from conftest import shared_data_or_skip
-from watercraft_vision.evaluation.boxes import evaluate_image
 from watercraft_vision.core.horizon import detect_horizon
 from watercraft_vision.core.horizon import horizon_from_points
-from watercraft_vision.evaluation.baselines import plain_otsu_obstacles
 from watercraft_vision.core.obstacles import ObstacleDetector
+from watercraft_vision.evaluation.baselines import plain_otsu_obstacles
+from watercraft_vision.evaluation.boxes import evaluate_image
 
 pytestmark = pytest.mark.slow
 

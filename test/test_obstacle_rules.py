@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from watercraft_vision.core.camera import CameraModel
-from watercraft_vision.evaluation.boxes import iou_matrix
 from watercraft_vision.core.horizon import horizon_from_points
 from watercraft_vision.core.obstacles import component_stats
 from watercraft_vision.core.obstacles import dark_bodies
@@ -18,6 +17,7 @@ from watercraft_vision.core.obstacles import is_glint_field
 from watercraft_vision.core.obstacles import merge_boxes
 from watercraft_vision.core.obstacles import ObstacleDetector
 from watercraft_vision.core.obstacles import water_range
+from watercraft_vision.evaluation.boxes import iou_matrix
 
 W, H, HORIZON_ROW = 640, 480, 200
 CAMERA = CameraModel.from_fov(W, H, 60.0)

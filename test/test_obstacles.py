@@ -8,7 +8,6 @@ import pytest
 
 from watercraft_vision.core.camera import CameraModel
 from watercraft_vision.core.camera import horizon_distance_m
-from watercraft_vision.evaluation.boxes import iou_matrix
 from watercraft_vision.core.horizon import horizon_from_points
 from watercraft_vision.core.obstacles import locate_box
 from watercraft_vision.core.obstacles import Obstacle
@@ -17,6 +16,7 @@ from watercraft_vision.core.obstacles import obstacle_scan_ranges
 from watercraft_vision.core.obstacles import ObstacleDetector
 from watercraft_vision.core.obstacles import ObstacleParams
 from watercraft_vision.core.obstacles import water_mask_below
+from watercraft_vision.evaluation.boxes import iou_matrix
 
 W, H, HORIZON_ROW = 640, 480, 200.0
 

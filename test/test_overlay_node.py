@@ -133,9 +133,9 @@ def test_the_overlay_marks_horizon_and_boxes_without_touching_input(scene):
 def _messages(scene, stamp_s=5):
     from builtin_interfaces.msg import Time
     from geometry_msgs.msg import Point32
+    from geometry_msgs.msg import PolygonStamped
     from geometry_msgs.msg import Pose
     from geometry_msgs.msg import PoseArray
-    from geometry_msgs.msg import PolygonStamped
     from sensor_msgs.msg import CameraInfo
     from sensor_msgs.msg import Image
     from std_msgs.msg import Header
@@ -162,12 +162,12 @@ def _messages(scene, stamp_s=5):
 
 class _Rig:
     def __init__(self, executor, ros_context, **params):
+        from geometry_msgs.msg import PolygonStamped
+        from geometry_msgs.msg import PoseArray
         from rclpy.node import Node
         from rclpy.parameter import Parameter
         from sensor_msgs.msg import CameraInfo
         from sensor_msgs.msg import Image
-        from geometry_msgs.msg import PolygonStamped
-        from geometry_msgs.msg import PoseArray
         from std_msgs.msg import Float64
 
         from watercraft_msgs_py import qos

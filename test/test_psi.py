@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from watercraft_vision.core import psi
+
 M = np.array([[0.412453, 0.212671, 0.019334],
               [0.357580, 0.715160, 0.119193],
               [0.180423, 0.072169, 0.950227]])

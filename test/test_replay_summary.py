@@ -7,8 +7,8 @@ from geometry_msgs.msg import PolygonStamped
 from sensor_msgs.msg import Image
 
 from watercraft_msgs_py.bag import BagWriter
-from watercraft_vision.tools.replay import compare_with_truth
-from watercraft_vision.tools.replay import summarise
+from watercraft_vision.tools.replay_summary import compare_with_truth
+from watercraft_vision.tools.replay_summary import summarise
 
 NS = '/watercraft'
 

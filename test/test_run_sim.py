@@ -3,7 +3,6 @@
 import time
 
 import pytest
-
 from thrust_operator import NeutralFirst
 
 from watercraft_control.tools.teleop import parse_script
@@ -63,8 +62,8 @@ def test_teleop_drops_its_command_on_a_kill_and_shows_the_state():
 
 @pytest.mark.graph
 def test_teleop_publishes_zero_at_once_on_a_kill(ros_context, executor):
-    import rclpy
     from geometry_msgs.msg import Twist
+    import rclpy
     from std_msgs.msg import Bool
 
     from watercraft_control.tools.teleop import TeleopPublisher
@@ -102,8 +101,8 @@ def test_teleop_script_parsing():
 
 @pytest.mark.graph
 def test_run_sim_drives_kills_and_rearms_the_boat(ros_context, executor, tmp_path):
-    import rclpy
     from geometry_msgs.msg import Twist
+    import rclpy
     from std_msgs.msg import Bool
     from std_msgs.msg import Float64
     from std_msgs.msg import Int8MultiArray

@@ -16,8 +16,8 @@ class Probe:
     """A node that records safety/kill, safety/relay and /diagnostics and calls services."""
 
     def __init__(self, executor, context):
-        import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
+        import rclpy
         from std_msgs.msg import Bool
         from std_srvs.srv import Trigger
 

@@ -8,6 +8,9 @@ import pytest
 
 from watercraft_vision.core import scalespace as ss
 from watercraft_vision.core.otsu import threshold_otsu
+from watercraft_vision.core.tiled_sweep import column_quantile
+
+
 def texture(shape, seed, sigma=1.5, mean=110.0, std=12.0):
     """A continuous random texture (blurred white noise), like water or grass."""
     rng = np.random.default_rng(seed)
@@ -235,5 +238,5 @@ def test_column_quantile_matches_numpy():
     for rows in (1, 2, 3, 7, 40):
         values = rng.random((rows, 5))
         for q in (0.0, 0.25, 0.5, 0.9, 1.0):
-            np.testing.assert_allclose(ss.column_quantile(values, q),
+            np.testing.assert_allclose(column_quantile(values, q),
                                        np.quantile(values, q, axis=0), rtol=0, atol=1e-12)

@@ -9,8 +9,8 @@ from watercraft_control.core.link.shore_view import ShoreView
 from watercraft_control.shore.cli import Operator
 from watercraft_control.shore.cli import parse_script
 from watercraft_control.shore.cli import status_line
-from watercraft_msgs_py.udp_impairment import UdpImpairment
 from watercraft_msgs_py.testing import wait_for
+from watercraft_msgs_py.udp_impairment import UdpImpairment
 
 
 class RecordingStation:

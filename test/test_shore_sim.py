@@ -116,9 +116,9 @@ def test_heartbeat_at_rate_and_cues(executor, ros_context):
 
 @pytest.mark.graph
 def test_services_against_a_real_safety_node(executor, ros_context):
-    from watercraft_control.nodes.safety_node import SafetyNode
-
     from rclpy.parameter import Parameter
+
+    from watercraft_control.nodes.safety_node import SafetyNode
 
     # No hold-off here: this test is about the calls, not the timing of re-arms.
     node = SafetyNode(context=ros_context,

@@ -4,12 +4,12 @@ import math
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist
+import pytest
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_msgs.msg import Float32MultiArray
 from std_msgs.msg import Int8MultiArray
-import pytest
 from thrust_operator import NeutralFirst
 
 from watercraft_control.tools.thrust_bench import measure_kill_latency

@@ -22,8 +22,8 @@ from watercraft_control.tools.link_rig import boat_env
 from watercraft_control.tools.link_rig import BOAT_PORT
 from watercraft_control.tools.link_rig import console_script
 from watercraft_control.tools.link_rig import TwoHostRig
-from watercraft_msgs_py.netns import NetnsPair
 from watercraft_msgs_py.netns import netns_unavailable_reason
+from watercraft_msgs_py.netns import NetnsPair
 
 pytestmark = [pytest.mark.graph, pytest.mark.timeout(180)]
 
@@ -191,6 +191,7 @@ def test_mavproxy_ground_station_sees_the_boat_arms_and_disarms_it():
             send_until('arm throttle', 'ARMED')
             # the heading as MAVProxy shows it (0 until the compass has been read; the
             # simulated compass turns from 40 degrees)
+
             def headings():
                 return [int(line.split('heading :')[1].split(',')[0]) for line in lines
                         if 'VFR_HUD {' in line]

@@ -39,10 +39,10 @@ def study_boxes(folder, half=None, use_water=False):
     the horizon only, and the improved variant (also along the horizon; with the water mask
     and blobs when ``use_water``).  Scored with the rules of `watercraft eval`.
     """
+    from watercraft_vision.core.obstacles import ObstacleDetector
     from watercraft_vision.core.pipeline import obstacle_water_inputs
     from watercraft_vision.core.pipeline import Pipeline
     from watercraft_vision.evaluation.baselines import plain_otsu_obstacles
-    from watercraft_vision.core.obstacles import ObstacleDetector
     rows = [json.loads(line) for line in open(folder / 'labels.jsonl', encoding='utf-8')
             if line.strip()]
     if half:

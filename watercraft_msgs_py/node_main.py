@@ -22,6 +22,7 @@ from watercraft_msgs_py.topics import DEFAULT_NAMESPACE
 
 START_UP_REFUSED = 2    # exit status of a process that refused its parameters
 
+
 def _sigterm_as_interrupt(signum, frame):
     raise KeyboardInterrupt
 

@@ -10,7 +10,6 @@ import random
 import sys
 import tempfile
 
-
 LAN_OPT_IN = 'WATERCRAFT_DDS_LAN'
 DISCOVERY_RANGE = 'ROS_AUTOMATIC_DISCOVERY_RANGE'
 

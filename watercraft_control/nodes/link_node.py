@@ -65,6 +65,7 @@ from watercraft_msgs_py.qos import TOLERANT_SUB_QOS
 
 STATUS_REPEAT_S = 3.0
 
+
 def parse_peers(text):
     """``'10.0.0.2:14550, shore:14551'`` -> ``[('10.0.0.2', 14550), ('shore', 14551)]``."""
     peers = []

@@ -44,6 +44,7 @@ from watercraft_msgs_py.qos import LATCHED_QOS
 from watercraft_msgs_py.qos import LATEST_COMMAND_QOS
 from watercraft_msgs_py.qos import RELIABLE_SENSOR_QOS
 
+
 def _below_half(value):
     if value >= 0.5:
         raise ValueError(f'hysteresis must be below 0.5 detent, got {value!r}')

@@ -27,8 +27,8 @@ from watercraft_msgs_py.diagnostics import ErrorCounter
 from watercraft_msgs_py.diagnostics import HealthReport
 from watercraft_msgs_py.diagnostics import LEVEL_NAMES
 from watercraft_msgs_py.diagnostics import to_diagnostic_array
-from watercraft_msgs_py.image import ImageFormatError
 from watercraft_msgs_py.image import image_to_array
+from watercraft_msgs_py.image import ImageFormatError
 from watercraft_msgs_py.image import to_rgb
 from watercraft_msgs_py.node_main import node_main_for
 from watercraft_msgs_py.params import NodeParameters

@@ -133,18 +133,18 @@ class ShoreSimulator:
     # -- life cycle ----------------------------------------------------------------------
     def start(self):
         """Create the node and start publishing; returns self."""
+        from diagnostic_msgs.msg import DiagnosticArray
         import rclpy
         from rclpy.clock import Clock
         from rclpy.clock import ClockType
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
-        from diagnostic_msgs.msg import DiagnosticArray
         from std_msgs.msg import Bool
         from std_msgs.msg import Header
         from std_srvs.srv import Trigger
 
-        from watercraft_msgs_py.qos import heartbeat_qos
         from watercraft_msgs_py import topics
+        from watercraft_msgs_py.qos import heartbeat_qos
         from watercraft_msgs_py.qos import LATCHED_QOS
 
         if self.node is not None:

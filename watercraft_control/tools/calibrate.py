@@ -28,8 +28,8 @@ from pathlib import Path
 import sys
 import time
 
-from watercraft_control.core.calibration import CalibrationError
 from watercraft_control.core.calibration import Calibration
+from watercraft_control.core.calibration import CalibrationError
 from watercraft_control.core.calibration import DETENTS
 from watercraft_control.core.calibration import dump_calibration
 from watercraft_control.core.calibration import load_calibration

@@ -4,9 +4,9 @@ Each simulator or tool module provides ``register(subparsers)``; adding one is a
 tuples below.
 """
 
+from watercraft_control.shore import cli as shore_cli
 from watercraft_control.sim import compass_sim
 from watercraft_control.sim import shore_sim
-from watercraft_control.shore import cli as shore_cli
 from watercraft_control.sim import stepper_sim
 from watercraft_control.tools import calibrate
 from watercraft_control.tools import teleop

@@ -26,8 +26,8 @@ def main(argv=None):
     if not args.rate > 0:
         parser.error('--rate must be > 0')
 
-    import rclpy
     from geometry_msgs.msg import Twist
+    import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
     from std_msgs.msg import Float32MultiArray

@@ -337,6 +337,7 @@ class KillChain:
             self._commanding.set()
             # The boat can be killed again meanwhile (a stall of a loaded machine trips the
             # safety node's own watchdog): then re-arm and wait again.
+
             def moving_or_killed():
                 moving = self.motion_since(armed_at)
                 if moving:

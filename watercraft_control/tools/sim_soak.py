@@ -30,8 +30,8 @@ class SoakOperator:
     """Drives a running graph and counts its kills (its own rclpy context)."""
 
     def __init__(self, namespace):
-        import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
+        import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
         from std_msgs.msg import Bool

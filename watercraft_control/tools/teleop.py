@@ -87,8 +87,8 @@ class TeleopPublisher:
 
     def __init__(self, state, namespace=T.DEFAULT_NAMESPACE, rate_hz=10.0, context=None,
                  on_kill_change=None):
-        import rclpy
         from geometry_msgs.msg import Twist
+        import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from std_msgs.msg import Bool
 
@@ -181,6 +181,7 @@ def teleop_command(args):
         steps = parse_script(args.script) if args.script else None
     except ValueError as exc:
         raise CommandError(str(exc)) from None
+
     def show(state):
         print(state.describe(), flush=True)
 

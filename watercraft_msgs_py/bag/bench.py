@@ -83,8 +83,8 @@ def write_stream(path, rate_hz, seconds, policy, started=None, stats=None, types
 
 def counter_typestore():
     """A type store with only ``std_msgs/msg/UInt64`` (quick to build, unlike Jazzy's)."""
-    from rosbags.typesys import get_typestore
     from rosbags.typesys import get_types_from_msg
+    from rosbags.typesys import get_typestore
     from rosbags.typesys import Stores
 
     store = get_typestore(Stores.EMPTY)

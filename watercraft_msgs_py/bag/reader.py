@@ -22,11 +22,11 @@ import sys
 import zlib
 
 from watercraft_msgs_py.bag.errors import BagError
-from watercraft_msgs_py.bag.msgtypes import ensure_type
-from watercraft_msgs_py.bag.msgtypes import message_class
 from watercraft_msgs_py.bag.mcap_records import FOOTER_SIZE
 from watercraft_msgs_py.bag.mcap_records import MAGIC as MCAP_MAGIC
 from watercraft_msgs_py.bag.mcap_records import OP_FOOTER
+from watercraft_msgs_py.bag.msgtypes import ensure_type
+from watercraft_msgs_py.bag.msgtypes import message_class
 from watercraft_msgs_py.bag.scan import scan_mcap
 
 if sys.version_info >= (3, 14):

@@ -70,8 +70,8 @@ class RecoveryResult:
 
 
 def _qos_of(channel):
-    import yaml
     from rosbags.rosbag2.metadata import parse_qos
+    import yaml
 
     try:
         offered = yaml.safe_load(channel.metadata.get('offered_qos_profiles', '') or '[]')

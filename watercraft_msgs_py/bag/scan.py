@@ -37,9 +37,9 @@ from watercraft_msgs_py.bag.mcap_records import FOOTER_SIZE
 from watercraft_msgs_py.bag.mcap_records import KNOWN_OPS
 from watercraft_msgs_py.bag.mcap_records import MAGIC
 from watercraft_msgs_py.bag.mcap_records import Malformed
+from watercraft_msgs_py.bag.mcap_records import OP_ATTACHMENT
 from watercraft_msgs_py.bag.mcap_records import OP_CHANNEL
 from watercraft_msgs_py.bag.mcap_records import OP_CHUNK
-from watercraft_msgs_py.bag.mcap_records import OP_ATTACHMENT
 from watercraft_msgs_py.bag.mcap_records import OP_CHUNK_INDEX
 from watercraft_msgs_py.bag.mcap_records import OP_DATA_END
 from watercraft_msgs_py.bag.mcap_records import OP_FOOTER

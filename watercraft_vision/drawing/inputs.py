@@ -17,9 +17,9 @@ from types import SimpleNamespace
 import cv2
 import numpy as np
 
+from watercraft_msgs_py.frames import enu_yaw_to_heading_deg
 from watercraft_vision.core.camera import CameraModel
 from watercraft_vision.core.components import boxes_from_mask
-from watercraft_msgs_py.frames import enu_yaw_to_heading_deg
 from watercraft_vision.core.horizon import horizon_from_points
 from watercraft_vision.core.horizon import HorizonResult
 from watercraft_vision.core.obstacles import Obstacle

@@ -71,7 +71,6 @@ def hough_horizon(grey, max_tilt_deg=30.0, canny=(20, 60), blur_sigma=1.0,
                          np.zeros((0, 2)), None, 0.0, 'hough')
 
 
-
 def plain_otsu_mask(grey, horizon, margin_px=2.0, bins=255):
     """Boundary mask by plain Otsu at zero scale below the horizon.
 

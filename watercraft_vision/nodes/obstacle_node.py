@@ -6,20 +6,18 @@ Thin ROS glue around ``watercraft_vision.core.obstacles.ObstacleDetector``.
 from collections import OrderedDict
 import math
 
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PolygonStamped
 from geometry_msgs.msg import Pose
 from geometry_msgs.msg import PoseArray
-from geometry_msgs.msg import PolygonStamped
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo
 from sensor_msgs.msg import Image
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import Float64
 
-from diagnostic_msgs.msg import DiagnosticArray
 from watercraft_msgs_py import frames
 from watercraft_msgs_py import topics
-from watercraft_vision.core.camera import CameraModel
-from watercraft_vision.core.camera import horizon_distance_m
 from watercraft_msgs_py.diagnostics import ErrorCounter
 from watercraft_msgs_py.diagnostics import HealthReport
 from watercraft_msgs_py.diagnostics import OK
@@ -38,6 +36,8 @@ from watercraft_msgs_py.qos import CAMERA_INFO_SUB_QOS
 from watercraft_msgs_py.qos import IMAGE_QOS
 from watercraft_msgs_py.qos import TOLERANT_SUB_QOS
 from watercraft_msgs_py.qos import VISION_OUTPUT_QOS
+from watercraft_vision.core.camera import CameraModel
+from watercraft_vision.core.camera import horizon_distance_m
 
 
 def detector_for(values):

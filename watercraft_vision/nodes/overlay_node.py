@@ -12,15 +12,14 @@ from sensor_msgs.msg import Image
 from std_msgs.msg import Float64
 
 from watercraft_msgs_py import topics
-from watercraft_vision.core.camera import CameraModel
 from watercraft_msgs_py.diagnostics import ErrorCounter
 from watercraft_msgs_py.diagnostics import HealthReport
 from watercraft_msgs_py.diagnostics import to_diagnostic_array
 from watercraft_msgs_py.diagnostics import WARN
 from watercraft_msgs_py.frames import quaternion_to_yaw
 from watercraft_msgs_py.image import array_to_image
-from watercraft_msgs_py.image import ImageFormatError
 from watercraft_msgs_py.image import image_to_array
+from watercraft_msgs_py.image import ImageFormatError
 from watercraft_msgs_py.image import to_rgb
 from watercraft_msgs_py.node_main import node_main_for
 from watercraft_msgs_py.params import LIVE
@@ -31,6 +30,7 @@ from watercraft_msgs_py.qos import CAMERA_INFO_SUB_QOS
 from watercraft_msgs_py.qos import IMAGE_QOS
 from watercraft_msgs_py.qos import IMAGE_RELIABLE_QOS
 from watercraft_msgs_py.qos import TOLERANT_SUB_QOS
+from watercraft_vision.core.camera import CameraModel
 from watercraft_vision.drawing import inputs as overlay_inputs
 from watercraft_vision.drawing.overlay import draw_overlay
 

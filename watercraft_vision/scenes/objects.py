@@ -15,7 +15,6 @@ from watercraft_msgs_py.frames import bearing_from_north_deg
 from watercraft_msgs_py.frames import heading_deg_to_enu_yaw
 from watercraft_vision.core.camera import EARTH_RADIUS_M
 
-
 OBSTACLE_KINDS = ('buoy', 'boat', 'swimmer')
 
 

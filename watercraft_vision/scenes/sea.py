@@ -14,7 +14,6 @@ from watercraft_vision.core.camera import EARTH_RADIUS_M
 from watercraft_vision.scenes.geometry import horizon_dip_rad
 from watercraft_vision.scenes.sky import sky_colour
 
-
 GRAVITY = 9.81
 
 

@@ -19,7 +19,6 @@ from watercraft_vision.scenes.objects import obstacle_parts
 from watercraft_vision.scenes.objects import ObstacleSpec
 from watercraft_vision.scenes.sea import wave_field
 
-
 WATER_KINDS = ('sea', 'lake')
 SEA_STATES = ('calm', 'rough')
 

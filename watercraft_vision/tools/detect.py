@@ -131,8 +131,8 @@ def bag_frames(path, topic=None):
     from watercraft_msgs_py.bag import bag_info
     from watercraft_msgs_py.bag import BagError
     from watercraft_msgs_py.bag import read_messages
-    from watercraft_vision.core.camera import CameraModel
     from watercraft_msgs_py.image import image_to_array
+    from watercraft_vision.core.camera import CameraModel
 
     try:
         info = bag_info(path, scan=False)

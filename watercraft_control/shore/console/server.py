@@ -24,8 +24,8 @@ import asyncio
 import itertools
 import json
 import math
-import signal
 from pathlib import Path
+import signal
 import threading
 import time
 

@@ -141,8 +141,6 @@ def refine_edge(gy: np.ndarray, intercept: float, slope: float, sign: float, ban
     return xs[keep].astype(float), (r0 + delta)[keep].astype(float), peak[keep]
 
 
-
-
 def _mean_var(n: np.ndarray, t1: np.ndarray,
               t2: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     n = np.maximum(n, 1.0)     # empty bands are scored 0 by the caller

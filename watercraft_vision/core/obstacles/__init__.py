@@ -5,8 +5,8 @@ presets), the intensity rules (rules), where obstacles lie (geometry) and boxes 
 (boxes).  Pure core: numpy and OpenCV, no rclpy.
 """
 
-from watercraft_vision.core.obstacles.boxes import boxes_of_mask
 from watercraft_vision.core.components import component_stats
+from watercraft_vision.core.obstacles.boxes import boxes_of_mask
 from watercraft_vision.core.obstacles.boxes import merge_boxes
 from watercraft_vision.core.obstacles.detector import ObstacleDetector
 from watercraft_vision.core.obstacles.detector import row_normalised

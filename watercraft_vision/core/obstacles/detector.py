@@ -10,8 +10,8 @@ import numpy as np
 
 from watercraft_vision.core import scalespace as ss
 from watercraft_vision.core.camera import CameraModel
-from watercraft_vision.core.obstacles.boxes import boxes_of_mask
 from watercraft_vision.core.components import component_stats
+from watercraft_vision.core.obstacles.boxes import boxes_of_mask
 from watercraft_vision.core.obstacles.boxes import merge_boxes
 from watercraft_vision.core.obstacles.geometry import obstacle_from_box
 from watercraft_vision.core.obstacles.geometry import polygon_mask
@@ -22,6 +22,7 @@ from watercraft_vision.core.obstacles.result import ObstacleResult
 from watercraft_vision.core.obstacles.rules import dark_bodies
 from watercraft_vision.core.obstacles.rules import is_glint_field
 from watercraft_vision.core.obstacles.rules import water_range
+from watercraft_vision.core.tiled_sweep import tiled_sweep
 
 
 def row_normalised(gradient, region, band_px=16, floor=1e-3):
@@ -177,7 +178,7 @@ class ObstacleDetector:
 
     def _tiled(self, grad, region):
         p = self.params
-        ts = ss.tiled_sweep(grad, region, int(p.tile_px), p.scales, int(p.bins),
+        ts = tiled_sweep(grad, region, int(p.tile_px), p.scales, int(p.bins),
                             float(p.min_rise_bins), float(p.tile_min_fill),
                             contrast=p.tile_contrast, grow_contrast=p.tile_grow_contrast)
         scales = np.asarray(ts.scales)

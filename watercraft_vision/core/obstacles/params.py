@@ -63,7 +63,7 @@ class ObstacleParams:
     row_band_px : int
         Rows of the band the mean texture gradient is taken over (``row_normalised``).
     tile_px : int
-        Tile side of the per-tile sweep (``scalespace.tiled_sweep``).
+        Tile side of the per-tile sweep (``tiled_sweep.tiled_sweep``).
     tile_min_fill : float
         Tiles with less than this share of water pixels are skipped.
     tile_contrast : float

@@ -5,6 +5,7 @@ from dataclasses import field
 
 import numpy as np
 
+
 @dataclass
 class Obstacle:
     """One obstacle standing on (or in) the water.

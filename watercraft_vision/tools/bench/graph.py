@@ -12,12 +12,12 @@ import tempfile
 import threading
 import time
 
+from builtin_interfaces.msg import Time
 import numpy as np
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from builtin_interfaces.msg import Time
 from sensor_msgs.msg import CameraInfo
 from sensor_msgs.msg import Image
 
