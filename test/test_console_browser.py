@@ -19,6 +19,7 @@ import pytest
 import yaml
 
 from watercraft_control.core.link.keys import write_key_file
+from watercraft_control.tools.console_bench import headless_chromium
 from watercraft_msgs_py.netns import netns_unavailable_reason
 from watercraft_msgs_py.netns import NetnsPair
 from watercraft_msgs_py.ros_env import isolated_ros_env
@@ -63,21 +64,6 @@ def wait_for(predicate, timeout_s, what):
             return last
         time.sleep(0.1)
     raise AssertionError(f'timed out after {timeout_s} s waiting for {what} (last: {last!r})')
-
-
-def _browser():
-    from selenium import webdriver
-    from selenium.webdriver.chrome.options import Options
-    from selenium.webdriver.chrome.service import Service
-
-    options = Options()
-    options.binary_location = CHROMIUM
-    for arg in ('--headless=new', '--no-sandbox', '--disable-gpu', '--disable-quic',
-                '--no-first-run', '--disable-background-networking',
-                '--disable-component-update', '--disable-sync', '--window-size=1400,1000',
-                '--disable-dev-shm-usage'):
-        options.add_argument(arg)
-    return webdriver.Chrome(service=Service(CHROMEDRIVER), options=options)
 
 
 @pytest.fixture
@@ -158,7 +144,7 @@ def test_console_shows_the_boat_and_kills_it(boat_and_shore):
 
     pair, tmp_path = boat_and_shore
     with pair.enter(pair.shore):
-        driver = _browser()
+        driver = headless_chromium()
         try:
             driver.get(f'http://127.0.0.1:{CONSOLE_PORT}/')
             # the live picture and heading from the boat

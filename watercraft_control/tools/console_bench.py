@@ -62,7 +62,9 @@ def unavailable_reason():
     return ''
 
 
-def _browser():
+def headless_chromium():
+    """Debian's chromium, headless, driven by selenium (as root: no sandbox; no background
+    networking, which this closed network would refuse)."""
     from selenium import webdriver
     from selenium.webdriver.chrome.options import Options
     from selenium.webdriver.chrome.service import Service
@@ -114,7 +116,7 @@ def run_bench(trials=20, loss_pct=5.0, delay_ms=50.0, jitter_ms=20.0, cpu_window
         cpu = None
         try:
             with rig.pair.enter(rig.pair.shore):
-                driver = _browser()
+                driver = headless_chromium()
                 try:
                     driver.get(f'http://127.0.0.1:{CONSOLE_PORT}/')
                     _wait(lambda: driver.execute_script(
