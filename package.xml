@@ -4,9 +4,10 @@
   <name>watercraft</name>
   <version>0.1.0</version>
   <description>
-    Onboard software of a small robotic boat: pseudo spectra images, horizon by moment
-    ellipses, obstacles by Otsu's threshold across scale-space, a fluxgate compass driver,
-    differential thrust through stepper-turned rotary switches, and a shore kill switch.
+    Onboard software of a small robotic boat and its shore station: pseudo spectra images,
+    the horizon, the free water, obstacles by Otsu's threshold across scale-space, a fluxgate
+    compass driver, differential thrust through stepper-turned rotary switches, a shore kill
+    switch, a signed MAVLink 2 shore link and an operator console in a browser.
   </description>
   <maintainer email="watercraft@example.org">watercraft maintainers</maintainer>
   <license>Apache-2.0</license>
@@ -24,10 +25,12 @@
   <exec_depend>python3-serial</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-aiohttp</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
-  <!-- rosbags and mcap (bag tools, replay, the simulation) have no rosdep key: the README's
-       "Running on the boat" installs them with pip, pinned as in requirements.txt. -->
+  <!-- rosbags, mcap and pymavlink (bag tools, replay, the simulation, the shore link) have
+       no rosdep key: the README's "Running on the boat" installs them with pip, pinned as in
+       requirements.txt. -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
