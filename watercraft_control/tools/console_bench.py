@@ -18,6 +18,7 @@ import json
 import os
 from pathlib import Path
 import shutil
+import socket
 import statistics
 import subprocess
 import sys
@@ -79,6 +80,14 @@ def headless_chromium():
     return webdriver.Chrome(service=Service(shutil.which('chromedriver')), options=options)
 
 
+def _listening(host, port):
+    try:
+        with socket.create_connection((host, port), timeout=0.5):
+            return True
+    except OSError:
+        return False
+
+
 def _wait(predicate, timeout_s, what):
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -92,7 +101,9 @@ def _wait(predicate, timeout_s, what):
 def run_bench(trials=20, loss_pct=5.0, delay_ms=50.0, jitter_ms=20.0, cpu_window_s=20.0,
               out=print):
     """Run the bench; returns a dict of figures (latencies in ms, CPU in % of one core)."""
+    from selenium.webdriver.common.action_chains import ActionChains
     from selenium.webdriver.common.by import By
+    from selenium.webdriver.common.keys import Keys
 
     bag = str(find_share_file('bags', 'turn_crossing'))
     rig = TwoHostRig(station=False)
@@ -116,6 +127,7 @@ def run_bench(trials=20, loss_pct=5.0, delay_ms=50.0, jitter_ms=20.0, cpu_window
         cpu = None
         try:
             with rig.pair.enter(rig.pair.shore):
+                _wait(lambda: _listening('127.0.0.1', CONSOLE_PORT), 60, 'the console')
                 driver = headless_chromium()
                 try:
                     driver.get(f'http://127.0.0.1:{CONSOLE_PORT}/')
@@ -137,10 +149,18 @@ def run_bench(trials=20, loss_pct=5.0, delay_ms=50.0, jitter_ms=20.0, cpu_window
                         _wait(lambda: driver.find_element(By.ID, 'state').text == 'ARMED', 15,
                               'ARMED')
                         start = time.monotonic()
-                        driver.execute_script('neutral();')
-                        time.sleep(0.3)
-                        driver.execute_script("send({type: 'drive', surge: 0.5, yaw: 0});")
-                        rig.wait(lambda: rig.motion_since(start), 15, 'motion')
+                        for attempt in range(5):
+                            # neutral held past thrust_node's neutral_hold_s, then ahead
+                            driver.execute_script('neutral();')
+                            time.sleep(0.6)
+                            for _ in range(5):          # surge 0.5, as an operator would
+                                ActionChains(driver).send_keys(Keys.ARROW_UP).perform()
+                            try:
+                                rig.wait(lambda: rig.motion_since(start), 3, 'motion')
+                                break
+                            except TimeoutError:
+                                if attempt == 4:
+                                    raise
                         driver.find_element(By.ID, 'kill').click()
                         pressed = driver.execute_script('return window.lastKillAt') / 1000.0
                         pressed_mono = pressed - offset
