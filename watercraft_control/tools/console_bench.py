@@ -114,7 +114,10 @@ def run_bench(trials=20, loss_pct=5.0, delay_ms=50.0, jitter_ms=20.0, cpu_window
         rig.spawn_boat('view_stream_node', [str(Path(sys.executable).with_name(
             'view_stream_node')), '--ros-args', '--params-file', str(rig.params_file)],
             rig.env)
-        rig.spawn_boat('camera', _watercraft() + ['bag', 'play', bag, '--loop'], rig.env)
+        # only the camera: the sample bag also holds cmd_vel, which must not drive the boat
+        rig.spawn_boat('camera', _watercraft() + [
+            'bag', 'play', bag, '--loop', '--topics', '/watercraft/camera/image_raw',
+            '/watercraft/camera/camera_info'], rig.env)
         impairment = rig.impair(loss_pct, delay_ms, jitter_ms)
         boat = rig.link_target()
         shore_log = open(rig.dir / 'shore.log', 'w')
