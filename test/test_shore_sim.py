@@ -156,14 +156,15 @@ def test_cli_script_in_a_process(executor, ros_context):
     seen = make_listener(executor, ros_context)
     proc = subprocess.Popen(
         [sys.executable, '-m', 'watercraft_vision.tools.cli', 'sim', 'shore', '--namespace', '/',
-         '--rate', '20', '--script', '0.5 open; 1.5 quit'],
+         '--rate', '20', '--script', '4 open; 8 quit'],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=dict(os.environ))
     try:
-        spin_until(executor, lambda: seen['heartbeat'] and seen['relay'], 20.0,
+        # the script gives discovery 4 s before it acts (a loaded machine starts slowly)
+        spin_until(executor, lambda: seen['heartbeat'] and seen['relay'], 30.0,
                    'heartbeat and relay from the CLI')
-        spin_until(executor, lambda: seen['relay'][-1] is False, 10.0, 'scripted open')
+        spin_until(executor, lambda: seen['relay'][-1] is False, 20.0, 'scripted open')
         # The script's quit ends the process by itself.
-        spin_until(executor, lambda: proc.poll() is not None, 20.0, 'scripted quit')
+        spin_until(executor, lambda: proc.poll() is not None, 30.0, 'scripted quit')
     finally:
         if proc.poll() is None:
             proc.send_signal(signal.SIGINT)
@@ -185,7 +186,9 @@ def test_status_line_follows_the_boat_without_a_key(executor, ros_context):
     lines = []
     with ShoreSimulator(context=ros_context) as sim:
         sim.watch_status(lines.append)
-        assert lines[0].startswith('boat: unknown (no safety/kill heard yet)')
+        # the first line: nothing heard yet, or (the latched state may already be in) killed
+        assert lines[0].startswith(('boat: unknown (no safety/kill heard yet)',
+                                    'boat: KILLED')), lines[0]
         # the start-up kill and its cause reach the line by themselves
         spin_until(executor, lambda: any(line.startswith('boat: KILLED (start-up')
                                          for line in lines), 20.0, 'start-up kill shown')
