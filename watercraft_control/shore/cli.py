@@ -14,6 +14,7 @@ import sys
 import threading
 import time
 
+from watercraft_control.tools.terminal_keys import terminal_keys
 from watercraft_msgs_py.cli import plain_text
 
 # Registration stays cheap (the command table imports this module): pymavlink is imported
@@ -119,22 +120,6 @@ def parse_script(text):
     return sorted(steps)
 
 
-def _keys(stream):
-    if hasattr(stream, 'isatty') and stream.isatty():
-        import termios
-        import tty
-        fd = stream.fileno()
-        saved = termios.tcgetattr(fd)
-        tty.setcbreak(fd)
-        try:
-            while True:
-                yield stream.read(1)
-        finally:
-            termios.tcsetattr(fd, termios.TCSADRAIN, saved)
-    else:
-        yield from iter(lambda: stream.read(1), '')
-
-
 def run_operator(station, steps=None, stream=None, out=print, status_period_s=2.0):
     """Drive ``station`` from a script or from keys.
 
@@ -163,7 +148,7 @@ def run_operator(station, steps=None, stream=None, out=print, status_period_s=2.
                     break
         else:
             out(__doc__.split('\n\n')[2].replace('\n', ' '))
-            for key in _keys(stream or sys.stdin):
+            for key in terminal_keys(stream or sys.stdin):
                 action = KEYS.get(key.lower())
                 if action is None:
                     continue

@@ -17,6 +17,8 @@ import sys
 import threading
 import time
 
+from watercraft_control.tools.terminal_keys import terminal_keys
+
 DEFAULT_RATE_HZ = 10.0
 
 ACTIONS = ('open', 'close', 'stop', 'start', 'kill', 'rearm', 'quit')
@@ -398,19 +400,9 @@ def run_interactive(sim, stream=None, out=print):
     stream = stream or sys.stdin
     out(HELP)
     sim.watch_status(out)
-    restore = None
-    if hasattr(stream, 'isatty') and stream.isatty():
-        import termios
-        import tty
-        fd = stream.fileno()
-        saved = termios.tcgetattr(fd)
-        tty.setcbreak(fd)
-        restore = (fd, saved, termios)
+    keys = terminal_keys(stream)
     try:
-        while True:
-            key = stream.read(1)
-            if not key:
-                return 'eof'
+        for key in keys:
             key = key.strip().lower()
             if not key:
                 continue
@@ -423,10 +415,9 @@ def run_interactive(sim, stream=None, out=print):
                 return 'quit'
             out(result)
             sim.show_status_change()
+        return 'eof'
     finally:
-        if restore is not None:
-            fd, saved, termios = restore
-            termios.tcsetattr(fd, termios.TCSADRAIN, saved)
+        keys.close()        # restores the terminal
 
 
 def shore_command(args):

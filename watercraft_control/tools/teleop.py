@@ -15,6 +15,7 @@ import sys
 import threading
 import time
 
+from watercraft_control.tools.terminal_keys import terminal_keys
 from watercraft_msgs_py import topics as T
 from watercraft_msgs_py.cli import plain_text
 
@@ -154,23 +155,6 @@ class TeleopPublisher:
             self.context.destroy()
 
 
-def _read_keys(stream):
-    if hasattr(stream, 'isatty') and stream.isatty():
-        import termios
-        import tty
-        fd = stream.fileno()
-        saved = termios.tcgetattr(fd)
-        tty.setcbreak(fd)
-        try:
-            while True:
-                yield stream.read(1)
-        finally:
-            termios.tcsetattr(fd, termios.TCSADRAIN, saved)
-    else:
-        for char in iter(lambda: stream.read(1), ''):
-            yield char
-
-
 def teleop_command(args):
     from watercraft_msgs_py.cli import CommandError
 
@@ -198,7 +182,7 @@ def teleop_command(args):
                     break
         else:
             print(plain_text(__doc__.split('\n\n')[1]), flush=True)
-            for key in _read_keys(sys.stdin):
+            for key in terminal_keys(sys.stdin):
                 action = KEYS.get(key.lower())
                 if action is None:
                     continue
