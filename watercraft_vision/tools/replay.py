@@ -34,6 +34,8 @@ from watercraft_vision.tools.replay_summary import STAGES
 from watercraft_vision.tools.replay_summary import summarise
 from watercraft_vision.tools.replay_summary import write_pictures
 
+# With pacing, how long the overlay waits for a frame's obstacles (within the pacer's 10 s)
+PACED_OVERLAY_WAIT_S = 5.0
 VISION_PROCESSES = ('psi_node', 'horizon_node', 'water_node', 'obstacle_node', 'overlay_node')
 SUMMARY_FILE = 'replay_summary.json'
 
@@ -222,6 +224,13 @@ def run_replay(bag, out, namespace, rate=1.0, params_file=None, timeout_s=60.0,
     # the logs live in a temporary folder until the bag exists, then move into it
     log_dir = Path(tempfile.mkdtemp(prefix='watercraft_replay_logs_'))
     params_args = ['--params-file', params]
+    if pace and {'overlay_node', 'obstacle_node'} <= set(node_names):
+        # Paced on the overlay: its answer must mean the obstacles of that frame are in, or
+        # a slow obstacle_node misses the next frame (the overlay draws without them after
+        # its live default of 0.3 s and the pacer sends the next one).
+        extra_params = dict(extra_params or {})
+        extra_params['overlay_node'] = dict(extra_params.get('overlay_node', {}),
+                                            max_wait_s=PACED_OVERLAY_WAIT_S)
     if extra_params:
         import yaml
         log_dir.mkdir(parents=True, exist_ok=True)
