@@ -109,6 +109,44 @@ def test_an_interrupt_lets_running_callbacks_finish_before_the_nodes_go():
     assert left == []
 
 
+FLOODED_NODE = r"""
+import sys
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+from watercraft_msgs_py.node_main import spin_nodes
+
+class Flooded(Node):
+    # taking messages of many nested parts all the time: a signal lands while rclpy's C++
+    # take calls back into Python to build them
+    def __init__(self, **kwargs):
+        super().__init__('flooded', **kwargs)
+        self.pub = self.create_publisher(DiagnosticArray, 'flood', 100)
+        self.create_subscription(DiagnosticArray, 'flood', lambda m: None, 100)
+        self.msg = DiagnosticArray(status=[DiagnosticStatus(
+            name=str(i), values=[KeyValue(key='k', value='v')] * 20) for i in range(20)])
+        self.create_timer(0.001, lambda: self.pub.publish(self.msg))
+        self.create_timer(0.2, lambda: print('flooding', flush=True))
+
+    def on_shutdown(self):
+        print('shutdown hook ran', flush=True)
+
+sys.exit(spin_nodes([Flooded], args=['x'], multithreaded=False))
+"""
+
+
+@pytest.mark.parametrize('trial', range(10))
+def test_a_signal_while_a_message_is_taken_still_ends_the_node_cleanly(trial):
+    import sys
+    probe = ExitProbe([sys.executable, '-c', FLOODED_NODE])
+    probe.wait_output('flooding')
+    probe.stop(signal.SIGINT if trial % 2 else signal.SIGTERM)
+    code, text, left = probe.finish()
+    assert code == 0, text
+    assert 'shutdown hook ran' in text, text
+    assert 'Unable to convert' not in text and 'Traceback' not in text, text
+    assert left == []
+
+
 @pytest.mark.parametrize('how', ['SIGINT', 'SIGTERM'])
 @pytest.mark.parametrize('command, ready', [
     (['sim', 'shore'], 'shore station: heartbeat on'),

@@ -20,6 +20,7 @@ import yaml
 
 from watercraft_control.core.link.keys import write_key_file
 from watercraft_control.tools.console_bench import headless_chromium
+from watercraft_control.tools.console_bench import is_listening
 from watercraft_msgs_py.netns import netns_unavailable_reason
 from watercraft_msgs_py.netns import NetnsPair
 from watercraft_msgs_py.ros_env import isolated_ros_env
@@ -144,6 +145,8 @@ def test_console_shows_the_boat_and_kills_it(boat_and_shore):
 
     pair, tmp_path = boat_and_shore
     with pair.enter(pair.shore):
+        # the shore process imports, then serves: a page asked for earlier is refused
+        wait_for(lambda: is_listening('127.0.0.1', CONSOLE_PORT), 60, 'the console server')
         driver = headless_chromium()
         try:
             driver.get(f'http://127.0.0.1:{CONSOLE_PORT}/')
@@ -159,6 +162,8 @@ def test_console_shows_the_boat_and_kills_it(boat_and_shore):
             # the boat starts killed; RE-ARM, then drive by keyboard
             wait_for(lambda: _text(driver, 'state') == 'KILLED', 20, 'KILLED at start')
             _rearm(driver)
+            # as an operator reads it: keys held before the boat takes neutral move nothing
+            wait_for(lambda: _text(driver, 'drive-state') == 'ready', 15, 'drive ready')
             for _ in range(3):
                 ActionChains(driver).send_keys(Keys.ARROW_UP).perform()
             assert _text(driver, 'cmd-surge') == '0.3'

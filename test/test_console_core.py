@@ -17,6 +17,7 @@ from watercraft_control.core.link.view_stream import VideoProtocolError
 from watercraft_control.core.link.view_stream import VideoServer
 from watercraft_control.shore.console.liveness import ConsoleLiveness
 from watercraft_control.shore.console.view_model import console_state
+from watercraft_control.shore.console.view_model import drive_readiness
 from watercraft_control.shore.console.view_model import obstacles_from_north
 
 SECRET = bytes(range(32))
@@ -122,6 +123,37 @@ def test_console_state_ages_the_diagnostics_by_both_clocks():
     ages = {d['name']: (d['age_s'], d['stale']) for d in state['diagnostics']}
     assert ages['watercraft: thrust_node'] == (0.7, False)
     assert ages['watercraft: heading_node'] == (4.2, True)
+
+
+def _thrust(message, level='OK', stale=False):
+    return [{'name': 'watercraft: thrust_node', 'level': level, 'message': message,
+             'age_s': 0.3, 'stale': stale}]
+
+
+def test_drive_is_ready_only_when_both_neutral_rules_are_past():
+    waiting = 'waiting for a neutral command (zero thrust for 0.2 s) before moving again'
+    assert drive_readiness(None, None, []) == (False, 'no boat')
+    assert drive_readiness(True, 'killed', _thrust('killed'))[0] is False
+    # the link's rule waits, whatever thrust_node said last
+    assert drive_readiness(False, 'waiting for neutral', _thrust('ok')) == (
+        False, 'waiting for neutral: release the keys (x)')
+    # the link's rule is past, thrust_node's is not (its hold of neutral is not over)
+    assert drive_readiness(False, 'open', _thrust(waiting)) == (
+        False, 'waiting for neutral: release the keys (x)')
+    # thrust_node still reports the kill it heard before the re-arm: not ready yet
+    assert drive_readiness(False, 'open', _thrust('killed')) == (False, 'thrust_node: killed')
+    assert drive_readiness(False, 'open', _thrust('stepper controller lost', 'ERROR'))[0] is False
+    assert drive_readiness(False, 'open', _thrust('ok')) == (True, 'ready')
+    assert drive_readiness(False, 'open', _thrust('2 command(s) refused', 'WARN'))[0] is True
+    # a stale thrust_node report is not believed; the link's rule alone says open
+    assert drive_readiness(False, 'open', _thrust('ok', stale=True)) == (
+        True, 'ready (thrust_node not heard)')
+
+
+def test_console_state_carries_the_drive_readiness():
+    snap = ShoreView(1).snapshot(0.0)
+    state = console_state(snap, True, '', 0.1, 3, [], None, 1)
+    assert state['drive'] == {'ready': False, 'text': 'no boat'}
 
 
 # -- view stream ------------------------------------------------------------------------

@@ -64,11 +64,6 @@ def model_detents(commands, t_end_s, step_s=0.01):
 
 
 @pytest.mark.graph
-@pytest.mark.xfail(strict=False, reason=(
-    'known defect, open: since the neutral-first gate and the depth-1 command coalescing, '
-    'thrust_node sometimes holds the turn states (starboard down to -1) where the pure '
-    'controller on the same commands holds (2, 2); seen in about 2 of 3 runs, cause not '
-    'found yet'))
 def test_bag_headings_and_commands_through_the_control_nodes(ros_context, executor, tmp_path):
     from geometry_msgs.msg import Twist
     import rclpy
@@ -113,7 +108,10 @@ def test_bag_headings_and_commands_through_the_control_nodes(ros_context, execut
             context = Context()
             rclpy.init(context=context)
             try:
-                player = BagPlayer(context, BAG, topics=[f'{NS}/cmd_vel'], wait_for_subscribers=1)
+                # two subscribers: this probe's and thrust_node's.  Waiting for one let the
+                # player start as soon as the probe matched, and the bag's first second went
+                # unheard by a thrust_node still discovering the player (volatile topic).
+                player = BagPlayer(context, BAG, topics=[f'{NS}/cmd_vel'], wait_for_subscribers=2)
                 thread = threading.Thread(target=player.play, daemon=True)
                 # neutral first: zero until thrust_node reports that it may move, and on
                 # until the bag's first command is out (no command timeout in between)

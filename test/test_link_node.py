@@ -15,18 +15,13 @@ from watercraft_control.core.link.keys import load_key
 from watercraft_control.core.link.keys import write_key_file
 from watercraft_control.core.link.signing import SignedLink
 from watercraft_control.shore.station import ShoreStation
+from watercraft_control.sim.world import free_udp_port
 from watercraft_msgs_py import topics
 from watercraft_msgs_py.qos import COMMAND_QOS
 from watercraft_msgs_py.qos import LATCHED_QOS
 from watercraft_msgs_py.testing import wait_for
 
 pytestmark = pytest.mark.graph
-
-
-def free_udp_port():
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        sock.bind(('127.0.0.1', 0))
-        return sock.getsockname()[1]
 
 
 class Boat:

@@ -23,8 +23,24 @@ from watercraft_msgs_py.topics import DEFAULT_NAMESPACE
 START_UP_REFUSED = 2    # exit status of a process that refused its parameters
 
 
-def _sigterm_as_interrupt(signum, frame):
-    raise KeyboardInterrupt
+# How often the spin looks at a stop request, s (at most this late; timers wake it sooner).
+STOP_POLL_S = 0.1
+
+
+class _StopRequest:
+    """SIGINT and SIGTERM as a flag the spin loop reads.
+
+    Not an exception raised from the handler: Python runs a handler wherever the main
+    thread is, also inside rclpy's C++ taking a message, where pybind11 turns the
+    exception into "RuntimeError: Unable to convert call argument" and the process ends
+    with status 1 instead of running the nodes' shutdown hooks.
+    """
+
+    def __init__(self):
+        self.requested = False
+
+    def __call__(self, signum, frame):
+        self.requested = True
 
 
 def _refuse(prog, message):
@@ -77,10 +93,11 @@ def spin_nodes(node_classes, args=None, namespace=None, multithreaded=True):
         return _refuse(prog, exc)
     # Our own handlers, not rclpy's: rclpy's shuts the context down inside the signal, so
     # the nodes' shutdown hooks (the safety node's last "killed", thrust off) could not
-    # publish any more.  Both signals become KeyboardInterrupt in the main thread, which
-    # leaves the spin at its next wake-up (every node has timers) and runs the hooks.
-    signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
-    signal.signal(signal.SIGINT, _sigterm_as_interrupt)
+    # publish any more.  Both signals set a flag that ends the spin at its next wake-up
+    # (within STOP_POLL_S), and the hooks run.
+    stop = _StopRequest()
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
     # before the middleware reads it: DDS stays on this host by default
     apply_discovery_default()
     try:
@@ -95,7 +112,8 @@ def spin_nodes(node_classes, args=None, namespace=None, multithreaded=True):
             node = cls(namespace=namespace)
             nodes.append(node)
             executor.add_node(node)
-        executor.spin()
+        while not stop.requested and rclpy.ok():
+            executor.spin_once(timeout_sec=STOP_POLL_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ParameterError, ParameterException) as exc:

@@ -33,11 +33,15 @@ def default_sample_bag():
     raise FileNotFoundError('no sample bag found (bags/turn_crossing); give --bag')
 
 
-def free_udp_port(host='127.0.0.1'):
-    """A UDP port free on ``host`` now (the link node binds it a moment later)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        sock.bind((host, 0))
-        return sock.getsockname()[1]
+def free_udp_port(host='127.0.0.1', exclude=()):
+    """A UDP port free on ``host`` now (the link node binds it a moment later), not one of
+    ``exclude`` (ports handed out but not bound yet, which the kernel may offer again)."""
+    while True:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+            sock.bind((host, 0))
+            port = sock.getsockname()[1]
+        if port not in exclude:
+            return port
 
 
 def free_tcp_port(host='127.0.0.1'):
@@ -137,7 +141,10 @@ class SimWorld:
         Path(self.params_file).write_text(yaml.safe_dump(params, sort_keys=False))
         if self.with_shore:
             self.shore = ShoreStation(('127.0.0.1', self.link_port), key,
-                                      bind=('127.0.0.1', 0), relay_closed=True,
+                                      # not port 0: the kernel could hand the shore
+                                      # the link port, free until link_node binds it
+                                      bind=('127.0.0.1', free_udp_port(
+                                          exclude={self.link_port})), relay_closed=True,
                                       drives=self.shore_drives).start()
         if self.camera:
             self._start_camera()

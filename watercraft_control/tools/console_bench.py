@@ -80,7 +80,7 @@ def headless_chromium():
     return webdriver.Chrome(service=Service(shutil.which('chromedriver')), options=options)
 
 
-def _listening(host, port):
+def is_listening(host, port):
     try:
         with socket.create_connection((host, port), timeout=0.5):
             return True
@@ -130,7 +130,7 @@ def run_bench(trials=20, loss_pct=5.0, delay_ms=50.0, jitter_ms=20.0, cpu_window
         cpu = None
         try:
             with rig.pair.enter(rig.pair.shore):
-                _wait(lambda: _listening('127.0.0.1', CONSOLE_PORT), 60, 'the console')
+                _wait(lambda: is_listening('127.0.0.1', CONSOLE_PORT), 60, 'the console')
                 driver = headless_chromium()
                 try:
                     driver.get(f'http://127.0.0.1:{CONSOLE_PORT}/')

@@ -64,6 +64,34 @@ def obstacles_from_north(sectors, heading_deg, same_range=0.2):
     return sorted(items, key=lambda item: item['range_m'])
 
 
+def drive_readiness(killed, drive_gate, statuses):
+    """Whether keyboard driving would move the boat now, as ``(ready, text)``.
+
+    Two rules hold the boat at neutral after a re-arm: the link's (the first MANUAL_CONTROL
+    after the re-arm must be neutral, telemetry's DRV_GATE) and thrust_node's (the command
+    must stay neutral for its ``neutral_hold_s``; its diagnostic says so).  A key held down
+    through either moves nothing, so the page says which one waits.
+    """
+    if killed is None:
+        return False, 'no boat'
+    if killed:
+        return False, 'killed'
+    if drive_gate == 'waiting for neutral':
+        return False, 'waiting for neutral: release the keys (x)'
+    thrust = next((d for d in statuses if 'thrust_node' in d['name'] and not d['stale']), None)
+    if thrust is None:
+        return drive_gate == 'open', ('ready (thrust_node not heard)' if drive_gate == 'open'
+                                      else 'waiting for the boat')
+    if 'neutral' in thrust['message']:
+        return False, 'waiting for neutral: release the keys (x)'
+    # at OK its message is its stop reason ('ok' when free to move); a warning (refused
+    # commands counted) does not say why it stops, an error does
+    if thrust['level'] not in ('OK', 'WARN') or (thrust['level'] == 'OK'
+                                                 and thrust['message'] != 'ok'):
+        return False, f'thrust_node: {thrust["message"]}'
+    return True, 'ready'
+
+
 def console_state(snapshot, heartbeat_on, heartbeat_reason, image_age_s, image_frames,
                   diagnostics, diagnostics_age_s, pages):
     """The page's state message (a JSON-ready dict) from a ShoreSnapshot and console facts.
@@ -122,6 +150,7 @@ def console_state(snapshot, heartbeat_on, heartbeat_reason, image_age_s, image_f
         'heartbeat': {'on': bool(heartbeat_on), 'reason': heartbeat_reason},
         'relay_closed': s.relay_closed,
         'driving': {'surge': _num(s.driving[0]), 'yaw': _num(s.driving[1])},
+        'drive': dict(zip(('ready', 'text'), drive_readiness(killed, s.drive_gate, statuses))),
         'image': {'age_s': _num(image_age_s), 'frames': int(image_frames),
                   'stale': image_age_s is None or image_age_s > STALE_AFTER_S['image']},
         'diagnostics': statuses,

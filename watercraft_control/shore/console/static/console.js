@@ -96,6 +96,8 @@ function render(s) {
   }
   $('sent-surge').textContent = s.driving.surge.toFixed(1);
   $('sent-yaw').textContent = s.driving.yaw.toFixed(1);
+  $('drive-state').textContent = s.drive.text;
+  $('drive-state').className = s.drive.ready ? 'ok' : 'waiting';
 
   const frame = document.querySelector('.frame');
   frame.classList.toggle('has-image', s.image.frames > 0);
