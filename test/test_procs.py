@@ -263,3 +263,29 @@ def test_output_pacer_feeds_a_slow_best_effort_node_without_loss(
     assert [m.data for m in msgs] == [f'f{i} done' for i in range(25)]
     assert pacer.received == 25
     assert player.published == 25 + pacer.resent
+
+
+def test_a_pacer_group_resends_what_any_output_missed_and_asks_every_pacer():
+    from watercraft_msgs_py.bag.play import PacerGroup
+
+    class Scripted:
+        def __init__(self, answers):
+            self.answers, self.calls, self.resent, self.timeouts = list(answers), 0, 0, 0
+
+        def __call__(self, topic, timestamp_ns, index):
+            self.calls += 1
+            answer = self.answers.pop(0)
+            if answer is False:
+                self.resent += 1
+                self.timeouts += 1
+            return answer
+
+    overlay = Scripted([None, None, None])
+    obstacles = Scripted([False, None, None])       # missed the first frame once
+    group = PacerGroup([overlay, obstacles])
+    assert group('/in', 1, 0) is False              # published again
+    assert group('/in', 1, 0) is None
+    assert group('/in', 2, 1) is None
+    # every pacer saw every publication, so each one's sent/received counts stay in step
+    assert overlay.calls == obstacles.calls == 3
+    assert (group.resent, group.timeouts) == (1, 1)

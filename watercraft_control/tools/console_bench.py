@@ -152,18 +152,14 @@ def run_bench(trials=20, loss_pct=5.0, delay_ms=50.0, jitter_ms=20.0, cpu_window
                         _wait(lambda: driver.find_element(By.ID, 'state').text == 'ARMED', 15,
                               'ARMED')
                         start = time.monotonic()
-                        for attempt in range(5):
-                            # neutral held past thrust_node's neutral_hold_s, then ahead
-                            driver.execute_script('neutral();')
-                            time.sleep(0.6)
-                            for _ in range(5):          # surge 0.5, as an operator would
-                                ActionChains(driver).send_keys(Keys.ARROW_UP).perform()
-                            try:
-                                rig.wait(lambda: rig.motion_since(start), 3, 'motion')
-                                break
-                            except TimeoutError:
-                                if attempt == 4:
-                                    raise
+                        # as an operator: keys only once the page says they would move it
+                        # (both neutral-first rules past)
+                        driver.execute_script('neutral();')
+                        _wait(lambda: driver.find_element(By.ID, 'drive-state').text
+                              .startswith('ready'), 15, 'drive ready')
+                        for _ in range(5):          # surge 0.5
+                            ActionChains(driver).send_keys(Keys.ARROW_UP).perform()
+                        rig.wait(lambda: rig.motion_since(start), 5, 'motion')
                         driver.find_element(By.ID, 'kill').click()
                         pressed = driver.execute_script('return window.lastKillAt') / 1000.0
                         pressed_mono = pressed - offset

@@ -437,3 +437,34 @@ class OutputPacer:
         self._executor.remove_node(self.node)
         self._executor.shutdown()
         self.node.destroy_node()
+
+
+class PacerGroup:
+    """Several ``OutputPacer`` on one input: a message waits until every output answered.
+
+    A frame that one node missed (its subscription matched a moment too late) is published
+    again even when another node already answered it; readers count frames by stamp.
+    """
+
+    def __init__(self, pacers):
+        self.pacers = list(pacers)
+
+    def __call__(self, topic, timestamp_ns, index):
+        answers = [pacer(topic, timestamp_ns, index) for pacer in self.pacers]
+        return False if False in answers else None
+
+    @property
+    def resent(self):
+        return max((p.resent for p in self.pacers), default=0)
+
+    @property
+    def timeouts(self):
+        return sum(p.timeouts for p in self.pacers)
+
+    def wait_for_publisher(self, timeout_s=10.0):
+        for pacer in self.pacers:
+            pacer.wait_for_publisher(timeout_s)
+
+    def close(self):
+        for pacer in self.pacers:
+            pacer.close()

@@ -206,6 +206,7 @@ def run_replay(bag, out, namespace, rate=1.0, params_file=None, timeout_s=60.0,
     from watercraft_msgs_py.bag import bag_info
     from watercraft_msgs_py.bag.play import BagPlayer
     from watercraft_msgs_py.bag.play import OutputPacer
+    from watercraft_msgs_py.bag.play import PacerGroup
     from watercraft_msgs_py.bag.record import BagRecorder
     from watercraft_msgs_py.paths import find_share_file
     from watercraft_msgs_py.procs import NodeProcess
@@ -270,16 +271,18 @@ def run_replay(bag, out, namespace, rate=1.0, params_file=None, timeout_s=60.0,
                         disable=None)
 
         pacer = None
-        last_stage = next(((topic, kind) for node_name, topic, kind in (
+        last_stages = [(topic, kind) for node_name, topic, kind in (
             ('overlay_node', T.OVERLAY, 'sensor_msgs/msg/Image'),
             ('obstacle_node', T.OBSTACLES, 'geometry_msgs/msg/PoseArray'))
-            if node_name in node_names), None)
-        if pace and last_stage is not None:
-            # Wait for the last stage's answer to each frame (retrying a frame lost in
-            # discovery), so a slow machine slows the replay down instead of dropping frames.
-            pacer = OutputPacer(context, join_topic(namespace, T.CAMERA_IMAGE),
-                                join_topic(namespace, last_stage[0]), last_stage[1],
-                                timeout_s=min(timeout_s, 10.0))
+            if node_name in node_names]
+        if pace and last_stages:
+            # Wait for each last stage's answer to each frame (retrying a frame one of them
+            # lost in discovery: obstacle_node may match psi_node a moment after the overlay
+            # has), so a slow machine slows the replay down instead of dropping frames.
+            pacer = PacerGroup([
+                OutputPacer(context, join_topic(namespace, T.CAMERA_IMAGE),
+                            join_topic(namespace, topic), kind, timeout_s=min(timeout_s, 10.0))
+                for topic, kind in last_stages])
 
         def on_publish(topic, timestamp_ns, index):
             answer = pacer(topic, timestamp_ns, index) if pacer is not None else None
