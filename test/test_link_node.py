@@ -137,8 +137,11 @@ def test_station_stopped_means_heartbeat_lost_means_killed(boat, key_file):
     station = station_for(boat, key_file, relay_closed=True)
     try:
         assert station.wait_for(lambda s: s.armed is False, 10.0)
+        before = len(boat.kill)
         assert station.rearm()[0]
-        wait_for(lambda: boat.kill and not boat.kill[-1], 5.0, description='armed')
+        # armed at some moment after the re-arm (a starved machine may already have let a
+        # heartbeat lapse and killed it again: the last value is not the question)
+        wait_for(lambda: False in boat.kill[before:], 5.0, description='armed')
     finally:
         station.stop()
     wait_for(boat.killed, 3.0, description='kill after the shore went silent')

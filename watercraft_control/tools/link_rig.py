@@ -265,6 +265,28 @@ class TwoHostRig:
             time.sleep(0.2)
         raise TimeoutError(f'no re-arm within {timeout_s:.0f} s: {message}')
 
+    def _drive_after_neutral(self, surge, start, attempts=4):
+        """Drive ``surge`` once thrust_node has taken the neutral; the motion time, or None
+        when the boat was killed meanwhile.
+
+        thrust_node wants the neutral held for its neutral_hold_s (0.2 s) after the clear
+        reached it, which this side cannot see: a starved boat may hear the clear later than
+        the margin allows, and then the stick pushed too early moves nothing.  As an
+        operator would, centre the stick again, longer each time, and push again.
+        """
+        for attempt in range(attempts):
+            time.sleep(NEUTRAL_HOLD_MARGIN_S * (attempt + 1))
+            self.station.drive(surge, 0.0)
+            try:
+                moving = self.wait(lambda: self.motion_since(start) or
+                                   self.station.state().armed is False, 3.0, 'motion')
+            except TimeoutError:
+                self.station.neutral()
+                continue
+            return moving if self.station.state().armed is not False else None
+        raise TimeoutError(f'motion after the re-arm not seen after {attempts} pushes of the '
+                           'stick, each after a longer neutral')
+
     def arm_and_drive(self, surge=0.6, timeout_s=30.0):
         """Armed and both switches commanded ahead; returns the time motion was on the wire.
 
@@ -284,14 +306,8 @@ class TwoHostRig:
                 snap = self.station.wait_for(
                     lambda s: s.armed is False or s.drive_gate == 'open', 10.0)
             if snap is not None and snap.armed:
-                # thrust_node also wants the neutral held for its neutral_hold_s (0.2 s)
-                # after the re-arm before a command moves the boat
-                time.sleep(NEUTRAL_HOLD_MARGIN_S)
-                self.station.drive(surge, 0.0)
-                moving = self.wait(lambda: self.motion_since(start) or
-                                   self.station.state().armed is False, 10.0,
-                                   'motion after the re-arm')
-                if self.station.state().armed is not False:
+                moving = self._drive_after_neutral(surge, start)
+                if moving and self.station.state().armed is not False:
                     return moving
             causes = self.station.wait_for(lambda s: s.kill_causes, 4.0)
             self.kills_while_arming.append(
