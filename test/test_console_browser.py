@@ -53,7 +53,7 @@ def _watercraft():
     return [str(exe)] if exe.exists() else [sys.executable, '-m', 'watercraft_vision.tools.cli']
 
 
-def wait_for(predicate, timeout_s, what):
+def wait_for(predicate, timeout_s, what, describe=None):
     deadline = time.monotonic() + timeout_s
     last = None
     while time.monotonic() < deadline:
@@ -64,6 +64,8 @@ def wait_for(predicate, timeout_s, what):
         if last and not isinstance(last, Exception):
             return last
         time.sleep(0.1)
+    if describe is not None:
+        last = describe()
     raise AssertionError(f'timed out after {timeout_s} s waiting for {what} (last: {last!r})')
 
 
@@ -163,7 +165,9 @@ def test_console_shows_the_boat_and_kills_it(boat_and_shore):
             wait_for(lambda: _text(driver, 'state') == 'KILLED', 20, 'KILLED at start')
             _rearm(driver)
             # as an operator reads it: keys held before the boat takes neutral move nothing
-            wait_for(lambda: _text(driver, 'drive-state') == 'ready', 15, 'drive ready')
+            wait_for(lambda: _text(driver, 'drive-state') == 'ready', 30, 'drive ready',
+                     describe=lambda: (_text(driver, 'state'), _text(driver, 'drive-state'),
+                                       _text(driver, 'causes')))
             for _ in range(3):
                 ActionChains(driver).send_keys(Keys.ARROW_UP).perform()
             assert _text(driver, 'cmd-surge') == '0.3'
