@@ -60,6 +60,20 @@ def test_teleop_drops_its_command_on_a_kill_and_shows_the_state():
     assert not state.on_kill_state(True)        # republished: no change to show
 
 
+def test_teleop_says_when_the_boat_waits_for_a_neutral_command():
+    state = TeleopState()
+    state.on_kill_state(False)
+    waiting = 'waiting for a neutral command (zero thrust for 0.2 s) before moving again'
+    assert state.on_thrust_reason(waiting)
+    assert 'press space' in state.describe()
+    assert not state.on_thrust_reason(waiting)          # republished: nothing new to show
+    assert state.on_thrust_reason('moving allowed')
+    assert 'press space' not in state.describe()
+    state.on_thrust_reason(waiting)
+    state.on_kill_state(True)                           # killed: the kill is what to show
+    assert state.hint() == '' and 'KILLED' in state.describe()
+
+
 @pytest.mark.graph
 def test_teleop_publishes_zero_at_once_on_a_kill(ros_context, executor):
     from geometry_msgs.msg import Twist

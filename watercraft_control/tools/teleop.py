@@ -6,7 +6,8 @@ than ``cmd_timeout_s``; quitting (or losing this program) therefore stops the bo
 that timeout.  Kill and re-arm are the shore station's (``watercraft sim shore`` keys k / r,
 or the ``safety/trigger_kill`` and ``safety/rearm`` services).  On a kill teleop drops its
 command to zero and shows it; after the re-arm the boat moves on the next key (thrust_node
-moves only on a command that follows a neutral one).
+moves only on a command that follows a neutral one, and teleop says so when thrust_node
+reports that it waits for one).
 """
 
 import argparse
@@ -38,6 +39,7 @@ class TeleopState:
     surge: float = 0.0
     yaw_rate: float = 0.0
     killed: bool = None           # safety/kill as last heard (None: not heard yet)
+    thrust_reason: str = None     # thrust_node's stopped_reason from /diagnostics
 
     def apply(self, action):
         if action == 'faster':
@@ -63,10 +65,26 @@ class TeleopState:
             self.surge = self.yaw_rate = 0.0
         return changed
 
+    def on_thrust_reason(self, reason):
+        """thrust_node's reported stop reason ('moving allowed' when free). True if the hint
+        shown to the operator changed."""
+        before = self.hint()
+        self.thrust_reason = str(reason)
+        return self.hint() != before
+
+    def hint(self):
+        """What the operator must do before a key moves the boat ('' when nothing)."""
+        if self.killed is False and self.thrust_reason and 'neutral' in self.thrust_reason:
+            # teleop paused longer than cmd_timeout_s, or a re-arm came while a key held a
+            # command: thrust_node holds the switches off until the command is zero a while
+            return 'the boat waits for a neutral command: press space'
+        return ''
+
     def describe(self):
         state = {None: 'kill state unknown', True: 'KILLED', False: 'armed'}[self.killed]
+        hint = self.hint()
         return (f'cmd_vel: surge {self.surge:+.2f} m/s, yaw rate {self.yaw_rate:+.2f} rad/s '
-                f'[{state}]')
+                f'[{state}]' + (f' {hint}' if hint else ''))
 
 
 def parse_script(text):
@@ -88,6 +106,7 @@ class TeleopPublisher:
 
     def __init__(self, state, namespace=T.DEFAULT_NAMESPACE, rate_hz=10.0, context=None,
                  on_kill_change=None):
+        from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import Twist
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
@@ -110,6 +129,7 @@ class TeleopPublisher:
         self._lock = threading.Lock()
         self.on_kill_change = on_kill_change
         self.node.create_subscription(Bool, T.SAFETY_KILL, self._kill, LATCHED_QOS)
+        self.node.create_subscription(DiagnosticArray, T.DIAGNOSTICS, self._diagnostics, 10)
         self.node.create_timer(1.0 / rate_hz, self._publish)
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
@@ -129,6 +149,19 @@ class TeleopPublisher:
             self._publish()             # the zero goes out at once, not at the next tick
         if changed and self.on_kill_change is not None:
             self.on_kill_change(self.state)
+
+    def _diagnostics(self, msg):
+        for status in msg.status:
+            if 'thrust_node' not in status.name:
+                continue
+            reason = next((kv.value for kv in status.values if kv.key == 'stopped_reason'),
+                          None)
+            if reason is None:
+                continue
+            with self._lock:
+                changed = self.state.on_thrust_reason(reason)
+            if changed and self.on_kill_change is not None:
+                self.on_kill_change(self.state)
 
     def apply(self, action):
         """Apply a key's action to the state (under the lock the kill callback takes)."""
