@@ -10,6 +10,7 @@ from watercraft_control.core.calibration import Ramp
 from watercraft_control.core.calibration import SIDES
 from watercraft_control.core.kta290 import KTA290
 from watercraft_control.core.kta290 import open_serial
+from watercraft_control.core.kta290 import ProtocolConfig
 from watercraft_control.sim.stepper_sim import make_true_calibration
 from watercraft_control.sim.stepper_sim import StepperSimulator
 from watercraft_control.tools.calibrate import calibrate
@@ -57,10 +58,15 @@ def sim():
     simulator.stop()
 
 
+# The simulator is a thread of this process: on a starved machine it answers late, and
+# these tests are about the wizard, not about the controller's timing.
+PATIENT = ProtocolConfig(reply_timeout_s=1.0)
+
+
 @pytest.fixture
 def driver(sim):
-    port = open_serial(sim.port)
-    yield KTA290(port)
+    port = open_serial(sim.port, write_timeout_s=5.0)
+    yield KTA290(port, protocol=PATIENT)
     port.close()
 
 
@@ -169,7 +175,8 @@ def test_cli_wizard_over_stdin_and_stdout(sim, tmp_path, monkeypatch):
     monkeypatch.setattr(sys, 'stdout', screen)
     monkeypatch.setattr(sys, 'stdin', Keyboard())
     status = main(['calibrate', '--port', sim.port, '--side', 'starboard', '--out', str(out),
-                   '--sweep-from', '-115', '--sweep-to', '190', '--speed-hz', '8000'])
+                   '--sweep-from', '-115', '--sweep-to', '190', '--speed-hz', '8000',
+                   '--reply-timeout', '1'])
     monkeypatch.undo()
     assert status == 0, screen.getvalue()[-500:]
     written = load_calibration(out)

@@ -250,9 +250,9 @@ class KTA290:
         self.command(self.protocol.stop_axis, 'STOP')
 
 
-def open_serial(port_name, baud=57600, read_timeout_s=0.01):
+def open_serial(port_name, baud=57600, read_timeout_s=0.01, write_timeout_s=0.5):
     """Open a pyserial port (8N1) with the short read timeout :class:`KTA290` expects."""
     import serial
 
     return serial.serial_for_url(port_name, baudrate=baud, bytesize=8, parity='N', stopbits=1,
-                                 timeout=read_timeout_s, write_timeout=0.5)
+                                 timeout=read_timeout_s, write_timeout=write_timeout_s)

@@ -36,6 +36,7 @@ from watercraft_control.core.calibration import load_calibration
 from watercraft_control.core.calibration import parse_switch
 from watercraft_control.core.calibration import Ramp
 from watercraft_control.core.calibration import SIDES
+from watercraft_control.core.kta290 import DEFAULT_PROTOCOL
 from watercraft_control.core.kta290 import DeviceError
 from watercraft_control.core.kta290 import KTA290
 from watercraft_control.core.kta290 import open_serial
@@ -322,11 +323,13 @@ def _handler(args):
         print(text, flush=True)
 
     try:
-        port = open_serial(args.port, args.baud)
+        port = open_serial(args.port, args.baud,
+                           write_timeout_s=max(0.5, 2.0 * args.reply_timeout))
     except Exception as exc:  # noqa: BLE001 - pyserial raises several kinds
         raise CommandError(f'cannot open {args.port}: {exc}') from None
     try:
-        calibrate(KTA290(port), sides, args.out, ask, say, settings,
+        protocol = replace(DEFAULT_PROTOCOL, reply_timeout_s=args.reply_timeout)
+        calibrate(KTA290(port, protocol=protocol), sides, args.out, ask, say, settings,
                   axes={'port': args.port_axis, 'starboard': args.starboard_axis})
     except (WizardAbort, CalibrationError, DeviceError) as exc:
         raise CommandError(f'calibration not written: {exc}') from None
@@ -335,12 +338,27 @@ def _handler(args):
     return 0
 
 
+def _positive_seconds(text):
+    import argparse
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'not a number of seconds: {text!r}') from None
+    if not (value > 0 and value < 60):
+        raise argparse.ArgumentTypeError(f'must be in (0, 60) s, got {text}')
+    return value
+
+
 def register(subparsers):
     parser = subparsers.add_parser(
         'calibrate', help='measure the rotary switches (interactive; writes the YAML)',
         description=plain_text(__doc__.split('\n\n')[0]))
     parser.add_argument('--port', required=True, help='serial port of the stepper controller')
     parser.add_argument('--baud', type=int, default=57600)
+    parser.add_argument('--reply-timeout', type=_positive_seconds, default=0.5, metavar='S',
+                        help='seconds to wait for each reply of the controller before a retry '
+                             '(default 0.5: the wizard waits for a person anyway, and a busy '
+                             'laptop or USB adapter may answer late; thrust_node keeps 0.1)')
     parser.add_argument('--side', choices=('port', 'starboard', 'both'), default='both')
     parser.add_argument('--out', default='config/rotary_switches.yaml',
                         help='calibration file to write (default: %(default)s)')
