@@ -56,6 +56,7 @@ class SoakOperator:
         self.cycle_moving_s = []        # seconds away from off, per cycle
         self.stop_reasons = {}          # thrust_node's reasons to hold off while driving
         self.driving = False
+        self.recentred = 0              # times the operator centred the stick to go on
         self.start_s = time.monotonic()
         # services only: the heartbeat and the relay are run --sim's own shore station
         self.shore = ShoreSimulator(namespace=namespace, heartbeat=False, relay_closed=None,
@@ -111,6 +112,22 @@ class SoakOperator:
                 self.moving_s += now - self._moving_since
                 self._moving_since = None
 
+    def drive_until(self, until_s):
+        """Wait until ``until_s`` as a driving operator: when teleop shows that the boat
+        waits for a neutral command (teleop paused past cmd_timeout_s on a starved machine,
+        and neutral-first holds the switches off), centre the stick, then push on."""
+        while time.monotonic() < until_s:
+            if self.driving and self.state.hint():
+                held = (self.state.surge, self.state.yaw_rate)
+                self.teleop.apply('stop')
+                self.recentred += 1
+                deadline = min(until_s, time.monotonic() + 2.0)
+                while self.state.hint() and time.monotonic() < deadline:
+                    time.sleep(0.05)
+                if held[0] > 0:
+                    self.teleop.apply('faster')
+            time.sleep(min(0.05, max(0.0, until_s - time.monotonic())))
+
     def rearm(self, deadline_s):
         while time.monotonic() < deadline_s:
             ok, message = self.shore.rearm(timeout_s=1.0)
@@ -161,13 +178,9 @@ def run_soak(seconds, namespace='/watercraft', log_dir=None, progress=None):
             moved_before = operator.moving_s
             operator.driving = True
             for when, action in DRIVE:
-                pause = cycle_start + when - time.monotonic()
-                if pause > 0:
-                    time.sleep(pause)
+                operator.drive_until(cycle_start + when)
                 operator.teleop.apply(action)
-            pause = cycle_start + CYCLE_S - time.monotonic()
-            if pause > 0:
-                time.sleep(pause)
+            operator.drive_until(cycle_start + CYCLE_S)
             operator.driving = False
             operator.kill()
             operator.cycle_moving_s.append(round(operator.moving_s - moved_before, 1))
@@ -185,6 +198,7 @@ def run_soak(seconds, namespace='/watercraft', log_dir=None, progress=None):
             'unrequested_detail': operator.unrequested,
             'moving_s': round(operator.moving_s, 1), 'exit_code': code,
             'cycles_without_motion': sum(1 for m in operator.cycle_moving_s if m <= 0.0),
+            'recentred': operator.recentred,
             'cycle_moving_s': operator.cycle_moving_s,
             'thrust_stop_reasons_while_driving': operator.stop_reasons,
             'load_average': tuple(round(v, 2) for v in os.getloadavg()),
@@ -197,7 +211,8 @@ def format_result(result):
              f'{result["unrequested_kills"]} kill(s) nobody asked for; switches away from '
              f'off {result["moving_s"]:.0f} s; exit {result["exit_code"]}; load average '
              f'{result["load_average"]} on {result["cpus"]} CPUs']
-    lines.append(f'  cycles without motion: {result["cycles_without_motion"]}; thrust_node '
+    lines.append(f'  cycles without motion: {result["cycles_without_motion"]}; stick '
+                 f'centred again to go on: {result["recentred"]}; thrust_node '
                  'holding off while driven (diagnostics samples): '
                  f'{result["thrust_stop_reasons_while_driving"] or "never"}')
     for when, causes in result['unrequested_detail']:
