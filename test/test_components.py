@@ -36,3 +36,19 @@ def test_boxes_group_close_pixels_and_shrink_to_them():
         (10, 10, 1, 1, 1), (11, 12, 1, 1, 1), (13, 10, 1, 1, 1), (50, 30, 1, 1, 1)]
     with pytest.raises(ValueError):
         boxes_from_mask(np.zeros((4, 4, 3), np.uint8))
+
+
+@pytest.mark.parametrize('connectivity', [4, 8])
+def test_stats_match_opencv_when_the_foreground_starts_anywhere(connectivity):
+    # Only the foreground's box is labelled; starting it on an odd row or column would
+    # number the components differently from OpenCV on the whole image.
+    rng = np.random.default_rng(connectivity)
+    for top, left in ((0, 0), (1, 0), (0, 1), (7, 13), (30, 41)):
+        mask = np.zeros((64, 90), np.uint8)
+        mask[top:top + 25, left:left + 40] = rng.random((25, 40)) < 0.25
+        count, labels, stats = component_stats(mask, connectivity)
+        ref_count, ref_labels, ref_stats, _ = cv2.connectedComponentsWithStats(
+            mask, connectivity=connectivity)
+        assert count == ref_count > 5
+        np.testing.assert_array_equal(labels, ref_labels)
+        np.testing.assert_array_equal(stats[1:], ref_stats[1:])

@@ -14,6 +14,7 @@ from watercraft_vision.core.obstacles import horizon_objects
 from watercraft_vision.core.obstacles import ObstacleDetector
 from watercraft_vision.core.obstacles import ObstacleParams
 from watercraft_vision.core.obstacles import polygon_mask
+from watercraft_vision.core.obstacles.horizon_band import rectified_band
 
 W, H, HORIZON_ROW = 640, 480, 200
 CAMERA = CameraModel.from_fov(W, H, 60.0)
@@ -154,3 +155,18 @@ def test_a_water_mask_replaces_the_below_horizon_model():
     assert len(blobs) == 1
     with pytest.raises(ValueError):
         det.detect(grey, flat_horizon(), CAMERA, water_mask=water[:10])
+
+
+def test_rectified_band_samples_as_the_whole_image_does():
+    # Only the rows the band reaches are sampled: the values must be the whole image's.
+    rng = np.random.default_rng(4)
+    grey = rng.integers(0, 256, (120, 160)).astype(np.uint8)
+    for start, end in ((0.3, 40.7), (60.25, 61.9), (-5.0, 30.0), (100.0, 125.5)):
+        rows = np.linspace(start, end, 160)
+        band, valid, _ = rectified_band(grey, rows, 12, 4)
+        offsets = np.arange(-12, 5, dtype=np.float64)
+        want = cv2.remap(grey.astype(np.float32),
+                         np.broadcast_to(np.arange(160, dtype=np.float32), (17, 160)).copy(),
+                         (rows[None, :] + offsets[:, None]).astype(np.float32),
+                         cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        np.testing.assert_array_equal(band, want)

@@ -270,3 +270,27 @@ def test_presets_are_frozen_and_the_faithful_one_is_the_thesis_sweep():
         faithful.bins = 128
     assert ObstacleDetector(faithful).variant == 'faithful'
     assert ObstacleDetector('improved', merge_px=4).params == ObstacleParams.improved(merge_px=4)
+
+
+def test_region_gradient_and_row_normalised_equal_the_whole_image_formulas():
+    from watercraft_vision.core.obstacles.detector import region_gradient
+    from watercraft_vision.core.obstacles.detector import row_normalised
+    from watercraft_vision.core.scalespace import sobel_magnitude
+    grey = sea(5)
+    for row in (0.5, 200.0, 478.5):
+        region = water_mask_below(flat_horizon(row), W, H, 3.0)
+        whole = sobel_magnitude(grey)
+        whole[~region] = 0.0
+        grad = region_gradient(grey, region)
+        np.testing.assert_array_equal(grad, whole)
+        sums = whole.sum(axis=1, dtype=np.float64)
+        counts = region.sum(axis=1).astype(np.float64)
+        k = np.ones(16) / 16
+        with np.errstate(divide='ignore', invalid='ignore'):
+            mean = np.where(np.convolve(counts, k, 'same') > 0,
+                            np.convolve(sums, k, 'same') / np.convolve(counts, k, 'same'), 1.0)
+        expected = whole / np.maximum(mean, 1e-3).astype(np.float32)[:, None]
+        np.testing.assert_allclose(row_normalised(grad, region, 16), expected, rtol=1e-6)
+    empty = np.zeros((H, W), bool)
+    assert not region_gradient(grey, empty).any()
+    assert not row_normalised(region_gradient(grey, empty), empty).any()

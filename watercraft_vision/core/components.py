@@ -35,15 +35,27 @@ def component_stats(binary: ArrayLike,
         with columns x, y, width, height, area (px).
     """
     src = np.ascontiguousarray(binary, dtype=np.uint8)
-    count, labels = cv2.connectedComponents(src, connectivity=connectivity)
-    stats = np.zeros((count, 5), np.int64)
-    if count <= 1:
-        stats[0] = (0, 0, src.shape[1], src.shape[0], src.size)
-        return count, labels, stats
+    h, w = src.shape
+    stats = np.zeros((1, 5), np.int64)
+    labels = np.zeros((h, w), np.int32)
     rows = np.flatnonzero(src.any(axis=1))
-    ys, xs = np.nonzero(labels[rows[0]:rows[-1] + 1])
-    lab = labels[rows[0]:rows[-1] + 1][ys, xs]
-    ys += rows[0]
+    if rows.size == 0:
+        stats[0] = (0, 0, w, h, src.size)
+        return 1, labels, stats
+    cols = np.flatnonzero(src[rows[0]:rows[-1] + 1].any(axis=0))
+    # Label only the foreground's bounding box, started on an even row and column: OpenCV
+    # scans in 2 x 2 blocks, so that crop numbers the components exactly as the whole
+    # image would, at a fraction of the cost on sparse edge masks.
+    r0, c0 = int(rows[0]) & ~1, int(cols[0]) & ~1
+    r1, c1 = int(rows[-1]) + 1, int(cols[-1]) + 1
+    count, crop = cv2.connectedComponents(np.ascontiguousarray(src[r0:r1, c0:c1]),
+                                          connectivity=connectivity)
+    labels[r0:r1, c0:c1] = crop
+    stats = np.zeros((count, 5), np.int64)
+    ys, xs = np.nonzero(crop)
+    lab = crop[ys, xs]
+    ys += r0
+    xs += c0
     order = np.argsort(lab, kind='stable')
     lab, ys, xs = lab[order], ys[order], xs[order]
     starts = np.flatnonzero(np.r_[True, lab[1:] != lab[:-1]])
@@ -53,7 +65,7 @@ def component_stats(binary: ArrayLike,
     stats[ids, 0], stats[ids, 1] = x0, y0
     stats[ids, 2], stats[ids, 3] = x1 - x0 + 1, y1 - y0 + 1
     stats[ids, 4] = np.diff(np.r_[starts, lab.size])
-    stats[0] = (0, 0, src.shape[1], src.shape[0], src.size - lab.size)
+    stats[0] = (0, 0, w, h, src.size - lab.size)
     return count, labels, stats
 
 

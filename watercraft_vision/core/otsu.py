@@ -77,8 +77,9 @@ def otsu_split_rows(hist: np.ndarray) -> np.ndarray:
     with np.errstate(divide='ignore', invalid='ignore'):
         p = hf / total
         omega = np.cumsum(p, axis=1)[:, :-1]
-        mu = np.cumsum(p * centres, axis=1)[:, :-1]
-        mu_t = (p * centres).sum(axis=1, keepdims=True)
+        weighted = p * centres
+        mu = np.cumsum(weighted, axis=1)[:, :-1]
+        mu_t = weighted.sum(axis=1, keepdims=True)
         between = (mu_t * omega - mu) ** 2 / (omega * (1.0 - omega))
     between[~np.isfinite(between)] = -1.0
     k = np.argmax(between, axis=1)

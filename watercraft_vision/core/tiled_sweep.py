@@ -144,9 +144,6 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
     crop = np.ascontiguousarray(grad[r0:r1])
     cm = m[r0:r1]
     ch = r1 - r0
-    ty = (np.arange(ch) + r0) // tile_px
-    tx = np.arange(w) // tile_px
-    tile_id = ty[:, None] * ntx + tx[None, :]
     # Per-tile pixel counts and maxima by reshaping a tile-aligned copy (no scatter).
     a0 = (r0 // tile_px) * tile_px
     a1 = -(-r1 // tile_px) * tile_px
@@ -167,43 +164,66 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
     if not active.any():
         return empty
     inv_w = np.where(active, bins / np.maximum(tile_hi, 1e-12), 0.0)
+
+    def per_pixel(per_tile, stride=1):
+        """A per-tile value at each pixel of the crop (every ``stride``-th row and column).
+
+        Cheaper than indexing by a per-pixel tile id: the tile grid repeated (whole crop)
+        or indexed by the sampled rows' and columns' tiles (strided).
+        """
+        grid = np.asarray(per_tile).reshape(nty, ntx)
+        if stride == 1:
+            full = np.repeat(np.repeat(grid[a0 // tile_px:a1 // tile_px], tile_px, axis=0),
+                             tile_px, axis=1)
+            return full[r0 - a0:r1 - a0, :w]
+        return grid[np.arange(r0, r1, stride) // tile_px][:, np.arange(0, w, stride) // tile_px]
+
     # Pixel sets for the histograms: every pixel at small scales, every other row and
     # column once sigma >= 1 (t >= 1), every fourth from sigma 2.8 (t >= 8): the blurred
     # image then has no detail at that stride, and its histogram hardly changes.
+    # Taken on strided views of the crop (row-major, as a flat index of the crop would).
     samples = {}
+    ids_grid = np.arange(ntiles)
 
     def sample(stride):
         if stride not in samples:
-            strided = np.zeros_like(cm)
-            strided[::stride, ::stride] = True
-            idx = np.flatnonzero((cm & strided & active[tile_id]).ravel())
-            t_of = tile_id.ravel()[idx]
-            samples[stride] = (idx, (t_of * bins).astype(np.intp),
+            sel = cm[::stride, ::stride] & per_pixel(active, stride)
+            t_of = per_pixel(ids_grid, stride)[sel]
+            samples[stride] = (sel, (t_of * bins).astype(np.intp),
                                inv_w[t_of].astype(np.float32))
         return samples[stride]
 
-    traces = np.full((ntiles, scales.size), np.nan)
-    upper_share = np.ones((ntiles, scales.size))
     active_ids = np.flatnonzero(active)
+    hists, splits = [], []
     blurred = []
     current = crop
     t_prev = 0.0
-    for j, t in enumerate(scales):
+    for t in scales:
         current = gaussian_blur(current, t - t_prev) if t > t_prev else current
         t_prev = float(t)
         blurred.append(current)
-        idx, offsets, scale_px = sample(4 if t >= 8.0 else 2 if t >= 1.0 else 1)
-        q = np.minimum((current.ravel()[idx] * scale_px).astype(np.intp), bins - 1)
+        stride = 4 if t >= 8.0 else 2 if t >= 1.0 else 1
+        sel, offsets, scale_px = sample(stride)
+        q = np.minimum((current[::stride, ::stride][sel] * scale_px).astype(np.intp),
+                       bins - 1)
         hist = np.bincount(offsets + q, minlength=ntiles * bins).reshape(ntiles, bins)
-        k = np.full(ntiles, -1)
-        sub_hist = hist[active_ids]
-        k_act = otsu_split_rows(sub_hist)
-        k[active_ids] = k_act
-        traces[:, j] = np.where(k >= 0, (k + 1) / np.maximum(inv_w, 1e-300), np.nan)
-        cum = np.cumsum(sub_hist, axis=1)
-        total = np.maximum(cum[:, -1], 1)
-        upper_share[active_ids, j] = np.where(
-            k_act >= 0, 1.0 - cum[np.arange(k_act.size), np.maximum(k_act, 0)] / total, 1.0)
+        hists.append(hist[active_ids])
+        # One scale at a time: a (tiles, bins) block stays in cache, all scales at once not.
+        splits.append(otsu_split_rows(hists[-1]))
+    k_all = np.full((ntiles, scales.size), -1)
+    k_all[active_ids] = np.stack(splits, axis=1)
+    traces = np.where(k_all >= 0, (k_all + 1) / np.maximum(inv_w, 1e-300)[:, None], np.nan)
+    upper_share = None
+    if max_share < 1.0:
+        # Share of each tile's pixels above its OT: only needed when it takes part in the
+        # decision (every share is <= 1, so max_share >= 1 never rejects a tile).
+        upper_share = np.ones((ntiles, scales.size))
+        for j, (sub_hist, k_act) in enumerate(zip(hists, splits)):
+            cum = np.cumsum(sub_hist, axis=1)
+            total = np.maximum(cum[:, -1], 1)
+            upper_share[active_ids, j] = np.where(
+                k_act >= 0, 1.0 - cum[np.arange(k_act.size), np.maximum(k_act, 0)] / total,
+                1.0)
     bin_width = np.where(active, tile_hi / bins, np.nan)
     index = np.full(ntiles, -1)
     if contrast is not None:
@@ -211,17 +231,17 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
         if ok.sum() >= 1:
             # The background trace of each tile: the median trace of the tiles in its row
             # band (perspective changes the texture with the row, not with the column).
-            background = np.empty_like(traces)
             tile_rows = np.arange(ntiles) // ntx
             overall = column_quantile(traces[ok], background_quantile)
-            if background_rows is None or background_rows < 0:
-                background[:] = overall
-            else:
-                for row in np.unique(tile_rows):
+            background = np.empty_like(traces)
+            background[:] = overall
+            if background_rows is not None and background_rows >= 0:
+                # Only rows holding active tiles: the others' background is never read.
+                for row in np.unique(tile_rows[active]):
                     near = ok & (np.abs(tile_rows - row) <= background_rows)
-                    background[tile_rows == row] = (
-                        column_quantile(traces[near], background_quantile)
-                        if near.sum() >= 3 else overall)
+                    if near.sum() >= 3:
+                        background[tile_rows == row] = column_quantile(traces[near],
+                                                                       background_quantile)
             ratio = traces / np.maximum(background, 1e-12)
             ratio[~ok] = 0.0
             persists = ratio[:, -1] >= (contrast_large if contrast_large else 0.0)
@@ -230,7 +250,8 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
             hit = ok & persists & (ratio[np.arange(ntiles), best] >= contrast)
             # Rare as well as strong (Theorems 2 to 4): the class above the OT must be a
             # small share of the tile; sun glitter and foam fill their tiles.
-            hit &= upper_share[np.arange(ntiles), best] <= max_share
+            if upper_share is not None:
+                hit &= upper_share[np.arange(ntiles), best] <= max_share
             hit &= traces[np.arange(ntiles), best] >= min_threshold
             index[hit] = best[hit]
     else:
@@ -247,19 +268,20 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
     out = np.zeros((h, w), bool)
     rising = index >= 0
     if rising.any():
-        thr = np.where(rising, traces[np.arange(ntiles), np.maximum(index, 0)], np.inf)
-        thr_img = thr[tile_id]
-        k_img = index[tile_id]
         sub = np.zeros((ch, w), bool)
-        for k in np.unique(index[rising]):
-            sel = (k_img == k) & cm
-            sub[sel] = blurred[k][sel] > thr_img[sel]
+        # Tile by tile: the deciding tiles are few, a per-pixel map of them is not cheap.
+        for tile in np.flatnonzero(rising):
+            k = int(index[tile])
+            x, y, bw, bh = (int(v) for v in boxes[tile])
+            ys = slice(y - r0, y + bh - r0)
+            sub[ys, x:x + bw] = (blurred[k][ys, x:x + bw] > traces[tile, k]) & \
+                cm[ys, x:x + bw]
         if contrast is not None and grow_contrast is not None:
             # Hysteresis in space: the boundary goes on, in the neighbouring tiles, where
             # the blurred gradient stays above grow_contrast times their background OT.
             k0 = int(index[rising].min())
-            low_thr = (grow_contrast * background[:, k0])[tile_id]
-            low = (blurred[k0] > low_thr) & cm & active[tile_id]
+            low_thr = per_pixel(grow_contrast * background[:, k0])
+            low = (blurred[k0] > low_thr) & cm & per_pixel(active)
             count, labels = cv2.connectedComponents(low.astype(np.uint8), connectivity=8)
             if count > 1:
                 touched = np.zeros(count, bool)

@@ -51,15 +51,47 @@ def row_normalised(gradient, region, band_px=16, floor=1e-3):
     the continuous texture of Theorem 10, and an obstacle's boundary is the rare, strong
     class of Theorems 2 to 4 wherever it stands.
     """
-    sums = (gradient * region).sum(axis=1, dtype=np.float64)
-    counts = region.sum(axis=1).astype(np.float64)
+    h = gradient.shape[0]
+    r0, r1 = region_rows(region)
+    # Rows without water hold no gradient (zero outside the region): they add nothing to
+    # the sums and stay zero, so only the water's rows are summed and divided.
+    sums = np.zeros(h, np.float64)
+    counts = np.zeros(h, np.float64)
+    sums[r0:r1] = gradient[r0:r1].sum(axis=1, dtype=np.float64)
+    counts[r0:r1] = np.count_nonzero(region[r0:r1], axis=1)
     k = np.ones(max(int(band_px), 1)) / max(int(band_px), 1)
     sums_s = np.convolve(sums, k, mode='same')
     counts_s = np.convolve(counts, k, mode='same')
     with np.errstate(divide='ignore', invalid='ignore'):
         mean = np.where(counts_s > 0, sums_s / np.maximum(counts_s, 1e-9), 1.0)
     mean = np.maximum(mean, floor).astype(np.float32)
-    return gradient / mean[:, None]
+    out = np.zeros(gradient.shape, np.float32)
+    out[r0:r1] = gradient[r0:r1] / mean[r0:r1, None]
+    return out
+
+
+def region_rows(region):
+    """First and one-past-last row holding a region pixel ((0, 0) for an empty region)."""
+    rows = np.flatnonzero(region.any(axis=1))
+    return (int(rows[0]), int(rows[-1]) + 1) if rows.size else (0, 0)
+
+
+def region_gradient(grey, region):
+    """``sobel_magnitude(grey)`` inside ``region``, zero outside it (float32).
+
+    Only the region's rows (and one row either side, the operator's reach) are filtered:
+    below a horizon that is about half the frame, and the values are those of the whole
+    image's gradient, the replicated border falling where the image's own does.
+    """
+    h, w = grey.shape
+    r0, r1 = region_rows(region)
+    grad = np.zeros((h, w), np.float32)
+    if r1 <= r0:
+        return grad
+    a0, a1 = max(r0 - 1, 0), min(r1 + 1, h)
+    part = ss.sobel_magnitude(grey[a0:a1])
+    grad[r0:r1] = np.where(region[r0:r1], part[r0 - a0:r1 - a0], np.float32(0.0))
+    return grad
 
 
 def _empty_sweep(bins):
@@ -157,8 +189,7 @@ class ObstacleDetector:
         sweep : SweepResult
         """
         p = self.params
-        grad = ss.sobel_magnitude(grey)
-        grad[~region] = 0.0
+        grad = region_gradient(grey, region)
         if p.variant == 'improved':
             grad = row_normalised(grad, region, p.row_band_px)
         bins = int(p.bins)

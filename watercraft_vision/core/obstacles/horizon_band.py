@@ -9,6 +9,8 @@ parallel to the horizon (rectified: one row per offset from the line), so a tilt
 gently curved horizon costs nothing.
 """
 
+import math
+
 import cv2
 import numpy as np
 
@@ -39,8 +41,16 @@ def rectified_band(grey, horizon_rows, up_px, down_px):
     rows = (base[None, :] + offsets[:, None]).astype(np.float32)
     cols = np.broadcast_to(np.arange(w, dtype=np.float32)[None, :], rows.shape)
     valid = (rows >= 0) & (rows <= h - 1)
-    band = cv2.remap(grey.astype(np.float32), np.ascontiguousarray(cols), rows,
-                     cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    # Only the rows the band reaches are converted and sampled.  Shifting the float32 rows
+    # by a whole row is exact, and so is OpenCV's fixed-point position (row * 32), so the
+    # samples are those of the whole image; the replicated border is the image's own.
+    lo = float(np.nanmin(rows)) if np.isfinite(rows).any() else 0.0
+    hi = float(np.nanmax(rows)) if np.isfinite(rows).any() else h - 1.0
+    a0 = int(min(max(math.floor(lo) - 1, 0), h - 1))
+    a1 = int(max(min(math.ceil(hi) + 2, h), a0 + 1))
+    band = cv2.remap(grey[a0:a1].astype(np.float32), np.ascontiguousarray(cols),
+                     rows - np.float32(a0), cv2.INTER_LINEAR,
+                     borderMode=cv2.BORDER_REPLICATE)
     return band, valid, base
 
 

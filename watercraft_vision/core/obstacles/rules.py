@@ -65,11 +65,14 @@ def water_range(grey, region, band_px=16, tail=0.05, margin=0.7, min_pixels=32,
     if not region.any():
         return lo, hi
     # Every other row and column: a band's tails are as well measured on ~2500 pixels.
-    keys = rows[::2, None] * 256 + grey[::2, ::2].astype(np.intp)
-    region = region[::2, ::2]
+    # Only the region's rows (from an even one, the same sample) hold any.
+    held = np.flatnonzero(region.any(axis=1))
+    r0, r1 = int(held[0]) & ~1, int(held[-1]) + 1
+    region = region[r0:r1:2, ::2]
+    keys = rows[r0:r1:2, None] * 256 + grey[r0:r1:2, ::2].astype(np.intp)
     hist = np.bincount(keys[region], minlength=n_bands * 256).reshape(n_bands, 256)
     if exclude is not None:
-        left_out = region & exclude[::2, ::2]
+        left_out = region & exclude[r0:r1:2, ::2]
         if left_out.any():
             kept = hist - np.bincount(keys[left_out],
                                       minlength=n_bands * 256).reshape(n_bands, 256)
@@ -140,7 +143,12 @@ def dark_bodies(grey, region, lo, hi, open_px=5, min_area_px=25, ring_px=4, ring
     """
     h, w = grey.shape
     outline = np.zeros((h, w), bool)
-    dark = ((grey < lo[:, None]) & region).astype(np.uint8)
+    dark = np.zeros((h, w), np.uint8)
+    held = np.flatnonzero(region.any(axis=1))
+    if held.size == 0:
+        return [], outline
+    r0, r1 = int(held[0]), int(held[-1]) + 1
+    dark[r0:r1] = (grey[r0:r1] < lo[r0:r1, None]) & region[r0:r1]
     rows = np.flatnonzero(dark.any(axis=1))
     if rows.size == 0:
         return [], outline
