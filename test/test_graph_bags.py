@@ -77,9 +77,11 @@ def test_bearing_from_north_combines_compass_and_camera(replayed):
     assert figures['enu_bearing_error_deg_max'] is not None, 'no vision/obstacles_enu poses'
     # compass/heading_deg (Float64) has no stamp, so the node pairs each frame with the
     # latest heading received: up to two compass samples from the frame's own time under
-    # replay (sampling plus processing). The bound is what the bag's turn allows; a wrong
-    # sign or convention would be off by twice the bearing or by 90 degrees.
+    # replay (sampling plus processing). The bound is what the bag's turn allows plus the
+    # camera bearing's own error (a box centre is not the object's reference point); a
+    # wrong sign or convention would be off by twice the bearing or by 90 degrees.
     compass = truth['compass']
     largest_step = max(abs((b['heading_deg'] - a['heading_deg'] + 180.0) % 360.0 - 180.0)
                        for a, b in zip(compass, compass[1:]))
-    assert figures['enu_bearing_error_deg_max'] <= 2.0 * largest_step + 0.5, figures
+    bound = 2.0 * largest_step + figures['bearing_error_deg_max'] + 0.1
+    assert figures['enu_bearing_error_deg_max'] <= bound, figures

@@ -23,11 +23,13 @@ from watercraft_vision.core.obstacles.params import VARIANTS
 from watercraft_vision.core.obstacles.result import Obstacle
 from watercraft_vision.core.obstacles.result import ObstacleResult
 from watercraft_vision.core.obstacles.rules import dark_bodies
+from watercraft_vision.core.obstacles.rules import is_faint
 from watercraft_vision.core.obstacles.rules import is_glint_field
 from watercraft_vision.core.obstacles.rules import water_range
 
 __all__ = [
-    'boxes_of_mask', 'component_stats', 'dark_bodies', 'horizon_objects', 'is_glint_field',
+    'boxes_of_mask', 'component_stats', 'dark_bodies', 'horizon_objects', 'is_faint',
+    'is_glint_field',
     'locate_box',
     'merge_boxes', 'Obstacle', 'obstacle_from_box', 'obstacle_position',
     'obstacle_scan_ranges', 'ObstacleDetector', 'ObstacleParams', 'ObstacleResult',

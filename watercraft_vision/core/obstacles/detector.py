@@ -20,6 +20,7 @@ from watercraft_vision.core.obstacles.horizon_band import horizon_objects
 from watercraft_vision.core.obstacles.params import ObstacleParams
 from watercraft_vision.core.obstacles.result import ObstacleResult
 from watercraft_vision.core.obstacles.rules import dark_bodies
+from watercraft_vision.core.obstacles.rules import is_faint
 from watercraft_vision.core.obstacles.rules import is_glint_field
 from watercraft_vision.core.obstacles.rules import water_range
 from watercraft_vision.core.tiled_sweep import tiled_sweep
@@ -180,8 +181,10 @@ class ObstacleDetector:
             return grey, region, f
         return grey, region, 1.0
 
-    def boundary_mask(self, grey, region):
+    def boundary_mask(self, grey, region, gradient=None):
         """Boundary mask at working resolution and the sweep it came from.
+
+        ``gradient``: ``region_gradient(grey, region)`` when already computed.
 
         Returns
         -------
@@ -189,7 +192,7 @@ class ObstacleDetector:
         sweep : SweepResult
         """
         p = self.params
-        grad = region_gradient(grey, region)
+        grad = region_gradient(grey, region) if gradient is None else gradient
         if p.variant == 'improved':
             grad = row_normalised(grad, region, p.row_band_px)
         bins = int(p.bins)
@@ -311,13 +314,16 @@ class ObstacleDetector:
         if hull is not None:
             region &= ~hull
         small, region_s, f = self._working(grey, region)
-        mask, sweep = self.boundary_mask(small, region_s)
+        raw = region_gradient(small, region_s)
+        mask, sweep = self.boundary_mask(small, region_s, raw)
         boxes = boxes_of_mask(mask, p.merge_px, p.min_area_px)
         boxes = merge_boxes(boxes, self._blob_boxes(water_blobs, f, small.shape),
                             int(p.merge_px))
         if p.glint_max_share > 0 or p.dark_bodies:
             mask, boxes = self._apply_rules(small, region_s, mask, boxes, horizon, f,
                                             camera_height_m)
+        if p.min_edge_grey > 0 and boxes:
+            boxes = [b for b in boxes if not is_faint(b, raw, region_s, p.min_edge_grey)]
         if p.horizon_objects and horizon is not None and getattr(horizon, 'found', False):
             mask, boxes = self._add_horizon_objects(small, mask, boxes, horizon, f, hull)
         boxes = self._persistent(mask, boxes)

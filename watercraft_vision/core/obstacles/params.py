@@ -82,6 +82,10 @@ class ObstacleParams:
         See ``rules.is_glint_field``.
     range_band_px, range_tail, range_margin
         The water's grey-level range per row band (``rules.water_range``).
+    min_edge_grey : float
+        Candidates in the water (boundary sweep, dark bodies) whose 95th percentile of the
+        Sobel magnitude is below this (grey levels per pixel) are dropped
+        (``rules.is_faint``); 0 = no such test.
     horizon_objects : bool
         Also search a band along the horizon for hulls and sails rising above it
         (``horizon_band.horizon_objects``).
@@ -126,6 +130,7 @@ class ObstacleParams:
     range_band_px: int = 16
     range_tail: float = 0.05
     range_margin: float = 0.7
+    min_edge_grey: float = 15.0
     horizon_objects: bool = True
     band_up: float = 0.12
     band_down: float = 0.02
@@ -173,7 +178,7 @@ class ObstacleParams:
         preset = dict(variant='faithful', scales=THESIS_SCALES, bins=255, max_width=None,
                       horizon_margin_px=2.0, min_rise_bins=0.0, min_area_px=1, merge_px=0,
                       persistence_of='mask', dark_bodies=False, glint_max_share=0.0,
-                      horizon_objects=False)
+                      horizon_objects=False, min_edge_grey=0.0)
         preset.update(overrides)
         return cls(**preset)
 

@@ -246,3 +246,40 @@ def is_glint_field(box, grey, region, hi, max_share=0.7, min_px=50, context_px=0
         return False
     _, _, stats = component_stats(bright, connectivity=8)
     return float(stats[1:, cv2.CC_STAT_AREA].max()) < max_share * total
+
+
+def is_faint(box, gradient, region, min_grey, quantile=0.95):
+    """True when a candidate's strongest edges are weaker than ``min_grey`` grey levels/px.
+
+    Parameters
+    ----------
+    box : (x, y, w, h, area)
+    gradient : (H, W) float ndarray
+        The Sobel magnitude of the grey image (``scalespace.sobel_magnitude``: grey levels
+        per pixel, a unit ramp gives 1), not normalised by the row's texture.
+    region : (H, W) bool ndarray
+        The water region; only its pixels in the box are judged.
+    min_grey : float
+        Least ``quantile`` of the box's gradient.  The Sobel magnitude of a step of A grey
+        levels peaks at A / 2, so ``min_grey`` g asks for a boundary step of about 2 g.
+    quantile : float
+
+    Returns
+    -------
+    bool
+
+    Notes
+    -----
+    The boundary test works on the gradient in units of its row's water texture, which
+    makes the obstacle's edge "strong" relative to the texture wherever it stands.  Where
+    the water has almost no texture (haze towards the horizon, a glassy sea) that unit is a
+    grey level or less, and the grey image's own noise (the PSI amplifies compression
+    blocks) becomes rare and strong in it.  An obstacle's boundary is a real step in
+    intensity as well: this floor keeps the thesis's "rare and strong" in absolute terms.
+    """
+    x, y, bw, bh = (int(v) for v in box[:4])
+    inside = region[y:y + bh, x:x + bw]
+    if not inside.any():
+        return False
+    values = gradient[y:y + bh, x:x + bw][inside]
+    return float(np.quantile(values, quantile)) < float(min_grey)
