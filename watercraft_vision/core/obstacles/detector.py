@@ -20,6 +20,7 @@ from watercraft_vision.core.obstacles.horizon_band import horizon_objects
 from watercraft_vision.core.obstacles.params import ObstacleParams
 from watercraft_vision.core.obstacles.result import ObstacleResult
 from watercraft_vision.core.obstacles.rules import dark_bodies
+from watercraft_vision.core.obstacles.rules import is_faint
 from watercraft_vision.core.obstacles.rules import is_glint_field
 from watercraft_vision.core.obstacles.rules import water_range
 from watercraft_vision.core.tiled_sweep import tiled_sweep
@@ -51,15 +52,47 @@ def row_normalised(gradient, region, band_px=16, floor=1e-3):
     the continuous texture of Theorem 10, and an obstacle's boundary is the rare, strong
     class of Theorems 2 to 4 wherever it stands.
     """
-    sums = (gradient * region).sum(axis=1, dtype=np.float64)
-    counts = region.sum(axis=1).astype(np.float64)
+    h = gradient.shape[0]
+    r0, r1 = region_rows(region)
+    # Rows without water hold no gradient (zero outside the region): they add nothing to
+    # the sums and stay zero, so only the water's rows are summed and divided.
+    sums = np.zeros(h, np.float64)
+    counts = np.zeros(h, np.float64)
+    sums[r0:r1] = gradient[r0:r1].sum(axis=1, dtype=np.float64)
+    counts[r0:r1] = np.count_nonzero(region[r0:r1], axis=1)
     k = np.ones(max(int(band_px), 1)) / max(int(band_px), 1)
     sums_s = np.convolve(sums, k, mode='same')
     counts_s = np.convolve(counts, k, mode='same')
     with np.errstate(divide='ignore', invalid='ignore'):
         mean = np.where(counts_s > 0, sums_s / np.maximum(counts_s, 1e-9), 1.0)
     mean = np.maximum(mean, floor).astype(np.float32)
-    return gradient / mean[:, None]
+    out = np.zeros(gradient.shape, np.float32)
+    out[r0:r1] = gradient[r0:r1] / mean[r0:r1, None]
+    return out
+
+
+def region_rows(region):
+    """First and one-past-last row holding a region pixel ((0, 0) for an empty region)."""
+    rows = np.flatnonzero(region.any(axis=1))
+    return (int(rows[0]), int(rows[-1]) + 1) if rows.size else (0, 0)
+
+
+def region_gradient(grey, region):
+    """``sobel_magnitude(grey)`` inside ``region``, zero outside it (float32).
+
+    Only the region's rows (and one row either side, the operator's reach) are filtered:
+    below a horizon that is about half the frame, and the values are those of the whole
+    image's gradient, the replicated border falling where the image's own does.
+    """
+    h, w = grey.shape
+    r0, r1 = region_rows(region)
+    grad = np.zeros((h, w), np.float32)
+    if r1 <= r0:
+        return grad
+    a0, a1 = max(r0 - 1, 0), min(r1 + 1, h)
+    part = ss.sobel_magnitude(grey[a0:a1])
+    grad[r0:r1] = np.where(region[r0:r1], part[r0 - a0:r1 - a0], np.float32(0.0))
+    return grad
 
 
 def _empty_sweep(bins):
@@ -148,8 +181,10 @@ class ObstacleDetector:
             return grey, region, f
         return grey, region, 1.0
 
-    def boundary_mask(self, grey, region):
+    def boundary_mask(self, grey, region, gradient=None):
         """Boundary mask at working resolution and the sweep it came from.
+
+        ``gradient``: ``region_gradient(grey, region)`` when already computed.
 
         Returns
         -------
@@ -157,8 +192,7 @@ class ObstacleDetector:
         sweep : SweepResult
         """
         p = self.params
-        grad = ss.sobel_magnitude(grey)
-        grad[~region] = 0.0
+        grad = region_gradient(grey, region) if gradient is None else gradient
         if p.variant == 'improved':
             grad = row_normalised(grad, region, p.row_band_px)
         bins = int(p.bins)
@@ -280,13 +314,16 @@ class ObstacleDetector:
         if hull is not None:
             region &= ~hull
         small, region_s, f = self._working(grey, region)
-        mask, sweep = self.boundary_mask(small, region_s)
+        raw = region_gradient(small, region_s)
+        mask, sweep = self.boundary_mask(small, region_s, raw)
         boxes = boxes_of_mask(mask, p.merge_px, p.min_area_px)
         boxes = merge_boxes(boxes, self._blob_boxes(water_blobs, f, small.shape),
                             int(p.merge_px))
         if p.glint_max_share > 0 or p.dark_bodies:
             mask, boxes = self._apply_rules(small, region_s, mask, boxes, horizon, f,
                                             camera_height_m)
+        if p.min_edge_grey > 0 and boxes:
+            boxes = [b for b in boxes if not is_faint(b, raw, region_s, p.min_edge_grey)]
         if p.horizon_objects and horizon is not None and getattr(horizon, 'found', False):
             mask, boxes = self._add_horizon_objects(small, mask, boxes, horizon, f, hull)
         boxes = self._persistent(mask, boxes)
