@@ -12,6 +12,7 @@ ratio, summed by prefix sums; the split that maximises the sum is the edge).
 import cv2
 import numpy as np
 
+from watercraft_vision.core.water.em import log_densities
 from watercraft_vision.core.water.em import WATER
 
 REFINE_COLUMN_STEP = 2
@@ -119,18 +120,6 @@ def columns_to_grid(rows_px, grid_shape, height):
     return np.asarray(rows_px, float)[centres] * rows / height
 
 
-def _marginal(mean, cov, index):
-    index = np.asarray(index)
-    return mean[index], cov[np.ix_(index, index)]
-
-
-def _log_gauss(x, mean, cov):
-    chol = np.linalg.cholesky(cov)
-    z = (x - mean) @ np.linalg.inv(chol).T
-    return -0.5 * (np.einsum('ij,ij->i', z, z) + 2.0 * np.log(np.diag(chol)).sum()
-                   + len(mean) * np.log(2.0 * np.pi))
-
-
 def pixel_features(features, rows_px, cols_px, position_weight):
     """Feature vectors (row, col, colour...) of full-resolution pixels, as the grid scales them.
 
@@ -161,14 +150,13 @@ def water_log_ratio(x, state, features, log_outlier, conditional=False, shore='o
     else:
         x = x[..., 2:]
         index = [i - 2 for i in index]
-    flat = x.reshape(-1, x.shape[-1])
-    logs = []
-    for k in range(3):
-        value = _log_gauss(flat, *_marginal(state.means[k], state.covariances[k], index))
-        if conditional and with_position:
-            value -= _log_gauss(flat[:, :2], *_marginal(state.means[k], state.covariances[k],
-                                                        [0, 1]))
-        logs.append(value)
+    index = np.asarray(index)
+    columns = np.ascontiguousarray(x.reshape(-1, x.shape[-1]).T, dtype=np.float64)
+    means = state.means[:3][:, index]
+    covs = state.covariances[:3][:, index[:, None], index[None, :]]
+    logs = log_densities(columns, means, covs)
+    if conditional and with_position:
+        logs -= log_densities(columns[:2], means[:, :2], covs[:, :2, :2])
     if shore == 'water':
         water, others = np.logaddexp(logs[WATER], logs[1]), np.logaddexp(logs[0], log_outlier)
     elif shore == 'none':
@@ -260,10 +248,11 @@ def full_mask(edge_px, holes, height, width):
     holes : (rows, cols) bool ndarray
         Non-water grid cells below the edge (obstacles inside the water).
     """
-    rows = np.arange(height)[:, None]
-    mask = rows >= np.ceil(edge_px - 1e-6)[None, :]
+    # Compared as float32 (exact for rows and the ceilings of rows): half the cost of int64.
+    first = np.ceil(edge_px - 1e-6).astype(np.float32)
+    mask = np.arange(height, dtype=np.float32)[:, None] >= first[None, :]
     if holes.any():
         up = cv2.resize(holes.astype(np.float32), (width, height),
                         interpolation=cv2.INTER_LINEAR)
         mask &= up < 0.5
-    return mask.astype(np.uint8) * 255
+    return mask.view(np.uint8) * np.uint8(255)

@@ -63,15 +63,32 @@ def normalise(parts):
     return parts / np.maximum(parts.sum(axis=-1, keepdims=True), 1e-30)
 
 
+def normalise_planes(planes):
+    """Divide (K, ...) planes by their sum over the parts (the first axis).
+
+    A sum over a leading axis is an addition of whole planes, far cheaper in numpy than a
+    sum along a short last axis: EM keeps its fields as planes for that reason.
+    """
+    return planes / np.maximum(planes.sum(axis=0), 1e-30)
+
+
+def smooth_planes(planes, sigma):
+    """Gaussian smoothing of every (rows, cols) plane of a (K, rows, cols) field."""
+    if sigma <= 0:
+        return planes
+    out = np.empty_like(planes)
+    for k in range(planes.shape[0]):
+        cv2.GaussianBlur(planes[k], (0, 0), sigma, dst=out[k],
+                         borderType=cv2.BORDER_REPLICATE)
+    return out
+
+
 def smooth(field, sigma):
     """Gaussian smoothing of each part of a (rows, cols, K) field (edges replicated)."""
     if sigma <= 0:
         return field
-    out = np.empty_like(field)
-    for k in range(field.shape[2]):
-        out[:, :, k] = cv2.GaussianBlur(field[:, :, k], (0, 0), sigma,
-                                        borderType=cv2.BORDER_REPLICATE)
-    return out
+    planes = np.ascontiguousarray(np.moveaxis(field, -1, 0))
+    return np.moveaxis(smooth_planes(planes, sigma), 0, -1)
 
 
 def band_priors(grid_shape, boundaries, sharpness_cells=1.5, outlier=0.05):
@@ -103,28 +120,57 @@ def band_priors(grid_shape, boundaries, sharpness_cells=1.5, outlier=0.05):
     return normalise(np.maximum(parts, PRIOR_FLOOR)).astype(np.float32)
 
 
+def log_densities(values_t, means, covariances):
+    """(K, N) log densities of N cells, given as (D, N) columns, under K Gaussians.
+
+    log N(x; mu, Sigma) = -(|L^-1 (x - mu)|^2 + log det Sigma + D log 2 pi) / 2 with
+    Sigma = L L^T; the K whitenings are one (K D, D) x (D, N) product.
+    """
+    d, n = values_t.shape
+    k = len(means)
+    chol = np.linalg.cholesky(covariances)
+    whiten = np.linalg.inv(chol)                                  # (K, D, D): L^-1
+    z = whiten.reshape(k * d, d) @ values_t
+    z -= (whiten @ means[:, :, None]).reshape(-1, 1)
+    z *= z
+    maha = z.reshape(k, d, n).sum(axis=1)
+    log_det = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1)
+    return -0.5 * (maha + (log_det + d * np.log(2.0 * np.pi))[:, None])
+
+
 def log_gaussians(values, means, covariances):
-    """(N, 3) log densities of every cell under each Gaussian."""
+    """(N, K) log densities of every cell under each Gaussian (``log_densities``)."""
+    return log_densities(np.ascontiguousarray(values.T), means, covariances).T
+
+
+def outer_products(values):
+    """(N, D * D) products x x^T of every cell (fixed during a fit: computed once)."""
     n, d = values.shape
-    out = np.empty((n, len(means)))
-    for k, (mu, cov) in enumerate(zip(means, covariances)):
-        chol = np.linalg.cholesky(cov)
-        z = (values - mu) @ np.linalg.inv(chol).T
-        maha = np.einsum('ij,ij->i', z, z)
-        log_det = 2.0 * np.log(np.diag(chol)).sum()
-        out[:, k] = -0.5 * (maha + log_det + d * np.log(2.0 * np.pi))
-    return out
+    return (values[:, :, None] * values[:, None, :]).reshape(n, d * d)
 
 
-def weighted_moments(values, weights):
-    """Means (K, D) and covariances (K, D, D) of the cells under (N, K) weights."""
+def weighted_moments(values, weights, outer=None):
+    """Means (K, D) and covariances (K, D, D) of the cells under (N, K) weights.
+
+    ``outer``: ``outer_products(values)``, when the caller keeps it across iterations
+    (the covariance is then E[x x^T] - mu mu^T, one product for all parts).
+    """
+    return part_moments(values, np.ascontiguousarray(weights.T), outer)
+
+
+def part_moments(values, weights_t, outer=None):
+    """``weighted_moments`` with the weights as (K, N) planes."""
     d = values.shape[1]
-    counts = np.maximum(weights.sum(axis=0), 1e-6)
-    means = (weights.T @ values) / counts[:, None]
-    covs = np.empty((weights.shape[1], d, d))
-    for k in range(weights.shape[1]):
-        x = values - means[k]
-        covs[k] = (x * weights[:, k:k + 1]).T @ x / counts[k]
+    counts = np.maximum(weights_t.sum(axis=1), 1e-6)
+    means = (weights_t @ values) / counts[:, None]
+    if outer is None:
+        covs = np.empty((weights_t.shape[0], d, d))
+        for k in range(weights_t.shape[0]):
+            x = values - means[k]
+            covs[k] = (x * weights_t[k][:, None]).T @ x / counts[k]
+    else:
+        second = (weights_t @ outer).reshape(-1, d, d) / counts[:, None, None]
+        covs = second - means[:, :, None] * means[:, None, :]
     return means, covs + COVARIANCE_FLOOR * np.eye(d)[None]
 
 
@@ -163,42 +209,56 @@ def fit(features, priors, params, structure=None, iterations=None, start=None):
     """
     rows, cols = features.grid_shape
     values = model_values(features, params)
+    values_t = np.ascontiguousarray(values.T)
+    outer = outer_products(values)
     n_cells = rows * cols
+    # Fields as (part, row, col) planes (``normalise_planes``).
+    prior_planes = np.ascontiguousarray(np.moveaxis(priors, -1, 0), dtype=np.float32)
+    structure_planes = None
     if structure is not None:
-        priors = normalise(priors * structure)
+        structure_planes = np.ascontiguousarray(np.moveaxis(structure, -1, 0))
+        prior_planes = normalise_planes(prior_planes * structure_planes)
     if start is None:
-        means, covs = weighted_moments(values, priors.reshape(n_cells, PARTS)[:, :3])
+        means, covs = part_moments(values, prior_planes[:3].reshape(3, n_cells), outer)
     else:
         means, covs = start
     hyper_rows = np.asarray(params.hyperprior_rows, float) * params.position_weight
     strength = params.hyperprior_strength * n_cells
-    log_u = np.log(params.outlier_density)
-    posteriors = priors
+    conditional = params.position_conditional and params.position_features
+    log_like = np.full((PARTS, n_cells), np.log(params.outlier_density))
+    posteriors = prior_planes
     iterations = iterations or params.iterations
     done = 0
+    evidence = top = None
     for done in range(1, iterations + 1):
-        log_g = log_gaussians(values, means, covs)
-        if params.position_conditional and params.position_features:
-            log_g -= log_gaussians(values[:, :2], means[:, :2], covs[:, :2, :2])
-        log_like = np.concatenate([log_g, np.full((n_cells, 1), log_u)], axis=1)
-        top = log_like.max(axis=1, keepdims=True)
-        joint = priors.reshape(n_cells, PARTS) * np.exp(log_like - top)
-        log_evidence = float(np.mean(np.log(joint.sum(axis=1) + 1e-300) + top[:, 0]))
-        new_post = normalise(joint).reshape(rows, cols, PARTS).astype(np.float32)
-        smoothed_post = normalise(smooth(new_post, params.smoothing_cells))
-        priors = normalise(smoothed_post * normalise(smooth(priors, params.smoothing_cells)))
-        if structure is not None:
-            priors = normalise(priors * structure)
-        priors = normalise(np.maximum(priors, PRIOR_FLOOR)).astype(np.float32)
-        weights = smoothed_post.reshape(n_cells, PARTS)[:, :3]
-        means, covs = weighted_moments(values, weights)
+        log_like[:3] = log_densities(values_t, means, covs)
+        if conditional:
+            log_like[:3] -= log_densities(values_t[:2], means[:, :2], covs[:, :2, :2])
+        top = log_like.max(axis=0)
+        joint = np.exp(log_like - top)
+        joint *= prior_planes.reshape(PARTS, n_cells)
+        evidence = joint.sum(axis=0)
+        new_post = (joint / np.maximum(evidence, 1e-30)).astype(np.float32)
+        new_post = new_post.reshape(PARTS, rows, cols)
+        smoothed_post = normalise_planes(smooth_planes(new_post, params.smoothing_cells))
+        prior_planes = normalise_planes(
+            smoothed_post * normalise_planes(smooth_planes(prior_planes,
+                                                           params.smoothing_cells)))
+        if structure_planes is not None:
+            prior_planes = normalise_planes(prior_planes * structure_planes)
+        prior_planes = normalise_planes(np.maximum(prior_planes, PRIOR_FLOOR)
+                                        ).astype(np.float32)
+        weights_t = smoothed_post[:3].reshape(3, n_cells)
+        means, covs = part_moments(values, weights_t, outer)
         if params.position_features:
-            means = pull_rows(means, weights.sum(axis=0), hyper_rows, strength)
+            means = pull_rows(means, weights_t.sum(axis=1), hyper_rows, strength)
         change = float(np.abs(new_post - posteriors).mean())
         posteriors = new_post
         if change < params.tolerance:
             break
-    return MixtureState(priors, posteriors, means, covs, features.names, done, log_evidence)
+    log_evidence = float(np.mean(np.log(evidence + 1e-300) + top))
+    return MixtureState(np.moveaxis(prior_planes, 0, -1), np.moveaxis(posteriors, 0, -1),
+                        means, covs, features.names, done, log_evidence)
 
 
 def bhattacharyya(mean_a, cov_a, mean_b, cov_b):

@@ -40,6 +40,8 @@ class GridFeatures:
         OpenCV's conversion of ``image`` to YCrCb (None for grey).
     grid_shape : (int, int)
         (rows, cols) of the grid.
+    grey : (H, W) uint8 ndarray, optional
+        The full-resolution luminance, when it was needed already (``luminance``).
     """
 
     values: np.ndarray
@@ -47,6 +49,7 @@ class GridFeatures:
     image: np.ndarray
     code: object
     grid_shape: tuple
+    grey: np.ndarray = None
 
     @property
     def shape(self):
@@ -58,7 +61,10 @@ class GridFeatures:
 
         Converting only the pixels asked for keeps the edge refinement's cost to its band.
         """
-        pixels = self.image[rows, cols]
+        height, width, channels = self.image.shape
+        # One flat take: several times faster than numpy's two-array fancy indexing.
+        pixels = np.take(self.image.reshape(height * width, channels), rows * width + cols,
+                         axis=0)
         if self.code is None:
             return pixels
         flat = np.ascontiguousarray(pixels.reshape(-1, 1, pixels.shape[-1]))
@@ -111,13 +117,19 @@ def checked_image(image, encoding=None):
     return image, COLOUR_CODES[encoding]
 
 
+def grey_of(image, code):
+    """The luminance of an (H, W, C) image with YCrCb conversion ``code`` (None: grey)."""
+    if code is None:
+        return image[:, :, 0]
+    return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY if code == cv2.COLOR_BGR2YCrCb
+                        else cv2.COLOR_RGB2GRAY)
+
+
 def luminance(features):
     """The full-resolution luminance (grey) of the frame the features were taken from."""
-    image = features.image
-    if features.code is None:
-        return image[:, :, 0]
-    return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY if features.code == cv2.COLOR_BGR2YCrCb
-                        else cv2.COLOR_RGB2GRAY)
+    if features.grey is None:
+        features.grey = grey_of(features.image, features.code)
+    return features.grey
 
 
 def grid_features(image, params, encoding=None, psi=None):
@@ -149,13 +161,10 @@ def grid_features(image, params, encoding=None, psi=None):
     small = small.reshape(rows, cols, -1).astype(np.float32) / 255.0
     channels = [small[:, :, i] for i in range(small.shape[2])]
     names = ['Y', 'Cr', 'Cb'][:len(channels)]
+    grey = None
     if params.use_texture:
-        if code is None:
-            y = image[:, :, 0]
-        else:
-            y = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY if code == cv2.COLOR_BGR2YCrCb
-                             else cv2.COLOR_RGB2GRAY)
-        y = y.astype(np.float32)
+        grey = grey_of(image, code)
+        y = grey.astype(np.float32)
         mean = cv2.resize(y, size, interpolation=cv2.INTER_AREA)
         mean_sq = cv2.resize(y * y, size, interpolation=cv2.INTER_AREA)
         std = np.sqrt(np.maximum(mean_sq - mean * mean, 0.0))
@@ -173,4 +182,4 @@ def grid_features(image, params, encoding=None, psi=None):
     w = float(params.position_weight)
     position = [w * r / (rows - 1), w * c / (cols - 1)]
     values = np.stack(position + channels, axis=-1).reshape(rows * cols, -1)
-    return GridFeatures(values, tuple(['row', 'col'] + names), image, code, (rows, cols))
+    return GridFeatures(values, tuple(['row', 'col'] + names), image, code, (rows, cols), grey)
