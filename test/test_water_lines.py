@@ -26,6 +26,30 @@ def test_the_line_follows_a_tilted_step_at_full_resolution():
     assert np.abs(found - rows).max() < 3.0
 
 
+def reeds_and_a_quay(share=0.25, width=640, height=480, row=330, seed=0):
+    """Reeds (contrast stripes 55 degrees from horizontal) over the whole frame, except a
+    dark quay basin below ``row`` on the left ``share`` of the width."""
+    rng = np.random.default_rng(seed)
+    y = np.arange(height)[:, None]
+    x = np.arange(width)[None, :]
+    phase = (x + y / math.tan(math.radians(55))) / 9.0
+    image = 150 + 60 * np.sign(np.sin(phase * 2 * math.pi))
+    image = np.where((y >= row) & (x < share * width), 40.0, image)
+    image = image + rng.normal(0, 4, (height, width))
+    return np.clip(image, 0, 255).astype(np.uint8), row
+
+
+def test_steep_texture_does_not_outvote_a_short_near_horizontal_edge():
+    # Every edge pixel votes for every angle; the reeds' edges, far from horizontal, would
+    # add up to a tilted line across them with more votes than the quay's foot (a quarter
+    # of the width).  Only pixels whose gradient is near vertical vote.
+    for seed in range(3):
+        grey, row = reeds_and_a_quay(seed=seed)
+        found = strongest_line(grey)
+        assert found is not None
+        assert np.abs(found[:160] - row).max() < 3.0
+
+
 def test_no_line_in_a_flat_frame_and_none_steeper_than_the_limit():
     assert strongest_line(np.full((240, 320), 128, np.uint8)) is None
     grey, _ = tilted_step(320, 240, 120.0, tilt_deg=45.0)

@@ -8,6 +8,9 @@ import pytest
 from watercraft_vision.core.water import WaterModel
 from watercraft_vision.core.water import WaterParams
 from watercraft_vision.core.water import WaterResult
+from watercraft_vision.core.water.em import band_priors
+from watercraft_vision.core.water.em import fit
+from watercraft_vision.core.water.features import grid_features
 
 WIDTH, HEIGHT = 320, 240
 
@@ -79,6 +82,23 @@ def test_grey_input_degrades_gracefully():
     result = WaterModel().segment(draw_scene(grey=True, boat=False))
     assert result.mask.shape == (HEIGHT, WIDTH)
     assert np.median(edge_errors(result)) <= 4.0
+
+
+def test_posteriors_hold_no_denormal_numbers():
+    # Far from two of the parts, a cell's share of them falls below float32's smallest
+    # normal number; such denormals make every later product and blur many times slower,
+    # so the shares are held at a tiny normal floor instead.
+    params = WaterParams.improved()
+    features = grid_features(draw_scene(), params, 'rgb8')
+    rows, cols = features.grid_shape
+    bands = np.stack([np.full(cols, 0.3 * rows), np.full(cols, 0.5 * rows)])
+    state = fit(features, band_priors(features.grid_shape, bands), params)
+    tiny = np.finfo(np.float32).tiny
+    assert np.all((state.posteriors == 0) | (state.posteriors >= tiny))
+    # And the parts still take their regions: sky on top, water at the bottom.
+    winner = np.argmax(state.posteriors, axis=2)
+    assert (winner[:int(0.25 * rows)] == 0).mean() > 0.9
+    assert (winner[int(0.75 * rows):] == 2).mean() > 0.9
 
 
 def test_bgr_encoding_matches_rgb():

@@ -19,6 +19,7 @@ at every iteration; it is a fixed factor per cell, 1 where it says nothing.
 """
 
 from dataclasses import dataclass
+import functools
 
 import cv2
 import numpy as np
@@ -27,6 +28,7 @@ SKY, SHORE, WATER, OUTLIER = 0, 1, 2, 3
 PARTS = 4
 COVARIANCE_FLOOR = 1e-4    # variance floor per feature (features scaled to about [0, 1])
 PRIOR_FLOOR = 1e-4
+LOG_SHARE_FLOOR = -60.0     # e^-60 times the smallest prior stays a normal float32
 
 
 @dataclass
@@ -83,14 +85,6 @@ def smooth_planes(planes, sigma):
     return out
 
 
-def smooth(field, sigma):
-    """Gaussian smoothing of each part of a (rows, cols, K) field (edges replicated)."""
-    if sigma <= 0:
-        return field
-    planes = np.ascontiguousarray(np.moveaxis(field, -1, 0))
-    return np.moveaxis(smooth_planes(planes, sigma), 0, -1)
-
-
 def band_priors(grid_shape, boundaries, sharpness_cells=1.5, outlier=0.05):
     """Priors from horizontal (or tilted) bands: sky above, shore between, water below.
 
@@ -138,40 +132,79 @@ def log_densities(values_t, means, covariances):
     return -0.5 * (maha + (log_det + d * np.log(2.0 * np.pi))[:, None])
 
 
-def log_gaussians(values, means, covariances):
-    """(N, K) log densities of every cell under each Gaussian (``log_densities``)."""
-    return log_densities(np.ascontiguousarray(values.T), means, covariances).T
+@functools.lru_cache(maxsize=8)
+def _pairs(d):
+    """Row and column of the upper triangle (d <= e) and each pair's place in that list."""
+    rows, cols = np.triu_indices(d)
+    position = np.full((d, d), -1)
+    position[rows, cols] = np.arange(len(rows))
+    return rows, cols, position
 
 
-def outer_products(values):
-    """(N, D * D) products x x^T of every cell (fixed during a fit: computed once)."""
+def quadratic_table(values):
+    """(P, N) table of every cell's products x_d x_e (d <= e), features x_d and a 1.
+
+    Fixed during a fit, so computed once: the M-step's sums (counts, first and second
+    moments of every part) are then one (K, N) x (N, P) product, and the E-step's log
+    densities one (K, P) x (P, N) product (``table_log_densities``).
+    """
     n, d = values.shape
-    return (values[:, :, None] * values[:, None, :]).reshape(n, d * d)
+    rows, cols, _ = _pairs(d)
+    columns = values.T
+    return np.ascontiguousarray(np.vstack([columns[rows] * columns[cols], columns,
+                                           np.ones((1, n))]))
 
 
-def weighted_moments(values, weights, outer=None):
+def table_moments(table, weights_t, d):
+    """Means (K, D) and covariances (K, D, D) of the cells under (K, N) weights.
+
+    From the sums S = W T^T over the ``quadratic_table`` T: the count, the weighted means
+    and Sigma = E[x x^T] - mu mu^T, plus the variance floor.
+    """
+    sums = weights_t @ table.T
+    q = d * (d + 1) // 2
+    counts = np.maximum(sums[:, -1], 1e-6)
+    means = sums[:, q:q + d] / counts[:, None]
+    rows, cols, _ = _pairs(d)
+    second = np.empty((len(sums), d, d))
+    second[:, rows, cols] = sums[:, :q] / counts[:, None]
+    second[:, cols, rows] = second[:, rows, cols]
+    covs = second - means[:, :, None] * means[:, None, :]
+    return means, covs + COVARIANCE_FLOOR * np.eye(d)[None]
+
+
+def table_log_densities(table, d, means, covariances, dims=None):
+    """(K, N) log densities of the cells of a ``quadratic_table`` under K Gaussians.
+
+    log N(x; mu, Sigma) = -(x^T P x - 2 mu^T P x + mu^T P mu + log det Sigma
+    + D log 2 pi) / 2 with P = Sigma^-1: linear in the table's columns, so one product.
+    ``dims``: the densities of those features only (the marginal), default all ``d``.
+    """
+    dims = np.arange(d) if dims is None else np.asarray(dims)
+    m = len(dims)
+    means = means[:, dims]
+    covariances = covariances[:, dims[:, None], dims[None, :]]
+    precision = np.linalg.inv(covariances)
+    _, log_det = np.linalg.slogdet(covariances)
+    rows, _, position = _pairs(d)
+    coef = np.zeros((len(means), table.shape[0]))
+    pr, pc, _ = _pairs(m)
+    weight = np.where(pr == pc, -0.5, -1.0)
+    coef[:, position[dims[pr], dims[pc]]] = precision[:, pr, pc] * weight
+    linear = (precision @ means[:, :, None])[:, :, 0]
+    coef[:, len(rows) + dims] = linear
+    coef[:, -1] = -0.5 * ((linear * means).sum(axis=1) + log_det + m * np.log(2.0 * np.pi))
+    return coef @ table
+
+
+def weighted_moments(values, weights, table=None):
     """Means (K, D) and covariances (K, D, D) of the cells under (N, K) weights.
 
-    ``outer``: ``outer_products(values)``, when the caller keeps it across iterations
-    (the covariance is then E[x x^T] - mu mu^T, one product for all parts).
+    ``table``: the cells' ``quadratic_table``, when the caller has it already.
     """
-    return part_moments(values, np.ascontiguousarray(weights.T), outer)
-
-
-def part_moments(values, weights_t, outer=None):
-    """``weighted_moments`` with the weights as (K, N) planes."""
-    d = values.shape[1]
-    counts = np.maximum(weights_t.sum(axis=1), 1e-6)
-    means = (weights_t @ values) / counts[:, None]
-    if outer is None:
-        covs = np.empty((weights_t.shape[0], d, d))
-        for k in range(weights_t.shape[0]):
-            x = values - means[k]
-            covs[k] = (x * weights_t[k][:, None]).T @ x / counts[k]
-    else:
-        second = (weights_t @ outer).reshape(-1, d, d) / counts[:, None, None]
-        covs = second - means[:, :, None] * means[:, None, :]
-    return means, covs + COVARIANCE_FLOOR * np.eye(d)[None]
+    if table is None:
+        table = quadratic_table(values)
+    return table_moments(table, np.ascontiguousarray(weights.T), values.shape[1])
 
 
 def pull_rows(means, counts, hyper_rows, strength):
@@ -209,8 +242,8 @@ def fit(features, priors, params, structure=None, iterations=None, start=None):
     """
     rows, cols = features.grid_shape
     values = model_values(features, params)
-    values_t = np.ascontiguousarray(values.T)
-    outer = outer_products(values)
+    d = values.shape[1]
+    table = quadratic_table(values)
     n_cells = rows * cols
     # Fields as (part, row, col) planes (``normalise_planes``).
     prior_planes = np.ascontiguousarray(np.moveaxis(priors, -1, 0), dtype=np.float32)
@@ -219,7 +252,7 @@ def fit(features, priors, params, structure=None, iterations=None, start=None):
         structure_planes = np.ascontiguousarray(np.moveaxis(structure, -1, 0))
         prior_planes = normalise_planes(prior_planes * structure_planes)
     if start is None:
-        means, covs = part_moments(values, prior_planes[:3].reshape(3, n_cells), outer)
+        means, covs = table_moments(table, prior_planes[:3].reshape(3, n_cells), d)
     else:
         means, covs = start
     hyper_rows = np.asarray(params.hyperprior_rows, float) * params.position_weight
@@ -231,11 +264,14 @@ def fit(features, priors, params, structure=None, iterations=None, start=None):
     done = 0
     evidence = top = None
     for done in range(1, iterations + 1):
-        log_like[:3] = log_densities(values_t, means, covs)
+        log_like[:3] = table_log_densities(table, d, means, covs)
         if conditional:
-            log_like[:3] -= log_densities(values_t[:2], means[:, :2], covs[:, :2, :2])
+            log_like[:3] -= table_log_densities(table, d, means, covs, [0, 1])
         top = log_like.max(axis=0)
-        joint = np.exp(log_like - top)
+        # Parts more than e^-60 below the best are left at that share: it changes no
+        # posterior that float32 can tell apart, and keeps denormal numbers (each costing
+        # a hundred times a normal operation) out of the products and blurs after it.
+        joint = np.exp(np.maximum(log_like - top, LOG_SHARE_FLOOR))
         joint *= prior_planes.reshape(PARTS, n_cells)
         evidence = joint.sum(axis=0)
         new_post = (joint / np.maximum(evidence, 1e-30)).astype(np.float32)
@@ -249,7 +285,7 @@ def fit(features, priors, params, structure=None, iterations=None, start=None):
         prior_planes = normalise_planes(np.maximum(prior_planes, PRIOR_FLOOR)
                                         ).astype(np.float32)
         weights_t = smoothed_post[:3].reshape(3, n_cells)
-        means, covs = part_moments(values, weights_t, outer)
+        means, covs = table_moments(table, weights_t, d)
         if params.position_features:
             means = pull_rows(means, weights_t.sum(axis=1), hyper_rows, strength)
         change = float(np.abs(new_post - posteriors).mean())

@@ -17,6 +17,7 @@ import numpy as np
 WORK_WIDTH = 320           # px: the line is found on a copy this wide
 CANNY_LOW, CANNY_HIGH = 20, 60
 THETA_STEP_DEG = 0.5
+ORIENTATION_SLACK_DEG = 15.0
 
 
 def strongest_line(grey, max_tilt_deg=30.0, work_width=WORK_WIDTH):
@@ -44,7 +45,17 @@ def strongest_line(grey, max_tilt_deg=30.0, work_width=WORK_WIDTH):
     else:
         small = grey
     small = cv2.GaussianBlur(small, (0, 0), 1.0)
-    edges = cv2.Canny(small, CANNY_LOW, CANNY_HIGH)
+    # Canny's own 3x3 Sobel (the same edges as cv2.Canny(small)), kept to drop the edge
+    # pixels whose gradient is far from vertical: they cannot lie along a near-horizontal
+    # line, and each would cast a vote for every angle (most of the cost).
+    dx = cv2.Sobel(small, cv2.CV_16S, 1, 0, ksize=3, borderType=cv2.BORDER_REPLICATE)
+    dy = cv2.Sobel(small, cv2.CV_16S, 0, 1, ksize=3, borderType=cv2.BORDER_REPLICATE)
+    edges = cv2.Canny(dx, dy, CANNY_LOW, CANNY_HIGH)
+    limit = math.tan(math.radians(min(89.0, max_tilt_deg + ORIENTATION_SLACK_DEG)))
+    zero = np.zeros_like(dx)
+    steep = cv2.compare(cv2.absdiff(dx, zero), cv2.multiply(cv2.absdiff(dy, zero), limit),
+                        cv2.CMP_GT)
+    edges = cv2.bitwise_and(edges, cv2.bitwise_not(steep))
     w_small = small.shape[1]
     lines = cv2.HoughLines(edges, 1.0, math.radians(THETA_STEP_DEG),
                            threshold=max(10, w_small // 10),

@@ -19,7 +19,6 @@ from watercraft_vision.core.water.em import band_priors
 from watercraft_vision.core.water.em import fit
 from watercraft_vision.core.water.em import model_values
 from watercraft_vision.core.water.em import normalise
-from watercraft_vision.core.water.em import outer_products
 from watercraft_vision.core.water.em import SHORE
 from watercraft_vision.core.water.em import shore_is_water
 from watercraft_vision.core.water.em import SKY
@@ -204,8 +203,7 @@ class WaterModel:
         if warm:
             priors = normalise(p.warm_blend * previous.priors + (1 - p.warm_blend) * priors)
             values = model_values(features, p)
-            fresh = weighted_moments(values, priors.reshape(-1, 4)[:, :3],
-                                     outer_products(values))
+            fresh = weighted_moments(values, priors.reshape(-1, 4)[:, :3])
             start = (0.5 * (previous.means + fresh[0]),
                      0.5 * (previous.covariances + fresh[1]))
         state = fit(features, priors.astype(np.float32), p, structure,
