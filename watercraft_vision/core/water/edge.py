@@ -90,14 +90,20 @@ def split_edge(probability, smoothness, allowed=None, line=None, line_weight=0.0
                                                  line_cap_cells)
     if allowed is not None:
         unary[:, ~allowed] = np.where(np.arange(rows + 1)[:, None] == rows, -1e6, 1e6)
-    states = np.arange(rows + 1, dtype=np.float64)
+    n = rows + 1
+    states = np.arange(n, dtype=np.float64)
     jump = smoothness * np.abs(states[:, None] - states[None, :])
-    total = unary[:, 0].copy()
-    back = np.zeros((cols, rows + 1), int)
+    unary_t = np.ascontiguousarray(unary.T)
+    total = unary_t[0].copy()
+    back = np.zeros((cols, n), np.intp)
+    cand = np.empty((n, n))
+    every = np.arange(n)
     for c in range(1, cols):
-        cand = total[None, :] + jump          # [to, from]
-        back[c] = np.argmin(cand, axis=1)
-        total = cand[np.arange(rows + 1), back[c]] + unary[:, c]
+        np.add(jump, total, out=cand)         # [to, from]
+        best = cand.argmin(axis=1)
+        back[c] = best
+        total = cand[every, best]
+        total += unary_t[c]
     edge = np.empty(cols)
     s = int(np.argmin(total))
     for c in range(cols - 1, -1, -1):
@@ -151,7 +157,8 @@ def water_log_ratio(x, state, features, log_outlier, conditional=False, shore='o
         x = x[..., 2:]
         index = [i - 2 for i in index]
     index = np.asarray(index)
-    columns = np.ascontiguousarray(x.reshape(-1, x.shape[-1]).T, dtype=np.float64)
+    # float32 is ample here (the ratio is clipped to +-10) and halves the memory traffic.
+    columns = np.ascontiguousarray(x.reshape(-1, x.shape[-1]).T, dtype=np.float32)
     means = state.means[:3][:, index]
     covs = state.covariances[:3][:, index[:, None], index[None, :]]
     logs = log_densities(columns, means, covs)
@@ -172,8 +179,12 @@ def running_median(values, size):
     if size <= 1:
         return values
     pad = size // 2
-    padded = np.pad(values, pad, mode='edge')
-    windows = np.lib.stride_tricks.sliding_window_view(padded, size)
+    values = np.asarray(values)
+    padded = np.concatenate([np.repeat(values[:1], pad), values, np.repeat(values[-1:], pad)])
+    # The windows as a strided view (numpy's helpers for this cost more than the median).
+    step = padded.strides[0]
+    windows = np.lib.stride_tricks.as_strided(padded, (len(values), size), (step, step),
+                                              writeable=False)
     return np.partition(windows, pad, axis=1)[:, pad]
 
 

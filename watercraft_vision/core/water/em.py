@@ -117,6 +117,8 @@ def band_priors(grid_shape, boundaries, sharpness_cells=1.5, outlier=0.05):
 def log_densities(values_t, means, covariances):
     """(K, N) log densities of N cells, given as (D, N) columns, under K Gaussians.
 
+    Computed in the dtype of ``values_t`` (float32 for the full-resolution pixels).
+
     log N(x; mu, Sigma) = -(|L^-1 (x - mu)|^2 + log det Sigma + D log 2 pi) / 2 with
     Sigma = L L^T; the K whitenings are one (K D, D) x (D, N) product.
     """
@@ -124,12 +126,15 @@ def log_densities(values_t, means, covariances):
     k = len(means)
     chol = np.linalg.cholesky(covariances)
     whiten = np.linalg.inv(chol)                                  # (K, D, D): L^-1
-    z = whiten.reshape(k * d, d) @ values_t
-    z -= (whiten @ means[:, :, None]).reshape(-1, 1)
+    offset = (whiten @ means[:, :, None]).reshape(-1, 1)
+    z = whiten.reshape(k * d, d).astype(values_t.dtype) @ values_t
+    z -= offset.astype(values_t.dtype)
     z *= z
     maha = z.reshape(k, d, n).sum(axis=1)
     log_det = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1)
-    return -0.5 * (maha + (log_det + d * np.log(2.0 * np.pi))[:, None])
+    maha += (log_det + d * np.log(2.0 * np.pi)).astype(values_t.dtype)[:, None]
+    maha *= -0.5
+    return maha
 
 
 @functools.lru_cache(maxsize=8)

@@ -14,7 +14,7 @@ import math
 import cv2
 import numpy as np
 
-WORK_WIDTH = 320           # px: the line is found on a copy this wide
+WORK_WIDTH = 224           # px: the line is found on a copy this wide
 CANNY_LOW, CANNY_HIGH = 20, 60
 THETA_STEP_DEG = 0.5
 ORIENTATION_SLACK_DEG = 15.0
