@@ -31,7 +31,9 @@ class WaterParams:
     warm_iterations : int
         EM iterations on a frame started from the previous one.
     tolerance : float
-        Stop early when the mean absolute change of the posteriors is below this.
+        Stop early when the mean absolute change of the posteriors is below this (the
+        improved preset stops at 0.004: EM drifts away from a good start, and fewer
+        iterations are also faster; the faithful one at 0.001).
     smoothing_cells : float
         Standard deviation of the Gaussian kernel that smooths priors and posteriors
         (the mean-field stand-in for the Markov random field), in cells.
@@ -114,7 +116,7 @@ class WaterParams:
     grid_rows: int = 48
     iterations: int = 12
     warm_iterations: int = 6
-    tolerance: float = 1e-3
+    tolerance: float = 4e-3
     smoothing_cells: float = 1.0
     outlier_density: float = 0.05
     sky_band: float = 0.3
@@ -169,7 +171,8 @@ class WaterParams:
     @classmethod
     def faithful(cls, **overrides):
         """The anchor's model as restated in water.md (grid edge, colour and position)."""
-        base = cls(variant='faithful', use_texture=False, line_start=False, line_weight=0.0,
+        base = cls(variant='faithful', tolerance=1e-3, use_texture=False, line_start=False,
+                   line_weight=0.0,
                    use_psi=False, horizon_prior=False, column_split=False,
                    grey_two_regions=False,
                    refine_edge=False, edge_median_px=1)
