@@ -263,7 +263,8 @@ def full_mask(edge_px, holes, height, width):
     first = np.ceil(edge_px - 1e-6).astype(np.float32)
     mask = np.arange(height, dtype=np.float32)[:, None] >= first[None, :]
     if holes.any():
-        up = cv2.resize(holes.astype(np.float32), (width, height),
+        # Upsampled as uint8 (a quarter of float32's memory traffic): 128 of 255 is 0.5.
+        up = cv2.resize(holes.astype(np.uint8) * np.uint8(255), (width, height),
                         interpolation=cv2.INTER_LINEAR)
-        mask &= up < 0.5
+        mask &= up < 128
     return mask.view(np.uint8) * np.uint8(255)

@@ -225,6 +225,15 @@ def model_values(features, params):
     return values if params.position_features else values[:, 2:]
 
 
+def model_table(features, params):
+    """The ``quadratic_table`` of ``model_values``, computed once per frame (kept on it)."""
+    key = bool(params.position_features)
+    cached = features.tables.get(key)
+    if cached is None:
+        cached = features.tables[key] = quadratic_table(model_values(features, params))
+    return cached
+
+
 def fit(features, priors, params, structure=None, iterations=None, start=None):
     """Run EM on one frame's grid.
 
@@ -248,7 +257,7 @@ def fit(features, priors, params, structure=None, iterations=None, start=None):
     rows, cols = features.grid_shape
     values = model_values(features, params)
     d = values.shape[1]
-    table = quadratic_table(values)
+    table = model_table(features, params)
     n_cells = rows * cols
     # Fields as (part, row, col) planes (``normalise_planes``).
     prior_planes = np.ascontiguousarray(np.moveaxis(priors, -1, 0), dtype=np.float32)

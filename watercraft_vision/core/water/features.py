@@ -11,6 +11,8 @@ All features are scaled to about [0, 1] so one outlier density fits every scene.
 """
 
 from dataclasses import dataclass
+from dataclasses import field
+import functools
 
 import cv2
 import numpy as np
@@ -42,6 +44,8 @@ class GridFeatures:
         (rows, cols) of the grid.
     grey : (H, W) uint8 ndarray, optional
         The full-resolution luminance, when it was needed already (``luminance``).
+    tables : dict
+        Products of the features the EM keeps for the frame (``em.model_table``).
     """
 
     values: np.ndarray
@@ -50,6 +54,7 @@ class GridFeatures:
     code: object
     grid_shape: tuple
     grey: np.ndarray = None
+    tables: dict = field(default_factory=dict)
 
     @property
     def shape(self):
@@ -132,6 +137,13 @@ def luminance(features):
     return features.grey
 
 
+@functools.lru_cache(maxsize=8)
+def _positions(rows, cols, weight):
+    """Row and column features of every cell (the same for every frame of a size)."""
+    r, c = np.mgrid[0:rows, 0:cols].astype(np.float32)
+    return weight * r / (rows - 1), weight * c / (cols - 1)
+
+
 def grid_features(image, params, encoding=None, psi=None):
     """The cell features of ``image`` (see the module docstring).
 
@@ -178,8 +190,6 @@ def grid_features(image, params, encoding=None, psi=None):
         channels.append(cv2.resize(psi, size, interpolation=cv2.INTER_AREA)
                         .astype(np.float32) / 255.0)
         names.append('psi')
-    r, c = np.mgrid[0:rows, 0:cols].astype(np.float32)
-    w = float(params.position_weight)
-    position = [w * r / (rows - 1), w * c / (cols - 1)]
-    values = np.stack(position + channels, axis=-1).reshape(rows * cols, -1)
+    values = np.stack(list(_positions(rows, cols, float(params.position_weight))) + channels,
+                      axis=-1).reshape(rows * cols, -1)
     return GridFeatures(values, tuple(['row', 'col'] + names), image, code, (rows, cols), grey)

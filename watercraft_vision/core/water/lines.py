@@ -40,8 +40,12 @@ def strongest_line(grey, max_tilt_deg=30.0, work_width=WORK_WIDTH):
     height, width = grey.shape
     scale = min(1.0, work_width / width)
     if scale < 1.0:
-        small = cv2.resize(grey, (int(round(width * scale)), int(round(height * scale))),
+        # OpenCV's area resampling by a fractional factor is about twice as fast on float32
+        # as on uint8; rounded back, the copy is the same.
+        small = cv2.resize(grey.astype(np.float32),
+                           (int(round(width * scale)), int(round(height * scale))),
                            interpolation=cv2.INTER_AREA)
+        small = np.clip(np.rint(small), 0, 255).astype(np.uint8)
     else:
         small = grey
     small = cv2.GaussianBlur(small, (0, 0), 1.0)

@@ -17,6 +17,7 @@ from watercraft_vision.core.water.blobs import find_blobs
 from watercraft_vision.core.water.blobs import holes_below_edge
 from watercraft_vision.core.water.em import band_priors
 from watercraft_vision.core.water.em import fit
+from watercraft_vision.core.water.em import model_table
 from watercraft_vision.core.water.em import model_values
 from watercraft_vision.core.water.em import normalise
 from watercraft_vision.core.water.em import SHORE
@@ -202,8 +203,8 @@ class WaterModel:
         start = None
         if warm:
             priors = normalise(p.warm_blend * previous.priors + (1 - p.warm_blend) * priors)
-            values = model_values(features, p)
-            fresh = weighted_moments(values, priors.reshape(-1, 4)[:, :3])
+            fresh = weighted_moments(model_values(features, p), priors.reshape(-1, 4)[:, :3],
+                                     model_table(features, p))
             start = (0.5 * (previous.means + fresh[0]),
                      0.5 * (previous.covariances + fresh[1]))
         state = fit(features, priors.astype(np.float32), p, structure,
