@@ -15,7 +15,7 @@ import numpy as np
 from watercraft_vision.core.water.em import log_densities
 from watercraft_vision.core.water.em import WATER
 
-REFINE_COLUMN_STEP = 2
+REFINE_COLUMN_STEP = 4
 GRADIENT_SCALE = 16.0     # grey levels of step across 2 px that count as one unit
 COMPANION_SHARE = 0.25     # a water region this share of the largest is kept too
 
@@ -216,8 +216,8 @@ def refine(edge_px, has_water, features, state, params, shore='other', highest=N
     half = max(2, int(round(params.refine_band_cells * cell_px)))
     # The grid edge is the top of the first water cell: the true edge lies within a cell
     # above or below it, so the band is centred there.
-    # Every REFINE_COLUMN_STEP-th column is searched, the others interpolated (half the
-    # cost; the median filter after it spans several columns anyway).
+    # Every REFINE_COLUMN_STEP-th column is searched, the others interpolated (a quarter
+    # of the cost; as close on the a halves as every second column).
     columns = np.arange(0, width, REFINE_COLUMN_STEP)
     if columns[-1] != width - 1:
         columns = np.append(columns, width - 1)

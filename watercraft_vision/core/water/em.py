@@ -290,14 +290,15 @@ def fit(features, priors, params, structure=None, iterations=None, start=None):
         evidence = joint.sum(axis=0)
         new_post = (joint / np.maximum(evidence, 1e-30)).astype(np.float32)
         new_post = new_post.reshape(PARTS, rows, cols)
-        smoothed_post = normalise_planes(smooth_planes(new_post, params.smoothing_cells))
-        prior_planes = normalise_planes(
-            smoothed_post * normalise_planes(smooth_planes(prior_planes,
-                                                           params.smoothing_cells)))
+        # A normalised kernel with replicated edges keeps every cell's parts summing to one,
+        # and a per-cell factor cancels in the normalisation after a product: so only the
+        # product (with the structural prior) is normalised, then the floor applied.
+        smoothed_post = smooth_planes(new_post, params.smoothing_cells)
+        prior_planes = smoothed_post * smooth_planes(prior_planes, params.smoothing_cells)
         if structure_planes is not None:
-            prior_planes = normalise_planes(prior_planes * structure_planes)
-        prior_planes = normalise_planes(np.maximum(prior_planes, PRIOR_FLOOR)
-                                        ).astype(np.float32)
+            prior_planes *= structure_planes
+        prior_planes = normalise_planes(np.maximum(normalise_planes(prior_planes),
+                                                   PRIOR_FLOOR)).astype(np.float32)
         weights_t = smoothed_post[:3].reshape(3, n_cells)
         means, covs = table_moments(table, weights_t, d)
         if params.position_features:
