@@ -37,8 +37,9 @@ def clean_water(winner):
     if count <= 1:
         return np.zeros(water.shape, bool)
     areas = stats[1:, cv2.CC_STAT_AREA]
-    keep = np.flatnonzero(areas >= COMPANION_SHARE * areas.max()) + 1
-    return np.isin(labels, keep)
+    kept = np.zeros(count, bool)
+    kept[1:] = areas >= COMPANION_SHARE * areas.max()
+    return kept[labels]
 
 
 def grid_edge(water):

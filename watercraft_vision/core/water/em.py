@@ -61,8 +61,13 @@ class MixtureState:
 
 
 def normalise(parts):
-    """Divide by the sum over the last axis (the parts are kept positive by floors)."""
-    return parts / np.maximum(parts.sum(axis=-1, keepdims=True), 1e-30)
+    """Divide by the sum over the last axis (the parts are kept positive by floors).
+
+    The sum is a product with ones: numpy's own sum along a short last axis is many times
+    slower.
+    """
+    total = parts @ np.ones(parts.shape[-1], parts.dtype)
+    return parts / np.maximum(total, 1e-30)[..., None]
 
 
 def normalise_planes(planes):
