@@ -2,9 +2,11 @@
 
 import dataclasses
 
+import cv2
 import numpy as np
 import pytest
 
+from watercraft_vision.core.water import edge as edge_ops
 from watercraft_vision.core.water import WaterModel
 from watercraft_vision.core.water import WaterParams
 from watercraft_vision.core.water import WaterResult
@@ -194,3 +196,23 @@ def test_edge_points_sample_the_columns():
     assert points[0][0] == 0 and points[-1][0] == WIDTH - 1
     assert all(b[0] - a[0] <= 8 for a, b in zip(points, points[1:]))
     assert points[3][1] == pytest.approx(result.edge_rows[24])
+
+
+def test_log_sum_exp_matches_logaddexp_far_and_near():
+    rng = np.random.default_rng(5)
+    a, b = rng.normal(0, 30, 1000), rng.normal(0, 30, 1000)
+    c = np.full(1000, -3.0)
+    expected = np.logaddexp(np.logaddexp(a, b), c)
+    np.testing.assert_allclose(edge_ops.log_sum_exp(a, b, c), expected, rtol=1e-12, atol=1e-12)
+    assert edge_ops.log_sum_exp(np.array([-1e4]), np.array([0.0]))[0] == pytest.approx(0.0)
+
+
+def test_colour_in_band_is_the_pixels_converted():
+    image = draw_scene()
+    features = grid_features(image, WaterParams.improved(), 'rgb8')
+    rng = np.random.default_rng(6)
+    columns = np.sort(rng.choice(WIDTH, 40, replace=False))
+    rows = rng.integers(0, HEIGHT, (7, 40))
+    got = features.colour_in_band(rows, columns)
+    expected = cv2.cvtColor(image, cv2.COLOR_RGB2YCrCb)[rows, columns[None, :]]
+    assert np.array_equal(got, expected)

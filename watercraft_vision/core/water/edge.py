@@ -127,19 +127,20 @@ def columns_to_grid(rows_px, grid_shape, height):
     return np.asarray(rows_px, float)[centres] * rows / height
 
 
-def pixel_features(features, rows_px, cols_px, position_weight):
+def pixel_features(features, rows_px, columns, position_weight):
     """Feature vectors (row, col, colour...) of full-resolution pixels, as the grid scales them.
 
-    ``rows_px`` and ``cols_px`` are integer arrays of one shape; the result has that shape
-    plus the feature axis.
+    ``rows_px`` (B, n) are the rows to take in each of the ``columns`` (n,); the result is
+    (B, n, features).
     """
     height, width = features.shape
     g_rows, g_cols = features.grid_shape
     r = (((rows_px + 0.5) * g_rows / height - 0.5) / (g_rows - 1) * position_weight
          ).astype(np.float32)
-    c = (((cols_px + 0.5) * g_cols / width - 0.5) / (g_cols - 1) * position_weight
+    c = (((columns + 0.5) * g_cols / width - 0.5) / (g_cols - 1) * position_weight
          ).astype(np.float32)
-    pix = features.colour_at(rows_px, cols_px).astype(np.float32) / np.float32(255.0)
+    c = np.broadcast_to(c[None, :], rows_px.shape)
+    pix = features.colour_in_band(rows_px, columns).astype(np.float32) / np.float32(255.0)
     return np.concatenate([r[..., None], c[..., None], pix], axis=-1)
 
 
@@ -165,14 +166,22 @@ def water_log_ratio(x, state, features, log_outlier, conditional=False, shore='o
     logs = log_densities(columns, means, covs)
     if conditional and with_position:
         logs -= log_densities(columns[:2], means[:, :2], covs[:, :2, :2])
+    outlier = np.full_like(logs[0], log_outlier)
     if shore == 'water':
-        water, others = np.logaddexp(logs[WATER], logs[1]), np.logaddexp(logs[0], log_outlier)
+        water, others = log_sum_exp(logs[WATER], logs[1]), log_sum_exp(logs[0], outlier)
     elif shore == 'none':
-        water, others = logs[WATER], np.logaddexp(logs[0], log_outlier)
+        water, others = logs[WATER], log_sum_exp(logs[0], outlier)
     else:
-        water = logs[WATER]
-        others = np.logaddexp(np.logaddexp(logs[0], logs[1]), log_outlier)
+        water, others = logs[WATER], log_sum_exp(logs[0], logs[1], outlier)
     return (water - others).reshape(x.shape[:-1])
+
+
+def log_sum_exp(*logs):
+    """log(sum exp) of equally shaped arrays, stably (several times faster than chained
+    ``np.logaddexp``); terms e^-60 below the largest count as that (no denormals)."""
+    stacked = np.stack(logs)
+    top = stacked.max(axis=0)
+    return top + np.log(np.exp(np.maximum(stacked - top, -60.0)).sum(axis=0))
 
 
 def running_median(values, size):
@@ -225,8 +234,7 @@ def refine(edge_px, has_water, features, state, params, shore='other', highest=N
     top = np.clip(np.round(edge_px[columns]).astype(int) - half, 0, height - 1)
     offsets = np.arange(2 * half + 1)
     rows_px = np.minimum(top[None, :] + offsets[:, None], height - 1)
-    cols_px = np.broadcast_to(columns[None, :], rows_px.shape)
-    x = pixel_features(features, rows_px, cols_px, params.position_weight)
+    x = pixel_features(features, rows_px, columns, params.position_weight)
     ratio = water_log_ratio(x, state, features, np.log(params.outlier_density),
                             params.position_conditional, shore)
     ratio = np.clip(ratio, -params.refine_ratio_clip, params.refine_ratio_clip)

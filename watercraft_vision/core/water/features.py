@@ -61,19 +61,19 @@ class GridFeatures:
         """(H, W) of the full-resolution image."""
         return self.image.shape[:2]
 
-    def colour_at(self, rows, cols):
-        """YCrCb (or Y) of the full-resolution pixels at ``rows``, ``cols`` (uint8, (..., C)).
+    def colour_in_band(self, rows, columns):
+        """YCrCb (or Y) of the full-resolution pixels of a band (uint8, (B, n, C)).
 
-        Converting only the pixels asked for keeps the edge refinement's cost to its band.
+        ``rows`` (B, n) holds the rows to read in each of the ``columns`` (n,).  The rows
+        the band spans are copied once, column by column, and converted together: reading
+        whole image rows in order is far cheaper than gathering scattered pixels.
         """
-        height, width, channels = self.image.shape
-        # One flat take: several times faster than numpy's two-array fancy indexing.
-        pixels = np.take(self.image.reshape(height * width, channels), rows * width + cols,
-                         axis=0)
-        if self.code is None:
-            return pixels
-        flat = np.ascontiguousarray(pixels.reshape(-1, 1, pixels.shape[-1]))
-        return cv2.cvtColor(flat, self.code).reshape(pixels.shape[:-1] + (3,))
+        first, last = int(rows.min()), int(rows.max()) + 1
+        strip = np.ascontiguousarray(self.image[first:last][:, columns])
+        if self.code is not None:
+            strip = cv2.cvtColor(strip, self.code)
+        strip = strip.reshape(last - first, len(columns), -1)
+        return strip[rows - first, np.arange(len(columns))[None, :]]
 
     @property
     def colour_index(self):
