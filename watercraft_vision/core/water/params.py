@@ -99,7 +99,8 @@ class WaterParams:
     refine_edge : bool
         Refine the water edge at full resolution (else the grid's edge, in steps).
     refine_band_cells : float
-        Half height of the full-resolution search band around the grid edge, in cells.
+        Half height of the full-resolution search band around the grid edge, in cells
+        (one: closer than 0.75, 1.25, 1.5 or 2 on the a halves, and cheaper).
     refine_ratio_clip : float
         Clip of the per-pixel log-likelihood ratio (one odd pixel must not decide).
     refine_gradient_weight : float
@@ -141,7 +142,7 @@ class WaterParams:
     edge_smoothness: float = 1.0
     merge_distance: float = 0.0
     refine_edge: bool = True
-    refine_band_cells: float = 1.5
+    refine_band_cells: float = 1.0
     refine_ratio_clip: float = 10.0
     refine_gradient_weight: float = 0.0
     edge_median_px: int = 9
