@@ -29,7 +29,8 @@ class WaterParams:
     iterations : int
         EM iterations on the first frame.
     warm_iterations : int
-        EM iterations on a frame started from the previous one.
+        At most this many EM iterations on a frame started from the previous one (4 in
+        the improved preset, as close as 6 on the a halves; 6 in the faithful one).
     tolerance : float
         Stop early when the mean absolute change of the posteriors is below this (the
         improved preset stops at 0.004: EM drifts away from a good start, and fewer
@@ -116,7 +117,7 @@ class WaterParams:
     grid_cols: int = 64
     grid_rows: int = 48
     iterations: int = 12
-    warm_iterations: int = 6
+    warm_iterations: int = 4
     tolerance: float = 4e-3
     smoothing_cells: float = 1.0
     outlier_density: float = 0.05
@@ -172,8 +173,8 @@ class WaterParams:
     @classmethod
     def faithful(cls, **overrides):
         """The anchor's model as restated in water.md (grid edge, colour and position)."""
-        base = cls(variant='faithful', tolerance=1e-3, use_texture=False, line_start=False,
-                   line_weight=0.0,
+        base = cls(variant='faithful', tolerance=1e-3, warm_iterations=6, use_texture=False,
+                   line_start=False, line_weight=0.0,
                    use_psi=False, horizon_prior=False, column_split=False,
                    grey_two_regions=False,
                    refine_edge=False, edge_median_px=1)
