@@ -72,3 +72,11 @@ def test_the_line_starts_the_water_below_a_shore_far_from_the_default_bands():
     assert np.median(np.abs(started.edge_rows - 192)) <= 3.0
     banded = WaterModel(WaterParams.improved(line_start=False)).segment(image, encoding='rgb8')
     assert np.median(np.abs(banded.edge_rows - 192)) > 10.0
+
+
+def test_a_float_luminance_gives_the_same_line():
+    grey, _ = tilted_step()
+    np.testing.assert_array_equal(strongest_line(grey), strongest_line(grey.astype(np.float32)))
+    small, _ = tilted_step(200, 150, 90.0)
+    np.testing.assert_array_equal(strongest_line(small),
+                                  strongest_line(small.astype(np.float32)))

@@ -44,6 +44,8 @@ class GridFeatures:
         (rows, cols) of the grid.
     grey : (H, W) uint8 ndarray, optional
         The full-resolution luminance, when it was needed already (``luminance``).
+    grey_float : (H, W) float32 ndarray, optional
+        The same as float32, when it was needed already (``luminance_float``).
     tables : dict
         Products of the features the EM keeps for the frame (``em.model_table``).
     """
@@ -54,6 +56,7 @@ class GridFeatures:
     code: object
     grid_shape: tuple
     grey: np.ndarray = None
+    grey_float: np.ndarray = None
     tables: dict = field(default_factory=dict)
 
     @property
@@ -130,6 +133,13 @@ def grey_of(image, code):
                         else cv2.COLOR_RGB2GRAY)
 
 
+def luminance_float(features):
+    """``luminance`` as float32 (kept: the texture and the line both resample it)."""
+    if features.grey_float is None:
+        features.grey_float = luminance(features).astype(np.float32)
+    return features.grey_float
+
+
 def luminance(features):
     """The full-resolution luminance (grey) of the frame the features were taken from."""
     if features.grey is None:
@@ -173,10 +183,11 @@ def grid_features(image, params, encoding=None, psi=None):
     small = small.reshape(rows, cols, -1).astype(np.float32) / 255.0
     channels = [small[:, :, i] for i in range(small.shape[2])]
     names = ['Y', 'Cr', 'Cb'][:len(channels)]
-    grey = None
+    grey = grey_float = None
     if params.use_texture:
         grey = grey_of(image, code)
-        mean = cv2.resize(grey.astype(np.float32), size, interpolation=cv2.INTER_AREA)
+        grey_float = grey.astype(np.float32)
+        mean = cv2.resize(grey_float, size, interpolation=cv2.INTER_AREA)
         # The squares exactly in uint16 (255^2 < 2^16), their cell means rounded to a grey
         # level squared: a variance error below 0.5 for half the cost of float32 squares.
         y16 = grey.astype(np.uint16)
@@ -194,4 +205,5 @@ def grid_features(image, params, encoding=None, psi=None):
         names.append('psi')
     values = np.stack(list(_positions(rows, cols, float(params.position_weight))) + channels,
                       axis=-1).reshape(rows * cols, -1)
-    return GridFeatures(values, tuple(['row', 'col'] + names), image, code, (rows, cols), grey)
+    return GridFeatures(values, tuple(['row', 'col'] + names), image, code, (rows, cols), grey,
+                        grey_float)

@@ -25,7 +25,7 @@ def strongest_line(grey, max_tilt_deg=30.0, work_width=WORK_WIDTH):
 
     Parameters
     ----------
-    grey : (H, W) uint8 ndarray
+    grey : (H, W) uint8 or float32 ndarray
     max_tilt_deg : float
         Lines steeper than this are not considered.
     work_width : int
@@ -39,15 +39,15 @@ def strongest_line(grey, max_tilt_deg=30.0, work_width=WORK_WIDTH):
     """
     height, width = grey.shape
     scale = min(1.0, work_width / width)
+    small = grey
     if scale < 1.0:
         # OpenCV's area resampling by a fractional factor is about twice as fast on float32
         # as on uint8; rounded back, the copy is the same.
-        small = cv2.resize(grey.astype(np.float32),
+        small = cv2.resize(grey.astype(np.float32, copy=False),
                            (int(round(width * scale)), int(round(height * scale))),
                            interpolation=cv2.INTER_AREA)
+    if small.dtype != np.uint8:
         small = np.clip(np.rint(small), 0, 255).astype(np.uint8)
-    else:
-        small = grey
     small = cv2.GaussianBlur(small, (0, 0), 1.0)
     # Canny's own 3x3 Sobel (the same edges as cv2.Canny(small)), kept to drop the edge
     # pixels whose gradient is far from vertical: they cannot lie along a near-horizontal

@@ -26,7 +26,7 @@ from watercraft_vision.core.water.em import SKY
 from watercraft_vision.core.water.em import WATER
 from watercraft_vision.core.water.em import weighted_moments
 from watercraft_vision.core.water.features import grid_features
-from watercraft_vision.core.water.features import luminance
+from watercraft_vision.core.water.features import luminance_float
 from watercraft_vision.core.water.lines import strongest_line
 from watercraft_vision.core.water.params import WaterParams
 
@@ -192,7 +192,7 @@ class WaterModel:
             structure[:, :, SHORE] = STRUCTURE_FLOOR
         line_rows = None
         if p.line_start or (p.line_weight > 0 and not two_regions):
-            line_rows = strongest_line(luminance(features))
+            line_rows = strongest_line(luminance_float(features))
         bands, foot = self._bands(grid_shape, height, h_rows, line_rows)
         if not p.line_start:
             bands, _ = self._bands(grid_shape, height, h_rows)
