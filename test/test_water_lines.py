@@ -70,7 +70,9 @@ def test_the_line_starts_the_water_below_a_shore_far_from_the_default_bands():
     image[192:] = np.clip(image[192:] + rng.normal(0, 2, (48, width, 3)), 0, 255)
     started = WaterModel(WaterParams.improved()).segment(image, encoding='rgb8')
     assert np.median(np.abs(started.edge_rows - 192)) <= 3.0
-    banded = WaterModel(WaterParams.improved(line_start=False)).segment(image, encoding='rgb8')
+    # Without the line (neither the start nor the pull toward it) the fit stays far off.
+    banded = WaterModel(WaterParams.improved(line_start=False, line_weight=0.0)).segment(
+        image, encoding='rgb8')
     assert np.median(np.abs(banded.edge_rows - 192)) > 10.0
 
 

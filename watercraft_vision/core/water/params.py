@@ -57,7 +57,8 @@ class WaterParams:
         Pull of that line on the column split (log-odds units per cell away from it;
         0 = none; ``edge.split_edge``); not on a two-region fit, which has no shore.
     line_cap_cells : float
-        Distance (cells) beyond which the pull grows no more.
+        Distance (cells) beyond which the pull grows no more (5: on the a halves as close
+        as 3 on the lake and the coast, closer on the river, since EM stops sooner).
     hyperprior_rows : tuple of float
         Typical row (fraction of the height) of the sky, shore and water means.
     hyperprior_strength : float
@@ -126,7 +127,7 @@ class WaterParams:
     water_start: float = 0.3
     line_start: bool = True
     line_weight: float = 50.0
-    line_cap_cells: float = 3.0
+    line_cap_cells: float = 5.0
     hyperprior_rows: tuple = (0.15, 0.4, 0.75)
     hyperprior_strength: float = 0.02
     position_weight: float = 1.0
