@@ -2,12 +2,17 @@
 
 import dataclasses
 
+import cv2
 import numpy as np
 import pytest
 
+from watercraft_vision.core.water import edge as edge_ops
 from watercraft_vision.core.water import WaterModel
 from watercraft_vision.core.water import WaterParams
 from watercraft_vision.core.water import WaterResult
+from watercraft_vision.core.water.em import band_priors
+from watercraft_vision.core.water.em import fit
+from watercraft_vision.core.water.features import grid_features
 
 WIDTH, HEIGHT = 320, 240
 
@@ -79,6 +84,23 @@ def test_grey_input_degrades_gracefully():
     result = WaterModel().segment(draw_scene(grey=True, boat=False))
     assert result.mask.shape == (HEIGHT, WIDTH)
     assert np.median(edge_errors(result)) <= 4.0
+
+
+def test_posteriors_hold_no_denormal_numbers():
+    # Far from two of the parts, a cell's share of them falls below float32's smallest
+    # normal number; such denormals make every later product and blur many times slower,
+    # so the shares are held at a tiny normal floor instead.
+    params = WaterParams.improved()
+    features = grid_features(draw_scene(), params, 'rgb8')
+    rows, cols = features.grid_shape
+    bands = np.stack([np.full(cols, 0.3 * rows), np.full(cols, 0.5 * rows)])
+    state = fit(features, band_priors(features.grid_shape, bands), params)
+    tiny = np.finfo(np.float32).tiny
+    assert np.all((state.posteriors == 0) | (state.posteriors >= tiny))
+    # And the parts still take their regions: sky on top, water at the bottom.
+    winner = np.argmax(state.posteriors, axis=2)
+    assert (winner[:int(0.25 * rows)] == 0).mean() > 0.9
+    assert (winner[int(0.75 * rows):] == 2).mean() > 0.9
 
 
 def test_bgr_encoding_matches_rgb():
@@ -174,3 +196,23 @@ def test_edge_points_sample_the_columns():
     assert points[0][0] == 0 and points[-1][0] == WIDTH - 1
     assert all(b[0] - a[0] <= 8 for a, b in zip(points, points[1:]))
     assert points[3][1] == pytest.approx(result.edge_rows[24])
+
+
+def test_log_sum_exp_matches_logaddexp_far_and_near():
+    rng = np.random.default_rng(5)
+    a, b = rng.normal(0, 30, 1000), rng.normal(0, 30, 1000)
+    c = np.full(1000, -3.0)
+    expected = np.logaddexp(np.logaddexp(a, b), c)
+    np.testing.assert_allclose(edge_ops.log_sum_exp(a, b, c), expected, rtol=1e-12, atol=1e-12)
+    assert edge_ops.log_sum_exp(np.array([-1e4]), np.array([0.0]))[0] == pytest.approx(0.0)
+
+
+def test_colour_in_band_is_the_pixels_converted():
+    image = draw_scene()
+    features = grid_features(image, WaterParams.improved(), 'rgb8')
+    rng = np.random.default_rng(6)
+    columns = np.sort(rng.choice(WIDTH, 40, replace=False))
+    rows = rng.integers(0, HEIGHT, (7, 40))
+    got = features.colour_in_band(rows, columns)
+    expected = cv2.cvtColor(image, cv2.COLOR_RGB2YCrCb)[rows, columns[None, :]]
+    assert np.array_equal(got, expected)

@@ -12,9 +12,10 @@ ratio, summed by prefix sums; the split that maximises the sum is the edge).
 import cv2
 import numpy as np
 
+from watercraft_vision.core.water.em import log_densities
 from watercraft_vision.core.water.em import WATER
 
-REFINE_COLUMN_STEP = 2
+REFINE_COLUMN_STEP = 4
 GRADIENT_SCALE = 16.0     # grey levels of step across 2 px that count as one unit
 COMPANION_SHARE = 0.25     # a water region this share of the largest is kept too
 
@@ -36,8 +37,9 @@ def clean_water(winner):
     if count <= 1:
         return np.zeros(water.shape, bool)
     areas = stats[1:, cv2.CC_STAT_AREA]
-    keep = np.flatnonzero(areas >= COMPANION_SHARE * areas.max()) + 1
-    return np.isin(labels, keep)
+    kept = np.zeros(count, bool)
+    kept[1:] = areas >= COMPANION_SHARE * areas.max()
+    return kept[labels]
 
 
 def grid_edge(water):
@@ -89,14 +91,20 @@ def split_edge(probability, smoothness, allowed=None, line=None, line_weight=0.0
                                                  line_cap_cells)
     if allowed is not None:
         unary[:, ~allowed] = np.where(np.arange(rows + 1)[:, None] == rows, -1e6, 1e6)
-    states = np.arange(rows + 1, dtype=np.float64)
+    n = rows + 1
+    states = np.arange(n, dtype=np.float64)
     jump = smoothness * np.abs(states[:, None] - states[None, :])
-    total = unary[:, 0].copy()
-    back = np.zeros((cols, rows + 1), int)
+    unary_t = np.ascontiguousarray(unary.T)
+    total = unary_t[0].copy()
+    back = np.zeros((cols, n), np.intp)
+    cand = np.empty((n, n))
+    every = np.arange(n)
     for c in range(1, cols):
-        cand = total[None, :] + jump          # [to, from]
-        back[c] = np.argmin(cand, axis=1)
-        total = cand[np.arange(rows + 1), back[c]] + unary[:, c]
+        np.add(jump, total, out=cand)         # [to, from]
+        best = cand.argmin(axis=1)
+        back[c] = best
+        total = cand[every, best]
+        total += unary_t[c]
     edge = np.empty(cols)
     s = int(np.argmin(total))
     for c in range(cols - 1, -1, -1):
@@ -119,31 +127,20 @@ def columns_to_grid(rows_px, grid_shape, height):
     return np.asarray(rows_px, float)[centres] * rows / height
 
 
-def _marginal(mean, cov, index):
-    index = np.asarray(index)
-    return mean[index], cov[np.ix_(index, index)]
-
-
-def _log_gauss(x, mean, cov):
-    chol = np.linalg.cholesky(cov)
-    z = (x - mean) @ np.linalg.inv(chol).T
-    return -0.5 * (np.einsum('ij,ij->i', z, z) + 2.0 * np.log(np.diag(chol)).sum()
-                   + len(mean) * np.log(2.0 * np.pi))
-
-
-def pixel_features(features, rows_px, cols_px, position_weight):
+def pixel_features(features, rows_px, columns, position_weight):
     """Feature vectors (row, col, colour...) of full-resolution pixels, as the grid scales them.
 
-    ``rows_px`` and ``cols_px`` are integer arrays of one shape; the result has that shape
-    plus the feature axis.
+    ``rows_px`` (B, n) are the rows to take in each of the ``columns`` (n,); the result is
+    (B, n, features).
     """
     height, width = features.shape
     g_rows, g_cols = features.grid_shape
     r = (((rows_px + 0.5) * g_rows / height - 0.5) / (g_rows - 1) * position_weight
          ).astype(np.float32)
-    c = (((cols_px + 0.5) * g_cols / width - 0.5) / (g_cols - 1) * position_weight
+    c = (((columns + 0.5) * g_cols / width - 0.5) / (g_cols - 1) * position_weight
          ).astype(np.float32)
-    pix = features.colour_at(rows_px, cols_px).astype(np.float32) / np.float32(255.0)
+    c = np.broadcast_to(c[None, :], rows_px.shape)
+    pix = features.colour_in_band(rows_px, columns).astype(np.float32) / np.float32(255.0)
     return np.concatenate([r[..., None], c[..., None], pix], axis=-1)
 
 
@@ -161,22 +158,30 @@ def water_log_ratio(x, state, features, log_outlier, conditional=False, shore='o
     else:
         x = x[..., 2:]
         index = [i - 2 for i in index]
-    flat = x.reshape(-1, x.shape[-1])
-    logs = []
-    for k in range(3):
-        value = _log_gauss(flat, *_marginal(state.means[k], state.covariances[k], index))
-        if conditional and with_position:
-            value -= _log_gauss(flat[:, :2], *_marginal(state.means[k], state.covariances[k],
-                                                        [0, 1]))
-        logs.append(value)
+    index = np.asarray(index)
+    # float32 is ample here (the ratio is clipped to +-10) and halves the memory traffic.
+    columns = np.ascontiguousarray(x.reshape(-1, x.shape[-1]).T, dtype=np.float32)
+    means = state.means[:3][:, index]
+    covs = state.covariances[:3][:, index[:, None], index[None, :]]
+    logs = log_densities(columns, means, covs)
+    if conditional and with_position:
+        logs -= log_densities(columns[:2], means[:, :2], covs[:, :2, :2])
+    outlier = np.full_like(logs[0], log_outlier)
     if shore == 'water':
-        water, others = np.logaddexp(logs[WATER], logs[1]), np.logaddexp(logs[0], log_outlier)
+        water, others = log_sum_exp(logs[WATER], logs[1]), log_sum_exp(logs[0], outlier)
     elif shore == 'none':
-        water, others = logs[WATER], np.logaddexp(logs[0], log_outlier)
+        water, others = logs[WATER], log_sum_exp(logs[0], outlier)
     else:
-        water = logs[WATER]
-        others = np.logaddexp(np.logaddexp(logs[0], logs[1]), log_outlier)
+        water, others = logs[WATER], log_sum_exp(logs[0], logs[1], outlier)
     return (water - others).reshape(x.shape[:-1])
+
+
+def log_sum_exp(*logs):
+    """log(sum exp) of equally shaped arrays, stably (several times faster than chained
+    ``np.logaddexp``); terms e^-60 below the largest count as that (no denormals)."""
+    stacked = np.stack(logs)
+    top = stacked.max(axis=0)
+    return top + np.log(np.exp(np.maximum(stacked - top, -60.0)).sum(axis=0))
 
 
 def running_median(values, size):
@@ -184,8 +189,12 @@ def running_median(values, size):
     if size <= 1:
         return values
     pad = size // 2
-    padded = np.pad(values, pad, mode='edge')
-    windows = np.lib.stride_tricks.sliding_window_view(padded, size)
+    values = np.asarray(values)
+    padded = np.concatenate([np.repeat(values[:1], pad), values, np.repeat(values[-1:], pad)])
+    # The windows as a strided view (numpy's helpers for this cost more than the median).
+    step = padded.strides[0]
+    windows = np.lib.stride_tricks.as_strided(padded, (len(values), size), (step, step),
+                                              writeable=False)
     return np.partition(windows, pad, axis=1)[:, pad]
 
 
@@ -217,16 +226,15 @@ def refine(edge_px, has_water, features, state, params, shore='other', highest=N
     half = max(2, int(round(params.refine_band_cells * cell_px)))
     # The grid edge is the top of the first water cell: the true edge lies within a cell
     # above or below it, so the band is centred there.
-    # Every REFINE_COLUMN_STEP-th column is searched, the others interpolated (half the
-    # cost; the median filter after it spans several columns anyway).
+    # Every REFINE_COLUMN_STEP-th column is searched, the others interpolated (a quarter
+    # of the cost; as close on the a halves as every second column).
     columns = np.arange(0, width, REFINE_COLUMN_STEP)
     if columns[-1] != width - 1:
         columns = np.append(columns, width - 1)
     top = np.clip(np.round(edge_px[columns]).astype(int) - half, 0, height - 1)
     offsets = np.arange(2 * half + 1)
     rows_px = np.minimum(top[None, :] + offsets[:, None], height - 1)
-    cols_px = np.broadcast_to(columns[None, :], rows_px.shape)
-    x = pixel_features(features, rows_px, cols_px, params.position_weight)
+    x = pixel_features(features, rows_px, columns, params.position_weight)
     ratio = water_log_ratio(x, state, features, np.log(params.outlier_density),
                             params.position_conditional, shore)
     ratio = np.clip(ratio, -params.refine_ratio_clip, params.refine_ratio_clip)
@@ -260,10 +268,12 @@ def full_mask(edge_px, holes, height, width):
     holes : (rows, cols) bool ndarray
         Non-water grid cells below the edge (obstacles inside the water).
     """
-    rows = np.arange(height)[:, None]
-    mask = rows >= np.ceil(edge_px - 1e-6)[None, :]
+    # Compared as float32 (exact for rows and the ceilings of rows): half the cost of int64.
+    first = np.ceil(edge_px - 1e-6).astype(np.float32)
+    mask = np.arange(height, dtype=np.float32)[:, None] >= first[None, :]
     if holes.any():
-        up = cv2.resize(holes.astype(np.float32), (width, height),
+        # Upsampled as uint8 (a quarter of float32's memory traffic): 128 of 255 is 0.5.
+        up = cv2.resize(holes.astype(np.uint8) * np.uint8(255), (width, height),
                         interpolation=cv2.INTER_LINEAR)
-        mask &= up < 0.5
-    return mask.astype(np.uint8) * 255
+        mask &= up < 128
+    return mask.view(np.uint8) * np.uint8(255)

@@ -19,6 +19,7 @@ at every iteration; it is a fixed factor per cell, 1 where it says nothing.
 """
 
 from dataclasses import dataclass
+import functools
 
 import cv2
 import numpy as np
@@ -27,6 +28,7 @@ SKY, SHORE, WATER, OUTLIER = 0, 1, 2, 3
 PARTS = 4
 COVARIANCE_FLOOR = 1e-4    # variance floor per feature (features scaled to about [0, 1])
 PRIOR_FLOOR = 1e-4
+LOG_SHARE_FLOOR = -60.0     # e^-60 times the smallest prior stays a normal float32
 
 
 @dataclass
@@ -59,18 +61,32 @@ class MixtureState:
 
 
 def normalise(parts):
-    """Divide by the sum over the last axis (the parts are kept positive by floors)."""
-    return parts / np.maximum(parts.sum(axis=-1, keepdims=True), 1e-30)
+    """Divide by the sum over the last axis (the parts are kept positive by floors).
+
+    The sum is a product with ones: numpy's own sum along a short last axis is many times
+    slower.
+    """
+    total = parts @ np.ones(parts.shape[-1], parts.dtype)
+    return parts / np.maximum(total, 1e-30)[..., None]
 
 
-def smooth(field, sigma):
-    """Gaussian smoothing of each part of a (rows, cols, K) field (edges replicated)."""
+def normalise_planes(planes):
+    """Divide (K, ...) planes by their sum over the parts (the first axis).
+
+    A sum over a leading axis is an addition of whole planes, far cheaper in numpy than a
+    sum along a short last axis: EM keeps its fields as planes for that reason.
+    """
+    return planes / np.maximum(planes.sum(axis=0), 1e-30)
+
+
+def smooth_planes(planes, sigma):
+    """Gaussian smoothing of every (rows, cols) plane of a (K, rows, cols) field."""
     if sigma <= 0:
-        return field
-    out = np.empty_like(field)
-    for k in range(field.shape[2]):
-        out[:, :, k] = cv2.GaussianBlur(field[:, :, k], (0, 0), sigma,
-                                        borderType=cv2.BORDER_REPLICATE)
+        return planes
+    out = np.empty_like(planes)
+    for k in range(planes.shape[0]):
+        cv2.GaussianBlur(planes[k], (0, 0), sigma, dst=out[k],
+                         borderType=cv2.BORDER_REPLICATE)
     return out
 
 
@@ -103,29 +119,102 @@ def band_priors(grid_shape, boundaries, sharpness_cells=1.5, outlier=0.05):
     return normalise(np.maximum(parts, PRIOR_FLOOR)).astype(np.float32)
 
 
-def log_gaussians(values, means, covariances):
-    """(N, 3) log densities of every cell under each Gaussian."""
+def log_densities(values_t, means, covariances):
+    """(K, N) log densities of N cells, given as (D, N) columns, under K Gaussians.
+
+    Computed in the dtype of ``values_t`` (float32 for the full-resolution pixels).
+
+    log N(x; mu, Sigma) = -(|L^-1 (x - mu)|^2 + log det Sigma + D log 2 pi) / 2 with
+    Sigma = L L^T; the K whitenings are one (K D, D) x (D, N) product.
+    """
+    d, n = values_t.shape
+    k = len(means)
+    chol = np.linalg.cholesky(covariances)
+    whiten = np.linalg.inv(chol)                                  # (K, D, D): L^-1
+    offset = (whiten @ means[:, :, None]).reshape(-1, 1)
+    z = whiten.reshape(k * d, d).astype(values_t.dtype) @ values_t
+    z -= offset.astype(values_t.dtype)
+    z *= z
+    maha = z.reshape(k, d, n).sum(axis=1)
+    log_det = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1)
+    maha += (log_det + d * np.log(2.0 * np.pi)).astype(values_t.dtype)[:, None]
+    maha *= -0.5
+    return maha
+
+
+@functools.lru_cache(maxsize=8)
+def _pairs(d):
+    """Row and column of the upper triangle (d <= e) and each pair's place in that list."""
+    rows, cols = np.triu_indices(d)
+    position = np.full((d, d), -1)
+    position[rows, cols] = np.arange(len(rows))
+    return rows, cols, position
+
+
+def quadratic_table(values):
+    """(P, N) table of every cell's products x_d x_e (d <= e), features x_d and a 1.
+
+    Fixed during a fit, so computed once: the M-step's sums (counts, first and second
+    moments of every part) are then one (K, N) x (N, P) product, and the E-step's log
+    densities one (K, P) x (P, N) product (``table_log_densities``).
+    """
     n, d = values.shape
-    out = np.empty((n, len(means)))
-    for k, (mu, cov) in enumerate(zip(means, covariances)):
-        chol = np.linalg.cholesky(cov)
-        z = (values - mu) @ np.linalg.inv(chol).T
-        maha = np.einsum('ij,ij->i', z, z)
-        log_det = 2.0 * np.log(np.diag(chol)).sum()
-        out[:, k] = -0.5 * (maha + log_det + d * np.log(2.0 * np.pi))
-    return out
+    rows, cols, _ = _pairs(d)
+    columns = values.T
+    return np.ascontiguousarray(np.vstack([columns[rows] * columns[cols], columns,
+                                           np.ones((1, n))]))
 
 
-def weighted_moments(values, weights):
-    """Means (K, D) and covariances (K, D, D) of the cells under (N, K) weights."""
-    d = values.shape[1]
-    counts = np.maximum(weights.sum(axis=0), 1e-6)
-    means = (weights.T @ values) / counts[:, None]
-    covs = np.empty((weights.shape[1], d, d))
-    for k in range(weights.shape[1]):
-        x = values - means[k]
-        covs[k] = (x * weights[:, k:k + 1]).T @ x / counts[k]
+def table_moments(table, weights_t, d):
+    """Means (K, D) and covariances (K, D, D) of the cells under (K, N) weights.
+
+    From the sums S = W T^T over the ``quadratic_table`` T: the count, the weighted means
+    and Sigma = E[x x^T] - mu mu^T, plus the variance floor.
+    """
+    sums = weights_t @ table.T
+    q = d * (d + 1) // 2
+    counts = np.maximum(sums[:, -1], 1e-6)
+    means = sums[:, q:q + d] / counts[:, None]
+    rows, cols, _ = _pairs(d)
+    second = np.empty((len(sums), d, d))
+    second[:, rows, cols] = sums[:, :q] / counts[:, None]
+    second[:, cols, rows] = second[:, rows, cols]
+    covs = second - means[:, :, None] * means[:, None, :]
     return means, covs + COVARIANCE_FLOOR * np.eye(d)[None]
+
+
+def table_log_densities(table, d, means, covariances, dims=None):
+    """(K, N) log densities of the cells of a ``quadratic_table`` under K Gaussians.
+
+    log N(x; mu, Sigma) = -(x^T P x - 2 mu^T P x + mu^T P mu + log det Sigma
+    + D log 2 pi) / 2 with P = Sigma^-1: linear in the table's columns, so one product.
+    ``dims``: the densities of those features only (the marginal), default all ``d``.
+    """
+    dims = np.arange(d) if dims is None else np.asarray(dims)
+    m = len(dims)
+    means = means[:, dims]
+    covariances = covariances[:, dims[:, None], dims[None, :]]
+    precision = np.linalg.inv(covariances)
+    _, log_det = np.linalg.slogdet(covariances)
+    rows, _, position = _pairs(d)
+    coef = np.zeros((len(means), table.shape[0]))
+    pr, pc, _ = _pairs(m)
+    weight = np.where(pr == pc, -0.5, -1.0)
+    coef[:, position[dims[pr], dims[pc]]] = precision[:, pr, pc] * weight
+    linear = (precision @ means[:, :, None])[:, :, 0]
+    coef[:, len(rows) + dims] = linear
+    coef[:, -1] = -0.5 * ((linear * means).sum(axis=1) + log_det + m * np.log(2.0 * np.pi))
+    return coef @ table
+
+
+def weighted_moments(values, weights, table=None):
+    """Means (K, D) and covariances (K, D, D) of the cells under (N, K) weights.
+
+    ``table``: the cells' ``quadratic_table``, when the caller has it already.
+    """
+    if table is None:
+        table = quadratic_table(values)
+    return table_moments(table, np.ascontiguousarray(weights.T), values.shape[1])
 
 
 def pull_rows(means, counts, hyper_rows, strength):
@@ -139,6 +228,15 @@ def model_values(features, params):
     """The (N, D) feature matrix the Gaussians see (without row and column if so chosen)."""
     values = features.values.astype(np.float64)
     return values if params.position_features else values[:, 2:]
+
+
+def model_table(features, params):
+    """The ``quadratic_table`` of ``model_values``, computed once per frame (kept on it)."""
+    key = bool(params.position_features)
+    cached = features.tables.get(key)
+    if cached is None:
+        cached = features.tables[key] = quadratic_table(model_values(features, params))
+    return cached
 
 
 def fit(features, priors, params, structure=None, iterations=None, start=None):
@@ -163,42 +261,60 @@ def fit(features, priors, params, structure=None, iterations=None, start=None):
     """
     rows, cols = features.grid_shape
     values = model_values(features, params)
+    d = values.shape[1]
+    table = model_table(features, params)
     n_cells = rows * cols
+    # Fields as (part, row, col) planes (``normalise_planes``).
+    prior_planes = np.ascontiguousarray(np.moveaxis(priors, -1, 0), dtype=np.float32)
+    structure_planes = None
     if structure is not None:
-        priors = normalise(priors * structure)
+        structure_planes = np.ascontiguousarray(np.moveaxis(structure, -1, 0))
+        prior_planes = normalise_planes(prior_planes * structure_planes)
     if start is None:
-        means, covs = weighted_moments(values, priors.reshape(n_cells, PARTS)[:, :3])
+        means, covs = table_moments(table, prior_planes[:3].reshape(3, n_cells), d)
     else:
         means, covs = start
     hyper_rows = np.asarray(params.hyperprior_rows, float) * params.position_weight
     strength = params.hyperprior_strength * n_cells
-    log_u = np.log(params.outlier_density)
-    posteriors = priors
+    conditional = params.position_conditional and params.position_features
+    log_like = np.full((PARTS, n_cells), np.log(params.outlier_density))
+    posteriors = prior_planes
     iterations = iterations or params.iterations
     done = 0
+    evidence = top = None
     for done in range(1, iterations + 1):
-        log_g = log_gaussians(values, means, covs)
-        if params.position_conditional and params.position_features:
-            log_g -= log_gaussians(values[:, :2], means[:, :2], covs[:, :2, :2])
-        log_like = np.concatenate([log_g, np.full((n_cells, 1), log_u)], axis=1)
-        top = log_like.max(axis=1, keepdims=True)
-        joint = priors.reshape(n_cells, PARTS) * np.exp(log_like - top)
-        log_evidence = float(np.mean(np.log(joint.sum(axis=1) + 1e-300) + top[:, 0]))
-        new_post = normalise(joint).reshape(rows, cols, PARTS).astype(np.float32)
-        smoothed_post = normalise(smooth(new_post, params.smoothing_cells))
-        priors = normalise(smoothed_post * normalise(smooth(priors, params.smoothing_cells)))
-        if structure is not None:
-            priors = normalise(priors * structure)
-        priors = normalise(np.maximum(priors, PRIOR_FLOOR)).astype(np.float32)
-        weights = smoothed_post.reshape(n_cells, PARTS)[:, :3]
-        means, covs = weighted_moments(values, weights)
+        log_like[:3] = table_log_densities(table, d, means, covs)
+        if conditional:
+            log_like[:3] -= table_log_densities(table, d, means, covs, [0, 1])
+        top = log_like.max(axis=0)
+        # Parts more than e^-60 below the best are left at that share: it changes no
+        # posterior that float32 can tell apart, and keeps denormal numbers (each costing
+        # a hundred times a normal operation) out of the products and blurs after it.
+        joint = np.exp(np.maximum(log_like - top, LOG_SHARE_FLOOR))
+        joint *= prior_planes.reshape(PARTS, n_cells)
+        evidence = joint.sum(axis=0)
+        new_post = (joint / np.maximum(evidence, 1e-30)).astype(np.float32)
+        new_post = new_post.reshape(PARTS, rows, cols)
+        # A normalised kernel with replicated edges keeps every cell's parts summing to one,
+        # and a per-cell factor cancels in the normalisation after a product: so only the
+        # product (with the structural prior) is normalised, then the floor applied.
+        smoothed_post = smooth_planes(new_post, params.smoothing_cells)
+        prior_planes = smoothed_post * smooth_planes(prior_planes, params.smoothing_cells)
+        if structure_planes is not None:
+            prior_planes *= structure_planes
+        prior_planes = normalise_planes(np.maximum(normalise_planes(prior_planes),
+                                                   PRIOR_FLOOR)).astype(np.float32)
+        weights_t = smoothed_post[:3].reshape(3, n_cells)
+        means, covs = table_moments(table, weights_t, d)
         if params.position_features:
-            means = pull_rows(means, weights.sum(axis=0), hyper_rows, strength)
+            means = pull_rows(means, weights_t.sum(axis=1), hyper_rows, strength)
         change = float(np.abs(new_post - posteriors).mean())
         posteriors = new_post
         if change < params.tolerance:
             break
-    return MixtureState(priors, posteriors, means, covs, features.names, done, log_evidence)
+    log_evidence = float(np.mean(np.log(evidence + 1e-300) + top))
+    return MixtureState(np.moveaxis(prior_planes, 0, -1), np.moveaxis(posteriors, 0, -1),
+                        means, covs, features.names, done, log_evidence)
 
 
 def bhattacharyya(mean_a, cov_a, mean_b, cov_b):

@@ -11,6 +11,8 @@ All features are scaled to about [0, 1] so one outlier density fits every scene.
 """
 
 from dataclasses import dataclass
+from dataclasses import field
+import functools
 
 import cv2
 import numpy as np
@@ -40,6 +42,12 @@ class GridFeatures:
         OpenCV's conversion of ``image`` to YCrCb (None for grey).
     grid_shape : (int, int)
         (rows, cols) of the grid.
+    grey : (H, W) uint8 ndarray, optional
+        The full-resolution luminance, when it was needed already (``luminance``).
+    grey_float : (H, W) float32 ndarray, optional
+        The same as float32, when it was needed already (``luminance_float``).
+    tables : dict
+        Products of the features the EM keeps for the frame (``em.model_table``).
     """
 
     values: np.ndarray
@@ -47,22 +55,28 @@ class GridFeatures:
     image: np.ndarray
     code: object
     grid_shape: tuple
+    grey: np.ndarray = None
+    grey_float: np.ndarray = None
+    tables: dict = field(default_factory=dict)
 
     @property
     def shape(self):
         """(H, W) of the full-resolution image."""
         return self.image.shape[:2]
 
-    def colour_at(self, rows, cols):
-        """YCrCb (or Y) of the full-resolution pixels at ``rows``, ``cols`` (uint8, (..., C)).
+    def colour_in_band(self, rows, columns):
+        """YCrCb (or Y) of the full-resolution pixels of a band (uint8, (B, n, C)).
 
-        Converting only the pixels asked for keeps the edge refinement's cost to its band.
+        ``rows`` (B, n) holds the rows to read in each of the ``columns`` (n,).  The rows
+        the band spans are copied once, column by column, and converted together: reading
+        whole image rows in order is far cheaper than gathering scattered pixels.
         """
-        pixels = self.image[rows, cols]
-        if self.code is None:
-            return pixels
-        flat = np.ascontiguousarray(pixels.reshape(-1, 1, pixels.shape[-1]))
-        return cv2.cvtColor(flat, self.code).reshape(pixels.shape[:-1] + (3,))
+        first, last = int(rows.min()), int(rows.max()) + 1
+        strip = np.ascontiguousarray(self.image[first:last][:, columns])
+        if self.code is not None:
+            strip = cv2.cvtColor(strip, self.code)
+        strip = strip.reshape(last - first, len(columns), -1)
+        return strip[rows - first, np.arange(len(columns))[None, :]]
 
     @property
     def colour_index(self):
@@ -111,13 +125,33 @@ def checked_image(image, encoding=None):
     return image, COLOUR_CODES[encoding]
 
 
+def grey_of(image, code):
+    """The luminance of an (H, W, C) image with YCrCb conversion ``code`` (None: grey)."""
+    if code is None:
+        return image[:, :, 0]
+    return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY if code == cv2.COLOR_BGR2YCrCb
+                        else cv2.COLOR_RGB2GRAY)
+
+
+def luminance_float(features):
+    """``luminance`` as float32 (kept: the texture and the line both resample it)."""
+    if features.grey_float is None:
+        features.grey_float = luminance(features).astype(np.float32)
+    return features.grey_float
+
+
 def luminance(features):
     """The full-resolution luminance (grey) of the frame the features were taken from."""
-    image = features.image
-    if features.code is None:
-        return image[:, :, 0]
-    return cv2.cvtColor(image, cv2.COLOR_BGR2GRAY if features.code == cv2.COLOR_BGR2YCrCb
-                        else cv2.COLOR_RGB2GRAY)
+    if features.grey is None:
+        features.grey = grey_of(features.image, features.code)
+    return features.grey
+
+
+@functools.lru_cache(maxsize=8)
+def _positions(rows, cols, weight):
+    """Row and column features of every cell (the same for every frame of a size)."""
+    r, c = np.mgrid[0:rows, 0:cols].astype(np.float32)
+    return weight * r / (rows - 1), weight * c / (cols - 1)
 
 
 def grid_features(image, params, encoding=None, psi=None):
@@ -149,15 +183,15 @@ def grid_features(image, params, encoding=None, psi=None):
     small = small.reshape(rows, cols, -1).astype(np.float32) / 255.0
     channels = [small[:, :, i] for i in range(small.shape[2])]
     names = ['Y', 'Cr', 'Cb'][:len(channels)]
+    grey = grey_float = None
     if params.use_texture:
-        if code is None:
-            y = image[:, :, 0]
-        else:
-            y = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY if code == cv2.COLOR_BGR2YCrCb
-                             else cv2.COLOR_RGB2GRAY)
-        y = y.astype(np.float32)
-        mean = cv2.resize(y, size, interpolation=cv2.INTER_AREA)
-        mean_sq = cv2.resize(y * y, size, interpolation=cv2.INTER_AREA)
+        grey = grey_of(image, code)
+        grey_float = grey.astype(np.float32)
+        mean = cv2.resize(grey_float, size, interpolation=cv2.INTER_AREA)
+        # The squares exactly in uint16 (255^2 < 2^16), their cell means rounded to a grey
+        # level squared: a variance error below 0.5 for half the cost of float32 squares.
+        y16 = grey.astype(np.uint16)
+        mean_sq = cv2.resize(y16 * y16, size, interpolation=cv2.INTER_AREA)
         std = np.sqrt(np.maximum(mean_sq - mean * mean, 0.0))
         channels.append(np.minimum(std / TEXTURE_SCALE, 2.0))
         names.append('texture')
@@ -169,8 +203,7 @@ def grid_features(image, params, encoding=None, psi=None):
         channels.append(cv2.resize(psi, size, interpolation=cv2.INTER_AREA)
                         .astype(np.float32) / 255.0)
         names.append('psi')
-    r, c = np.mgrid[0:rows, 0:cols].astype(np.float32)
-    w = float(params.position_weight)
-    position = [w * r / (rows - 1), w * c / (cols - 1)]
-    values = np.stack(position + channels, axis=-1).reshape(rows * cols, -1)
-    return GridFeatures(values, tuple(['row', 'col'] + names), image, code, (rows, cols))
+    values = np.stack(list(_positions(rows, cols, float(params.position_weight))) + channels,
+                      axis=-1).reshape(rows * cols, -1)
+    return GridFeatures(values, tuple(['row', 'col'] + names), image, code, (rows, cols), grey,
+                        grey_float)

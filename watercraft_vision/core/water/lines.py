@@ -14,9 +14,10 @@ import math
 import cv2
 import numpy as np
 
-WORK_WIDTH = 320           # px: the line is found on a copy this wide
+WORK_WIDTH = 224           # px: the line is found on a copy this wide
 CANNY_LOW, CANNY_HIGH = 20, 60
 THETA_STEP_DEG = 0.5
+ORIENTATION_SLACK_DEG = 15.0
 
 
 def strongest_line(grey, max_tilt_deg=30.0, work_width=WORK_WIDTH):
@@ -24,7 +25,7 @@ def strongest_line(grey, max_tilt_deg=30.0, work_width=WORK_WIDTH):
 
     Parameters
     ----------
-    grey : (H, W) uint8 ndarray
+    grey : (H, W) uint8 or float32 ndarray
     max_tilt_deg : float
         Lines steeper than this are not considered.
     work_width : int
@@ -38,13 +39,27 @@ def strongest_line(grey, max_tilt_deg=30.0, work_width=WORK_WIDTH):
     """
     height, width = grey.shape
     scale = min(1.0, work_width / width)
+    small = grey
     if scale < 1.0:
-        small = cv2.resize(grey, (int(round(width * scale)), int(round(height * scale))),
+        # OpenCV's area resampling by a fractional factor is about twice as fast on float32
+        # as on uint8; rounded back, the copy is the same.
+        small = cv2.resize(grey.astype(np.float32, copy=False),
+                           (int(round(width * scale)), int(round(height * scale))),
                            interpolation=cv2.INTER_AREA)
-    else:
-        small = grey
+    if small.dtype != np.uint8:
+        small = np.clip(np.rint(small), 0, 255).astype(np.uint8)
     small = cv2.GaussianBlur(small, (0, 0), 1.0)
-    edges = cv2.Canny(small, CANNY_LOW, CANNY_HIGH)
+    # Canny's own 3x3 Sobel (the same edges as cv2.Canny(small)), kept to drop the edge
+    # pixels whose gradient is far from vertical: they cannot lie along a near-horizontal
+    # line, and each would cast a vote for every angle (most of the cost).
+    dx = cv2.Sobel(small, cv2.CV_16S, 1, 0, ksize=3, borderType=cv2.BORDER_REPLICATE)
+    dy = cv2.Sobel(small, cv2.CV_16S, 0, 1, ksize=3, borderType=cv2.BORDER_REPLICATE)
+    edges = cv2.Canny(dx, dy, CANNY_LOW, CANNY_HIGH)
+    limit = math.tan(math.radians(min(89.0, max_tilt_deg + ORIENTATION_SLACK_DEG)))
+    zero = np.zeros_like(dx)
+    steep = cv2.compare(cv2.absdiff(dx, zero), cv2.multiply(cv2.absdiff(dy, zero), limit),
+                        cv2.CMP_GT)
+    edges = cv2.bitwise_and(edges, cv2.bitwise_not(steep))
     w_small = small.shape[1]
     lines = cv2.HoughLines(edges, 1.0, math.radians(THETA_STEP_DEG),
                            threshold=max(10, w_small // 10),

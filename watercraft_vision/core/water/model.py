@@ -17,6 +17,7 @@ from watercraft_vision.core.water.blobs import find_blobs
 from watercraft_vision.core.water.blobs import holes_below_edge
 from watercraft_vision.core.water.em import band_priors
 from watercraft_vision.core.water.em import fit
+from watercraft_vision.core.water.em import model_table
 from watercraft_vision.core.water.em import model_values
 from watercraft_vision.core.water.em import normalise
 from watercraft_vision.core.water.em import SHORE
@@ -25,7 +26,7 @@ from watercraft_vision.core.water.em import SKY
 from watercraft_vision.core.water.em import WATER
 from watercraft_vision.core.water.em import weighted_moments
 from watercraft_vision.core.water.features import grid_features
-from watercraft_vision.core.water.features import luminance
+from watercraft_vision.core.water.features import luminance_float
 from watercraft_vision.core.water.lines import strongest_line
 from watercraft_vision.core.water.params import WaterParams
 
@@ -191,7 +192,7 @@ class WaterModel:
             structure[:, :, SHORE] = STRUCTURE_FLOOR
         line_rows = None
         if p.line_start or (p.line_weight > 0 and not two_regions):
-            line_rows = strongest_line(luminance(features))
+            line_rows = strongest_line(luminance_float(features))
         bands, foot = self._bands(grid_shape, height, h_rows, line_rows)
         if not p.line_start:
             bands, _ = self._bands(grid_shape, height, h_rows)
@@ -202,8 +203,8 @@ class WaterModel:
         start = None
         if warm:
             priors = normalise(p.warm_blend * previous.priors + (1 - p.warm_blend) * priors)
-            fresh = weighted_moments(model_values(features, p),
-                                     priors.reshape(-1, 4)[:, :3])
+            fresh = weighted_moments(model_values(features, p), priors.reshape(-1, 4)[:, :3],
+                                     model_table(features, p))
             start = (0.5 * (previous.means + fresh[0]),
                      0.5 * (previous.covariances + fresh[1]))
         state = fit(features, priors.astype(np.float32), p, structure,

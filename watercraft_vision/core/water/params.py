@@ -29,9 +29,12 @@ class WaterParams:
     iterations : int
         EM iterations on the first frame.
     warm_iterations : int
-        EM iterations on a frame started from the previous one.
+        At most this many EM iterations on a frame started from the previous one (4 in
+        the improved preset, as close as 6 on the a halves; 6 in the faithful one).
     tolerance : float
-        Stop early when the mean absolute change of the posteriors is below this.
+        Stop early when the mean absolute change of the posteriors is below this (the
+        improved preset stops at 0.004: EM drifts away from a good start, and fewer
+        iterations are also faster; the faithful one at 0.001).
     smoothing_cells : float
         Standard deviation of the Gaussian kernel that smooths priors and posteriors
         (the mean-field stand-in for the Markov random field), in cells.
@@ -54,7 +57,8 @@ class WaterParams:
         Pull of that line on the column split (log-odds units per cell away from it;
         0 = none; ``edge.split_edge``); not on a two-region fit, which has no shore.
     line_cap_cells : float
-        Distance (cells) beyond which the pull grows no more.
+        Distance (cells) beyond which the pull grows no more (5: on the a halves as close
+        as 3 on the lake and the coast, closer on the river, since EM stops sooner).
     hyperprior_rows : tuple of float
         Typical row (fraction of the height) of the sky, shore and water means.
     hyperprior_strength : float
@@ -97,7 +101,8 @@ class WaterParams:
     refine_edge : bool
         Refine the water edge at full resolution (else the grid's edge, in steps).
     refine_band_cells : float
-        Half height of the full-resolution search band around the grid edge, in cells.
+        Half height of the full-resolution search band around the grid edge, in cells
+        (one: closer than 0.75, 1.25, 1.5 or 2 on the a halves, and cheaper).
     refine_ratio_clip : float
         Clip of the per-pixel log-likelihood ratio (one odd pixel must not decide).
     refine_gradient_weight : float
@@ -113,8 +118,8 @@ class WaterParams:
     grid_cols: int = 64
     grid_rows: int = 48
     iterations: int = 12
-    warm_iterations: int = 6
-    tolerance: float = 1e-3
+    warm_iterations: int = 4
+    tolerance: float = 4e-3
     smoothing_cells: float = 1.0
     outlier_density: float = 0.05
     sky_band: float = 0.3
@@ -122,7 +127,7 @@ class WaterParams:
     water_start: float = 0.3
     line_start: bool = True
     line_weight: float = 50.0
-    line_cap_cells: float = 3.0
+    line_cap_cells: float = 5.0
     hyperprior_rows: tuple = (0.15, 0.4, 0.75)
     hyperprior_strength: float = 0.02
     position_weight: float = 1.0
@@ -139,7 +144,7 @@ class WaterParams:
     edge_smoothness: float = 1.0
     merge_distance: float = 0.0
     refine_edge: bool = True
-    refine_band_cells: float = 1.5
+    refine_band_cells: float = 1.0
     refine_ratio_clip: float = 10.0
     refine_gradient_weight: float = 0.0
     edge_median_px: int = 9
@@ -169,7 +174,8 @@ class WaterParams:
     @classmethod
     def faithful(cls, **overrides):
         """The anchor's model as restated in water.md (grid edge, colour and position)."""
-        base = cls(variant='faithful', use_texture=False, line_start=False, line_weight=0.0,
+        base = cls(variant='faithful', tolerance=1e-3, warm_iterations=6, use_texture=False,
+                   line_start=False, line_weight=0.0,
                    use_psi=False, horizon_prior=False, column_split=False,
                    grey_two_regions=False,
                    refine_edge=False, edge_median_px=1)
