@@ -126,6 +126,14 @@ def test_faults_no_reply_and_garbage(sim, driver):
         sim.set_fault('fire')
 
 
+def test_garbage_never_reads_as_an_answer(sim, driver):
+    # noise with a '?' or a digit in it would be an error reply or a position: not noise
+    sim.set_fault('garbage')
+    for _ in range(20):
+        with pytest.raises(DeviceError, match='unknown reply'):
+            driver.read_positions()
+
+
 def test_power_loss_forgets_the_position_and_the_spring_centres_the_switch(sim, driver):
     switch = sim.truth.port
     driver.define_position(1, switch.target(0))

@@ -40,6 +40,9 @@ DEFAULT_RAMP = (200, 20, 1200)
 COMMAND_RE = re.compile(r'^@([1-4]) ([A-Z]{4})(?: ([-+]?\d+))?$')
 
 
+NOISE_BYTES = bytes(b for b in range(256) if bytes([b]) not in b'!?ERR+-0123456789\r\n')
+
+
 def make_true_calibration(seed=0, steps_per_rev=400):
     """A plausible 'true' calibration: per side and direction ranges with gaps.
 
@@ -102,6 +105,7 @@ class StepperSimulator:
 
     def __init__(self, link=None, baud=57600, truth=None, seed=0, tick_s=0.002):
         self.truth = truth or make_true_calibration(seed)
+        self._noise = random.Random(seed)     # the 'garbage' fault's bytes, repeatable
         self.baud = baud
         self.tick_s = tick_s
         self.device = PtyDevice(link=link, baud=baud)
@@ -285,7 +289,9 @@ class StepperSimulator:
         if not self.powered or self.fault == 'no_reply':
             return
         if self.fault == 'garbage':
-            data = bytes(random.getrandbits(8) for _ in range(6)).replace(b'!', b'#') + b'\r\n'
+            # noise that reads as no reply the driver knows: no acknowledgement, error
+            # marker or number in it (those would be answers, right or wrong)
+            data = bytes(self._noise.choice(NOISE_BYTES) for _ in range(6)) + b'\r\n'
         else:
             data = text.encode('ascii') + b'\r\n'
         self.device.write_paced(data, self.baud)
