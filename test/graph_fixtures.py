@@ -134,6 +134,9 @@ class TopicCollector:
         self.topic = topic
         self.messages = []
         self.times = []  # time.monotonic() at each callback
+        # the publisher's send time of each (DDS source timestamp, s, system clock): what a
+        # sender's pacing is judged by, whatever this thread's scheduling
+        self.source_times = []
         self._cond = threading.Condition()
         self.node = Node(f'collector_{next(_collector_ids)}', context=context)
         self.subscription = self.node.create_subscription(msg_class, topic, self._callback, qos)
@@ -147,9 +150,10 @@ class TopicCollector:
         while not self._stop.is_set():
             self._executor.spin_once(timeout_sec=0.05)
 
-    def _callback(self, msg):
+    def _callback(self, msg, info):
         with self._cond:
             self.times.append(time.monotonic())
+            self.source_times.append(info['source_timestamp'] / 1e9)
             self.messages.append(msg)
             self._cond.notify_all()
 

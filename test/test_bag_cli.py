@@ -171,13 +171,16 @@ def test_play_keeps_recorded_timing_at_rate(tmp_path, node_processes,  # noqa: F
     assert [m.data for m in msgs] == [f'msg {i}' for i in range(11)]
     assert proc.wait(30) == 0, proc.tail()
     assert 'played 11 messages' in proc.stdout_text()
-    span = collector.times[10] - collector.times[0]
+    # Judged by the send times (the publisher's source timestamps): a receiving thread
+    # starved on a loaded machine takes the first message late and shortens its own span.
+    sent = collector.source_times
+    span = sent[10] - sent[0]
     expected = 1.0 / rate
     # Never early; late by scheduling only (generous bound for a loaded 2-core machine).
-    assert expected * 0.9 <= span <= expected + 1.5, span
-    # Paced, not bunched: the median gap is the recorded one (the receiving thread of a
-    # loaded machine may take two messages together now and then, so not every gap).
-    gaps = sorted(b - a for a, b in zip(collector.times, collector.times[1:]))
+    assert expected * 0.95 <= span <= expected + 1.5, span
+    # Paced, not bunched: the median gap is the recorded one (the player's thread of a
+    # loaded machine may send two messages together now and then, so not every gap).
+    gaps = sorted(b - a for a, b in zip(sent, sent[1:]))
     assert gaps[len(gaps) // 2] > 0.1 / rate * 0.8, gaps
 
 
