@@ -32,9 +32,10 @@ class WaterParams:
         At most this many EM iterations on a frame started from the previous one (4 in
         the improved preset, as close as 6 on the a halves; 6 in the faithful one).
     tolerance : float
-        Stop early when the mean absolute change of the posteriors is below this (the
-        improved preset stops at 0.004: EM drifts away from a good start, and fewer
-        iterations are also faster; the faithful one at 0.001).
+        Stop early when the mean absolute change of the posteriors is below this (0.001
+        in both presets: 0.004 measured closer on the a halves run cold, equal in
+        `watercraft detect`'s warm-started sequences, and left a shoreless colour sea's
+        edge 30 rows low in a 240-row frame, 21 at 0.001).
     smoothing_cells : float
         Standard deviation of the Gaussian kernel that smooths priors and posteriors
         (the mean-field stand-in for the Markov random field), in cells.
@@ -119,7 +120,7 @@ class WaterParams:
     grid_rows: int = 48
     iterations: int = 12
     warm_iterations: int = 4
-    tolerance: float = 4e-3
+    tolerance: float = 1e-3
     smoothing_cells: float = 1.0
     outlier_density: float = 0.05
     sky_band: float = 0.3
