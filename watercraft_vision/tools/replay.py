@@ -273,12 +273,14 @@ def run_replay(bag, out, namespace, rate=1.0, params_file=None, timeout_s=60.0,
         pacer = None
         last_stages = [(topic, kind) for node_name, topic, kind in (
             ('overlay_node', T.OVERLAY, 'sensor_msgs/msg/Image'),
-            ('obstacle_node', T.OBSTACLES, 'geometry_msgs/msg/PoseArray'))
+            ('obstacle_node', T.OBSTACLES, 'geometry_msgs/msg/PoseArray'),
+            ('water_node', T.WATER_EDGE, 'geometry_msgs/msg/PolygonStamped'))
             if node_name in node_names]
         if pace and last_stages:
             # Wait for each last stage's answer to each frame (retrying a frame one of them
             # lost in discovery: obstacle_node may match psi_node a moment after the overlay
-            # has), so a slow machine slows the replay down instead of dropping frames.
+            # has), so a slow machine slows the replay down instead of dropping frames (a
+            # water_node slower than the overlay on a starved machine dropped 2 of 10).
             pacer = PacerGroup([
                 OutputPacer(context, join_topic(namespace, T.CAMERA_IMAGE),
                             join_topic(namespace, topic), kind, timeout_s=min(timeout_s, 10.0))
