@@ -21,6 +21,7 @@ import time
 
 import cv2
 import numpy as np
+from water_study import parse_value
 
 from watercraft_msgs_py.paths import shared_data_dir
 from watercraft_vision.core.obstacles import ObstacleDetector
@@ -58,13 +59,6 @@ def package_at(commit, where):
     return importlib.import_module(name + '.core.obstacles').ObstacleDetector
 
 
-def _value(text):
-    try:
-        return json.loads(text)
-    except ValueError:
-        return text
-
-
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--against', default=None, metavar='COMMIT',
@@ -78,7 +72,7 @@ def main(argv=None):
         print('obstacle_speed: ../shared/data not found', file=sys.stderr)
         return 1
     cv2.setNumThreads(1)
-    params = dict((item.split('=', 1)[0], _value(item.split('=', 1)[1]))
+    params = dict((item.split('=', 1)[0], parse_value(item.split('=', 1)[1]))
                   for item in args.set_param)
     with tempfile.TemporaryDirectory(prefix='obstacle_speed_') as tmp:
         other = package_at(args.against, tmp) if args.against else None
