@@ -388,3 +388,46 @@ def test_a_controller_reset_without_the_relay_is_detected_and_never_driven_from(
             drive.close()
     assert 'untrusted' in states
 
+
+
+def test_a_reply_from_before_a_reset_answering_late_is_not_trusted():
+    """A position reply worked out before the power cut reaches the drive after it.
+
+    A late answer (a USB adapter's buffer, a starved process) to the last poll before the
+    cut says 3 / 2 where the reset controller now counts 0: the reconnection must not take
+    it for the count, and must not drive from 0.
+    """
+    states = []
+    with StepperSimulator(seed=2) as sim:
+        cal = sim.truth
+        drive = SwitchDrive(lambda: open_serial(sim.port), cal, poll_interval_s=0.05,
+                            reconnect_min_s=0.05, reconnect_max_s=0.2,
+                            protocol=ProtocolConfig(reply_timeout_s=0.15, retries=2),
+                            on_state=lambda state, message: states.append(state))
+        drive.start()
+        try:
+            wait_for(lambda: drive.ready, 3.0, description='drive ready')
+            drive.command(3, 2)
+            wait_for(lambda: engaged(sim) == (3, 2) and not sim.moving(), 5.0,
+                     description='at 3 / 2')
+            before = '! ' + ' '.join(str(sim.axes[a].counter) for a in sorted(sim.axes))
+            sim.power_off()
+            wait_for(lambda: drive.state == 'failed', 3.0, description='lost')
+            late = []
+
+            def answer_late(line, t):
+                if line.endswith('PSTT') and not late:
+                    late.append(line)
+                    sim.device.write_paced(before.encode() + b'\r\n')
+            sim.on_line = answer_late
+            since = time.monotonic()
+            sim.power_on()                          # the count restarts at 0 at 3 / 2
+            wait_for(lambda: drive.state in ('untrusted', 'ready'), 10.0,
+                     description='reconnected')
+            assert late, 'the late reply was never sent'
+            assert drive.state == 'untrusted' and 'count 0' in drive.message
+            assert not any('AMOV' in line for line in sim.received_lines(since))
+        finally:
+            sim.on_line = None
+            drive.close()
+    assert 'ready' not in states[states.index('failed'):]

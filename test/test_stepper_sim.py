@@ -150,6 +150,17 @@ def test_power_loss_forgets_the_position_and_the_spring_centres_the_switch(sim, 
     assert driver.read_positions() == (0, 0, 0, 0)   # the count is gone
 
 
+def test_a_line_taken_before_a_power_cut_is_never_answered_after_it(sim, driver):
+    def cut_while_taking(line, t):
+        sim.on_line = None
+        sim.power_off()           # the cut lands between reading the line and answering it
+        sim.power_on()
+    sim.on_line = cut_while_taking
+    with pytest.raises(DeviceError, match='no reply'):
+        driver.command(1, 'PSTT', retries=0)
+    assert driver.read_positions() == (0, 0, 0, 0)     # the next line is answered
+
+
 def test_disconnect_and_reconnect(sim):
     port = open_serial(sim.port)
     driver = KTA290(port, ProtocolConfig(reply_timeout_s=0.2, retries=1))

@@ -228,8 +228,12 @@ class SwitchDrive:
                                        self.known_positions[side])
                 self._bounds[side] = (self.known_positions[side],) * 2
         else:
-            counts = self._counts(driver)
-            self._check_counts(counts, 'after the reconnection')
+            # Read twice: a reply the controller worked out before the link went (sent late,
+            # or held by an adapter) can answer the first read; the second is answered after
+            # the input was flushed, by the controller as it is now.  Both must be trusted.
+            for _ in range(2):
+                counts = self._counts(driver)
+                self._check_counts(counts, 'after the reconnection')
             for side in SIDES:
                 self.known_positions[side] = counts[side]
                 self._bounds[side] = (counts[side],) * 2

@@ -114,6 +114,9 @@ class StepperSimulator:
         for side in SIDES:
             self.axes[SIDE_AXIS[side]].offset = self.truth.switch(side).target(0)
         self.powered = True
+        # Counts power cuts and returns: a reply worked out before a cut is never sent after
+        # the power is back (a real controller loses it with the power).
+        self._power_epoch = 0
         self.fault = None
         self.received = []        # (monotonic time, line str) of every line received
         self._rx = b''
@@ -169,6 +172,7 @@ class StepperSimulator:
         """Power cut: motion stops, no replies; the spring centres each switch in its detent."""
         with self._lock:
             self.powered = False
+            self._power_epoch += 1
             for side in SIDES:
                 axis = self.axes[SIDE_AXIS[side]]
                 axis.target = axis.counter
@@ -185,6 +189,7 @@ class StepperSimulator:
                 axis.offset = shaft
                 axis.accs, axis.acci, axis.accf = DEFAULT_RAMP
             self.powered = True
+            self._power_epoch += 1
 
     def turn_by_hand(self, side, detent):
         """Someone turns a switch to ``detent`` (only unpowered: the motor holds it else)."""
@@ -285,8 +290,10 @@ class StepperSimulator:
                 return '?'
             return '!'
 
-    def _reply(self, text):
-        if not self.powered or self.fault == 'no_reply':
+    def _reply(self, text, epoch=None):
+        with self._lock:
+            lost = not self.powered or (epoch is not None and epoch != self._power_epoch)
+        if lost or self.fault == 'no_reply':
             return
         if self.fault == 'garbage':
             # noise that reads as no reply the driver knows: no acknowledgement, error
@@ -308,13 +315,17 @@ class StepperSimulator:
                 line = raw.rstrip(b'\r').decode('ascii', errors='replace')
                 with self._lock:
                     self.received.append((now, line))
+                    powered, epoch = self.powered, self._power_epoch
                 if self.on_line is not None:
                     self.on_line(line, now)
-                if not self.powered:
+                if not powered:
                     continue
-                reply = self.handle_line(line)
+                with self._lock:
+                    if epoch != self._power_epoch:
+                        continue          # power cut (and back) since the line came in
+                    reply = self.handle_line(line)
                 if reply is not None:
-                    self._reply(reply)
+                    self._reply(reply, epoch)
 
     def _motion(self):
         while self._running:
