@@ -389,7 +389,6 @@ def test_a_controller_reset_without_the_relay_is_detected_and_never_driven_from(
     assert 'untrusted' in states
 
 
-
 def test_a_reply_from_before_a_reset_answering_late_is_not_trusted():
     """A position reply worked out before the power cut reaches the drive after it.
 

@@ -32,6 +32,7 @@ from watercraft_vision.core.water import WaterParams
 from watercraft_vision.evaluation.baselines import hough_horizon
 from watercraft_vision.evaluation.horizon import edge_rmse
 from watercraft_vision.evaluation.horizon import evaluate_horizon
+from watercraft_vision.evaluation.horizon import OUTLINE_RUN_PX
 from watercraft_vision.evaluation.horizon import read_jsonl
 from watercraft_vision.evaluation.horizon import read_mask
 from watercraft_vision.evaluation.horizon import row_at
@@ -73,6 +74,15 @@ def edge_scores(top, predicted_rows, height):
     cols = np.flatnonzero(top >= 0)
     off = np.abs(predicted_rows[cols] - top[cols]) > OFF_SHARE * height
     return rmse, float(off.mean()) if cols.size else math.nan
+
+
+def over_share(top, predicted_rows, height):
+    """Share of the columns with water whose edge lies more than 2 % of the height above
+    the true one: free water claimed where there is shore or an obstacle."""
+    cols = np.flatnonzero(top >= 0)
+    if not cols.size:
+        return math.nan
+    return float(np.mean(top[cols] - predicted_rows[cols] > OFF_SHARE * height))
 
 
 def iou(mask_true, mask_pred):
@@ -138,13 +148,15 @@ def study_water(folder, runner, limit=None):
     for half in runner.halves:
         runner.reset()
         names = halves[half][:limit] if limit else halves[half]
-        per = {v: {'rmse_pct': [], 'off': [], 'iou': [], 'ms': [], 'images': []}
+        per = {v: {'rmse_pct': [], 'outline_free_pct': [], 'off': [], 'over': [], 'iou': [],
+                   'ms': [], 'images': []}
                for v in runner.variants}
         for name in names:
             label = labels[name]
             width, height = label['width'], label['height']
             mask_true = read_mask(os.path.join(folder, label['mask']), width, height)
             top = water_top_rows(mask_true)
+            top_solid = water_top_rows(mask_true, OUTLINE_RUN_PX)
             out = runner.frame(os.path.join(folder, name))
             for v in runner.variants:
                 rows, mask, ms = out[v]
@@ -152,6 +164,9 @@ def study_water(folder, runner, limit=None):
                 if math.isnan(rmse):
                     continue
                 per[v]['rmse_pct'].append(100 * rmse / height)
+                per[v]['outline_free_pct'].append(
+                    100 * edge_scores(top_solid, rows, height)[0] / height)
+                per[v]['over'].append(over_share(top_solid, rows, height))
                 per[v]['off'].append(off)
                 per[v]['iou'].append(iou(mask_true, mask))
                 per[v]['ms'].append(ms)
@@ -200,7 +215,7 @@ def study_ir(folder, runner, limit=None):
 def print_report(name, report, variants):
     print(f'\n{name}')
     print(f'  {"variant":10s} {"half":4s} {"n":>4s} {"edge %":>7s} {"p90 %":>7s} '
-          f'{">2% cols":>8s} {"IoU":>6s} {"ms":>6s}')
+          f'{">2% cols":>8s} {"IoU":>6s} {"ms":>6s} {"no-outline %":>12s} {"over":>6s}')
     for v in variants:
         for half in report:
             s = report[half][v]
@@ -209,7 +224,9 @@ def print_report(name, report, variants):
             print(f'  {v:10s} {half:4s} {len(s["rmse_pct"]):4d} '
                   f'{np.median(s["rmse_pct"]):7.2f} {np.percentile(s["rmse_pct"], 90):7.2f} '
                   f'{100 * np.median(s["off"]):7.1f}% {np.median(s["iou"]):6.3f} '
-                  f'{np.median(s["ms"]):6.1f}')
+                  f'{np.median(s["ms"]):6.1f} '
+                  f'{np.median(s.get("outline_free_pct") or [math.nan]):12.2f} '
+                  f'{100 * np.mean(s.get("over") or [math.nan]):5.1f}%')
     for half in report:
         hz = report[half].get('_horizon')
         if hz:

@@ -27,10 +27,13 @@ from watercraft_vision.core.water.em import WATER
 from watercraft_vision.core.water.em import weighted_moments
 from watercraft_vision.core.water.features import grid_features
 from watercraft_vision.core.water.features import luminance_float
+from watercraft_vision.core.water.grow import grow_water
 from watercraft_vision.core.water.lines import strongest_line
 from watercraft_vision.core.water.params import WaterParams
+from watercraft_vision.core.water.reflection import reflection_axis
 
 STRUCTURE_FLOOR = 0.02     # prior factor of a part the horizon rules out
+GROWN_WATER = 0.99         # water posterior of a cell the water reached by gradual steps
 
 
 @dataclass
@@ -122,35 +125,39 @@ class WaterModel:
 
     def _bands(self, grid_shape, height, h_rows, line_rows=None):
         """Per column, the starting sky/shore and shore/water boundaries (cells), and
-        whether ``line_rows`` lies a cell or more below the sky/shore boundary (a shore's
-        foot rather than the sea horizon)."""
+        the weight of ``line_rows``'s pull on the water edge: ``line_weight`` where it lies
+        a cell or more below the sky/shore boundary (a shore's foot), else (the sea
+        horizon, a far coast, a cloud) ``horizon_line_weight``."""
         rows, cols = grid_shape
         if h_rows is None:
             h = np.full(cols, self.params.sky_band * rows)
         else:
             h = np.clip(edge_ops.columns_to_grid(h_rows, grid_shape, height), 0.0, rows)
         water_top = h + self.params.water_start * (rows - h)
-        foot = False
+        pull = (0.0, 0.0)
         if line_rows is not None:
             line = np.clip(edge_ops.columns_to_grid(line_rows, grid_shape, height), 0.0, rows)
             # A line above the sky/shore boundary is a cloud or the horizon itself: then
             # the shore band starts where it did and the line lowers only the sky.
             below = float(np.median(line - h))
-            foot = below >= 1.0
+            p = self.params
+            pull = (p.line_weight, p.line_cap_cells) if below >= 1.0 else \
+                (p.horizon_line_weight, p.horizon_line_cap_cells)
             if below >= 0:
                 water_top = np.maximum(line, h)
             else:
                 h = np.minimum(h, line)
-        return np.stack([h, water_top]), foot
+        return np.stack([h, water_top]), pull
 
-    def _structure(self, grid_shape, height, h_rows):
+    def _structure(self, grid_shape, height, h_rows, water_rows=None):
         rows, cols = grid_shape
         centres = ((np.arange(cols) + 0.5) * len(h_rows) / cols).astype(int)
         h = h_rows[centres][None, :]
+        top = h if water_rows is None else np.minimum(h, water_rows[centres][None, :])
         y = (np.arange(rows)[:, None] + 0.5) * height / rows
         margin = self.params.horizon_margin * height
         factor = np.ones((rows, cols, 4), np.float32)
-        factor[:, :, WATER] = np.where(y < h - margin, STRUCTURE_FLOOR, 1.0)
+        factor[:, :, WATER] = np.where(y < top - margin, STRUCTURE_FLOOR, 1.0)
         factor[:, :, SKY] = np.where(y > h + margin, STRUCTURE_FLOOR, 1.0)
         return factor
 
@@ -186,14 +193,24 @@ class WaterModel:
         if p.horizon_prior and horizon is not None and \
                 getattr(horizon, 'confidence', 0.0) >= p.horizon_min_confidence:
             h_rows = horizon_rows(horizon, width)
-        structure = self._structure(grid_shape, height, h_rows) if h_rows is not None else None
-        two_regions = structure is not None and p.grey_two_regions and features.code is None
-        if two_regions:
-            structure[:, :, SHORE] = STRUCTURE_FLOOR
+        two_regions = h_rows is not None and p.grey_two_regions and features.code is None
         line_rows = None
         if p.line_start or (p.line_weight > 0 and not two_regions):
             line_rows = strongest_line(luminance_float(features))
-        bands, foot = self._bands(grid_shape, height, h_rows, line_rows)
+            if p.reflection_min_score > 0 and not two_regions:
+                mirror_rows, score = reflection_axis(luminance_float(features))
+                if mirror_rows is not None and score >= p.reflection_min_score:
+                    line_rows = mirror_rows
+        structure = None
+        if h_rows is not None:
+            lift = None
+            if p.line_lifts_horizon and line_rows is not None and not two_regions and \
+                    np.median(line_rows - h_rows) <= -height / grid_shape[0]:
+                lift = line_rows
+            structure = self._structure(grid_shape, height, h_rows, lift)
+        if two_regions:
+            structure[:, :, SHORE] = STRUCTURE_FLOOR
+        bands, pull = self._bands(grid_shape, height, h_rows, line_rows)
         if not p.line_start:
             bands, _ = self._bands(grid_shape, height, h_rows)
         priors = band_priors(grid_shape, bands, p.band_softness_cells)
@@ -221,19 +238,28 @@ class WaterModel:
             winner = np.where(winner == SHORE, WATER, winner)
             water_parts = water_parts + state.posteriors[:, :, SHORE]
         water = edge_ops.clean_water(winner)
+        if p.grow_step > 0 and not two_regions and (line_rows is not None or h_rows is not None):
+            barrier_rows = line_rows if line_rows is not None else \
+                h_rows - p.horizon_margin * height
+            colour = features.values.reshape(grid_shape + (-1,))[:, :, features.colour_index]
+            grown = grow_water(colour, water,
+                               edge_ops.columns_to_grid(barrier_rows, grid_shape, height),
+                               p.grow_step)
+            water = water | grown
+            water_parts = np.where(grown, np.maximum(water_parts, GROWN_WATER), water_parts)
         edge_cells = edge_ops.grid_edge(water)
         if p.column_split:
             probability = np.where(water | (np.arange(grid_shape[0])[:, None] <
                                             edge_cells[None, :]),
                                    water_parts, 0.0)
             line_cells = None
-            # The line stands for the shore's foot: with no shore part (two regions) the
-            # edge is the sky/water boundary, which the horizon already places.
-            if foot and p.line_weight > 0 and not two_regions:
+            # With no shore part (two regions) the edge is the sky/water boundary, which
+            # the horizon already places.
+            if pull[0] > 0 and not two_regions:
                 line_cells = edge_ops.columns_to_grid(line_rows, grid_shape, height)
             edge_cells = edge_ops.split_edge(probability, p.edge_smoothness,
                                              edge_cells < grid_shape[0], line_cells,
-                                             p.line_weight, p.line_cap_cells)
+                                             *pull)
             rows_idx = np.arange(grid_shape[0])[:, None]
             water = water & (rows_idx >= edge_cells[None, :])
         has_water = edge_ops.edge_to_columns(edge_cells < grid_shape[0], grid_shape,

@@ -60,6 +60,37 @@ class WaterParams:
     line_cap_cells : float
         Distance (cells) beyond which the pull grows no more (5: on the a halves as close
         as 3 on the lake and the coast, closer on the river, since EM stops sooner).
+    horizon_line_weight, horizon_line_cap_cells : float
+        The same pull where the line is not a shore's foot (on the sea horizon, a far
+        coast, a cloud).  Far water, lighter and hazier than the near water, is otherwise
+        taken by the shore part and the edge drops to the middle of the water.  Kept under
+        the largest log-odds step a cell can give (2 x 9.2: cells clipped at 1e-4), so a
+        cell that is surely sky or shore always outweighs it and only doubtful cells follow
+        the line, and uncapped (48: the grid's height).  10: 6 to 14 tie on the a halves
+        (with position_conditional on: the river 5.32 -> 5.20 %, the coast and the lake
+        equal); 25 to 50 with the foot's cap of 5 were closer on the lake but overrode sure
+        shore, and at 40 put a textured shore band 10 cells high under the water (the
+        water model tests' scene).
+    line_lifts_horizon : bool
+        Where the line lies a cell or more above a detected horizon, the horizon prior's
+        "no water above it" starts at the line instead: a horizon detector that took a
+        haze band or a wake in the water for the horizon otherwise forbids the far water
+        (on the a halves the river's IoU 0.886 -> 0.892, the edges equal).
+    grow_step : float
+        Continue the water upward, column by column, through cells that differ from the
+        one under it by less than this in every colour channel (``grow.grow_water``), up
+        to the strongest line (or the horizon): far water changes gradually, a shore or a
+        hull with a step (0 = off).  0.05: on the a halves the edges as close, the IoU
+        higher on all three (coast 0.946 -> 0.952, lake 0.967 -> 0.974, river 0.896 ->
+        0.915), the share of columns claiming water over shore up by at most 0.5 points;
+        0.08 added 0.7 to 0.8 points of that for a few thousandths of IoU.
+    reflection_min_score : float
+        Take the axis of a mirror (``reflection.reflection_axis``) for the line when its
+        mean correlation reaches this (0 = never): on calm water the shore's reflection
+        has the shore's colours and the edge otherwise drops to the reflection's foot.
+        0.45: the river's a half 5.20 -> 3.66 %, the lake and the coast unchanged; 0.40
+        and 0.42 took patterns on the lake for mirrors (1.58 -> 4.5 and 4.0 %), 0.48 was
+        about as close on the river (3.71 %), 0.50 missed river mirrors (4.35 %).
     hyperprior_rows : tuple of float
         Typical row (fraction of the height) of the sky, shore and water means.
     hyperprior_strength : float
@@ -73,7 +104,9 @@ class WaterParams:
         Score a cell by its features given its position, p(colour | row, column), instead
         of the joint density: a region that is a half-plane (the water below its edge) is
         not Gaussian in its row, and the joint density pushes its far rows, the ones at the
-        edge, into the shore; the trend of colour with distance is kept.
+        edge, into the shore; the trend of colour with distance is kept.  On (the
+        improved preset): the IoU on every a half rose (coast 0.90 -> 0.94, lake 0.95 ->
+        0.97, river 0.86 -> 0.89), the edge closer on the coast, within 0.05 % elsewhere.
     use_texture : bool
         Add the cell's luminance standard deviation as a feature (shore is textured,
         sky and water mostly not).
@@ -129,11 +162,16 @@ class WaterParams:
     line_start: bool = True
     line_weight: float = 50.0
     line_cap_cells: float = 5.0
+    horizon_line_weight: float = 10.0
+    horizon_line_cap_cells: float = 48.0
+    line_lifts_horizon: bool = True
+    grow_step: float = 0.05
+    reflection_min_score: float = 0.45
     hyperprior_rows: tuple = (0.15, 0.4, 0.75)
     hyperprior_strength: float = 0.02
     position_weight: float = 1.0
     position_features: bool = True
-    position_conditional: bool = False
+    position_conditional: bool = True
     use_texture: bool = True
     use_psi: bool = False
     warm_blend: float = 0.5
@@ -176,7 +214,9 @@ class WaterParams:
     def faithful(cls, **overrides):
         """The anchor's model as restated in water.md (grid edge, colour and position)."""
         base = cls(variant='faithful', tolerance=1e-3, warm_iterations=6, use_texture=False,
-                   line_start=False, line_weight=0.0,
+                   line_start=False, line_weight=0.0, horizon_line_weight=0.0,
+                   position_conditional=False, line_lifts_horizon=False, grow_step=0.0,
+                   reflection_min_score=0.0,
                    use_psi=False, horizon_prior=False, column_split=False,
                    grey_two_regions=False,
                    refine_edge=False, edge_median_px=1)
