@@ -2,11 +2,13 @@
 
 import math
 
+import cv2
 import numpy as np
 
 from watercraft_vision.core.water import WaterModel
 from watercraft_vision.core.water import WaterParams
 from watercraft_vision.core.water.lines import strongest_line
+from watercraft_vision.core.water.reduce import reduced_copy
 
 
 def tilted_step(width=640, height=480, row0=300.0, tilt_deg=5.0, seed=0):
@@ -82,3 +84,16 @@ def test_a_float_luminance_gives_the_same_line():
     small, _ = tilted_step(200, 150, 90.0)
     np.testing.assert_array_equal(strongest_line(small),
                                   strongest_line(small.astype(np.float32)))
+
+
+def test_reduced_copy_sizes_and_values():
+    rng = np.random.default_rng(3)
+    frame = cv2.GaussianBlur(rng.uniform(0, 255, (480, 640)).astype(np.float32), (0, 0), 4)
+    small = reduced_copy(frame.astype(np.uint8), 224, 168)
+    assert small.shape == (168, 224) and small.dtype == np.float32
+    direct = cv2.resize(frame, (224, 168), interpolation=cv2.INTER_AREA)
+    assert np.abs(small - direct).mean() < 1.0          # an area average either way
+    assert reduced_copy(np.full((480, 640), 77, np.uint8), 160).shape == (120, 160)
+    assert np.all(reduced_copy(np.full((480, 640), 77, np.uint8), 160) == 77)
+    narrow = np.zeros((40, 100), np.uint8)
+    assert reduced_copy(narrow, 160).shape == (40, 100)  # never enlarged

@@ -14,6 +14,8 @@ import math
 import cv2
 import numpy as np
 
+from watercraft_vision.core.water.reduce import reduced_copy
+
 WORK_WIDTH = 224           # px: the line is found on a copy this wide
 CANNY_LOW, CANNY_HIGH = 20, 60
 THETA_STEP_DEG = 0.5
@@ -41,11 +43,7 @@ def strongest_line(grey, max_tilt_deg=30.0, work_width=WORK_WIDTH):
     scale = min(1.0, work_width / width)
     small = grey
     if scale < 1.0:
-        # OpenCV's area resampling by a fractional factor is about twice as fast on float32
-        # as on uint8; rounded back, the copy is the same.
-        small = cv2.resize(grey.astype(np.float32, copy=False),
-                           (int(round(width * scale)), int(round(height * scale))),
-                           interpolation=cv2.INTER_AREA)
+        small = reduced_copy(grey, int(round(width * scale)), int(round(height * scale)))
     if small.dtype != np.uint8:
         small = np.clip(np.rint(small), 0, 255).astype(np.uint8)
     small = cv2.GaussianBlur(small, (0, 0), 1.0)

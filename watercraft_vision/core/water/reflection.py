@@ -15,6 +15,8 @@ near it (the water line follows the banks).
 import cv2
 import numpy as np
 
+from watercraft_vision.core.water.reduce import reduced_copy
+
 WORK_WIDTH = 160          # columns of the copy the symmetry is measured on
 HALF_HEIGHT = 12          # rows compared on each side of a candidate axis (K)
 BAND = 8                  # columns per band
@@ -51,8 +53,7 @@ def reflection_axis(grey, work_width=WORK_WIDTH, half_height=HALF_HEIGHT, band=B
     bands = work_width // band
     if small_h < 2 * k + 2 or bands < 1:
         return None, 0.0
-    small = cv2.resize(grey.astype(np.float32, copy=False), (work_width, small_h),
-                       interpolation=cv2.INTER_AREA)
+    small = reduced_copy(grey, work_width, small_h)
     small = cv2.GaussianBlur(small, (3, 3), 0)
     gx = cv2.Sobel(small, cv2.CV_32F, 1, 0, ksize=3)[:, :bands * band]
     candidates = np.arange(k, small_h - k)
