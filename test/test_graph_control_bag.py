@@ -34,7 +34,16 @@ NS = '/watercraft'
 # waits for its subscriber) must not count as a command timeout, which would close the
 # neutral-first gate again before the bag's first command.
 CMD_TIMEOUT_S = 3.0
-EXTRA_ARGS = {'thrust_node': ['-p', f'cmd_timeout_s:={CMD_TIMEOUT_S}']}
+# This test follows the commands' path, not the watchdogs (test_safety_node.py and
+# test_kill_chain.py time those).  On a starved machine a half-second stall lost the shore
+# heartbeat and the stepper controller's replies mid-bag: the boat was killed and, neutral
+# first, rightly never moved again on the bag's commands.  So the watchdogs are patient here.
+PATIENT_S = 2.0
+EXTRA_ARGS = {
+    'thrust_node': ['-p', f'cmd_timeout_s:={CMD_TIMEOUT_S}', '-p', f'kill_timeout_s:={PATIENT_S}',
+                    '-p', 'reply_timeout_s:=0.3'],
+    'safety_node': ['-p', f'heartbeat_timeout_s:={PATIENT_S}', '-p', f'stall_kill_s:={PATIENT_S}'],
+}
 
 
 def model_detents(commands, t_end_s, step_s=0.01):
@@ -42,7 +51,7 @@ def model_detents(commands, t_end_s, step_s=0.01):
     p = THRUST_PARAMETERS.defaults()
     controller = ThrustController(ThrustConfig(
         detent_interval_s=p['detent_interval_s'], reverse_delay_s=p['reverse_delay_s'],
-        cmd_timeout_s=CMD_TIMEOUT_S, kill_timeout_s=p['kill_timeout_s'],
+        cmd_timeout_s=CMD_TIMEOUT_S, kill_timeout_s=PATIENT_S,
         hysteresis=p['hysteresis']))
     controller.on_positions_established(-2.0)
     controller.on_kill_state(-1.0, False)
