@@ -212,11 +212,7 @@ def test_scripted_sequence_gives_the_exact_byte_stream():
 def test_drive_reports_a_lost_controller_and_recovers():
     states = []
     with StepperSimulator(seed=1) as sim:
-        cal = sim.truth
-        drive = SwitchDrive(lambda: open_serial(sim.port), cal, poll_interval_s=0.05,
-                            reconnect_min_s=0.05, reconnect_max_s=0.2,
-                            on_state=lambda state, message: states.append((state, message)),
-                            protocol=ProtocolConfig(reply_timeout_s=0.15, retries=2))
+        drive = reconnecting_drive(sim, lambda state, message: states.append((state, message)))
         drive.start()
         try:
             wait_for(lambda: drive.ready, 3.0, description='drive ready')
@@ -252,10 +248,7 @@ def test_a_link_lost_mid_move_keeps_the_controllers_count():
     miss their engagement ranges.
     """
     with StepperSimulator(seed=2) as sim:
-        cal = sim.truth
-        drive = SwitchDrive(lambda: open_serial(sim.port), cal, poll_interval_s=0.05,
-                            reconnect_min_s=0.05, reconnect_max_s=0.2,
-                            protocol=ProtocolConfig(reply_timeout_s=0.15, retries=2))
+        drive = reconnecting_drive(sim)
         drive.start()
         try:
             wait_for(lambda: drive.ready, 3.0, description='drive ready')
@@ -283,6 +276,23 @@ def test_a_link_lost_mid_move_keeps_the_controllers_count():
 
 def engaged(sim):
     return sim.engaged_detent('port'), sim.engaged_detent('starboard')
+
+
+def reconnecting_drive(sim, on_state=None):
+    """A drive on ``sim`` that polls, gives up on silence and reconnects quickly."""
+    return SwitchDrive(lambda: open_serial(sim.port), sim.truth, poll_interval_s=0.05,
+                       reconnect_min_s=0.05, reconnect_max_s=0.2,
+                       protocol=ProtocolConfig(reply_timeout_s=0.15, retries=2),
+                       on_state=on_state)
+
+
+def drive_to_3_2(drive, sim):
+    """Start ``drive`` and bring both switches to detents 3 / 2."""
+    drive.start()
+    wait_for(lambda: drive.ready, 3.0, description='drive ready')
+    drive.command(3, 2)
+    wait_for(lambda: engaged(sim) == (3, 2) and not sim.moving(), 5.0,
+             description='at 3 / 2')
 
 
 def test_a_target_set_while_the_drive_re_establishes_itself_is_reached():
@@ -349,16 +359,9 @@ def test_a_controller_reset_without_the_relay_is_detected_and_never_driven_from(
     states = []
     with StepperSimulator(seed=2) as sim:
         cal = sim.truth
-        drive = SwitchDrive(lambda: open_serial(sim.port), cal, poll_interval_s=0.05,
-                            reconnect_min_s=0.05, reconnect_max_s=0.2,
-                            protocol=ProtocolConfig(reply_timeout_s=0.15, retries=2),
-                            on_state=lambda state, message: states.append(state))
-        drive.start()
+        drive = reconnecting_drive(sim, lambda state, message: states.append(state))
         try:
-            wait_for(lambda: drive.ready, 3.0, description='drive ready')
-            drive.command(3, 2)
-            wait_for(lambda: engaged(sim) == (3, 2) and not sim.moving(), 5.0,
-                     description='at 3 / 2')
+            drive_to_3_2(drive, sim)
             sim.power_off()
             if not blip:
                 wait_for(lambda: drive.state == 'failed', 3.0, description='lost')
@@ -398,18 +401,10 @@ def test_a_reply_from_before_a_reset_answering_late_is_not_trusted():
     """
     states = []
     with StepperSimulator(seed=2) as sim:
-        cal = sim.truth
-        drive = SwitchDrive(lambda: open_serial(sim.port), cal, poll_interval_s=0.05,
-                            reconnect_min_s=0.05, reconnect_max_s=0.2,
-                            protocol=ProtocolConfig(reply_timeout_s=0.15, retries=2),
-                            on_state=lambda state, message: states.append(state))
-        drive.start()
+        drive = reconnecting_drive(sim, lambda state, message: states.append(state))
         try:
-            wait_for(lambda: drive.ready, 3.0, description='drive ready')
-            drive.command(3, 2)
-            wait_for(lambda: engaged(sim) == (3, 2) and not sim.moving(), 5.0,
-                     description='at 3 / 2')
-            before = '! ' + ' '.join(str(sim.axes[a].counter) for a in sorted(sim.axes))
+            drive_to_3_2(drive, sim)
+            before = sim.handle_line('@1 PSTT')           # the reply it gives at 3 / 2
             sim.power_off()
             wait_for(lambda: drive.state == 'failed', 3.0, description='lost')
             late = []

@@ -290,9 +290,11 @@ class StepperSimulator:
                 return '?'
             return '!'
 
-    def _reply(self, text, epoch=None):
+    def _reply(self, text, epoch):
+        # ``epoch``: the power epoch of the line answered, taken while powered; any cut
+        # since has changed it
         with self._lock:
-            lost = not self.powered or (epoch is not None and epoch != self._power_epoch)
+            lost = epoch != self._power_epoch
         if lost or self.fault == 'no_reply':
             return
         if self.fault == 'garbage':
