@@ -21,7 +21,7 @@ import time
 
 import cv2
 import numpy as np
-from water_study import parse_value
+from water_study import setting
 
 from watercraft_msgs_py.paths import shared_data_dir
 from watercraft_vision.core.obstacles import ObstacleDetector
@@ -65,6 +65,7 @@ def main(argv=None):
                         help='also time the obstacle step of this commit (e.g. main)')
     parser.add_argument('--repeats', type=int, default=2)
     parser.add_argument('--set-param', action='append', default=[], metavar='NAME=VALUE',
+                        type=setting,
                         help='obstacle parameter of this tree (e.g. min_edge_grey=0)')
     args = parser.parse_args(argv)
     base = shared_data_dir()
@@ -72,8 +73,7 @@ def main(argv=None):
         print('obstacle_speed: ../shared/data not found', file=sys.stderr)
         return 1
     cv2.setNumThreads(1)
-    params = dict((item.split('=', 1)[0], parse_value(item.split('=', 1)[1]))
-                  for item in args.set_param)
+    params = dict(args.set_param)
     with tempfile.TemporaryDirectory(prefix='obstacle_speed_') as tmp:
         other = package_at(args.against, tmp) if args.against else None
         for name in SETS:

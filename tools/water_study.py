@@ -56,6 +56,14 @@ def parse_value(text):
     return text
 
 
+def setting(text):
+    """``NAME=VALUE`` of a --set-param option as (name, value) (an argparse ``type``)."""
+    name, sep, value = text.partition('=')
+    if not sep or not name:
+        raise argparse.ArgumentTypeError(f'{text!r} is not NAME=VALUE')
+    return name, parse_value(value)
+
+
 def image_and_grey(path):
     bgr = cv2.imread(path, cv2.IMREAD_COLOR)
     if bgr is None:
@@ -244,6 +252,7 @@ def main(argv=None):
     parser.add_argument('--limit', type=int, default=None)
     parser.add_argument('--cold', action='store_true', help='no warm start between frames')
     parser.add_argument('--set-param', action='append', default=[], metavar='KEY=VALUE',
+                        type=setting,
                         help='override an improved-preset option (repeatable)')
     parser.add_argument('--halves', default='a,b', help='halves to run (a to tune on)')
     parser.add_argument('--json', metavar='FILE')
@@ -253,10 +262,7 @@ def main(argv=None):
     if not os.path.isdir(args.data):
         print(f'water_study: no data folder {args.data}', file=sys.stderr)
         return 1
-    overrides = {'improved': {}}
-    for item in args.set_param:
-        key, _, value = item.partition('=')
-        overrides['improved'][key] = parse_value(value)
+    overrides = {'improved': dict(args.set_param)}
     variants = args.variants.split(',')
     runner = Runner(variants, overrides, args.cold, tuple(args.halves.split(',')))
     everything = {}

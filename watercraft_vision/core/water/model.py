@@ -123,11 +123,12 @@ class WaterModel:
         self._state = None
         self._shape = None
 
-    def _bands(self, grid_shape, height, h_rows, line_rows=None):
+    def _bands(self, grid_shape, height, h_rows, line_cells=None):
         """Per column, the starting sky/shore and shore/water boundaries (cells), and
-        the weight of ``line_rows``'s pull on the water edge: ``line_weight`` where it lies
-        a cell or more below the sky/shore boundary (a shore's foot), else (the sea
-        horizon, a far coast, a cloud) ``horizon_line_weight``."""
+        the weight and cap of the pull of the line (``line_cells``, grid rows) on the
+        water edge: ``line_weight`` where it lies a cell or more below the sky/shore
+        boundary (a shore's foot), else (the sea horizon, a far coast, a cloud)
+        ``horizon_line_weight``."""
         rows, cols = grid_shape
         if h_rows is None:
             h = np.full(cols, self.params.sky_band * rows)
@@ -135,8 +136,8 @@ class WaterModel:
             h = np.clip(edge_ops.columns_to_grid(h_rows, grid_shape, height), 0.0, rows)
         water_top = h + self.params.water_start * (rows - h)
         pull = (0.0, 0.0)
-        if line_rows is not None:
-            line = np.clip(edge_ops.columns_to_grid(line_rows, grid_shape, height), 0.0, rows)
+        if line_cells is not None:
+            line = np.clip(line_cells, 0.0, rows)
             # A line above the sky/shore boundary is a cloud or the horizon itself: then
             # the shore band starts where it did and the line lowers only the sky.
             below = float(np.median(line - h))
@@ -196,11 +197,14 @@ class WaterModel:
         two_regions = h_rows is not None and p.grey_two_regions and features.code is None
         line_rows = None
         if p.line_start or (p.line_weight > 0 and not two_regions):
-            line_rows = strongest_line(luminance_float(features))
+            grey = luminance_float(features)
+            line_rows = strongest_line(grey)
             if p.reflection_min_score > 0 and not two_regions:
-                mirror_rows, score = reflection_axis(luminance_float(features))
+                mirror_rows, score = reflection_axis(grey)
                 if mirror_rows is not None and score >= p.reflection_min_score:
                     line_rows = mirror_rows
+        line_cells = None if line_rows is None else \
+            edge_ops.columns_to_grid(line_rows, grid_shape, height)
         structure = None
         if h_rows is not None:
             lift = None
@@ -210,7 +214,7 @@ class WaterModel:
             structure = self._structure(grid_shape, height, h_rows, lift)
         if two_regions:
             structure[:, :, SHORE] = STRUCTURE_FLOOR
-        bands, pull = self._bands(grid_shape, height, h_rows, line_rows)
+        bands, pull = self._bands(grid_shape, height, h_rows, line_cells)
         if not p.line_start:
             bands, _ = self._bands(grid_shape, height, h_rows)
         priors = band_priors(grid_shape, bands, p.band_softness_cells)
@@ -239,12 +243,10 @@ class WaterModel:
             water_parts = water_parts + state.posteriors[:, :, SHORE]
         water = edge_ops.clean_water(winner)
         if p.grow_step > 0 and not two_regions and (line_rows is not None or h_rows is not None):
-            barrier_rows = line_rows if line_rows is not None else \
-                h_rows - p.horizon_margin * height
+            barrier = line_cells if line_cells is not None else edge_ops.columns_to_grid(
+                h_rows - p.horizon_margin * height, grid_shape, height)
             colour = features.values.reshape(grid_shape + (-1,))[:, :, features.colour_index]
-            grown = grow_water(colour, water,
-                               edge_ops.columns_to_grid(barrier_rows, grid_shape, height),
-                               p.grow_step)
+            grown = grow_water(colour, water, barrier, p.grow_step)
             water = water | grown
             water_parts = np.where(grown, np.maximum(water_parts, GROWN_WATER), water_parts)
         edge_cells = edge_ops.grid_edge(water)
@@ -252,14 +254,12 @@ class WaterModel:
             probability = np.where(water | (np.arange(grid_shape[0])[:, None] <
                                             edge_cells[None, :]),
                                    water_parts, 0.0)
-            line_cells = None
             # With no shore part (two regions) the edge is the sky/water boundary, which
             # the horizon already places.
-            if pull[0] > 0 and not two_regions:
-                line_cells = edge_ops.columns_to_grid(line_rows, grid_shape, height)
+            pulled = pull[0] > 0 and not two_regions
             edge_cells = edge_ops.split_edge(probability, p.edge_smoothness,
-                                             edge_cells < grid_shape[0], line_cells,
-                                             *pull)
+                                             edge_cells < grid_shape[0],
+                                             line_cells if pulled else None, *pull)
             rows_idx = np.arange(grid_shape[0])[:, None]
             water = water & (rows_idx >= edge_cells[None, :])
         has_water = edge_ops.edge_to_columns(edge_cells < grid_shape[0], grid_shape,
