@@ -160,7 +160,11 @@ def test_stale_command_and_silent_safety_node_stop(rig):
     r = rig()
     r.arm()
     r.drive_to(0.4, 0.4, (2, 2))
-    r.spin_until(lambda: r.node.controller.detents == (0, 0), 2.0, 'command timeout stop')
+
+    def stale_stop():                        # the kill state goes on; the commands stop
+        r.publish_kill(False)                # (both fell silent at once: either timeout
+        return r.node.controller.detents == (0, 0)   # could fire first)
+    r.spin_until(stale_stop, 2.0, 'command timeout stop')
     assert 'older than' in r.node.controller.stopped_reason
     r.drive_to(0.4, 0.4, (2, 2))
 
