@@ -1,6 +1,7 @@
 """thrust_node in process against the simulated controller on a pty."""
 
 import math
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist
@@ -22,11 +23,16 @@ from watercraft_msgs_py.qos import RELIABLE_SENSOR_QOS
 FAST = {'detent_interval_s': 0.02, 'reverse_delay_s': 0.1, 'cmd_timeout_s': 0.5,
         'kill_timeout_s': 0.6, 'poll_period_s': 0.05, 'reply_timeout_s': 0.4, 'retries': 2,
         'diagnostics_period_s': 0.2}
+# An operator's stick sends at 50 Hz.  A loop that publishes on every spin floods the node in
+# the process that also runs the simulated controller's threads (a fresh-clone run counted
+# the controller lost mid-test: no reply within 3 x 0.4 s).
+OPERATOR_PERIOD_S = 0.02
 
 
 class Rig(ThrustRig):
     def __init__(self, context, executor, **params):
         super().__init__(context, executor, **{**FAST, **params})
+        self._operated_s = -math.inf
         self.detents, self.joints, self.diags = [], [], []
         self.peer.create_subscription(Int8MultiArray, topics.THRUST_DETENTS,
                                       lambda m: self.detents.append(list(m.data)), COMMAND_QOS)
@@ -49,6 +55,14 @@ class Rig(ThrustRig):
         self.spin_until(lambda: self.node.drive.ready, 5.0, 'drive ready')
         self.publish_kill(False)
         self.spin_until(lambda: not self.node.controller.killed, 3.0, 'kill cleared')
+
+    def at_operator_rate(self):
+        """True at most once per OPERATOR_PERIOD_S (for loops that stand for an operator)."""
+        now = time.monotonic()
+        if now - self._operated_s < OPERATOR_PERIOD_S:
+            return False
+        self._operated_s = now
+        return True
 
     def drive_to(self, port, starboard, expected, timeout_s=5.0):
         def reached():
@@ -121,12 +135,13 @@ def test_cmd_vel_left_turn_speeds_up_starboard(rig):
     # (off), starboard 0.5 + 0.5 = 1.0 (detent 5); no saturation with asymmetry 2.5
 
     def turning():
-        r.publish_kill(False)
-        if r.node.controller.needs_neutral:
-            r.twist_pub.publish(Twist())     # neutral first after the re-arm
-        else:
-            r.twist_pub.publish(Twist(linear=dict_to_vector(1.0),
-                                      angular=dict_to_vector(z=0.25)))
+        if r.at_operator_rate():
+            r.publish_kill(False)
+            if r.node.controller.needs_neutral:
+                r.twist_pub.publish(Twist())     # neutral first after the re-arm
+            else:
+                r.twist_pub.publish(Twist(linear=dict_to_vector(1.0),
+                                          angular=dict_to_vector(z=0.25)))
         d = r.node.controller.detents
         return d == (0, 5) and not r.sim.moving() and r.engaged() == d
     r.spin_until(turning, 5.0, 'left turn detents')
@@ -162,14 +177,16 @@ def test_stale_command_and_silent_safety_node_stop(rig):
     r.drive_to(0.4, 0.4, (2, 2))
 
     def stale_stop():                        # the kill state goes on; the commands stop
-        r.publish_kill(False)                # (both fell silent at once: either timeout
-        return r.node.controller.detents == (0, 0)   # could fire first)
+        if r.at_operator_rate():             # (both fell silent at once: either timeout
+            r.publish_kill(False)            # could fire first)
+        return r.node.controller.detents == (0, 0)
     r.spin_until(stale_stop, 2.0, 'command timeout stop')
     assert 'older than' in r.node.controller.stopped_reason
     r.drive_to(0.4, 0.4, (2, 2))
 
     def silent_stop():                       # commands go on; the kill state goes quiet
-        r.publish_thrust(0.4, 0.4)
+        if r.at_operator_rate():
+            r.publish_thrust(0.4, 0.4)
         return r.node.controller.detents == (0, 0)
     r.spin_until(silent_stop, 3.0, 'kill timeout stop')
     assert 'not heard' in r.node.controller.stopped_reason and r.node.controller.killed
@@ -303,12 +320,14 @@ def test_a_controller_reset_without_the_relay_stops_and_needs_the_switches_at_of
     r.sim.power_on()                         # its count restarts at 0 at 3 / 2
 
     def driving():                           # the operator keeps asking for motion
-        r.publish_kill(False)
-        r.publish_thrust(*((0.0, 0.0) if r.node.controller.needs_neutral else (0.6, 0.4)))
+        if r.at_operator_rate():
+            r.publish_kill(False)
+            r.publish_thrust(*((0.0, 0.0) if r.node.controller.needs_neutral else (0.6, 0.4)))
     r.spin_until(lambda: driving() or (r.diags and r.diags[-1].level[0] == 2
                                        and 'count 0' in r.diags[-1].message), 5.0,
                  'ERROR: untrusted count')
-    for _ in range(10):
+    asked = time.monotonic() + 10 * OPERATOR_PERIOD_S    # ten more commands
+    while time.monotonic() < asked:
         driving()
         r.executor.spin_once(timeout_sec=0.02)
     new_lines = r.sim.received_lines()[len(since):]
