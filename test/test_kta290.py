@@ -293,6 +293,9 @@ def drive_to_3_2(drive, sim):
     drive.command(3, 2)
     wait_for(lambda: engaged(sim) == (3, 2) and not sim.moving(), 5.0,
              description='at 3 / 2')
+    # until a poll has seen both arrive, any count along the move (through 0) is allowed
+    at = {side: sim.truth.switch(side).target(d) for side, d in (('port', 3), ('starboard', 2))}
+    wait_for(lambda: drive.positions == at, 2.0, description='the drive polled 3 / 2')
 
 
 def test_a_target_set_while_the_drive_re_establishes_itself_is_reached():

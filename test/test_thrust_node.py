@@ -314,6 +314,10 @@ def test_a_controller_reset_without_the_relay_stops_and_needs_the_switches_at_of
     r = rig(cmd_timeout_s=5.0)
     r.arm()
     r.drive_to(0.6, 0.4, (3, 2))
+    # Until a poll has seen both axes arrive, the drive allows any count along the move
+    # (from off at -15 steps through 0 to 3 at 89): a reset to 0 then passes for trusted.
+    at = {side: r.sim.truth.switch(side).target(d) for side, d in (('port', 3), ('starboard', 2))}
+    r.spin_until(lambda: r.node.drive.positions == at, 2.0, 'the drive polled 3 / 2')
     r.sim.power_off()                        # the controller alone: the relay stays closed
     r.spin_until(lambda: r.node.drive.state == 'failed', 5.0, 'controller silent')
     since = r.sim.received_lines()
