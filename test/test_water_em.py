@@ -35,6 +35,12 @@ def test_log_densities_from_the_table_are_the_gaussians_and_their_marginals():
             marginal[k], textbook_log_density(x[:, dims], means[k, dims],
                                               covs[k][np.ix_(dims, dims)]),
             rtol=1e-9, atol=1e-8)
+    conditional = table_log_densities(table, 6, means, covs, given=dims)
+    for k in range(3):
+        np.testing.assert_allclose(
+            conditional[k], textbook_log_density(x, means[k], covs[k]) - textbook_log_density(
+                x[:, dims], means[k, dims], covs[k][np.ix_(dims, dims)]),
+            rtol=1e-9, atol=1e-8)
 
 
 def test_moments_from_the_table_are_the_weighted_mean_and_covariance():

@@ -183,12 +183,13 @@ def table_moments(table, weights_t, d):
     return means, covs + COVARIANCE_FLOOR * np.eye(d)[None]
 
 
-def table_log_densities(table, d, means, covariances, dims=None):
-    """(K, N) log densities of the cells of a ``quadratic_table`` under K Gaussians.
+def density_coefficients(d, means, covariances, dims=None):
+    """(K, P) coefficients of the log densities on the rows of a ``quadratic_table``.
 
     log N(x; mu, Sigma) = -(x^T P x - 2 mu^T P x + mu^T P mu + log det Sigma
-    + D log 2 pi) / 2 with P = Sigma^-1: linear in the table's columns, so one product.
-    ``dims``: the densities of those features only (the marginal), default all ``d``.
+    + D log 2 pi) / 2 with P = Sigma^-1 is linear in the table's columns; these are the
+    weights.  ``dims``: the densities of those features only (the marginal), default all
+    ``d``.
     """
     dims = np.arange(d) if dims is None else np.asarray(dims)
     m = len(dims)
@@ -197,13 +198,26 @@ def table_log_densities(table, d, means, covariances, dims=None):
     precision = np.linalg.inv(covariances)
     _, log_det = np.linalg.slogdet(covariances)
     rows, _, position = _pairs(d)
-    coef = np.zeros((len(means), table.shape[0]))
+    coef = np.zeros((len(means), len(rows) + d + 1))
     pr, pc, _ = _pairs(m)
     weight = np.where(pr == pc, -0.5, -1.0)
     coef[:, position[dims[pr], dims[pc]]] = precision[:, pr, pc] * weight
     linear = (precision @ means[:, :, None])[:, :, 0]
     coef[:, len(rows) + dims] = linear
     coef[:, -1] = -0.5 * ((linear * means).sum(axis=1) + log_det + m * np.log(2.0 * np.pi))
+    return coef
+
+
+def table_log_densities(table, d, means, covariances, dims=None, given=None):
+    """(K, N) log densities of the cells of a ``quadratic_table`` under K Gaussians.
+
+    ``dims``: the densities of those features only (the marginal), default all ``d``.
+    ``given``: the densities conditional on these features, log p(x) - log p(x_given),
+    in one product (both are linear in the table, so their coefficients subtract).
+    """
+    coef = density_coefficients(d, means, covariances, dims)
+    if given is not None:
+        coef -= density_coefficients(d, means, covariances, given)
     return coef @ table
 
 
@@ -283,9 +297,8 @@ def fit(features, priors, params, structure=None, iterations=None, start=None):
     done = 0
     evidence = top = None
     for done in range(1, iterations + 1):
-        log_like[:3] = table_log_densities(table, d, means, covs)
-        if conditional:
-            log_like[:3] -= table_log_densities(table, d, means, covs, [0, 1])
+        log_like[:3] = table_log_densities(table, d, means, covs,
+                                           given=[0, 1] if conditional else None)
         top = log_like.max(axis=0)
         # Parts more than e^-60 below the best are left at that share: it changes no
         # posterior that float32 can tell apart, and keeps denormal numbers (each costing
