@@ -103,6 +103,8 @@
     command_min_interval_s: 0.01  # s; faster commands are coalesced (the newest wins)
     update_period_s: 0.05         # s, control update (slew, timeouts), steady clock
     poll_period_s: 0.2            # s, PSTT position poll; also the liveness check
+    count_offset_steps: 10000     # steps added on the wire: a reset controller's count 0
+                                  # then lies far from every switch position (README)
     reply_timeout_s: 0.1          # s to wait for one reply line
     retries: 2                    # retries before the controller counts as lost
     diagnostics_period_s: 1.0     # s

@@ -11,11 +11,22 @@ from watercraft_control.core.kta290 import KTA290
 from watercraft_control.core.kta290 import open_serial
 from watercraft_control.core.kta290 import parse_reply
 from watercraft_control.core.kta290 import ProtocolConfig
+from watercraft_control.core.switch_drive import check_count_offset
+from watercraft_control.core.switch_drive import DEFAULT_COUNT_OFFSET_STEPS
 from watercraft_control.core.switch_drive import SwitchDrive
+from watercraft_control.core.switch_drive import to_wire
+from watercraft_control.core.switch_drive import UntrustedCount
 from watercraft_control.core.thrust_logic import ThrustConfig
 from watercraft_control.core.thrust_logic import ThrustController
+from watercraft_control.sim.stepper_sim import make_true_calibration
+from watercraft_control.sim.stepper_sim import SIDE_AXIS
 from watercraft_control.sim.stepper_sim import StepperSimulator
 from watercraft_msgs_py.testing import wait_for
+
+
+def wire(steps):
+    """The count on the wire for calibrated ``steps`` (the drive's default offset added)."""
+    return to_wire(steps, DEFAULT_COUNT_OFFSET_STEPS)
 
 
 class FakeClock:
@@ -150,8 +161,9 @@ def _expected_setup(cal):
     for axis in (1, 2):
         lines += [f'@{axis} ACCS {cal.ramp.accs}', f'@{axis} ACCI {cal.ramp.acci}',
                   f'@{axis} ACCF {cal.ramp.accf}']
-    lines += [f'@1 POSN {cal.port.target(0)}', f'@2 POSN {cal.starboard.target(0)}',
-              f'@1 AMOV {cal.port.target(0)}', f'@2 AMOV {cal.starboard.target(0)}']
+    p, s = cal.port.target(0), cal.starboard.target(0)
+    lines += [f'@1 POSN {wire(p)}', f'@2 POSN {wire(s)}', f'@1 AMOV {wire(p)}',
+              f'@2 AMOV {wire(s)}']
     return lines
 
 
@@ -161,9 +173,9 @@ def test_scripted_sequence_gives_the_exact_byte_stream():
     with StepperSimulator(seed=3) as sim:
         cal = sim.truth
         port = open_serial(sim.port)
-        wire = []
+        sent = []
         drive = SwitchDrive(lambda: port, cal, poll_interval_s=0.5, clock=clock,
-                            on_wire=lambda data, t: wire.append(data))
+                            on_wire=lambda data, t: sent.append(data))
         driver = drive.make_driver(port, clock=time.monotonic)   # real reply timeouts
         controller = ThrustController(ThrustConfig(detent_interval_s=0.1, reverse_delay_s=0.3,
                                                    cmd_timeout_s=0.5, kill_timeout_s=1.0,
@@ -191,7 +203,12 @@ def test_scripted_sequence_gives_the_exact_byte_stream():
                 drive.command(*detents)
             drive.cycle(driver)
         port.close()
-    p, s = cal.port.target, cal.starboard.target
+
+    def p(detent):
+        return wire(cal.port.target(detent))
+
+    def s(detent):
+        return wire(cal.starboard.target(detent))
     assert seen == [(0, 0), (0, 0), (1, 1), (2, 1), (2, 1), (1, 1), (0, 1), (0, 1), (-1, 1),
                     (-2, 1), (0, 0), (0, 0), (0, 0), (0, 0), (1, 1)]
     expected = _expected_setup(cal) + [
@@ -205,7 +222,7 @@ def test_scripted_sequence_gives_the_exact_byte_stream():
         '@1 STOP', f'@1 AMOV {p(0)}', f'@2 AMOV {s(0)}',        # 1.0: kill, overriding
         '@1 PSTT',                                              #      the slew; poll due
         f'@1 AMOV {p(1)}', f'@2 AMOV {s(1)}']                   # 1.3: fresh command
-    assert [line.decode().strip() for line in wire] == expected
+    assert [line.decode().strip() for line in sent] == expected
     assert sim.received_lines() == expected
 
 
@@ -293,9 +310,6 @@ def drive_to_3_2(drive, sim):
     drive.command(3, 2)
     wait_for(lambda: engaged(sim) == (3, 2) and not sim.moving(), 5.0,
              description='at 3 / 2')
-    # until a poll has seen both arrive, any count along the move (through 0) is allowed
-    at = {side: sim.truth.switch(side).target(d) for side, d in (('port', 3), ('starboard', 2))}
-    wait_for(lambda: drive.positions == at, 2.0, description='the drive polled 3 / 2')
 
 
 def test_a_target_set_while_the_drive_re_establishes_itself_is_reached():
@@ -347,7 +361,8 @@ def test_a_command_from_before_a_reconnection_means_off():
 
 
 def _amov_away_from_off(sim, cal, since):
-    off = {f'@{cal.switch(s).axis} AMOV {cal.switch(s).target(0)}' for s in ('port', 'starboard')}
+    off = {f'@{cal.switch(s).axis} AMOV {wire(cal.switch(s).target(0))}'
+           for s in ('port', 'starboard')}
     return [line for line in sim.received_lines(since)
             if 'AMOV' in line and line not in off]
 
@@ -371,7 +386,7 @@ def test_a_controller_reset_without_the_relay_is_detected_and_never_driven_from(
             since = time.monotonic()
             sim.power_on()                          # the count restarts at 0 at 3 / 2
             wait_for(lambda: drive.state == 'untrusted', 10.0, description='reset detected')
-            assert 'count 0' in drive.message and 'not driving' in drive.message
+            assert 'controller count 0' in drive.message and 'not driving' in drive.message
             drive.command(1, 1)                     # nobody may drive from that count
             drive.stop_now()
             wait_for(lambda: any(line.endswith('STOP') for line in sim.received_lines(since)),
@@ -386,7 +401,7 @@ def test_a_controller_reset_without_the_relay_is_detected_and_never_driven_from(
             sim.power_on()
             drive.switches_at_off()
             wait_for(lambda: drive.ready and not sim.moving(), 5.0, description='ready')
-            assert sim.counter('port') == cal.port.target(0)
+            assert sim.counter('port') == wire(cal.port.target(0))
             drive.command(2, 5)
             wait_for(lambda: engaged(sim) == (2, 5) and not sim.moving(), 5.0,
                      description='at 2 / 5: the detents engage where they should')
@@ -422,9 +437,77 @@ def test_a_reply_from_before_a_reset_answering_late_is_not_trusted():
             wait_for(lambda: drive.state in ('untrusted', 'ready'), 10.0,
                      description='reconnected')
             assert late, 'the late reply was never sent'
-            assert drive.state == 'untrusted' and 'count 0' in drive.message
+            assert drive.state == 'untrusted' and 'controller count 0' in drive.message
             assert not any('AMOV' in line for line in sim.received_lines(since))
         finally:
             sim.on_line = None
             drive.close()
     assert 'ready' not in states[states.index('failed'):]
+
+
+def _sim_port(sim, clock):
+    """A port answered at once by ``sim.handle_line``.
+
+    The simulator's threads are not started: nothing moves unless the test turns it.
+    """
+    def answer(line):
+        if not sim.powered:
+            return b''
+        return (sim.handle_line(line.decode('ascii').strip()) + '\r\n').encode('ascii')
+    return FakePort(answer, clock)
+
+
+def _turn(sim, side, steps):
+    """The motor of ``side`` makes ``steps`` steps of the move it was given."""
+    with sim._lock:
+        axis = sim.axes[SIDE_AXIS[side]]
+        axis.counter += steps if axis.target > axis.counter else -steps
+
+
+def test_a_reset_polled_mid_move_through_0_is_not_trusted():
+    """A reset within one poll of a move through 0 is still caught.
+
+    Off (-15 steps, seed 0) to 3 (+89 port): the last poll came at -10, so a reset
+    controller's count 0, taken as calibrated steps, would lie inside the span the axis can
+    have moved over.  Deterministic: the simulator answers in the caller's thread and moves
+    only when turned.
+    """
+    clock = FakeClock()
+    sim = StepperSimulator(seed=0)
+    try:
+        cal = sim.truth
+        port = _sim_port(sim, clock)
+        drive = SwitchDrive(lambda: port, cal, poll_interval_s=0.2, clock=clock)
+        driver = drive.make_driver(port)
+        drive.cycle(driver)                          # set-up: positions defined at off
+        assert drive.ready
+        drive.command(3, 3)
+        drive.cycle(driver)                          # both moves sent; first poll, at off
+        _turn(sim, 'port', 5)
+        _turn(sim, 'starboard', 5)
+        clock.t += 0.2
+        drive.cycle(driver)                          # polled mid-move, below 0
+        for side in ('port', 'starboard'):
+            switch = cal.switch(side)
+            assert drive.positions[side] == switch.target(0) + 5 < 0 < switch.target(3)
+            assert sim.counter(side) == wire(switch.target(0) + 5)
+        sim.power_off()                              # the controller alone, within a poll
+        sim.power_on()
+        clock.t += 0.2
+        written = len(port.written)
+        with pytest.raises(UntrustedCount, match=r'^port count .*controller count 0\)'):
+            drive.cycle(driver)
+        assert port.written[written:] == [b'@1 PSTT\r\n']    # no move from that count
+    finally:
+        sim.stop()
+
+
+def test_the_count_offset_must_clear_the_calibration():
+    cal = make_true_calibration(0)
+    assert check_count_offset(DEFAULT_COUNT_OFFSET_STEPS, cal) == DEFAULT_COUNT_OFFSET_STEPS
+    assert check_count_offset(-DEFAULT_COUNT_OFFSET_STEPS, cal) == -DEFAULT_COUNT_OFFSET_STEPS
+    for bad in (0, 100, -400, 32700, True, 10000.0, '10000'):
+        with pytest.raises(ValueError, match='count_offset_steps'):
+            check_count_offset(bad, cal)
+    with pytest.raises(ValueError, match='too small'):
+        SwitchDrive(lambda: None, cal, count_offset_steps=0)

@@ -13,6 +13,8 @@ from std_msgs.msg import Float32MultiArray
 from std_msgs.msg import Int8MultiArray
 from thrust_operator import NeutralFirst
 
+from watercraft_control.core.switch_drive import DEFAULT_COUNT_OFFSET_STEPS
+from watercraft_control.core.switch_drive import to_wire
 from watercraft_control.tools.thrust_bench import measure_kill_latency
 from watercraft_control.tools.thrust_bench import ThrustRig
 from watercraft_msgs_py import topics
@@ -27,6 +29,11 @@ FAST = {'detent_interval_s': 0.02, 'reverse_delay_s': 0.1, 'cmd_timeout_s': 0.5,
 # the process that also runs the simulated controller's threads (a fresh-clone run counted
 # the controller lost mid-test: no reply within 3 x 0.4 s).
 OPERATOR_PERIOD_S = 0.02
+
+
+def wire(steps):
+    """The count on the wire for calibrated ``steps`` (thrust_node's default offset added)."""
+    return to_wire(steps, DEFAULT_COUNT_OFFSET_STEPS)
 
 
 class Rig(ThrustRig):
@@ -304,7 +311,7 @@ def test_power_restored_re_establishes_positions_before_motion(rig):
     r.relay_pub.publish(Bool(data=True))
     r.spin_until(lambda: r.node.drive.ready and not r.sim.moving(), 5.0, 're-established')
     assert r.engaged() == (0, 0)             # defined at the last known place, moved to off
-    assert r.sim.counter('port') == r.sim.truth.port.target(0)
+    assert r.sim.counter('port') == wire(r.sim.truth.port.target(0))
     r.drive_to(-1.0, 1.0, (-2, 5))
 
 
@@ -314,10 +321,6 @@ def test_a_controller_reset_without_the_relay_stops_and_needs_the_switches_at_of
     r = rig(cmd_timeout_s=5.0)
     r.arm()
     r.drive_to(0.6, 0.4, (3, 2))
-    # Until a poll has seen both axes arrive, the drive allows any count along the move
-    # (from off at -15 steps through 0 to 3 at 89): a reset to 0 then passes for trusted.
-    at = {side: r.sim.truth.switch(side).target(d) for side, d in (('port', 3), ('starboard', 2))}
-    r.spin_until(lambda: r.node.drive.positions == at, 2.0, 'the drive polled 3 / 2')
     r.sim.power_off()                        # the controller alone: the relay stays closed
     r.spin_until(lambda: r.node.drive.state == 'failed', 5.0, 'controller silent')
     since = r.sim.received_lines()
@@ -328,7 +331,7 @@ def test_a_controller_reset_without_the_relay_stops_and_needs_the_switches_at_of
             r.publish_kill(False)
             r.publish_thrust(*((0.0, 0.0) if r.node.controller.needs_neutral else (0.6, 0.4)))
     r.spin_until(lambda: driving() or (r.diags and r.diags[-1].level[0] == 2
-                                       and 'count 0' in r.diags[-1].message), 5.0,
+                                       and 'controller count 0' in r.diags[-1].message), 5.0,
                  'ERROR: untrusted count')
     asked = time.monotonic() + 10 * OPERATOR_PERIOD_S    # ten more commands
     while time.monotonic() < asked:
@@ -353,7 +356,7 @@ def test_a_controller_reset_without_the_relay_stops_and_needs_the_switches_at_of
     r.sim.power_on()
     assert call().success                    # then declared at off
     r.spin_until(lambda: r.node.drive.ready, 5.0, 'ready again')
-    assert r.sim.counter('port') == r.sim.truth.port.target(0)
+    assert r.sim.counter('port') == wire(r.sim.truth.port.target(0))
     r.drive_to(0.4, 1.0, (2, 5))
 
 
@@ -369,6 +372,17 @@ def test_unusable_calibration_is_an_error_not_a_crash(ros_context, executor, tmp
     report = node.health()
     assert report.level == 2 and 'port: missing detent' in report.message
     node.controller.on_kill_state(0.0, False)
+    assert node.drive is None
+
+
+def test_a_count_offset_that_does_not_clear_the_calibration_is_an_error(ros_context, executor):
+    from watercraft_control.nodes.thrust_node import ThrustNode
+
+    node = ThrustNode(context=ros_context, parameter_overrides=[
+        Parameter('count_offset_steps', value=100), Parameter('port', value='/nonexistent')])
+    executor.add_node(node)
+    report = node.health()
+    assert report.level == 2 and 'count_offset_steps 100 is too small' in report.message
     assert node.drive is None
 
 
@@ -445,7 +459,7 @@ def test_console_script_moves_and_leaves_the_switches_off_on_sigint(executor, tm
     try:
         assert proc.returncode == 0, err
         assert 'stepper controller ready' in err
-        off = {sim.truth.switch(s).axis: sim.truth.switch(s).target(0)
+        off = {sim.truth.switch(s).axis: wire(sim.truth.switch(s).target(0))
                for s in ('port', 'starboard')}
         assert sim.time_both_commanded(off, t0) is not None     # shutdown leaves them off
         spin_until(executor, lambda: engaged() == (0, 0) and not sim.moving(), 5.0, 'off')

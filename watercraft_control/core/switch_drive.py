@@ -24,6 +24,20 @@ A count that cannot be where the drive left it (a power cycle of the controller 
 resets it to 0; a jump between two polls) is never driven from: the drive stops the axes,
 reports state ``'untrusted'`` and waits for :meth:`SwitchDrive.switches_at_off`, called once
 someone has made sure that both switches are at off (README, "Stepper controller reset").
+
+Counts on the wire: every step value the drive writes (``POSN``, ``AMOV``) is the calibrated
+value plus ``count_offset_steps`` (10000 by default), and every count it reads (``PSTT``)
+has it taken off again before anything else sees it (:func:`to_wire`, :func:`from_wire`);
+everything else (calibration, :attr:`SwitchDrive.known_positions`,
+:attr:`SwitchDrive.positions`, ``on_positions``) is in calibrated steps.  Why: a reset
+controller counts from 0, and the calibrated positions straddle 0 (off at about -15 steps,
+ahead 5 at about +150), so without the offset a reset during a move through 0 (off to 3)
+left a count inside the span the axis could have moved over and passed for trusted.  With
+it, a reset reads as minus the offset in calibrated steps, far outside anything the
+switches can reach, at any moment.  The offset must clear the calibration's reach by more
+than a turn, and the counts must fit a signed 16-bit register (the controller's width is
+not public): :func:`check_count_offset`.  0 is refused: a reset's count would then lie among
+the positions again.
 """
 
 import threading
@@ -34,6 +48,57 @@ from watercraft_control.core.detents import OFF
 from watercraft_control.core.kta290 import DEFAULT_PROTOCOL
 from watercraft_control.core.kta290 import DeviceError
 from watercraft_control.core.kta290 import KTA290
+
+# 25 turns of a 400-step switch: far from 0 and from any calibrated position, and within a
+# signed 16-bit count.
+DEFAULT_COUNT_OFFSET_STEPS = 10000
+# The controller's register width is not public: assume the narrowest plausible, signed 16 bit.
+COUNT_LIMIT_STEPS = 2 ** 15 - 1
+
+
+def to_wire(steps, offset):
+    """The count the controller is given (``POSN``, ``AMOV``) for calibrated ``steps``."""
+    return int(steps) + offset
+
+
+def from_wire(count, offset):
+    """Calibrated steps of a count the controller reports (``PSTT``)."""
+    return int(count) - offset
+
+
+def calibration_reach(calibration):
+    """The largest distance (steps) from 0 of any engagement range of either switch."""
+    return max(abs(step) for side in SIDES
+               for ranges in calibration.switch(side).detents.values()
+               for step in ranges.extent())
+
+
+def check_count_offset(offset, calibration, tolerance_steps=0):
+    """Return ``offset`` if a reset's count 0 lies clear of every reachable count, else raise.
+
+    Clear: more than a turn (``steps_per_rev``) plus ``tolerance_steps`` beyond the
+    calibration's reach, either sign; and the offset counts must fit a signed 16-bit count.
+
+    Raises
+    ------
+    ValueError
+        Not an integer, too small (0 included: the reset count would lie among the
+        positions), or too large for the count register.
+    """
+    if isinstance(offset, bool) or not isinstance(offset, int):
+        raise ValueError(f'count_offset_steps must be an integer, got {offset!r}')
+    reach = calibration_reach(calibration)
+    least = reach + calibration.steps_per_rev + tolerance_steps
+    if abs(offset) < least:
+        raise ValueError(
+            f'count_offset_steps {offset} is too small: at least {least} steps either sign '
+            f'(the calibration reaches {reach} steps from 0), else the count 0 of a '
+            'reset controller can pass for a position the switches can reach')
+    if abs(offset) + reach > COUNT_LIMIT_STEPS:
+        raise ValueError(
+            f'count_offset_steps {offset} is too large: offset counts reach '
+            f'{abs(offset) + reach} steps, beyond a signed 16-bit count ({COUNT_LIMIT_STEPS})')
+    return offset
 
 
 class UntrustedCount(Exception):
@@ -62,6 +127,10 @@ class SwitchDrive:
     count_tolerance_steps : int
         How far (steps) a polled count may lie outside the range the axis can have moved in
         since the last poll before it counts as untrusted.
+    count_offset_steps : int
+        Added to every step value on the wire and taken off every count read (module
+        docstring): a reset controller's count 0 then lies far from any reachable count.
+        Checked by :func:`check_count_offset` (``ValueError``).
     clock, on_wire : see :class:`KTA290`.
 
     Notes
@@ -74,7 +143,8 @@ class SwitchDrive:
 
     def __init__(self, open_port, calibration, protocol=DEFAULT_PROTOCOL, poll_interval_s=0.2,
                  reconnect_min_s=0.2, reconnect_max_s=2.0, on_state=None, on_positions=None,
-                 clock=time.monotonic, on_wire=None, count_tolerance_steps=2):
+                 clock=time.monotonic, on_wire=None, count_tolerance_steps=2,
+                 count_offset_steps=DEFAULT_COUNT_OFFSET_STEPS):
         self.open_port = open_port
         self.calibration = calibration
         self.protocol = protocol
@@ -86,6 +156,8 @@ class SwitchDrive:
         self.clock = clock
         self.on_wire = on_wire
         self.count_tolerance_steps = int(count_tolerance_steps)
+        self.count_offset_steps = check_count_offset(count_offset_steps, calibration,
+                                                     self.count_tolerance_steps)
         self._cond = threading.Condition()
         self._running = False
         self._thread = None
@@ -206,14 +278,16 @@ class SwitchDrive:
             bounds = self._bounds[side]
             count = counts[side]
             if bounds is not None and not bounds[0] - tolerance <= count <= bounds[1] + tolerance:
+                raw = to_wire(count, self.count_offset_steps)
                 raise UntrustedCount(
-                    f'{side} count {count} {what}, where the drive left it at '
-                    f'{bounds[0]}..{bounds[1]}: the controller was reset (power cycle without '
-                    'the relay?) or slipped; stopped, not driving from it')
+                    f'{side} count {count} (controller count {raw}) {what}, where the drive '
+                    f'left it at {bounds[0]}..{bounds[1]}: the controller was reset (power '
+                    'cycle without the relay?) or slipped; stopped, not driving from it')
 
     def _counts(self, driver):
         counts = driver.read_positions()
-        return {side: counts[self.calibration.switch(side).axis - 1] for side in SIDES}
+        return {side: from_wire(counts[self.calibration.switch(side).axis - 1],
+                                self.count_offset_steps) for side in SIDES}
 
     def _setup(self, driver):
         # STOP first: POSN is only accepted while idle.
@@ -225,7 +299,8 @@ class SwitchDrive:
         if define:
             for side in SIDES:
                 driver.define_position(self.calibration.switch(side).axis,
-                                       self.known_positions[side])
+                                       to_wire(self.known_positions[side],
+                                               self.count_offset_steps))
                 self._bounds[side] = (self.known_positions[side],) * 2
         else:
             # Read twice: a reply the controller worked out before the link went (sent late,
@@ -250,7 +325,7 @@ class SwitchDrive:
         # must not make the count it then reports look untrustworthy
         low, high = self._bounds[side] or (target, target)
         self._bounds[side] = (min(low, target), max(high, target))
-        driver.move_to(switch.axis, target)
+        driver.move_to(switch.axis, to_wire(target, self.count_offset_steps))
         self._sent[side] = detent
         self.known_positions[side] = target
 

@@ -26,6 +26,8 @@ from watercraft_control.core.kta290 import open_serial
 from watercraft_control.core.kta290 import ProtocolConfig
 from watercraft_control.core.mixer import mix_skid_steer
 from watercraft_control.core.mixer import twist_to_throttle_steering
+from watercraft_control.core.switch_drive import COUNT_LIMIT_STEPS
+from watercraft_control.core.switch_drive import DEFAULT_COUNT_OFFSET_STEPS
 from watercraft_control.core.switch_drive import SwitchDrive
 from watercraft_control.core.thrust_logic import ThrustConfig
 from watercraft_control.core.thrust_logic import ThrustController
@@ -48,6 +50,14 @@ from watercraft_msgs_py.qos import RELIABLE_SENSOR_QOS
 def _below_half(value):
     if value >= 0.5:
         raise ValueError(f'hysteresis must be below 0.5 detent, got {value!r}')
+    return value
+
+
+def _nonzero_offset(value):
+    # with 0 a reset controller's count 0 lies among the switch positions; the drive also
+    # checks the offset against the calibration it is built with
+    if value == 0:
+        raise ValueError('count_offset_steps must not be 0: a reset controller counts from 0')
     return value
 
 
@@ -93,6 +103,11 @@ PARAMETERS = NodeParameters('thrust_node', (
           'clock (s)', low=0.0, high=1.0, low_open=True, change=STARTUP),
     Param('poll_period_s', 0.2, 'period of the PSTT position poll, also the liveness check (s)',
           low=0.0, high=10.0, low_open=True, change=STARTUP),
+    Param('count_offset_steps', DEFAULT_COUNT_OFFSET_STEPS, 'added to every step count sent '
+          'to the controller and taken off every count read, so that the count 0 of a reset '
+          'controller lies far from any switch position (more than a turn beyond the '
+          'calibration; signed 16 bit)', low=-COUNT_LIMIT_STEPS, high=COUNT_LIMIT_STEPS,
+          check=_nonzero_offset, change=STARTUP),
     Param('reply_timeout_s', 0.1, 'wait for one reply line from the controller (s)',
           low=0.0, high=10.0, low_open=True, change=STARTUP),
     Param('retries', 2, 'retries of a command before the controller counts as lost',
@@ -123,7 +138,8 @@ class ThrustNode(Node):
         ``calibration_file``, ``max_surge_speed``, ``max_yaw_rate``,
         ``steering_throttle_mix``, ``thrust_asymmetry``, ``cmd_timeout_s`` (0.5),
         ``kill_timeout_s`` (0.5), ``detent_interval_s``, ``reverse_delay_s``, ``hysteresis``,
-        ``update_period_s``, ``poll_period_s``, ``reply_timeout_s``, ``retries``,
+        ``update_period_s``, ``poll_period_s``, ``count_offset_steps`` (10000),
+        ``reply_timeout_s``, ``retries``,
         ``diagnostics_period_s``: read only; ``max_surge_speed``, ``max_yaw_rate``,
         ``steering_throttle_mix`` and ``thrust_asymmetry`` also, unless
         ``allow_runtime_changes``.
@@ -201,10 +217,17 @@ class ThrustNode(Node):
             protocol = ProtocolConfig(reply_timeout_s=float(p['reply_timeout_s']),
                                       retries=int(p['retries']))
             port_name, baud = p['port'], int(p['baud'])
-            self.drive = SwitchDrive(
-                open_port or (lambda: open_serial(port_name, baud)), self.calibration,
-                protocol=protocol, poll_interval_s=float(p['poll_period_s']),
-                on_state=self._drive_state, on_positions=self._drive_positions)
+            try:
+                self.drive = SwitchDrive(
+                    open_port or (lambda: open_serial(port_name, baud)), self.calibration,
+                    protocol=protocol, poll_interval_s=float(p['poll_period_s']),
+                    on_state=self._drive_state, on_positions=self._drive_positions,
+                    count_offset_steps=int(p['count_offset_steps']))
+            except ValueError as exc:
+                # the offset does not clear this calibration: as unusable as a bad file
+                self.calibration, self.calibration_error = None, str(exc)
+                self.get_logger().error(f'no usable calibration, switches stay still: {exc}')
+        if self.drive is not None:
             # positions are defined by the drive once connected: no motion before that
             self.controller.on_device_lost(self._now())
             self.drive.start()

@@ -24,6 +24,8 @@ import yaml
 from watercraft_control.core.calibration import dump_calibration
 from watercraft_control.core.calibration import SIDES
 from watercraft_control.core.link.keys import write_key_file
+from watercraft_control.core.switch_drive import DEFAULT_COUNT_OFFSET_STEPS
+from watercraft_control.core.switch_drive import to_wire
 from watercraft_control.shore.station import ShoreStation
 from watercraft_control.sim.compass_sim import CompassSimulator
 from watercraft_control.sim.compass_sim import SteadyTurn
@@ -105,8 +107,9 @@ class TwoHostRig:
                                         rate_hz=10.0, profile=SteadyTurn(40.0, 1.0)).start()
         calibration = self.dir / 'rotary_switches.yaml'
         calibration.write_text(dump_calibration(self.stepper.truth, header='simulator truth'))
-        self.off = {SIDE_AXIS[side]: self.stepper.truth.switch(side).target(0)
-                    for side in SIDES}
+        # as on the wire: thrust_node runs with the default count offset
+        self.off = {SIDE_AXIS[side]: to_wire(self.stepper.truth.switch(side).target(0),
+                                             DEFAULT_COUNT_OFFSET_STEPS) for side in SIDES}
         params = {
             'safety_node': {'heartbeat_timeout_s': self.heartbeat_timeout_s},
             'thrust_node': {'port': self.stepper.port, 'calibration_file': str(calibration)},

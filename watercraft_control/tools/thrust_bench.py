@@ -3,8 +3,9 @@
 ``ThrustRig`` puts a ``ThrustNode`` on an rclpy executor against a ``StepperSimulator`` on a
 pty (the simulator time-stamps every line it receives).  ``measure_kill_latency`` repeats:
 re-arm, drive both switches ahead, kill, and measures the time until the simulator has
-received ``AMOV`` to the off target on both axes.  The kill benchmark across
-safety_node and thrust_node (``kill_bench``) passes its own ``trigger`` and ``rearm`` callables.
+received ``AMOV`` to the off target on both axes (as on the wire, count offset included).
+The kill benchmark across safety_node and thrust_node (``kill_bench``) passes its own
+``trigger`` and ``rearm`` callables.
 
 Run: ``python -m watercraft_control.tools.thrust_bench --trials 20``.
 """
@@ -16,6 +17,8 @@ import time
 
 from watercraft_control.core.calibration import dump_calibration
 from watercraft_control.core.calibration import SIDES
+from watercraft_control.core.switch_drive import DEFAULT_COUNT_OFFSET_STEPS
+from watercraft_control.core.switch_drive import to_wire
 from watercraft_control.sim.stepper_sim import StepperSimulator
 
 
@@ -58,8 +61,11 @@ class ThrustRig:
         self.executor = executor
         executor.add_node(self.node)
         executor.add_node(self.peer)
-        self.off_targets = {self.sim.truth.switch(s).axis: self.sim.truth.switch(s).target(0)
-                            for s in SIDES}
+        # as on the wire: the drive's count offset added
+        drive = self.node.drive
+        offset = drive.count_offset_steps if drive is not None else DEFAULT_COUNT_OFFSET_STEPS
+        self.off_targets = {self.sim.truth.switch(s).axis:
+                            to_wire(self.sim.truth.switch(s).target(0), offset) for s in SIDES}
 
     def spin_until(self, predicate, timeout_s, description='condition'):
         from watercraft_msgs_py.testing import spin_until
