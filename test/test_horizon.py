@@ -115,6 +115,17 @@ def test_tilted_horizon(variant, angle_deg):
     assert abs(r.row_at(160.0) - 119.5) < 1.0
 
 
+@pytest.mark.parametrize('angle_deg', [-23.0, 23.0])
+def test_improved_finds_a_horizon_rolled_beyond_20_degrees(angle_deg):
+    # A bow camera in a swell rolls its horizon past 20 degrees: within the search.
+    slope = math.tan(math.radians(angle_deg))
+    img = scene(lambda x: 120.0 + slope * (x - 160))
+    r = hz.detect_horizon(img, hz.HorizonParams.improved())
+    assert r.found
+    assert math.degrees(r.angle_rad) == pytest.approx(angle_deg, abs=0.3)
+    assert abs(r.row_at(160.0) - 119.5) < 1.0
+
+
 def test_improved_is_sub_pixel():
     errors = []
     for k, row in enumerate((80.25, 101.5, 140.75)):

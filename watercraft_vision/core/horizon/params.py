@@ -35,7 +35,10 @@ class HorizonParams:
     documents the steps they steer):
 
     max_tilt_deg : float
-        Largest horizon tilt searched, deg (20).
+        Largest horizon tilt searched, deg (25).  A ship's bow camera rolls its horizon
+        past 20 degrees (oasis_onboard a: water edge 12.0 -> 10.7 % from 20 to 25); at 30
+        the river's banks began to pass for tilted horizons (usvinland_river a 3.68 -> 4.07
+        %), at 25 not (3.69); the infrared set is the same at all three.
     region_width, coarse_width : int
         Widths of the area-averaged small images on which lines are searched finely
         (80 px) and coarsely (40 px).
@@ -65,7 +68,7 @@ class HorizonParams:
     blur_sigma: float = 1.0
     candidates: int = 10
     temporal: bool = True
-    max_tilt_deg: float = 20.0
+    max_tilt_deg: float = 25.0
     region_width: int = 80
     coarse_width: int = 40
     coarse_band: float = 0.15
