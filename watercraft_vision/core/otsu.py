@@ -22,6 +22,7 @@ from typing import Optional
 from typing import Tuple
 from typing import Union
 
+import cv2
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -69,22 +70,63 @@ def otsu_split_rows(hist: np.ndarray) -> np.ndarray:
     -------
     (T,) int ndarray
         As ``otsu_split`` per row, -1 where fewer than two bins are occupied.
+
+    Notes
+    -----
+    The tile sweep passes all its tiles at all its scales at once (about a thousand rows):
+    the cost is in the two cumulative sums, which run bin by bin over a transposed copy
+    (``cumulative_columns``) and only up to the last bin any row occupies (beyond a row's
+    last occupied bin its sums, and so its between-class variances, stop changing, and the
+    first maximum never lies there).
     """
+    if hist.shape[0] == 0 or hist.shape[1] < 2:
+        return np.full(hist.shape[0], -1, np.intp)
     hf = hist.astype(np.float32)
     total = hf.sum(axis=1, keepdims=True)
     occupied = np.count_nonzero(hist, axis=1)
     centres = np.arange(hf.shape[1], dtype=np.float32)
+    used = np.flatnonzero(np.any(hist, axis=0))
+    width = min(int(used[-1]) if used.size else 0, hf.shape[1] - 2) + 1
     with np.errstate(divide='ignore', invalid='ignore'):
-        p = hf / total
-        omega = np.cumsum(p, axis=1)[:, :-1]
-        weighted = p * centres
-        mu = np.cumsum(weighted, axis=1)[:, :-1]
-        mu_t = weighted.sum(axis=1, keepdims=True)
-        between = (mu_t * omega - mu) ** 2 / (omega * (1.0 - omega))
+        # Each row's mean from the rows themselves: numpy's pairwise sum along a row.
+        mu_t = (hf / total * centres).sum(axis=1)
+        omega, mu = cumulative_columns(hf[:, :width], total[:, 0], centres[:width])
+        between = between_variance(mu_t, omega, mu)
     between[~np.isfinite(between)] = -1.0
-    k = np.argmax(between, axis=1)
+    k = np.argmax(cv2.transpose(between), axis=1)
     k[(occupied < 2) | (total[:, 0] <= 0)] = -1
     return k
+
+
+def between_variance(mu_t: np.ndarray, omega: np.ndarray, mu: np.ndarray) -> np.ndarray:
+    """(mu_t omega - mu)^2 / (omega (1 - omega)), float32, in two buffers (overwrites mu).
+
+    The same operations, operand for operand, as the formula written out, without its
+    temporaries (the arrays are the size of all tiles' histograms).
+    """
+    num = np.multiply(mu_t, omega)
+    np.subtract(num, mu, out=num)
+    np.square(num, out=num)
+    den = np.subtract(1.0, omega, out=mu)
+    np.multiply(omega, den, out=den)
+    return np.divide(num, den, out=num)
+
+
+def cumulative_columns(counts: np.ndarray, total: np.ndarray,
+                       centres: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """Cumulative sums of p = counts / total and of p * centres along each row, transposed.
+
+    The values of ``np.cumsum(p, axis=1).T`` and ``np.cumsum(p * centres, axis=1).T`` (the
+    same float32 sums, bin after bin), as (B, T) arrays: one vector addition over all rows
+    per bin, where numpy's accumulate along rows does not vectorise across them and costs
+    several times more on the tile sweep's (thousand, hundred) arrays.
+    """
+    acc = np.empty((2,) + counts.shape[::-1], np.float32)
+    np.divide(cv2.transpose(np.ascontiguousarray(counts)), total, out=acc[0])
+    np.multiply(acc[0], centres[:, None], out=acc[1])
+    for j in range(1, acc.shape[1]):
+        np.add(acc[:, j - 1], acc[:, j], out=acc[:, j])
+    return acc[0], acc[1]
 
 
 def threshold_otsu(image: Optional[ArrayLike] = None, nbins: int = 256, *,

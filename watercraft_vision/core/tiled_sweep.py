@@ -144,86 +144,53 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
     crop = np.ascontiguousarray(grad[r0:r1])
     cm = m[r0:r1]
     ch = r1 - r0
+    grid = TileGrid(tile_px, ntx, nty, r0, r1, w)
     # Per-tile pixel counts and maxima by reshaping a tile-aligned copy (no scatter).
-    a0 = (r0 // tile_px) * tile_px
-    a1 = -(-r1 // tile_px) * tile_px
-    aligned = np.zeros((a1 - a0, ntx * tile_px), np.float32)
-    inside = np.zeros(aligned.shape, np.float32)
-    aligned[r0 - a0:r1 - a0, :w] = np.where(cm, crop, 0.0)
-    inside[r0 - a0:r1 - a0, :w] = cm
-    shape4 = (aligned.shape[0] // tile_px, tile_px, ntx, tile_px)
-    first_tile = (a0 // tile_px) * ntx
     fill = np.zeros(ntiles)
     tile_hi = np.zeros(ntiles)
-    count_rows = inside.reshape(shape4).sum(axis=(1, 3)).ravel()
-    fill[first_tile:first_tile + count_rows.size] = count_rows
-    hi_rows = aligned.reshape(shape4).max(axis=(1, 3)).ravel()
-    tile_hi[first_tile:first_tile + hi_rows.size] = hi_rows
+    fill[grid.tiles] = grid.per_tile(np.sum, grid.aligned(cm, np.float32))
+    tile_hi[grid.tiles] = grid.per_tile(np.max, grid.aligned(crop, where=cm))
     size = boxes[:, 2] * boxes[:, 3]
     active = (fill >= min_fill * size) & (tile_hi > 0)
     if not active.any():
         return empty
     inv_w = np.where(active, bins / np.maximum(tile_hi, 1e-12), 0.0)
-
-    def per_pixel(per_tile, stride=1):
-        """A per-tile value at each pixel of the crop (every ``stride``-th row and column).
-
-        Cheaper than indexing by a per-pixel tile id: the tile grid repeated (whole crop)
-        or indexed by the sampled rows' and columns' tiles (strided).
-        """
-        grid = np.asarray(per_tile).reshape(nty, ntx)
-        if stride == 1:
-            full = np.repeat(np.repeat(grid[a0 // tile_px:a1 // tile_px], tile_px, axis=0),
-                             tile_px, axis=1)
-            return full[r0 - a0:r1 - a0, :w]
-        return grid[np.arange(r0, r1, stride) // tile_px][:, np.arange(0, w, stride) // tile_px]
-
+    active_ids = np.flatnonzero(active)
     # Pixel sets for the histograms: every pixel at small scales, every other row and
     # column once sigma >= 1 (t >= 1), every fourth from sigma 2.8 (t >= 8): the blurred
     # image then has no detail at that stride, and its histogram hardly changes.
-    # Taken on strided views of the crop (row-major, as a flat index of the crop would).
     samples = {}
-    ids_grid = np.arange(ntiles)
-
-    def sample(stride):
-        if stride not in samples:
-            sel = cm[::stride, ::stride] & per_pixel(active, stride)
-            t_of = per_pixel(ids_grid, stride)[sel]
-            samples[stride] = (sel, (t_of * bins).astype(np.intp),
-                               inv_w[t_of].astype(np.float32))
-        return samples[stride]
-
-    active_ids = np.flatnonzero(active)
-    hists, splits = [], []
+    n_act = active_ids.size
+    hists = np.empty((scales.size * n_act, bins), np.int64)
     blurred = []
     current = crop
     t_prev = 0.0
-    for t in scales:
+    for j, t in enumerate(scales):
         current = gaussian_blur(current, t - t_prev) if t > t_prev else current
         t_prev = float(t)
         blurred.append(current)
         stride = 4 if t >= 8.0 else 2 if t >= 1.0 else 1
-        sel, offsets, scale_px = sample(stride)
-        q = np.minimum((current[::stride, ::stride][sel] * scale_px).astype(np.intp),
-                       bins - 1)
-        hist = np.bincount(offsets + q, minlength=ntiles * bins).reshape(ntiles, bins)
-        hists.append(hist[active_ids])
-        # One scale at a time: a (tiles, bins) block stays in cache, all scales at once not.
-        splits.append(otsu_split_rows(hists[-1]))
+        if stride not in samples:
+            samples[stride] = histogram_samples(grid, cm, active, inv_w, stride, bins)
+        flat, offsets, scale_px = samples[stride]
+        hists[j * n_act:(j + 1) * n_act] = tile_histograms(current, flat, offsets, scale_px,
+                                                           n_act, bins)
+    # All tiles at all scales in one pass: its cost is in its cumulative sums.
+    k_act = otsu_split_rows(hists).reshape(scales.size, n_act)
     k_all = np.full((ntiles, scales.size), -1)
-    k_all[active_ids] = np.stack(splits, axis=1)
+    k_all[active_ids] = k_act.T
     traces = np.where(k_all >= 0, (k_all + 1) / np.maximum(inv_w, 1e-300)[:, None], np.nan)
     upper_share = None
     if max_share < 1.0:
         # Share of each tile's pixels above its OT: only needed when it takes part in the
         # decision (every share is <= 1, so max_share >= 1 never rejects a tile).
         upper_share = np.ones((ntiles, scales.size))
-        for j, (sub_hist, k_act) in enumerate(zip(hists, splits)):
-            cum = np.cumsum(sub_hist, axis=1)
+        for j, k_scale in enumerate(k_act):
+            cum = np.cumsum(hists[j * n_act:(j + 1) * n_act], axis=1)
             total = np.maximum(cum[:, -1], 1)
             upper_share[active_ids, j] = np.where(
-                k_act >= 0, 1.0 - cum[np.arange(k_act.size), np.maximum(k_act, 0)] / total,
-                1.0)
+                k_scale >= 0,
+                1.0 - cum[np.arange(k_scale.size), np.maximum(k_scale, 0)] / total, 1.0)
     bin_width = np.where(active, tile_hi / bins, np.nan)
     index = np.full(ntiles, -1)
     if contrast is not None:
@@ -280,16 +247,141 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
             # Hysteresis in space: the boundary goes on, in the neighbouring tiles, where
             # the blurred gradient stays above grow_contrast times their background OT.
             k0 = int(index[rising].min())
-            low_thr = per_pixel(grow_contrast * background[:, k0])
-            low = (blurred[k0] > low_thr) & cm & per_pixel(active)
-            count, labels = cv2.connectedComponents(low.astype(np.uint8), connectivity=8)
-            if count > 1:
-                touched = np.zeros(count, bool)
-                touched[np.unique(labels[sub & low])] = True
-                touched[0] = False
-                sub |= touched[labels]
+            grow_from(sub, blurred[k0], cm, grid, grow_contrast * background[:, k0], active)
         out[r0:r1] = sub
     return TiledSweep(scales, traces, index, boxes, bin_width, out, upper_share)
+
+
+@dataclass(frozen=True)
+class TileGrid:
+    """Where the sweep's crop (image rows r0 .. r1, all w columns) lies on the tile grid.
+
+    A copy of the crop in a zeroed frame of whole tiles reshapes into (tile row, pixel row,
+    tile column, pixel column) blocks: per-tile sums and maxima are then reductions, and
+    per-tile values reach the pixels by broadcasting, without a per-pixel map of tile ids.
+    """
+
+    tile_px: int
+    ntx: int
+    nty: int
+    r0: int
+    r1: int
+    w: int
+
+    @property
+    def a0(self) -> int:
+        """First image row of the aligned frame (a multiple of the tile side)."""
+        return (self.r0 // self.tile_px) * self.tile_px
+
+    @property
+    def a1(self) -> int:
+        """One past the aligned frame's last image row."""
+        return -(-self.r1 // self.tile_px) * self.tile_px
+
+    @property
+    def tiles(self) -> slice:
+        """The ids of the tiles the aligned frame covers (whole tile rows)."""
+        return slice(self.a0 // self.tile_px * self.ntx, self.a1 // self.tile_px * self.ntx)
+
+    def aligned(self, image, dtype=None, where=True) -> np.ndarray:
+        """``image`` (the crop's shape) in a zeroed aligned frame, where ``where`` holds."""
+        out = np.zeros((self.a1 - self.a0, self.ntx * self.tile_px),
+                       image.dtype if dtype is None else dtype)
+        np.copyto(self.crop_of(out), image, where=where)
+        return out
+
+    def tile_view(self, aligned: np.ndarray) -> np.ndarray:
+        """The aligned frame as (tile rows, tile_px, ntx, tile_px) blocks (a view)."""
+        t = self.tile_px
+        return aligned.reshape(aligned.shape[0] // t, t, self.ntx, t)
+
+    def per_tile(self, reduce, aligned: np.ndarray) -> np.ndarray:
+        """``reduce`` (np.sum, np.max) over each tile of an aligned frame, tile ids' order.
+
+        First down each tile's column (over contiguous rows, vectorised across the frame's
+        width), then along each tile's row: several times faster than one reduction over
+        both pixel axes of the blocks.  The same values for the maxima and for sums of
+        small integer counts (exact in any order).
+        """
+        t = self.tile_px
+        columns = reduce(self.tile_view(aligned), axis=1)
+        return reduce(columns.reshape(-1, self.ntx, t), axis=2).ravel()
+
+    def tile_values(self, per_tile: ArrayLike) -> np.ndarray:
+        """Per-tile values of the aligned frame's tiles, shaped (tile rows, ntx)."""
+        grid = np.asarray(per_tile).reshape(self.nty, self.ntx)
+        return grid[self.a0 // self.tile_px:self.a1 // self.tile_px]
+
+    def crop_of(self, aligned: np.ndarray) -> np.ndarray:
+        """The crop's pixels of an aligned frame (a view)."""
+        return aligned[self.r0 - self.a0:self.r1 - self.a0, :self.w]
+
+
+def histogram_samples(grid: TileGrid, cm: np.ndarray, active: np.ndarray, inv_w: np.ndarray,
+                      stride: int, bins: int):
+    """The pixels one scale's tile histograms count: every ``stride``-th row and column.
+
+    Returns the pixels' flat indices into the crop (row-major, as a boolean mask of the
+    strided crop would take them), the first histogram cell of each pixel's tile (tiles
+    numbered among the active ones) and the tile's bins per gradient unit (float32).
+    Computed once per stride and reused by every scale of that stride.
+    """
+    rows = np.arange(0, grid.r1 - grid.r0, stride)
+    cols = np.arange(0, grid.w, stride)
+    tile_of = ((rows + grid.r0) // grid.tile_px)[:, None] * grid.ntx + \
+        (cols // grid.tile_px)[None, :]
+    picked = np.flatnonzero(cm[::stride, ::stride] & active[tile_of])
+    t_of = np.take(tile_of, picked)
+    flat = np.take(rows[:, None] * grid.w + cols[None, :], picked)
+    first_cell = (np.cumsum(active) - 1) * bins
+    return flat, np.take(first_cell, t_of), np.take(inv_w.astype(np.float32), t_of)
+
+
+def tile_histograms(image: np.ndarray, flat: np.ndarray, offsets: np.ndarray,
+                    scale_px: np.ndarray, n_tiles: int, bins: int) -> np.ndarray:
+    """(n_tiles, bins) histograms of the sampled pixels of ``image``, one ``bincount``.
+
+    The bin is clipped before truncation to an integer: for the non-negative values of a
+    blurred gradient, min(trunc(v), bins - 1) and trunc(min(v, bins - 1)) agree, and the
+    clip then runs on the float32 values in place.
+    """
+    values = np.take(np.ravel(image), flat)
+    values *= scale_px
+    np.minimum(values, bins - 1, out=values)
+    cells = values.astype(np.intp)
+    cells += offsets
+    return np.bincount(cells, minlength=n_tiles * bins).reshape(n_tiles, bins)
+
+
+def grow_from(sub: np.ndarray, image: np.ndarray, cm: np.ndarray, grid: TileGrid,
+              threshold: np.ndarray, active: np.ndarray) -> None:
+    """Hysteresis in space: add to ``sub`` (in place) the components it touches.
+
+    The components are those of the pixels of active tiles where ``image`` exceeds their
+    tile's ``threshold`` (8-connected); a tile threshold reaches its pixels by broadcasting
+    over the aligned frame's blocks, and only those (sparse) pixels are looked up.
+    """
+    above = grid.tile_view(grid.aligned(image)) > \
+        grid.tile_values(float32_below(threshold))[:, None, :, None]
+    above &= grid.tile_values(active)[:, None, :, None]
+    low = grid.crop_of(above.reshape(-1, grid.ntx * grid.tile_px)) & cm
+    count, labels = cv2.connectedComponents(low.view(np.uint8), connectivity=8)
+    if count > 1:
+        touched = np.zeros(count, bool)
+        touched[labels[sub & low]] = True
+        touched[0] = False
+        sub |= np.take(touched, labels)
+
+
+def float32_below(values: np.ndarray) -> np.ndarray:
+    """The largest float32 not above each value.
+
+    A float32 x exceeds it exactly when x exceeds the value itself, so a float32 image is
+    compared with float64 thresholds without converting the image.
+    """
+    values = np.asarray(values, dtype=np.float64)
+    single = values.astype(np.float32)
+    return np.where(single > values, np.nextafter(single, np.float32(-np.inf)), single)
 
 
 def column_quantile(values: ArrayLike, q: float) -> np.ndarray:
