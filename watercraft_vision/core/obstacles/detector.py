@@ -11,6 +11,7 @@ import numpy as np
 from watercraft_vision.core import scalespace as ss
 from watercraft_vision.core.camera import CameraModel
 from watercraft_vision.core.components import component_stats
+from watercraft_vision.core.heap import keep_freed_memory
 from watercraft_vision.core.obstacles.boxes import boxes_of_mask
 from watercraft_vision.core.obstacles.boxes import merge_boxes
 from watercraft_vision.core.obstacles.geometry import obstacle_from_box
@@ -157,6 +158,9 @@ class ObstacleDetector:
         else:
             self.params = ObstacleParams.preset(variant, **overrides)
         self._history = []
+        # Image-sized temporaries every frame: keep their pages in the process (page
+        # faults were about a quarter of this stage's CPU time).
+        keep_freed_memory()
 
     @property
     def variant(self):
