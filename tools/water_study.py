@@ -281,8 +281,9 @@ def main(argv=None):
     if args.json:
         with open(args.json, 'w', encoding='utf-8') as f:
             json.dump({k: {h: {v: (s if v == '_horizon' else
-                                   {m: s[m] for m in ('rmse_pct', 'off', 'iou', 'ms',
-                                                      'images')})
+                                   {m: s[m] for m in ('rmse_pct', 'outline_free_pct',
+                                                      'off', 'over', 'iou', 'ms', 'images')
+                                    if m in s})
                                for v, s in r.items()} for h, r in rep.items()}
                        for k, rep in everything.items()}, f)
     return 0

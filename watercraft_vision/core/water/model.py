@@ -242,7 +242,12 @@ class WaterModel:
             winner = np.where(winner == SHORE, WATER, winner)
             water_parts = water_parts + state.posteriors[:, :, SHORE]
         water = edge_ops.clean_water(winner)
-        if p.grow_step > 0 and not two_regions and (line_rows is not None or h_rows is not None):
+        if line_cells is not None and h_rows is not None and p.line_inside_water_cells > 0 \
+                and line_inside_water(water, line_cells, edge_ops.columns_to_grid(
+                    h_rows, grid_shape, height), p.line_inside_water_cells,
+                    p.open_water_horizon_cells):
+            line_cells, pull = None, (0.0, 0.0)
+        if p.grow_step > 0 and not two_regions and (line_cells is not None or h_rows is not None):
             barrier = line_cells if line_cells is not None else edge_ops.columns_to_grid(
                 h_rows - p.horizon_margin * height, grid_shape, height)
             colour = features.values.reshape(grid_shape + (-1,))[:, :, features.colour_index]
@@ -277,6 +282,20 @@ class WaterModel:
         return WaterResult(mask, edge_px, _confidence(probability, water, edge_cells),
                            find_blobs(holes, width, height, p.min_blob_cells),
                            probability, p.variant, state.iterations, warm)
+
+
+def line_inside_water(water, line_cells, horizon_cells, margin_cells, horizon_margin_cells):
+    """Whether the line lies inside open water: in most columns that hold water, the
+    fitted water reaches more than ``margin_cells`` above the line and to within
+    ``horizon_margin_cells`` of the sea horizon (a lake's water stops at the shore's foot,
+    far under its horizon, and a line there is that foot)."""
+    has = water.any(axis=0)
+    if not has.any():
+        return False
+    top = edge_ops.grid_edge(water)[has]
+    above_line = line_cells[has] - top > margin_cells
+    up_to_horizon = top - horizon_cells[has] <= horizon_margin_cells
+    return float(np.mean(above_line & up_to_horizon)) > 0.5
 
 
 def _confidence(probability, water, edge_cells):

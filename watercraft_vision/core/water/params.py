@@ -84,6 +84,17 @@ class WaterParams:
         higher on all three (coast 0.946 -> 0.952, lake 0.967 -> 0.974, river 0.896 ->
         0.915), the share of columns claiming water over shore up by at most 0.5 points;
         0.08 added 0.7 to 0.8 points of that for a few thousandths of IoU.
+    line_inside_water_cells, open_water_horizon_cells : float
+        The line is dropped (no pull, no barrier to the growth; the horizon bounds the
+        water instead) when, in most columns, the fitted water reaches more than
+        ``line_inside_water_cells`` above it and to within ``open_water_horizon_cells`` of
+        the sea horizon: the line then lies inside open water (a wake, a ship's waterline,
+        the bow's railing), not at its edge (0 = off).  Without the horizon condition a
+        lake's quay, taken for water by the mixture, lost the line's pull (lake b: columns
+        claiming shore as water 25 -> 30 %).  3 and 10 on the a halves: coast 10.7 -> 8.4
+        % (IoU 0.949 -> 0.964), lake and river unchanged (2 and 4 cells as close on the
+        coast, the river 0.08 worse; a horizon margin of 6 cost the coast 0.3, 16 moved the
+        lake).
     reflection_min_score : float
         Take the axis of a mirror (``reflection.reflection_axis``) for the line when its
         mean correlation reaches this (0 = never): on calm water the shore's reflection
@@ -167,6 +178,8 @@ class WaterParams:
     line_lifts_horizon: bool = True
     grow_step: float = 0.05
     reflection_min_score: float = 0.45
+    line_inside_water_cells: float = 3.0
+    open_water_horizon_cells: float = 10.0
     hyperprior_rows: tuple = (0.15, 0.4, 0.75)
     hyperprior_strength: float = 0.02
     position_weight: float = 1.0
@@ -216,7 +229,7 @@ class WaterParams:
         base = cls(variant='faithful', tolerance=1e-3, warm_iterations=6, use_texture=False,
                    line_start=False, line_weight=0.0, horizon_line_weight=0.0,
                    position_conditional=False, line_lifts_horizon=False, grow_step=0.0,
-                   reflection_min_score=0.0,
+                   reflection_min_score=0.0, line_inside_water_cells=0.0,
                    use_psi=False, horizon_prior=False, column_split=False,
                    grey_two_regions=False,
                    refine_edge=False, edge_median_px=1)
