@@ -73,12 +73,13 @@ class Rig(ThrustRig):
 
     def drive_to(self, port, starboard, expected, timeout_s=5.0):
         def reached():
-            self.publish_kill(False)
-            # an operator centres the stick while the node asks for neutral first
-            if self.node.controller.needs_neutral:
-                self.publish_thrust(0.0, 0.0)
-            else:
-                self.publish_thrust(port, starboard)
+            if self.at_operator_rate():
+                self.publish_kill(False)
+                # an operator centres the stick while the node asks for neutral first
+                if self.node.controller.needs_neutral:
+                    self.publish_thrust(0.0, 0.0)
+                else:
+                    self.publish_thrust(port, starboard)
             return (self.node.controller.detents == expected and not self.sim.moving()
                     and self.engaged() == expected)
         try:
@@ -269,14 +270,18 @@ def test_a_cmd_vel_flood_is_coalesced(rig):
     r.arm()
     r.drive_to(0.4, 0.4, (2, 2))
 
-    def flood():                             # bursts far faster than command_min_interval_s
+    def flood():                             # far faster than command_min_interval_s
         surge = 0.0 if r.node.controller.needs_neutral else 0.6 * 1.5
-        for _ in range(200):
+        # Taken as they come (a depth-1 subscription keeps only the newest of a burst
+        # published between two spins: the node would see one of them).
+        for _ in range(50):
             r.twist_pub.publish(Twist(linear=dict_to_vector(surge)))
+            r.executor.spin_once(timeout_sec=0.001)
         r.publish_kill(False)
         return r.node.controller.detents == (3, 3)
+    before = r.node.commands_dropped
     r.spin_until(flood, 10.0, 'the newest command')
-    assert r.node.commands_dropped > 0
+    assert r.node.commands_dropped > before
 
 
 def test_lost_controller_is_reported_and_the_node_recovers(rig):
