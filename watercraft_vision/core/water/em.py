@@ -20,6 +20,7 @@ at every iteration; it is a fixed factor per cell, 1 where it says nothing.
 
 from dataclasses import dataclass
 import functools
+import math
 
 import cv2
 import numpy as np
@@ -81,13 +82,35 @@ def normalise_planes(planes):
 
 def smooth_planes(planes, sigma):
     """Gaussian smoothing of every (rows, cols) plane of a (K, rows, cols) field."""
+    return smooth_fields((planes,), sigma)[0]
+
+
+def smooth_fields(fields, sigma):
+    """``smooth_planes`` of several (K, rows, cols) fields of one size, in one blur.
+
+    The planes are blurred as one tall image, each padded above and below with copies of
+    its first and last rows (more than the kernel's radius): every plane then sees its own
+    replicated border, exactly as if blurred alone, but OpenCV is called once instead of
+    once a plane (its per-call cost is most of the work on a 64 x 48 grid).
+    """
     if sigma <= 0:
-        return planes
-    out = np.empty_like(planes)
-    for k in range(planes.shape[0]):
-        cv2.GaussianBlur(planes[k], (0, 0), sigma, dst=out[k],
-                         borderType=cv2.BORDER_REPLICATE)
-    return out
+        return list(fields)
+    counts = [len(f) for f in fields]
+    _, rows, cols = fields[0].shape
+    # OpenCV's kernel for float images spans cvRound(8 sigma + 1) | 1 rows.
+    pad = int(math.ceil(4.0 * sigma)) + 1
+    tall = np.empty((sum(counts), rows + 2 * pad, cols), fields[0].dtype)
+    start = 0
+    for field, count in zip(fields, counts):
+        tall[start:start + count, pad:pad + rows] = field
+        tall[start:start + count, :pad] = field[:, :1]
+        tall[start:start + count, pad + rows:] = field[:, -1:]
+        start += count
+    blurred = cv2.GaussianBlur(tall.reshape(-1, cols), (0, 0), sigma,
+                               borderType=cv2.BORDER_REPLICATE)
+    blurred = blurred.reshape(tall.shape)[:, pad:pad + rows]
+    bounds = np.cumsum([0] + counts)
+    return [np.ascontiguousarray(blurred[a:b]) for a, b in zip(bounds[:-1], bounds[1:])]
 
 
 def band_priors(grid_shape, boundaries, sharpness_cells=1.5, outlier=0.05):
@@ -161,8 +184,12 @@ def quadratic_table(values):
     n, d = values.shape
     rows, cols, _ = _pairs(d)
     columns = values.T
-    return np.ascontiguousarray(np.vstack([columns[rows] * columns[cols], columns,
-                                           np.ones((1, n))]))
+    # Written in place: stacking the parts would copy the whole table once more.
+    table = np.empty((len(rows) + d + 1, n))
+    np.multiply(columns[rows], columns[cols], out=table[:len(rows)])
+    table[len(rows):-1] = columns
+    table[-1] = 1.0
+    return table
 
 
 def table_moments(table, weights_t, d):
@@ -183,6 +210,24 @@ def table_moments(table, weights_t, d):
     return means, covs + COVARIANCE_FLOOR * np.eye(d)[None]
 
 
+@functools.lru_cache(maxsize=16)
+def _coefficient_layout(d, dims):
+    """Where the terms of the densities of features ``dims`` (a tuple, None: all ``d``) go
+    among the coefficients of a ``quadratic_table``: the same at every iteration and
+    frame, so worked out once.
+
+    Returns the features (array), the table rows of their products, the upper-triangle
+    entries of the precision that fill them and their weights (-1/2 on the diagonal, -1
+    off it: each product appears once), the table rows of the features and the table's
+    length.
+    """
+    dims = np.arange(d) if dims is None else np.asarray(dims)
+    rows, _, position = _pairs(d)
+    pr, pc, _ = _pairs(len(dims))
+    return (dims, position[dims[pr], dims[pc]], pr, pc, np.where(pr == pc, -0.5, -1.0),
+            len(rows) + dims, len(rows) + d + 1)
+
+
 def density_coefficients(d, means, covariances, dims=None):
     """(K, P) coefficients of the log densities on the rows of a ``quadratic_table``.
 
@@ -191,19 +236,17 @@ def density_coefficients(d, means, covariances, dims=None):
     weights.  ``dims``: the densities of those features only (the marginal), default all
     ``d``.
     """
-    dims = np.arange(d) if dims is None else np.asarray(dims)
+    key = None if dims is None else tuple(int(i) for i in np.atleast_1d(dims))
+    dims, products, pr, pc, weight, linear_rows, length = _coefficient_layout(d, key)
     m = len(dims)
     means = means[:, dims]
     covariances = covariances[:, dims[:, None], dims[None, :]]
     precision = np.linalg.inv(covariances)
     _, log_det = np.linalg.slogdet(covariances)
-    rows, _, position = _pairs(d)
-    coef = np.zeros((len(means), len(rows) + d + 1))
-    pr, pc, _ = _pairs(m)
-    weight = np.where(pr == pc, -0.5, -1.0)
-    coef[:, position[dims[pr], dims[pc]]] = precision[:, pr, pc] * weight
+    coef = np.zeros((len(means), length))
+    coef[:, products] = precision[:, pr, pc] * weight
     linear = (precision @ means[:, :, None])[:, :, 0]
-    coef[:, len(rows) + dims] = linear
+    coef[:, linear_rows] = linear
     coef[:, -1] = -0.5 * ((linear * means).sum(axis=1) + log_det + m * np.log(2.0 * np.pi))
     return coef
 
@@ -292,6 +335,7 @@ def fit(features, priors, params, structure=None, iterations=None, start=None):
     strength = params.hyperprior_strength * n_cells
     conditional = params.position_conditional and params.position_features
     log_like = np.full((PARTS, n_cells), np.log(params.outlier_density))
+    shares = np.empty_like(log_like)
     posteriors = prior_planes
     iterations = iterations or params.iterations
     done = 0
@@ -303,25 +347,30 @@ def fit(features, priors, params, structure=None, iterations=None, start=None):
         # Parts more than e^-60 below the best are left at that share: it changes no
         # posterior that float32 can tell apart, and keeps denormal numbers (each costing
         # a hundred times a normal operation) out of the products and blurs after it.
-        joint = np.exp(np.maximum(log_like - top, LOG_SHARE_FLOOR))
+        # (In place in one buffer: the same numbers without a temporary per step.)
+        joint = np.subtract(log_like, top, out=shares)
+        np.maximum(joint, LOG_SHARE_FLOOR, out=joint)
+        np.exp(joint, out=joint)
         joint *= prior_planes.reshape(PARTS, n_cells)
         evidence = joint.sum(axis=0)
-        new_post = (joint / np.maximum(evidence, 1e-30)).astype(np.float32)
+        new_post = np.divide(joint, np.maximum(evidence, 1e-30), out=joint).astype(np.float32)
         new_post = new_post.reshape(PARTS, rows, cols)
         # A normalised kernel with replicated edges keeps every cell's parts summing to one,
         # and a per-cell factor cancels in the normalisation after a product: so only the
         # product (with the structural prior) is normalised, then the floor applied.
-        smoothed_post = smooth_planes(new_post, params.smoothing_cells)
-        prior_planes = smoothed_post * smooth_planes(prior_planes, params.smoothing_cells)
+        smoothed_post, smoothed_prior = smooth_fields((new_post, prior_planes),
+                                                      params.smoothing_cells)
+        prior_planes = smoothed_post * smoothed_prior
         if structure_planes is not None:
             prior_planes *= structure_planes
         prior_planes = normalise_planes(np.maximum(normalise_planes(prior_planes),
-                                                   PRIOR_FLOOR)).astype(np.float32)
+                                                   PRIOR_FLOOR)).astype(np.float32, copy=False)
         weights_t = smoothed_post[:3].reshape(3, n_cells)
         means, covs = table_moments(table, weights_t, d)
         if params.position_features:
             means = pull_rows(means, weights_t.sum(axis=1), hyper_rows, strength)
-        change = float(np.abs(new_post - posteriors).mean())
+        difference = np.subtract(new_post, posteriors)
+        change = float(np.abs(difference, out=difference).mean())
         posteriors = new_post
         if change < params.tolerance:
             break
