@@ -22,7 +22,7 @@ THETA_STEP_DEG = 0.5
 ORIENTATION_SLACK_DEG = 15.0
 
 
-def strongest_line(grey, max_tilt_deg=30.0, work_width=WORK_WIDTH):
+def strongest_line(grey, max_tilt_deg=30.0, work_width=WORK_WIDTH, halvings=None):
     """Rows of the strongest near-horizontal Hough line at every column, or None.
 
     Parameters
@@ -32,6 +32,8 @@ def strongest_line(grey, max_tilt_deg=30.0, work_width=WORK_WIDTH):
         Lines steeper than this are not considered.
     work_width : int
         Width of the reduced copy (no reduction for narrower frames).
+    halvings : Halvings, optional
+        The halvings of ``grey``, when another search shares them (``reduce``).
 
     Returns
     -------
@@ -43,7 +45,8 @@ def strongest_line(grey, max_tilt_deg=30.0, work_width=WORK_WIDTH):
     scale = min(1.0, work_width / width)
     small = grey
     if scale < 1.0:
-        small = reduced_copy(grey, int(round(width * scale)), int(round(height * scale)))
+        small = reduced_copy(grey, int(round(width * scale)), int(round(height * scale)),
+                             halvings)
     if small.dtype != np.uint8:
         small = np.clip(np.rint(small), 0, 255).astype(np.uint8)
     small = cv2.GaussianBlur(small, (0, 0), 1.0)

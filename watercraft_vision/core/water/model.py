@@ -30,6 +30,7 @@ from watercraft_vision.core.water.features import luminance_float
 from watercraft_vision.core.water.grow import grow_water
 from watercraft_vision.core.water.lines import strongest_line
 from watercraft_vision.core.water.params import WaterParams
+from watercraft_vision.core.water.reduce import Halvings
 from watercraft_vision.core.water.reflection import reflection_axis
 
 STRUCTURE_FLOOR = 0.02     # prior factor of a part the horizon rules out
@@ -198,9 +199,10 @@ class WaterModel:
         line_rows = None
         if p.line_start or (p.line_weight > 0 and not two_regions):
             grey = luminance_float(features)
-            line_rows = strongest_line(grey)
+            halvings = Halvings(grey)
+            line_rows = strongest_line(grey, halvings=halvings)
             if p.reflection_min_score > 0 and not two_regions:
-                mirror_rows, score = reflection_axis(grey)
+                mirror_rows, score = reflection_axis(grey, halvings=halvings)
                 if mirror_rows is not None and score >= p.reflection_min_score:
                     line_rows = mirror_rows
         line_cells = None if line_rows is None else \

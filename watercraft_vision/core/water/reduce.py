@@ -11,22 +11,45 @@ import cv2
 import numpy as np
 
 
-def reduced_copy(grey, width, height=None):
+class Halvings:
+    """The successive halvings of one frame (float32), each made once, when first asked.
+
+    The line search and the mirror search both reduce the same luminance frame, and both
+    start by halving it: sharing the halvings saves one full-frame resampling per frame.
+    ``halvings[0]`` is the frame itself, ``halvings[i]`` the i-th halving.
+    """
+
+    def __init__(self, grey):
+        self._levels = [np.asarray(grey).astype(np.float32, copy=False)]
+
+    def __getitem__(self, level):
+        while len(self._levels) <= level:
+            last = self._levels[-1]
+            self._levels.append(cv2.resize(last, (last.shape[1] // 2, last.shape[0] // 2),
+                                           interpolation=cv2.INTER_AREA))
+        return self._levels[level]
+
+
+def reduced_copy(grey, width, height=None, halvings=None):
     """``grey`` (H, W), as float32, area-averaged to ``width`` x ``height`` columns and rows.
 
     ``height`` defaults to the frame's aspect.  A frame no wider than ``width`` is returned
-    as float32 without resampling (never enlarged).
+    as float32 without resampling (never enlarged).  ``halvings``: the ``Halvings`` of
+    ``grey``, when another reduction shares them.
     """
-    image = np.asarray(grey).astype(np.float32, copy=False)
+    if halvings is None:
+        halvings = Halvings(grey)
+    image = halvings[0]
     h, w = image.shape[:2]
     width = int(width)
     if height is None:
         height = int(round(h * width / max(w, 1)))
     if w <= width:
         return image
+    level = 0
     while image.shape[1] >= 2 * width and image.shape[0] >= 2 * height:
-        image = cv2.resize(image, (image.shape[1] // 2, image.shape[0] // 2),
-                           interpolation=cv2.INTER_AREA)
+        level += 1
+        image = halvings[level]
     if image.shape[1] != width or image.shape[0] != height:
         image = cv2.resize(image, (width, int(height)), interpolation=cv2.INTER_AREA)
     return image

@@ -28,13 +28,16 @@ NEAR_ROWS = 4             # a band's own axis lies this close to the frame's (wo
 MIN_ENERGY = 64.0
 
 
-def reflection_axis(grey, work_width=WORK_WIDTH, half_height=HALF_HEIGHT, band=BAND):
+def reflection_axis(grey, work_width=WORK_WIDTH, half_height=HALF_HEIGHT, band=BAND,
+                    halvings=None):
     """The mirror axis of a frame and how clearly it mirrors.
 
     Parameters
     ----------
     grey : (H, W) ndarray
         Luminance (uint8 or float).
+    halvings : Halvings, optional
+        The halvings of ``grey``, when another search shares them (``reduce``).
 
     Returns
     -------
@@ -53,7 +56,7 @@ def reflection_axis(grey, work_width=WORK_WIDTH, half_height=HALF_HEIGHT, band=B
     bands = work_width // band
     if small_h < 2 * k + 2 or bands < 1:
         return None, 0.0
-    small = reduced_copy(grey, work_width, small_h)
+    small = reduced_copy(grey, work_width, small_h, halvings)
     small = cv2.GaussianBlur(small, (3, 3), 0)
     gx = cv2.Sobel(small, cv2.CV_32F, 1, 0, ksize=3)[:, :bands * band]
     candidates = np.arange(k, small_h - k)
