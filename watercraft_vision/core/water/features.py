@@ -67,16 +67,16 @@ class GridFeatures:
     def colour_in_band(self, rows, columns):
         """YCrCb (or Y) of the full-resolution pixels of a band (uint8, (B, n, C)).
 
-        ``rows`` (B, n) holds the rows to read in each of the ``columns`` (n,).  The rows
-        the band spans are copied once, column by column, and converted together: reading
-        whole image rows in order is far cheaper than gathering scattered pixels.
+        ``rows`` (B, n) holds the rows to read in each of the ``columns`` (n,).  Only the
+        band's own pixels are gathered, then converted as one small image (each pixel's
+        conversion is its own): copying every row the band spans instead costs about
+        three times as much, those rows being several times the band's height wherever
+        the edge tilts or bends.
         """
-        first, last = int(rows.min()), int(rows.max()) + 1
-        strip = np.ascontiguousarray(self.image[first:last][:, columns])
+        pixels = self.image[rows, np.asarray(columns)[None, :]]
         if self.code is not None:
-            strip = cv2.cvtColor(strip, self.code)
-        strip = strip.reshape(last - first, len(columns), -1)
-        return strip[rows - first, np.arange(len(columns))[None, :]]
+            pixels = cv2.cvtColor(pixels, self.code)
+        return pixels.reshape(rows.shape + (-1,))
 
     @property
     def colour_index(self):
