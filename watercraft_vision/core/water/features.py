@@ -190,8 +190,9 @@ def grid_features(image, params, encoding=None, psi=None):
         mean = cv2.resize(grey_float, size, interpolation=cv2.INTER_AREA)
         # The squares exactly in uint16 (255^2 < 2^16), their cell means rounded to a grey
         # level squared: a variance error below 0.5 for half the cost of float32 squares.
+        # (Squared in place: a second full-frame array would cost as much as the product.)
         y16 = grey.astype(np.uint16)
-        mean_sq = cv2.resize(y16 * y16, size, interpolation=cv2.INTER_AREA)
+        mean_sq = cv2.resize(np.multiply(y16, y16, out=y16), size, interpolation=cv2.INTER_AREA)
         std = np.sqrt(np.maximum(mean_sq - mean * mean, 0.0))
         channels.append(np.minimum(std / TEXTURE_SCALE, 2.0))
         names.append('texture')
