@@ -27,8 +27,10 @@ Pure numpy/OpenCV: no ROS, no clock.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import List
+from typing import NamedTuple
 from typing import Optional
 from typing import Tuple
 
@@ -178,10 +180,47 @@ def interface_score(s1: np.ndarray, s2: np.ndarray, rows: np.ndarray, band_px: f
     has sea on both sides and scores low at a band width larger than the crest; the faint
     sea/sky line scores high.  With column cumulative sums every line costs O(W).
     """
+    return band_scores(s1, s2, line_bands(rows, s1.shape[0] - 1, band_px), global_weight)
+
+
+class LineBands(NamedTuple):
+    """Where the bands of K lines lie in (H + 1, W) column sums (``line_bands``).
+
+    Attributes
+    ----------
+    flat : three (K, W) intp ndarrays
+        Flat indices into the column sums of the rows r - d, r and r + d (clipped to the
+        image) at every column: the bands' ends.
+    above, below : (K,) float ndarrays
+        Pixels in the band above and in the band below each line.
+    region_above : (K,) float ndarray
+        Pixels above each line (to the image's top edge).
+    ok : (K,) bool ndarray
+        Lines whose bands lie more than half inside the image.
+    height, width : int
+        H and W of the image.
+    """
+
+    flat: tuple
+    above: np.ndarray
+    below: np.ndarray
+    region_above: np.ndarray
+    ok: np.ndarray
+    height: int
+    width: int
+
+
+def line_bands(rows: np.ndarray, height: int, band_px: float) -> LineBands:
+    """The bands ``interface_score`` compares, from the lines' geometry alone.
+
+    Nothing here depends on the image: a search over a fixed grid of lines (the coarse
+    one) works this out once per image size (``_coarse_search``) and pays per frame only
+    for reading the column sums.
+    """
     # Rounded to the nearest row (negative rows are clipped to 0 below anyway).
     r = (np.asarray(rows) + 0.5).astype(np.intp)
     width = r.shape[1]
-    h = s1.shape[0] - 1
+    h = int(height)
     d = max(1, int(band_px))
 
     def clipped(x):
@@ -191,27 +230,51 @@ def interface_score(s1: np.ndarray, s2: np.ndarray, rows: np.ndarray, band_px: f
     # Column sums at the rows r - d, r and r + d (clipped to the image) give both bands.
     lo, mid, hi = clipped(r - d), clipped(r.copy()), clipped(r + d)
     cols = np.arange(width)[None, :]
-    f1, f2 = s1.ravel(), s2.ravel()
-    g1, g2 = [], []
-    for x in (lo, mid, hi):
-        flat = x * width + cols
-        g1.append(np.take(f1, flat).sum(axis=1))
-        g2.append(np.take(f2, flat).sum(axis=1))
     na = (mid - lo).sum(axis=1).astype(np.float64)
     nb = (hi - mid).sum(axis=1).astype(np.float64)
+    ok = (na > 0.5 * d * width) & (nb > 0.5 * d * width)
+    return LineBands(tuple(x * width + cols for x in (lo, mid, hi)), na, nb,
+                     mid.sum(axis=1).astype(np.float64), ok, h, width)
+
+
+def band_scores(s1: np.ndarray, s2: np.ndarray, bands: LineBands,
+                global_weight: float = 0.0) -> Tuple[np.ndarray, np.ndarray]:
+    """``interface_score`` of lines whose ``line_bands`` are known already."""
+    f1, f2 = s1.ravel(), s2.ravel()
+    g1, g2 = [], []
+    for flat in bands.flat:
+        g1.append(np.take(f1, flat).sum(axis=1))
+        g2.append(np.take(f2, flat).sum(axis=1))
+    na, nb = bands.above, bands.below
     ma, va = _mean_var(na, g1[1] - g1[0], g2[1] - g2[0])
     mb, vb = _mean_var(nb, g1[2] - g1[1], g2[2] - g2[1])
     den = va + vb + 1.0
     if global_weight > 0:
-        n_above = mid.sum(axis=1).astype(np.float64)
+        h, width = bands.height, bands.width
+        n_above = bands.region_above
         n_below = h * width - n_above
         t1, t2 = s1[h].sum(), s2[h].sum()
         v_above = _mean_var(n_above, g1[1], g2[1])[1]
         v_below = _mean_var(n_below, t1 - g1[1], t2 - g2[1])[1]
         den = den + global_weight * (v_above + v_below)
     step = mb - ma
-    ok = (na > 0.5 * d * width) & (nb > 0.5 * d * width)
+    ok = bands.ok
     return np.where(ok, step * step / den, 0.0), np.where(ok, step, 0.0)
+
+
+@functools.lru_cache(maxsize=8)
+def _coarse_search(height: int, width: int, n_slopes: int, band_px: float):
+    """Rows, slopes and ``line_bands`` of the coarse search's lines (every row from 1 and
+    every slope step, on a ``height`` x ``width`` image): the same for every frame of a
+    size, so made once (read-only)."""
+    slopes = np.arange(-n_slopes, n_slopes + 1) / float(width)
+    rows = np.arange(1.0, height)
+    rr, ss = _grid(rows, slopes)
+    bands = line_bands(_line_rows(rr, ss, width), height, band_px)
+    for a in (rows, slopes, bands.above, bands.below, bands.region_above, bands.ok,
+              *bands.flat):
+        a.setflags(write=False)
+    return rows, slopes, bands
 
 
 def _line_rows(centre_rows: np.ndarray, slopes: np.ndarray, width: int) -> np.ndarray:
@@ -308,11 +371,8 @@ def detect_improved(grey: ArrayLike, params: HorizonParams = IMPROVED, *,
     hc, wc = coarse.shape
     c1, c2 = _column_sums(coarse)
     n_slopes = max(1, int(round(tilt * wc)))
-    slopes = np.arange(-n_slopes, n_slopes + 1) / float(wc)
-    rows = np.arange(1.0, hc)
-    rr, ss = _grid(rows, slopes)
-    score, _ = interface_score(c1, c2, _line_rows(rr, ss, wc), params.coarse_band * hc,
-                               params.global_weight)
+    rows, slopes, bands = _coarse_search(hc, wc, n_slopes, params.coarse_band * hc)
+    score, _ = band_scores(c1, c2, bands, params.global_weight)
     score = score.reshape(len(rows), len(slopes))
     best_slope = score.argmax(axis=1)
     row_score = score[np.arange(len(rows)), best_slope]
