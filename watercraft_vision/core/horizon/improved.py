@@ -73,10 +73,10 @@ def _tukey_line(xs: np.ndarray, ys: np.ndarray, c: float = 4.685, iterations: in
     """
     xs = np.asarray(xs, float)
     ys = np.asarray(ys, float)
-    w0 = np.ones_like(xs)
     if len(xs) < 2 or np.ptp(xs) == 0:
         return None
-    w = w0.copy()
+    # Every point starts with weight 1, and the scale is taken over all of them.
+    w = np.ones_like(xs)
     a = b = 0.0
     for _ in range(iterations):
         sw = w.sum()
@@ -90,9 +90,9 @@ def _tukey_line(xs: np.ndarray, ys: np.ndarray, c: float = 4.685, iterations: in
         b = (w @ (dx * (ys - ym))) / denom
         a = ym - b * xm
         res = ys - (a + b * xs)
-        scale = max(1.4826 * np.median(np.abs(res[w0 > 0])), scale_floor)
+        scale = max(1.4826 * np.median(np.abs(res)), scale_floor)
         u = res / (c * scale)
-        w = w0 * np.where(np.abs(u) < 1, (1 - u * u) ** 2, 0.0)
+        w = np.where(np.abs(u) < 1, (1 - u * u) ** 2, 0.0)
     inliers = w > 0
     return float(a), float(b), inliers
 
