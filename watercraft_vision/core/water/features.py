@@ -67,16 +67,16 @@ class GridFeatures:
     def colour_in_band(self, rows, columns):
         """YCrCb (or Y) of the full-resolution pixels of a band (uint8, (B, n, C)).
 
-        ``rows`` (B, n) holds the rows to read in each of the ``columns`` (n,).  The rows
-        the band spans are copied once, column by column, and converted together: reading
-        whole image rows in order is far cheaper than gathering scattered pixels.
+        ``rows`` (B, n) holds the rows to read in each of the ``columns`` (n,).  Only the
+        band's own pixels are gathered, then converted as one small image (each pixel's
+        conversion is its own): copying every row the band spans instead costs about
+        three times as much, those rows being several times the band's height wherever
+        the edge tilts or bends.
         """
-        first, last = int(rows.min()), int(rows.max()) + 1
-        strip = np.ascontiguousarray(self.image[first:last][:, columns])
+        pixels = self.image[rows, np.asarray(columns)[None, :]]
         if self.code is not None:
-            strip = cv2.cvtColor(strip, self.code)
-        strip = strip.reshape(last - first, len(columns), -1)
-        return strip[rows - first, np.arange(len(columns))[None, :]]
+            pixels = cv2.cvtColor(pixels, self.code)
+        return pixels.reshape(rows.shape + (-1,))
 
     @property
     def colour_index(self):
@@ -190,8 +190,9 @@ def grid_features(image, params, encoding=None, psi=None):
         mean = cv2.resize(grey_float, size, interpolation=cv2.INTER_AREA)
         # The squares exactly in uint16 (255^2 < 2^16), their cell means rounded to a grey
         # level squared: a variance error below 0.5 for half the cost of float32 squares.
+        # (Squared in place: a second full-frame array would cost as much as the product.)
         y16 = grey.astype(np.uint16)
-        mean_sq = cv2.resize(y16 * y16, size, interpolation=cv2.INTER_AREA)
+        mean_sq = cv2.resize(np.multiply(y16, y16, out=y16), size, interpolation=cv2.INTER_AREA)
         std = np.sqrt(np.maximum(mean_sq - mean * mean, 0.0))
         channels.append(np.minimum(std / TEXTURE_SCALE, 2.0))
         names.append('texture')
