@@ -226,8 +226,9 @@ def test_a_cmd_vel_of_1e308_stops_a_moving_boat_instead_of_full_ahead(rig):
     r.drive_to(0.4, 0.4, (2, 2))
 
     def stopped():
-        r.publish_kill(False)
-        r.twist_pub.publish(Twist(linear=dict_to_vector(1e308)))
+        if r.at_operator_rate():
+            r.publish_kill(False)
+            r.twist_pub.publish(Twist(linear=dict_to_vector(1e308)))
         return r.node.controller.detents == (0, 0)
     r.spin_until(stopped, 3.0, 'stopped by the refused command')
     assert r.node.controller.rejected_reasons.get('bad cmd_vel', 0) >= 1
@@ -240,9 +241,10 @@ def test_a_command_held_through_a_kill_and_a_re_arm_does_not_move_until_neutral(
     r.drive_to(0.6, 0.6, (3, 3))
     held = (0.6, 0.6)
 
-    def hold(killed):
-        r.publish_kill(killed)
-        r.publish_thrust(*held)
+    def hold(killed):                        # the operator's stick, held
+        if r.at_operator_rate():
+            r.publish_kill(killed)
+            r.publish_thrust(*held)
     r.spin_until(lambda: hold(True) or (r.node.controller.detents == (0, 0)
                                         and r.engaged() == (0, 0) and not r.sim.moving()),
                  3.0, 'stopped by the kill')
