@@ -128,7 +128,14 @@ def _rearm(driver, timeout_s=40.0):
         wait_for(lambda: driver.find_element(By.ID, 'rearm').is_enabled(), 30,
                  'RE-ARM enabled')
         driver.find_element(By.ID, 'rearm').click()
-        wait_for(lambda: driver.find_element(By.ID, 'confirm-yes'), 5, 'the confirmation')
+        try:
+            wait_for(lambda: driver.find_element(By.ID, 'confirm-yes'), 5, 'the confirmation')
+        except AssertionError:
+            # the button was disabled again by a state update just before the click (the
+            # page ignores a click on a disabled RE-ARM): click again, as an operator would
+            if time.monotonic() > deadline:
+                raise
+            continue
         driver.find_element(By.ID, 'confirm-yes').click()
         answer = wait_for(lambda: _text(driver, 'rearm-result') not in ('', 're-arming…')
                           and _text(driver, 'rearm-result'), 15, 'the answer to RE-ARM')

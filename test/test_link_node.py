@@ -5,6 +5,7 @@ nothing and are counted on /diagnostics.
 """
 
 import socket
+import time
 
 from pymavlink.dialects.v20 import common as mavlink
 import pytest
@@ -27,7 +28,7 @@ pytestmark = pytest.mark.graph
 class Boat:
     """safety_node + link_node + a probe of cmd_vel and safety/kill, spun in a thread."""
 
-    def __init__(self, context, key_file, port):
+    def __init__(self, context, key_file, port, patient_s=2.0):
         import threading
 
         from geometry_msgs.msg import Twist
@@ -40,7 +41,12 @@ class Boat:
         from watercraft_control.nodes.safety_node import SafetyNode
 
         self.safety = SafetyNode(context=context, parameter_overrides=[
-            Parameter('heartbeat_timeout_s', value=0.5),
+            # Patient: these tests follow the link's path (a half-second stall of a loaded
+            # machine lost the heartbeat, or stalled safety_node's own watchdog, and killed
+            # the boat mid-test); the watchdogs' timing is tested in test_safety_node.py and
+            # test_kill_chain.py.
+            Parameter('heartbeat_timeout_s', value=patient_s),
+            Parameter('stall_kill_s', value=patient_s),
             Parameter('rearm_holdoff_s', value=0.0)])
         self.link = LinkNode(context=context, parameter_overrides=[
             Parameter('key_file', value=str(key_file)),
@@ -93,12 +99,22 @@ def station_for(boat, key_file, **kwargs):
                         **kwargs).start()
 
 
+def rearm(station, timeout_s=10.0):
+    """RE-ARM as an operator does: again while the boat has not answered (the first
+    request of a fresh graph may find the safety service not yet discovered)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        ok, message = station.rearm()
+        if ok or 'no answer' not in message or time.monotonic() > deadline:
+            return ok, message
+
+
 def test_shore_station_arms_drives_neutral_first_and_kills(boat, key_file):
     station = station_for(boat, key_file, relay_closed=True)
     try:
         assert station.wait_for(lambda s: s.armed is False, 10.0), 'no boat heartbeat'
         station.drive(0.5, 0.0)                 # stick pushed before the re-arm
-        ok, message = station.rearm()
+        ok, message = rearm(station)
         assert ok, message
         assert station.wait_for(lambda s: s.armed, 5.0)
         # several pushed commands after the re-arm, all held at zero: the stick was never
@@ -138,13 +154,13 @@ def test_station_stopped_means_heartbeat_lost_means_killed(boat, key_file):
     try:
         assert station.wait_for(lambda s: s.armed is False, 10.0)
         before = len(boat.kill)
-        assert station.rearm()[0]
+        assert rearm(station)[0]
         # armed at some moment after the re-arm (a starved machine may already have let a
         # heartbeat lapse and killed it again: the last value is not the question)
         wait_for(lambda: False in boat.kill[before:], 5.0, description='armed')
     finally:
         station.stop()
-    wait_for(boat.killed, 3.0, description='kill after the shore went silent')
+    wait_for(boat.killed, 6.0, description='kill after the shore went silent')
 
 
 def test_unsigned_forged_and_replayed_frames_do_nothing_and_are_counted(boat, key_file):
