@@ -1,8 +1,12 @@
-"""The EM's products over the cells' quadratic table against the textbook formulas."""
+"""The EM's products over the cells' quadratic table against the textbook formulas, and its
+one-call blur against OpenCV's blur of each plane."""
 
+import cv2
 import numpy as np
+import pytest
 
 from watercraft_vision.core.water.em import quadratic_table
+from watercraft_vision.core.water.em import smooth_fields
 from watercraft_vision.core.water.em import table_log_densities
 from watercraft_vision.core.water.em import table_moments
 
@@ -52,3 +56,15 @@ def test_moments_from_the_table_are_the_weighted_mean_and_covariance():
         np.testing.assert_allclose(means[k], np.average(x, axis=0, weights=weights[k]))
         expected = np.cov(x.T, aweights=weights[k], bias=True) + 1e-4 * np.eye(5)
         np.testing.assert_allclose(covs[k], expected, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize('sigma', [0.6, 1.0, 1.7])
+def test_fields_blurred_together_are_each_plane_blurred_alone(sigma):
+    rng = np.random.default_rng(2)
+    fields = (rng.uniform(0, 1, (4, 48, 64)).astype(np.float32),
+              rng.uniform(0, 1, (4, 48, 64)).astype(np.float32))
+    together = smooth_fields(fields, sigma)
+    for field, got in zip(fields, together):
+        for plane, plane_got in zip(field, got):
+            alone = cv2.GaussianBlur(plane, (0, 0), sigma, borderType=cv2.BORDER_REPLICATE)
+            assert np.array_equal(plane_got, alone)

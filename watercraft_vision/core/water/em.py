@@ -80,13 +80,9 @@ def normalise_planes(planes):
     return planes / np.maximum(planes.sum(axis=0), 1e-30)
 
 
-def smooth_planes(planes, sigma):
-    """Gaussian smoothing of every (rows, cols) plane of a (K, rows, cols) field."""
-    return smooth_fields((planes,), sigma)[0]
-
-
 def smooth_fields(fields, sigma):
-    """``smooth_planes`` of several (K, rows, cols) fields of one size, in one blur.
+    """Gaussian smoothing of every (rows, cols) plane of several (K, rows, cols) fields of
+    one size (replicated borders), in one blur.
 
     The planes are blurred as one tall image, each padded above and below with copies of
     its first and last rows (more than the kernel's radius): every plane then sees its own
