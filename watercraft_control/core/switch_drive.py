@@ -61,6 +61,13 @@ def to_wire(steps, offset):
     return int(steps) + offset
 
 
+def off_counts_on_wire(calibration, offset=DEFAULT_COUNT_OFFSET_STEPS):
+    """Per axis, the count of the ``AMOV`` to off on the wire (what rigs and benches that
+    watch the wire for a stop look for)."""
+    return {calibration.switch(side).axis: to_wire(calibration.switch(side).target(OFF), offset)
+            for side in SIDES}
+
+
 def from_wire(count, offset):
     """Calibrated steps of a count the controller reports (``PSTT``)."""
     return int(count) - offset

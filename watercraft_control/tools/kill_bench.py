@@ -110,9 +110,7 @@ class KillChain:
         from std_msgs.msg import Float32MultiArray
 
         from watercraft_control.core.calibration import load_calibration
-        from watercraft_control.core.calibration import SIDES
-        from watercraft_control.core.switch_drive import DEFAULT_COUNT_OFFSET_STEPS
-        from watercraft_control.core.switch_drive import to_wire
+        from watercraft_control.core.switch_drive import off_counts_on_wire
         from watercraft_control.sim.shore_sim import ShoreSimulator
         from watercraft_control.sim.stepper_sim import StepperSimulator
         from watercraft_msgs_py import topics
@@ -123,9 +121,7 @@ class KillChain:
         calibration_file = str(find_share_file('config', 'rotary_switches.yaml'))
         calibration = load_calibration(calibration_file)
         # as on the wire: thrust_node runs with the default count offset
-        self.off_targets = {calibration.switch(side).axis:
-                            to_wire(calibration.switch(side).target(0),
-                                    DEFAULT_COUNT_OFFSET_STEPS) for side in SIDES}
+        self.off_targets = off_counts_on_wire(calibration)
         # A coarse motion tick: the bench needs the bytes, not fine shaft motion, and a 2 ms
         # Python loop in this process would compete with the wire time-stamping.
         self.stepper = StepperSimulator(link=os.path.join(self.tmp, 'steppers'), tick_s=0.01)

@@ -22,14 +22,11 @@ import time
 import yaml
 
 from watercraft_control.core.calibration import dump_calibration
-from watercraft_control.core.calibration import SIDES
 from watercraft_control.core.link.keys import write_key_file
-from watercraft_control.core.switch_drive import DEFAULT_COUNT_OFFSET_STEPS
-from watercraft_control.core.switch_drive import to_wire
+from watercraft_control.core.switch_drive import off_counts_on_wire
 from watercraft_control.shore.station import ShoreStation
 from watercraft_control.sim.compass_sim import CompassSimulator
 from watercraft_control.sim.compass_sim import SteadyTurn
-from watercraft_control.sim.stepper_sim import SIDE_AXIS
 from watercraft_control.sim.stepper_sim import StepperSimulator
 from watercraft_msgs_py.netns import NetemUnavailable
 from watercraft_msgs_py.netns import NetnsPair
@@ -108,8 +105,7 @@ class TwoHostRig:
         calibration = self.dir / 'rotary_switches.yaml'
         calibration.write_text(dump_calibration(self.stepper.truth, header='simulator truth'))
         # as on the wire: thrust_node runs with the default count offset
-        self.off = {SIDE_AXIS[side]: to_wire(self.stepper.truth.switch(side).target(0),
-                                             DEFAULT_COUNT_OFFSET_STEPS) for side in SIDES}
+        self.off = off_counts_on_wire(self.stepper.truth)
         params = {
             'safety_node': {'heartbeat_timeout_s': self.heartbeat_timeout_s},
             'thrust_node': {'port': self.stepper.port, 'calibration_file': str(calibration)},

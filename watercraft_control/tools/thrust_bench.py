@@ -16,9 +16,8 @@ import tempfile
 import time
 
 from watercraft_control.core.calibration import dump_calibration
-from watercraft_control.core.calibration import SIDES
 from watercraft_control.core.switch_drive import DEFAULT_COUNT_OFFSET_STEPS
-from watercraft_control.core.switch_drive import to_wire
+from watercraft_control.core.switch_drive import off_counts_on_wire
 from watercraft_control.sim.stepper_sim import StepperSimulator
 
 
@@ -64,8 +63,7 @@ class ThrustRig:
         # as on the wire: the drive's count offset added
         drive = self.node.drive
         offset = drive.count_offset_steps if drive is not None else DEFAULT_COUNT_OFFSET_STEPS
-        self.off_targets = {self.sim.truth.switch(s).axis:
-                            to_wire(self.sim.truth.switch(s).target(0), offset) for s in SIDES}
+        self.off_targets = off_counts_on_wire(self.sim.truth, offset)
 
     def spin_until(self, predicate, timeout_s, description='condition'):
         from watercraft_msgs_py.testing import spin_until
