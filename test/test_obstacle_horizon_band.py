@@ -62,6 +62,19 @@ def test_a_ship_rising_above_the_horizon_is_found_and_the_search_below_misses_it
     assert found[0].range_m > 500.0 and not found[0].danger
 
 
+def test_a_hull_above_a_line_placed_at_the_foot_of_the_haze_is_found():
+    # Under haze the line is the end of the sky's ramp, and the far sea's edge, on which
+    # distant hulls stand, lies above it: 6 % of the height here.
+    lift = int(0.06 * H)
+    img = hazy_sea(5)
+    img[HORIZON_ROW - lift - 12:HORIZON_ROW - lift, 300:340] = 160.0
+    grey = as_u8(img)
+    found = ObstacleDetector().detect(grey, flat_horizon(), CAMERA).obstacles
+    assert [abs(o.bbox[0] - 300) <= 2 for o in found] == [True]
+    assert ObstacleDetector(band_foot_above=0.05).detect(grey, flat_horizon(),
+                                                         CAMERA).obstacles == []
+
+
 def test_a_bird_in_the_sky_and_an_empty_horizon_give_nothing():
     img = hazy_sea(1)
     img[120:128, 200:214] = 90.0          # a bird, 70 rows above the horizon

@@ -24,6 +24,7 @@ from watercraft_vision.core.obstacles.rules import dark_bodies
 from watercraft_vision.core.obstacles.rules import is_faint
 from watercraft_vision.core.obstacles.rules import is_glint_field
 from watercraft_vision.core.obstacles.rules import water_range
+from watercraft_vision.core.obstacles.wakes import hull_of_wake
 from watercraft_vision.core.tiled_sweep import tiled_sweep
 
 
@@ -328,6 +329,9 @@ class ObstacleDetector:
                                             camera_height_m)
         if p.min_edge_grey > 0 and boxes:
             boxes = [b for b in boxes if not is_faint(b, raw, region_s, p.min_edge_grey)]
+        if p.wake_min_aspect > 0 and boxes:
+            boxes = [hull_of_wake(b, mask, p.wake_min_aspect, p.wake_tall_share,
+                                  p.wake_max_hull_share) for b in boxes]
         if p.horizon_objects and horizon is not None and getattr(horizon, 'found', False):
             mask, boxes = self._add_horizon_objects(small, mask, boxes, horizon, f, hull)
         boxes = self._persistent(mask, boxes)

@@ -86,6 +86,12 @@ class ObstacleParams:
         Candidates in the water (boundary sweep, dark bodies) whose 95th percentile of the
         Sobel magnitude is below this (grey levels per pixel) are dropped
         (``rules.is_faint``); 0 = no such test.
+    wake_min_aspect : float
+        Candidates at least this many times wider than high are looked at as a boat merged
+        with its wake, and cut to the hull when their tall part is short
+        (``wakes.hull_of_wake``); 0 = no such test.
+    wake_tall_share, wake_max_hull_share
+        See ``wakes.hull_of_wake`` (its ``tall_share``, ``max_hull_share``).
     horizon_objects : bool
         Also search a band along the horizon for hulls and sails rising above it
         (``horizon_band.horizon_objects``).
@@ -131,13 +137,16 @@ class ObstacleParams:
     range_tail: float = 0.05
     range_margin: float = 0.7
     min_edge_grey: float = 15.0
+    wake_min_aspect: float = 4.0
+    wake_tall_share: float = 0.6
+    wake_max_hull_share: float = 0.5
     horizon_objects: bool = True
-    band_up: float = 0.12
+    band_up: float = 0.14
     band_down: float = 0.02
     band_k_sigma: float = 4.0
     band_min_contrast: float = 5.0
     band_window: float = 0.08
-    band_foot_above: float = 0.05
+    band_foot_above: float = 0.07
     band_max_width: float = 0.3
     band_min_area_px: int = 100
     band_min_height_px: int = 5
@@ -178,7 +187,7 @@ class ObstacleParams:
         preset = dict(variant='faithful', scales=THESIS_SCALES, bins=255, max_width=None,
                       horizon_margin_px=2.0, min_rise_bins=0.0, min_area_px=1, merge_px=0,
                       persistence_of='mask', dark_bodies=False, glint_max_share=0.0,
-                      horizon_objects=False, min_edge_grey=0.0)
+                      horizon_objects=False, min_edge_grey=0.0, wake_min_aspect=0.0)
         preset.update(overrides)
         return cls(**preset)
 
