@@ -75,6 +75,17 @@ def test_a_hull_above_a_line_placed_at_the_foot_of_the_haze_is_found():
                                                          CAMERA).obstacles == []
 
 
+def test_a_seam_a_few_rows_high_on_the_line_is_not_a_hull():
+    img = hazy_sea(6)
+    img[HORIZON_ROW - 5:HORIZON_ROW, 200:260] = 150.0        # 5 rows: 1 % of the height
+    img[HORIZON_ROW - 12:HORIZON_ROW, 400:440] = 150.0       # 12 rows: a hull
+    grey = as_u8(img)
+    found = ObstacleDetector().detect(grey, flat_horizon(), CAMERA).obstacles
+    assert [abs(o.bbox[0] - 400) <= 2 for o in found] == [True]
+    seams_too = ObstacleDetector(band_min_box_height=0.0).detect(grey, flat_horizon(), CAMERA)
+    assert sorted(abs(o.bbox[0] - 200) <= 2 for o in seams_too.obstacles) == [False, True]
+
+
 def test_a_bird_in_the_sky_and_an_empty_horizon_give_nothing():
     img = hazy_sea(1)
     img[120:128, 200:214] = 90.0          # a bird, 70 rows above the horizon

@@ -371,7 +371,7 @@ class ObstacleDetector:
             grey_u8, rows, p.band_up, p.band_down, p.band_k_sigma, p.band_min_contrast,
             p.band_window, p.band_foot_above, p.band_max_width, p.band_min_area_px,
             p.band_min_height_px, clutter_max=p.band_clutter_max, merge_px=p.merge_px,
-            clutter_count=p.band_clutter_count)
+            clutter_count=p.band_clutter_count, min_box_height=p.band_min_box_height)
         if hull is not None and found:
             hull_s = cv2.resize(hull.astype(np.uint8), (small.shape[1], small.shape[0]),
                                 interpolation=cv2.INTER_NEAREST) > 0

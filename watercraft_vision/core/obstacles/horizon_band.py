@@ -84,7 +84,7 @@ def row_residual(band, valid, window_px, column_step=4):
 def horizon_objects(grey, horizon_rows, up=0.12, down=0.02, k_sigma=4.0, min_contrast=5.0,
                     window=0.08, foot_above=0.05, max_width=0.3, min_area_px=60,
                     min_height_px=5, clutter_window=0.1, clutter_max=0.05, merge_px=6,
-                    clutter_count=0):
+                    clutter_count=0, min_box_height=0.0):
     """Boxes of objects standing on the horizon line (working resolution).
 
     Parameters
@@ -120,6 +120,10 @@ def horizon_objects(grey, horizon_rows, up=0.12, down=0.02, k_sigma=4.0, min_con
         After merging, a box with at least this many other boxes within
         ``clutter_window`` W stands in a row of fixed things (lamp posts on a bridge,
         buildings of a waterfront); 0 = no such test.
+    min_box_height : float
+        After merging, boxes lower than this share of H are dropped: the seams of haze
+        layers and strips of compression blocks along the line are a few rows high, a
+        hull the camera can tell from them is taller (0 = no such test).
 
     Returns
     -------
@@ -170,4 +174,5 @@ def horizon_objects(grey, horizon_rows, up=0.12, down=0.02, k_sigma=4.0, min_con
         centres = np.array([b[0] + b[2] / 2.0 for b in boxes])
         near = (np.abs(centres[:, None] - centres[None, :]) <= reach).sum(axis=1) - 1
         boxes = [b for b, n in zip(boxes, near) if n < clutter_count]
-    return boxes, mask
+    # After the clutter count: a row of small things on a waterfront is still clutter.
+    return [b for b in boxes if b[3] >= min_box_height * h], mask

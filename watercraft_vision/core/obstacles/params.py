@@ -97,7 +97,7 @@ class ObstacleParams:
         (``horizon_band.horizon_objects``).
     band_up, band_down, band_k_sigma, band_min_contrast, band_window, band_foot_above,
     band_max_width, band_min_area_px, band_min_height_px, band_clutter_max,
-    band_clutter_count
+    band_clutter_count, band_min_box_height
         See ``horizon_band.horizon_objects`` (its ``up``, ``down``, ``k_sigma``, ...).
     hull_polygon : tuple of (x, y)
         The boat's own hull (or anything fixed in view) as a polygon in fractions of the
@@ -152,6 +152,7 @@ class ObstacleParams:
     band_min_height_px: int = 5
     band_clutter_max: float = 0.1
     band_clutter_count: int = 3
+    band_min_box_height: float = 0.012
     hull_polygon: tuple = ()
     danger_range_m: float = 30.0
 
