@@ -37,6 +37,8 @@
     persistence_n: 3            # ... of the last n frames (rejects wave glints)
     scan_beams: 181             # beams of vision/obstacle_scan across the field of view
     frame_buffer: 5             # PSI frames waiting for their horizon (matched by stamp)
+    use_water_mask: false       # true: search water_node's vision/water_mask, not all below
+                                #   the horizon (frames then wait for their mask)
     heading_timeout_s: 2.0      # s; an older compass heading gives no vision/obstacles_enu
     allow_runtime_changes: false  # true: all but frame_buffer may change while running
 

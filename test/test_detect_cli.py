@@ -119,6 +119,21 @@ def test_detect_json_against_a_synthetic_scene(tmp_path):
     assert record['scale'] > 0 and record['threshold'] > 0
 
 
+def test_detect_obstacles_in_the_water_models_mask(tmp_path):
+    scene = make_scene(2, 320, 240, k1=0.0, sun_glint=0.0, camera_height_m=1.5, obstacles=[
+        ObstacleSpec('boat', math.radians(8.0), 35.0),
+        ObstacleSpec('buoy', math.radians(-10.0), 20.0)])
+    image = tmp_path / 'scene.png'
+    cv2.imwrite(str(image), scene.image_rgb[:, :, ::-1])
+    out = tmp_path / 'pred.jsonl'
+    assert main(['detect', str(image), '--out', str(out), '--camera-height-m', '1.5',
+                 '--obstacles-in-water', '--quiet']) == 0
+    (record,) = read_lines(out)
+    bearings = sorted(o['bearing_rad'] for o in record['obstacles'])
+    expected = sorted(o['bearing_rad'] for o in scene.truth['obstacles'])
+    assert np.allclose(bearings, expected, atol=math.radians(0.5))
+
+
 def test_detect_bag_camera_topic(tmp_path):
     bag = os.path.join(REPO, 'bags', 'calm_clear')
     if not os.path.isdir(bag):

@@ -41,6 +41,7 @@ class Rig(Node):
         self.pub_horizon = self.create_publisher(PolygonStamped, topics.HORIZON, 10)
         self.pub_info = self.create_publisher(CameraInfo, topics.CAMERA_INFO, LATCHED_QOS)
         self.pub_heading = self.create_publisher(Float64, topics.HEADING_DEG, 10)
+        self.pub_water = self.create_publisher(Image, topics.WATER_MASK, 10)
         self.got = {name: [] for name in ('mask', 'poses', 'scan', 'enu', 'diag')}
         for name, topic, kind in (('mask', topics.OBSTACLE_MASK, Image),
                                   ('poses', topics.OBSTACLES, PoseArray),
@@ -61,6 +62,11 @@ class Rig(Node):
         msg.header.stamp.sec = sec
         msg.polygon.points = [Point32(x=0.0, y=row, z=0.0), Point32(x=W - 1.0, y=row, z=0.0)]
         self.pub_horizon.publish(msg)
+
+    def water(self, mask, sec):
+        msg = array_to_image(mask, 'mono8', msg=Image())
+        msg.header.stamp.sec = sec
+        self.pub_water.publish(msg)
 
 
 def boat_image():
@@ -187,6 +193,51 @@ def test_bad_inputs_are_counted_and_skipped(rig, executor):
     assert report.level >= 1 and report.values['frames_processed'] >= 1
     status = rig_node.got['diag'][-1].status[0]
     assert status.name == 'watercraft: obstacle_node'
+
+
+def test_with_use_water_mask_a_frame_waits_for_its_mask_and_is_searched_inside_it(
+        executor, ros_context):
+    node = ObstacleNode(context=ros_context, parameter_overrides=[
+        Parameter('use_water_mask', value=True), Parameter('persistence_k', value=1),
+        Parameter('persistence_n', value=1)])
+    rig_node = Rig(ros_context)
+    executor.add_node(node)
+    executor.add_node(rig_node)
+    try:
+        spin_until(executor, lambda: rig_node.pub_water.get_subscription_count() > 0
+                   and rig_node.pub_psi.get_subscription_count() > 0
+                   and rig_node.pub_horizon.get_subscription_count() > 0, 10.0, 'discovery')
+        grey = boat_image()
+        water = np.zeros((H, W), np.uint8)
+        water[int(HORIZON_ROW) + 3:] = 255
+        # Frame and horizon alone are not enough: the frame waits for its mask.
+        rig_node.psi(grey, 1)
+        rig_node.horizon(1)
+        spin_until(executor, lambda: node._frames and node._horizons, 5.0, 'buffered')
+        assert rig_node.got['poses'] == []
+        rig_node.water(water, 1)
+        spin_until(executor, lambda: rig_node.got['poses'], 10.0, 'poses after the mask')
+        assert len(rig_node.got['poses'][-1].poses) == 1
+        # Water that leaves out the boat's columns: nothing to find there.
+        water[:, :BOX[0] + BOX[2] + 20] = 0
+        rig_node.water(water, 2)
+        rig_node.horizon(2)
+        rig_node.psi(grey, 2)
+        spin_until(executor, lambda: len(rig_node.got['poses']) >= 2, 10.0, 'second frame')
+        assert rig_node.got['poses'][-1].poses == []
+        # A mask of the wrong size is reported and the frame searched below the horizon.
+        rig_node.water(np.zeros((10, 10), np.uint8), 3)
+        rig_node.psi(grey, 3)
+        rig_node.horizon(3)
+        spin_until(executor, lambda: len(rig_node.got['poses']) >= 3, 10.0, 'third frame')
+        assert len(rig_node.got['poses'][-1].poses) == 1
+        assert 'bad_water_mask' in node._errors.counts
+        assert node.health().values['water_mask'] == '2 used'
+    finally:
+        executor.remove_node(node)
+        executor.remove_node(rig_node)
+        node.destroy_node()
+        rig_node.destroy_node()
 
 
 def test_a_parameter_change_is_refused_unless_allowed_and_then_takes_effect(ros_context):

@@ -79,6 +79,9 @@ PARAMETERS = NodeParameters('obstacle_node', (
     Param('scan_beams', 181, 'Beams of vision/obstacle_scan', low=1, high=10000),
     Param('frame_buffer', 5, 'PSI frames kept while waiting for their horizon',
           low=1, high=1000, change=STARTUP),
+    Param('use_water_mask', False, 'Search the water mask of water_node (vision/water_mask) '
+          'instead of everything below the horizon; frames wait for their mask',
+          change=STARTUP),
     Param('heading_timeout_s', 2.0, 'Heading older than this is not used (s)',
           low=0.0, high=3600.0, low_open=True, change=GUARDED),
 ), check=detector_for)
@@ -99,6 +102,8 @@ class ObstacleNode(Node):
     camera/camera_info : sensor_msgs/CameraInfo (reliable, volatile: works with latched and
         volatile publishers)
     compass/heading_deg : std_msgs/Float64 (best effort, depth 10; optional)
+    vision/water_mask : sensor_msgs/Image (mono8, non-zero = water; best effort, depth 10,
+        matched by stamp like the horizon; only with ``use_water_mask``)
 
     Publishes
     ---------
@@ -120,7 +125,10 @@ class ObstacleNode(Node):
     default), bins (0 = the variant's), persistence_k / persistence_n (2 / 3),
     scan_beams (181), heading_timeout_s (2.0): read only while running unless
     ``allow_runtime_changes`` (then a change rebuilds the detector, whose persistence
-    starts afresh); frame_buffer (5 PSI frames waiting for their horizon), read only.
+    starts afresh); frame_buffer (5 PSI frames waiting for their horizon) and
+    use_water_mask (False: the search region is everything below the horizon, measured
+    better on the real box sets; True: the water mask of water_node, with its holes, and a
+    frame waits for its mask), read only.
     """
 
     PARAMETERS = PARAMETERS
@@ -134,8 +142,11 @@ class ObstacleNode(Node):
         self._apply_parameters(self.params, frozenset(self.params))
         self._buffer = self.params['frame_buffer']
 
+        self._use_water = self.params['use_water_mask']
         self._frames = OrderedDict()     # stamp -> Image waiting for its horizon
         self._horizons = OrderedDict()   # stamp -> PolygonStamped waiting for its frame
+        self._masks = OrderedDict()      # stamp -> water mask Image waiting for its frame
+        self._masks_used = 0
         self._camera_info = None
         self._heading = None             # (degrees, receive time in ns)
         self._processed = 0
@@ -156,6 +167,9 @@ class ObstacleNode(Node):
                                  CAMERA_INFO_SUB_QOS)
         self.create_subscription(Float64, topics.HEADING_DEG, self.heading_callback,
                                  TOLERANT_SUB_QOS)
+        if self._use_water:
+            self.create_subscription(Image, topics.WATER_MASK, self.water_mask_callback,
+                                     TOLERANT_SUB_QOS)
         self.create_timer(1.0, self.diagnostics_callback)
 
     def _apply_parameters(self, values, changed):
@@ -189,28 +203,40 @@ class ObstacleNode(Node):
 
     def psi_callback(self, msg):
         key = _stamp_key(msg.header)
-        horizon = self._horizons.pop(key, None)
-        if horizon is not None:
-            self._process(msg, horizon)
-            return
         self._frames[key] = msg
         while len(self._frames) > self._buffer:
             self._frames.popitem(last=False)
             self._unmatched += 1
+        self._release(key)
 
     def horizon_callback(self, msg):
         key = _stamp_key(msg.header)
-        frame = self._frames.pop(key, None)
-        if frame is not None:
-            # Frames older than this one will not get their horizon any more.
-            for old in [k for k in self._frames if k < key]:
-                del self._frames[old]
-                self._unmatched += 1
-            self._process(frame, msg)
-            return
         self._horizons[key] = msg
         while len(self._horizons) > 4 * self._buffer:
             self._horizons.popitem(last=False)
+        self._release(key)
+
+    def water_mask_callback(self, msg):
+        key = _stamp_key(msg.header)
+        self._masks[key] = msg
+        while len(self._masks) > 4 * self._buffer:
+            self._masks.popitem(last=False)
+        self._release(key)
+
+    def _release(self, key):
+        """Process the frame of ``key`` once every input of that stamp has arrived."""
+        if key not in self._frames or key not in self._horizons:
+            return
+        if self._use_water and key not in self._masks:
+            return
+        frame = self._frames.pop(key)
+        horizon = self._horizons.pop(key)
+        mask = self._masks.pop(key, None)
+        # Inputs come in stamp order: older frames will not be completed any more.
+        for old in [k for k in self._frames if k < key]:
+            del self._frames[old]
+            self._unmatched += 1
+        self._process(frame, horizon, mask)
 
     # -- processing ------------------------------------------------------------------------
 
@@ -223,7 +249,24 @@ class ObstacleNode(Node):
                       f'image is {width}x{height}; using horizontal_fov_deg')
         return CameraModel.from_fov(width, height, self._fov)
 
-    def _process(self, image_msg, horizon_msg):
+    def _water_region(self, mask_msg, shape):
+        """The water mask of a frame as a bool array, or None (searched below the horizon)."""
+        if mask_msg is None:
+            return None
+        try:
+            mask = image_to_array(mask_msg)
+        except ImageFormatError as exc:
+            self._bad('bad_water_mask', f'water mask unusable, searching below the horizon: '
+                      f'{exc}')
+            return None
+        if mask.ndim != 2 or mask.shape != shape:
+            self._bad('bad_water_mask', f'water mask of shape {mask.shape} for a frame of '
+                      f'{shape}: searching below the horizon')
+            return None
+        self._masks_used += 1
+        return mask > 0
+
+    def _process(self, image_msg, horizon_msg, mask_msg=None):
         from watercraft_vision.core.horizon import horizon_from_points
         try:
             grey = image_to_array(image_msg)
@@ -239,9 +282,11 @@ class ObstacleNode(Node):
                if math.isfinite(p.x) and math.isfinite(p.y)]
         horizon = horizon_from_points(pts, w, h)
         camera = self._camera_for(w, h)
+        water = self._water_region(mask_msg, (h, w))
         t0 = self.get_clock().now().nanoseconds
         try:
-            result = self._detector.detect(grey, horizon, camera, self._height)
+            result = self._detector.detect(grey, horizon, camera, self._height,
+                                           water_mask=water)
         except (ValueError, FloatingPointError) as exc:
             self._bad('detect_failed', f'obstacle step failed on a frame: {exc}')
             return
@@ -320,6 +365,7 @@ class ObstacleNode(Node):
             'camera_info': 'yes' if self._camera_info is not None else 'no (fov)',
             'heading': 'fresh' if self._fresh_heading() is not None else 'none',
             'variant': self._detector.variant,
+            'water_mask': f'{self._masks_used} used' if self._use_water else 'off',
         })
         report.values.update(self._errors.as_values())
         if self._last_frame_ns is None:
@@ -328,6 +374,9 @@ class ObstacleNode(Node):
             age = (self.get_clock().now().nanoseconds - self._last_frame_ns) / 1e9
             if age > 5.0:
                 report.escalate(STALE, f'no frame for {age:.0f} s')
+        if self._use_water and self._masks_used == 0 and self._unmatched:
+            report.escalate(WARN, f'use_water_mask is on and no {topics.WATER_MASK} has '
+                            'come with a frame (is water_node running?)')
         if self._errors.total:
             report.escalate(WARN, f'{self._errors.total} bad inputs skipped')
         if report.level == OK:

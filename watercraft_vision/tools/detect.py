@@ -44,6 +44,9 @@ def register(subparsers):
                    default='improved',
                    help='water edge from the sky/shore/water model (improved, faithful) or '
                    "the thesis's chain (the horizon lowered to obstacle feet)")
+    p.add_argument('--obstacles-in-water', action='store_true',
+                   help="search obstacles in the water model's mask and its blobs, not "
+                   'everything below the horizon (as obstacle_node with use_water_mask)')
     p.add_argument('--camera-height-m', type=float, default=1.0)
     p.add_argument('--horizontal-fov-deg', type=float, default=60.0,
                    help='field of view used without CameraInfo')
@@ -184,6 +187,7 @@ def run_detect(args):
                     'candidates': args.candidates, 'temporal': not args.no_temporal},
         'detect_obstacles': not args.no_obstacles,
         'water': {'variant': args.water_variant},
+        'obstacles_in_water': args.obstacles_in_water,
         'camera_height_m': args.camera_height_m,
         'horizontal_fov_deg': args.horizontal_fov_deg,
     }
