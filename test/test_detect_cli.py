@@ -91,12 +91,18 @@ def test_eval_dispatches_box_datasets(tmp_path, capsys):
     assert report['recall'] == 1.0 and report['precision'] == 0.5
 
 
-def test_detect_json_against_a_synthetic_scene(tmp_path):
+def boat_and_buoy_scene(tmp_path):
+    """A rendered scene with a boat and a buoy, written as a PNG: (scene, path)."""
     scene = make_scene(2, 320, 240, k1=0.0, sun_glint=0.0, camera_height_m=1.5, obstacles=[
         ObstacleSpec('boat', math.radians(8.0), 35.0),
         ObstacleSpec('buoy', math.radians(-10.0), 20.0)])
     image = tmp_path / 'scene.png'
     cv2.imwrite(str(image), scene.image_rgb[:, :, ::-1])
+    return scene, image
+
+
+def test_detect_json_against_a_synthetic_scene(tmp_path):
+    scene, image = boat_and_buoy_scene(tmp_path)
     out = tmp_path / 'pred.jsonl'
     assert main(['detect', str(image), '--out', str(out), '--camera-height-m', '1.5',
                  '--horizontal-fov-deg', '60', '--quiet']) == 0
@@ -120,11 +126,7 @@ def test_detect_json_against_a_synthetic_scene(tmp_path):
 
 
 def test_detect_obstacles_in_the_water_models_mask(tmp_path):
-    scene = make_scene(2, 320, 240, k1=0.0, sun_glint=0.0, camera_height_m=1.5, obstacles=[
-        ObstacleSpec('boat', math.radians(8.0), 35.0),
-        ObstacleSpec('buoy', math.radians(-10.0), 20.0)])
-    image = tmp_path / 'scene.png'
-    cv2.imwrite(str(image), scene.image_rgb[:, :, ::-1])
+    scene, image = boat_and_buoy_scene(tmp_path)
     out = tmp_path / 'pred.jsonl'
     assert main(['detect', str(image), '--out', str(out), '--camera-height-m', '1.5',
                  '--obstacles-in-water', '--quiet']) == 0

@@ -202,26 +202,25 @@ class ObstacleNode(Node):
         self._heading = (frames.wrap_deg_360(value), self.get_clock().now().nanoseconds)
 
     def psi_callback(self, msg):
-        key = _stamp_key(msg.header)
-        self._frames[key] = msg
-        while len(self._frames) > self._buffer:
-            self._frames.popitem(last=False)
-            self._unmatched += 1
-        self._release(key)
+        self._unmatched += self._keep(self._frames, msg, self._buffer)
 
     def horizon_callback(self, msg):
-        key = _stamp_key(msg.header)
-        self._horizons[key] = msg
-        while len(self._horizons) > 4 * self._buffer:
-            self._horizons.popitem(last=False)
-        self._release(key)
+        self._keep(self._horizons, msg, 4 * self._buffer)
 
     def water_mask_callback(self, msg):
+        self._keep(self._masks, msg, 4 * self._buffer)
+
+    def _keep(self, store, msg, limit):
+        """Store an input by its stamp (the oldest beyond ``limit`` dropped), then release
+        its frame if that completed it; returns how many were dropped."""
         key = _stamp_key(msg.header)
-        self._masks[key] = msg
-        while len(self._masks) > 4 * self._buffer:
-            self._masks.popitem(last=False)
+        store[key] = msg
+        dropped = 0
+        while len(store) > limit:
+            store.popitem(last=False)
+            dropped += 1
         self._release(key)
+        return dropped
 
     def _release(self, key):
         """Process the frame of ``key`` once every input of that stamp has arrived."""
