@@ -30,6 +30,7 @@ PARTS = 4
 COVARIANCE_FLOOR = 1e-4    # variance floor per feature (features scaled to about [0, 1])
 PRIOR_FLOOR = 1e-4
 LOG_SHARE_FLOOR = -60.0     # e^-60 times the smallest prior stays a normal float32
+LOG_2PI = np.log(2.0 * np.pi)
 
 
 @dataclass
@@ -71,13 +72,14 @@ def normalise(parts):
     return parts / np.maximum(total, 1e-30)[..., None]
 
 
-def normalise_planes(planes):
+def normalise_planes(planes, out=None):
     """Divide (K, ...) planes by their sum over the parts (the first axis).
 
     A sum over a leading axis is an addition of whole planes, far cheaper in numpy than a
-    sum along a short last axis: EM keeps its fields as planes for that reason.
+    sum along a short last axis: EM keeps its fields as planes for that reason.  ``out``:
+    where to write (``planes`` itself for in place).
     """
-    return planes / np.maximum(planes.sum(axis=0), 1e-30)
+    return np.divide(planes, np.maximum(planes.sum(axis=0), 1e-30), out=out)
 
 
 def smooth_fields(fields, sigma):
@@ -105,8 +107,13 @@ def smooth_fields(fields, sigma):
     blurred = cv2.GaussianBlur(tall.reshape(-1, cols), (0, 0), sigma,
                                borderType=cv2.BORDER_REPLICATE)
     blurred = blurred.reshape(tall.shape)[:, pad:pad + rows]
-    bounds = np.cumsum([0] + counts)
-    return [np.ascontiguousarray(blurred[a:b]) for a, b in zip(bounds[:-1], bounds[1:])]
+    # Views into the one blurred image: callers read them or copy what they reshape.
+    out = []
+    start = 0
+    for count in counts:
+        out.append(blurred[start:start + count])
+        start += count
+    return out
 
 
 def band_priors(grid_shape, boundaries, sharpness_cells=1.5, outlier=0.05):
@@ -188,6 +195,16 @@ def quadratic_table(values):
     return table
 
 
+@functools.lru_cache(maxsize=8)
+def _second_moment_layout(d):
+    """For every entry (d, e) of a D x D matrix, its pair's place in the upper triangle
+    (``_pairs``), flattened, and the variance floor as a matrix: the same every call."""
+    rows, cols, position = _pairs(d)
+    symmetric = position.copy()
+    symmetric[cols, rows] = position[rows, cols]
+    return symmetric.ravel(), COVARIANCE_FLOOR * np.eye(d)
+
+
 def table_moments(table, weights_t, d):
     """Means (K, D) and covariances (K, D, D) of the cells under (K, N) weights.
 
@@ -198,12 +215,12 @@ def table_moments(table, weights_t, d):
     q = d * (d + 1) // 2
     counts = np.maximum(sums[:, -1], 1e-6)
     means = sums[:, q:q + d] / counts[:, None]
-    rows, cols, _ = _pairs(d)
-    second = np.empty((len(sums), d, d))
-    second[:, rows, cols] = sums[:, :q] / counts[:, None]
-    second[:, cols, rows] = second[:, rows, cols]
+    entries, floor = _second_moment_layout(d)
+    # Both triangles in one gather from the pairs' moments.
+    second = (sums[:, :q] / counts[:, None])[:, entries].reshape(len(sums), d, d)
     covs = second - means[:, :, None] * means[:, None, :]
-    return means, covs + COVARIANCE_FLOOR * np.eye(d)[None]
+    covs += floor
+    return means, covs
 
 
 @functools.lru_cache(maxsize=16)
@@ -235,15 +252,19 @@ def density_coefficients(d, means, covariances, dims=None):
     key = None if dims is None else tuple(int(i) for i in np.atleast_1d(dims))
     dims, products, pr, pc, weight, linear_rows, length = _coefficient_layout(d, key)
     m = len(dims)
-    means = means[:, dims]
-    covariances = covariances[:, dims[:, None], dims[None, :]]
+    if key is None:
+        # All features: the arrays as they are (a gather of every index would copy them).
+        means, covariances = np.ascontiguousarray(means), np.ascontiguousarray(covariances)
+    else:
+        means = means[:, dims]
+        covariances = covariances[:, dims[:, None], dims[None, :]]
     precision = np.linalg.inv(covariances)
     _, log_det = np.linalg.slogdet(covariances)
     coef = np.zeros((len(means), length))
     coef[:, products] = precision[:, pr, pc] * weight
     linear = (precision @ means[:, :, None])[:, :, 0]
     coef[:, linear_rows] = linear
-    coef[:, -1] = -0.5 * ((linear * means).sum(axis=1) + log_det + m * np.log(2.0 * np.pi))
+    coef[:, -1] = -0.5 * ((linear * means).sum(axis=1) + log_det + m * LOG_2PI)
     return coef
 
 
@@ -338,7 +359,7 @@ def fit(features, priors, params, structure=None, iterations=None, start=None):
     evidence = top = None
     for done in range(1, iterations + 1):
         log_like[:3] = table_log_densities(table, d, means, covs,
-                                           given=[0, 1] if conditional else None)
+                                           given=(0, 1) if conditional else None)
         top = log_like.max(axis=0)
         # Parts more than e^-60 below the best are left at that share: it changes no
         # posterior that float32 can tell apart, and keeps denormal numbers (each costing
@@ -356,11 +377,13 @@ def fit(features, priors, params, structure=None, iterations=None, start=None):
         # product (with the structural prior) is normalised, then the floor applied.
         smoothed_post, smoothed_prior = smooth_fields((new_post, prior_planes),
                                                       params.smoothing_cells)
+        # A fresh product, so normalised and floored in place.
         prior_planes = smoothed_post * smoothed_prior
         if structure_planes is not None:
             prior_planes *= structure_planes
-        prior_planes = normalise_planes(np.maximum(normalise_planes(prior_planes),
-                                                   PRIOR_FLOOR)).astype(np.float32, copy=False)
+        normalise_planes(prior_planes, out=prior_planes)
+        np.maximum(prior_planes, PRIOR_FLOOR, out=prior_planes)
+        normalise_planes(prior_planes, out=prior_planes)
         weights_t = smoothed_post[:3].reshape(3, n_cells)
         means, covs = table_moments(table, weights_t, d)
         if params.position_features:

@@ -20,6 +20,27 @@ WORK_WIDTH = 224           # px: the line is found on a copy this wide
 CANNY_LOW, CANNY_HIGH = 20, 60
 THETA_STEP_DEG = 0.5
 ORIENTATION_SLACK_DEG = 15.0
+PROBE_FACTOR = 2           # the line is first looked for with this many times the votes
+
+
+def most_voted_line(edges, threshold, max_tilt_deg):
+    """(rho, theta) of the Hough line with the most votes (more than ``threshold``) within
+    ``max_tilt_deg`` of horizontal, or None.
+
+    OpenCV returns every local maximum of the votes above the threshold, sorted by votes
+    (ties by their place in the accumulator), and sorting and copying out the thousands of
+    weak ones costs a fifth of the transform.  The first line is the same for any higher
+    threshold it passes, so the votes are first asked above PROBE_FACTOR times the
+    threshold, and again at the threshold itself only when no line reaches that (about
+    one frame in a hundred).
+    """
+    for attempt in (PROBE_FACTOR * threshold, threshold):
+        lines = cv2.HoughLines(edges, 1.0, math.radians(THETA_STEP_DEG), threshold=attempt,
+                               min_theta=math.radians(90.0 - max_tilt_deg),
+                               max_theta=math.radians(90.0 + max_tilt_deg))
+        if lines is not None and len(lines) > 0:
+            return tuple(float(v) for v in lines[0][0])
+    return None
 
 
 def strongest_line(grey, max_tilt_deg=30.0, work_width=WORK_WIDTH, halvings=None):
@@ -61,15 +82,10 @@ def strongest_line(grey, max_tilt_deg=30.0, work_width=WORK_WIDTH, halvings=None
     steep = cv2.compare(cv2.absdiff(dx, zero), cv2.multiply(cv2.absdiff(dy, zero), limit),
                         cv2.CMP_GT)
     edges = cv2.bitwise_and(edges, cv2.bitwise_not(steep))
-    w_small = small.shape[1]
-    lines = cv2.HoughLines(edges, 1.0, math.radians(THETA_STEP_DEG),
-                           threshold=max(10, w_small // 10),
-                           min_theta=math.radians(90.0 - max_tilt_deg),
-                           max_theta=math.radians(90.0 + max_tilt_deg))
-    if lines is None or len(lines) == 0:
+    line = most_voted_line(edges, max(10, small.shape[1] // 10), max_tilt_deg)
+    if line is None:
         return None
-    # Sorted by votes: the first is the strongest.
-    rho, theta = (float(v) for v in lines[0][0])
+    rho, theta = line
     sin_t, cos_t = math.sin(theta), math.cos(theta)
     x_small = (np.arange(width, dtype=np.float64) + 0.5) * scale - 0.5
     y_small = (rho - x_small * cos_t) / sin_t
