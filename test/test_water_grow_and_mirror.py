@@ -8,6 +8,7 @@ from test_water_model import draw_scene
 from watercraft_vision.core.water import WaterModel
 from watercraft_vision.core.water import WaterParams
 from watercraft_vision.core.water.grow import grow_water
+from watercraft_vision.core.water.grow import reached_upward
 from watercraft_vision.core.water.reflection import reflection_axis
 
 ROWS, COLS = 48, 64
@@ -103,3 +104,15 @@ def test_the_edge_stays_at_the_water_line_over_a_reflection():
     # without the mirror the reflected trees are shore and the edge drops to their foot
     blind = WaterModel(WaterParams.improved(reflection_min_score=0.0)).segment(img).edge_rows
     assert np.median(blind - 110) > 40
+
+
+def test_reached_upward_is_the_row_by_row_walk():
+    rng = np.random.default_rng(5)
+    for _ in range(500):
+        rows, cols = int(rng.integers(2, 12)), int(rng.integers(1, 6))
+        water = rng.random((rows, cols)) < rng.random()
+        smooth = rng.random((rows - 1, cols)) < rng.random()
+        walked = water.copy()
+        for r in range(rows - 2, -1, -1):
+            walked[r] |= walked[r + 1] & smooth[r]
+        assert np.array_equal(reached_upward(water, smooth), walked)

@@ -123,7 +123,7 @@ def band_priors(grid_shape, boundaries, sharpness_cells=1.5, outlier=0.05):
     ----------
     grid_shape : (int, int)
         (rows, cols).
-    boundaries : (2, cols) float ndarray
+    boundaries : (2, cols) float64 ndarray
         Per column, the sky/shore and shore/water boundary rows, in cells.
     sharpness_cells : float
         Width of the logistic step between two bands, cells.
@@ -137,12 +137,16 @@ def band_priors(grid_shape, boundaries, sharpness_cells=1.5, outlier=0.05):
         return 1.0 / (1.0 + np.exp(-(r - b[None, :]) / sharpness_cells))
 
     below_1, below_2 = step(boundaries[0]), step(boundaries[1])
-    sky = 1.0 - below_1
-    water = below_2
-    shore = np.clip(below_1 - below_2, 0.0, 1.0)
-    parts = np.stack([sky, shore, water], axis=-1) * (1.0 - outlier)
-    parts = np.concatenate([parts, np.full((rows, cols, 1), outlier)], axis=-1)
-    return normalise(np.maximum(parts, PRIOR_FLOOR)).astype(np.float32)
+    # Written into one array and floored in place (stacking, then appending the outlier,
+    # would copy it twice).
+    parts = np.empty((rows, cols, PARTS))
+    np.subtract(1.0, below_1, out=parts[:, :, SKY])
+    np.clip(below_1 - below_2, 0.0, 1.0, out=parts[:, :, SHORE])
+    parts[:, :, WATER] = below_2
+    parts[:, :, :OUTLIER] *= 1.0 - outlier
+    parts[:, :, OUTLIER] = outlier
+    np.maximum(parts, PRIOR_FLOOR, out=parts)
+    return normalise(parts).astype(np.float32)
 
 
 def log_densities(values_t, means, covariances):

@@ -41,9 +41,29 @@ def grow_water(colour, water, barrier, step):
         colour = colour[:, :, None]
     rows = water.shape[0]
     first = np.ceil(np.asarray(barrier, float) - 1e-6)
-    smooth = np.all(np.abs(np.diff(colour, axis=0)) <= step, axis=2)    # (rows - 1, cols)
+    # Per channel plane: a test over the short last axis costs several times as much.
+    steps = np.abs(np.diff(colour, axis=0)) <= step                   # (rows - 1, cols, C)
+    smooth = steps[:, :, 0].copy()
+    for channel in range(1, steps.shape[2]):
+        smooth &= steps[:, :, channel]
     smooth &= np.arange(rows - 1)[:, None] >= first[None, :]
+    return reached_upward(water, smooth)
+
+
+def reached_upward(water, smooth):
+    """``water`` and every cell above it joined to it through smooth steps only.
+
+    ``smooth[r]`` says whether the step between rows r and r + 1 may be crossed.  Cell r
+    is reached when the nearest water at or below row r + 1, row s, lies no lower than the
+    first step from row r down that may not be crossed (then every step from r to s may):
+    two running minima down the columns instead of a loop over the rows.
+    """
+    rows = water.shape[0]
+    index = np.arange(rows)[:, None]
+    # Sentinels: no water below (rows + 1) lies past no blocked step (rows).
+    nearest_water = np.minimum.accumulate(np.where(water, index, rows + 1)[::-1], axis=0)[::-1]
+    first_blocked = np.minimum.accumulate(np.where(smooth, rows, index[:-1])[::-1],
+                                          axis=0)[::-1]
     grown = water.copy()
-    for r in range(rows - 2, -1, -1):
-        grown[r] |= grown[r + 1] & smooth[r]
+    grown[:-1] |= nearest_water[1:] <= first_blocked
     return grown

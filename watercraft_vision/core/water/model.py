@@ -230,7 +230,7 @@ class WaterModel:
                                      model_table(features, p))
             start = (0.5 * (previous.means + fresh[0]),
                      0.5 * (previous.covariances + fresh[1]))
-        state = fit(features, priors.astype(np.float32), p, structure,
+        state = fit(features, priors.astype(np.float32, copy=False), p, structure,
                     p.warm_iterations if warm else p.iterations, start)
         posteriors = state.posteriors
         if two_regions:
