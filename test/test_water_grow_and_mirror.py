@@ -9,6 +9,7 @@ from watercraft_vision.core.water import WaterModel
 from watercraft_vision.core.water import WaterParams
 from watercraft_vision.core.water.grow import grow_water
 from watercraft_vision.core.water.grow import reached_upward
+from watercraft_vision.core.water.reflection import band_sums
 from watercraft_vision.core.water.reflection import reflection_axis
 
 ROWS, COLS = 48, 64
@@ -116,3 +117,14 @@ def test_reached_upward_is_the_row_by_row_walk():
         for r in range(rows - 2, -1, -1):
             walked[r] |= walked[r + 1] & smooth[r]
         assert np.array_equal(reached_upward(water, smooth), walked)
+
+
+@pytest.mark.parametrize('band', [8, 5])
+def test_band_sums_are_numpys_sums_to_the_bit(band):
+    rng = np.random.default_rng(6)
+    for scale in (1e-3, 1.0, 1e4):
+        values = (rng.normal(size=(97, 20 * band)) * scale).astype(np.float32)
+        for v in (values, values * values):
+            expected = v.reshape(97, 20, band).sum(axis=2)
+            got = band_sums(v, band)
+            assert got.dtype == expected.dtype and np.array_equal(got, expected)

@@ -190,7 +190,8 @@ def quadratic_table(values):
     """
     n, d = values.shape
     rows, cols, _ = _pairs(d)
-    columns = values.T
+    # Gathered from contiguous feature rows (from the transposed view, twice as slow).
+    columns = np.ascontiguousarray(values.T)
     # Written in place: stacking the parts would copy the whole table once more.
     table = np.empty((len(rows) + d + 1, n))
     np.multiply(columns[rows], columns[cols], out=table[:len(rows)])

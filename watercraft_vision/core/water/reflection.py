@@ -28,6 +28,25 @@ NEAR_ROWS = 4             # a band's own axis lies this close to the frame's (wo
 MIN_ENERGY = 64.0
 
 
+PAIRWISE_TERMS = 8       # numpy sums up to this many terms as a fixed tree (below)
+
+
+def band_sums(values, band):
+    """(rows, bands) sums of every ``band`` consecutive columns of (rows, bands * band) values.
+
+    numpy sums along a short last axis several times slower than it adds whole planes.
+    For bands of eight columns the planes are added in the order numpy's pairwise
+    summation uses for eight terms, ((a0 + a1) + (a2 + a3)) + ((a4 + a5) + (a6 + a7)),
+    so the sums are its own to the bit (a test holds them to it); other widths are left
+    to numpy.
+    """
+    grouped = values.reshape(values.shape[0], -1, band)
+    if band != PAIRWISE_TERMS:
+        return grouped.sum(axis=2)
+    a = [grouped[:, :, i] for i in range(band)]
+    return ((a[0] + a[1]) + (a[2] + a[3])) + ((a[4] + a[5]) + (a[6] + a[7]))
+
+
 def reflection_axis(grey, work_width=WORK_WIDTH, half_height=HALF_HEIGHT, band=BAND,
                     halvings=None):
     """The mirror axis of a frame and how clearly it mirrors.
@@ -66,9 +85,9 @@ def reflection_axis(grey, work_width=WORK_WIDTH, half_height=HALF_HEIGHT, band=B
     ab = np.zeros((n, bands * band), np.float32)
     for d in range(1, k + 1):
         ab += gx[k - d:k - d + n] * gx[k + d - 1:k + d - 1 + n]
-    ab = ab.reshape(n, bands, band).sum(axis=2)
+    ab = band_sums(ab, band)
     # aa, bb: the energies of the k rows above and below, as differences of running sums
-    energy = (gx * gx).reshape(small_h, bands, band).sum(axis=2)
+    energy = band_sums(gx * gx, band)
     running = np.vstack([np.zeros((1, bands), np.float64), np.cumsum(energy, axis=0)])
     aa = running[candidates] - running[candidates - k]
     bb = running[candidates + k] - running[candidates]
