@@ -235,15 +235,15 @@ def _coefficient_layout(d, dims):
     frame, so worked out once.
 
     Returns the features (array), the table rows of their products, the upper-triangle
-    entries of the precision that fill them and their weights (-1/2 on the diagonal, -1
-    off it: each product appears once), the table rows of the features and the table's
-    length.
+    entries of the precision that fill them (as places in the flattened precision) and
+    their weights (-1/2 on the diagonal, -1 off it: each product appears once), the table
+    rows of the features and the table's length.
     """
     dims = np.arange(d) if dims is None else np.asarray(dims)
     rows, _, position = _pairs(d)
     pr, pc, _ = _pairs(len(dims))
-    return (dims, position[dims[pr], dims[pc]], pr, pc, np.where(pr == pc, -0.5, -1.0),
-            len(rows) + dims, len(rows) + d + 1)
+    return (dims, position[dims[pr], dims[pc]], pr * len(dims) + pc,
+            np.where(pr == pc, -0.5, -1.0), len(rows) + dims, len(rows) + d + 1)
 
 
 def density_coefficients(d, means, covariances, dims=None):
@@ -254,8 +254,9 @@ def density_coefficients(d, means, covariances, dims=None):
     weights.  ``dims``: the densities of those features only (the marginal), default all
     ``d``.
     """
-    key = None if dims is None else tuple(int(i) for i in np.atleast_1d(dims))
-    dims, products, pr, pc, weight, linear_rows, length = _coefficient_layout(d, key)
+    key = dims if dims is None or isinstance(dims, tuple) else \
+        tuple(int(i) for i in np.atleast_1d(dims))
+    dims, products, entries, weight, linear_rows, length = _coefficient_layout(d, key)
     m = len(dims)
     if key is None:
         # All features: the arrays as they are (a gather of every index would copy them).
@@ -266,7 +267,7 @@ def density_coefficients(d, means, covariances, dims=None):
     precision = np.linalg.inv(covariances)
     _, log_det = np.linalg.slogdet(covariances)
     coef = np.zeros((len(means), length))
-    coef[:, products] = precision[:, pr, pc] * weight
+    coef[:, products] = precision.reshape(len(means), -1)[:, entries] * weight
     linear = (precision @ means[:, :, None])[:, :, 0]
     coef[:, linear_rows] = linear
     coef[:, -1] = -0.5 * ((linear * means).sum(axis=1) + log_det + m * LOG_2PI)
@@ -309,6 +310,11 @@ def model_values(features, params):
     return values if params.position_features else values[:, 2:]
 
 
+def model_dims(features, params):
+    """How many features ``model_values`` has (without converting them)."""
+    return features.values.shape[1] - (0 if params.position_features else 2)
+
+
 def model_table(features, params):
     """The ``quadratic_table`` of ``model_values``, computed once per frame (kept on it)."""
     key = bool(params.position_features)
@@ -339,8 +345,7 @@ def fit(features, priors, params, structure=None, iterations=None, start=None):
     MixtureState
     """
     rows, cols = features.grid_shape
-    values = model_values(features, params)
-    d = values.shape[1]
+    d = model_dims(features, params)
     table = model_table(features, params)
     n_cells = rows * cols
     # Fields as (part, row, col) planes (``normalise_planes``).
