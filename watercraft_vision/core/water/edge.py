@@ -132,40 +132,41 @@ def columns_to_grid(rows_px, grid_shape, height):
 
 
 def pixel_features(features, rows_px, columns, position_weight):
-    """Feature vectors (row, col, colour...) of full-resolution pixels, as the grid scales them.
+    """Features (row, col, colour...) of full-resolution pixels, as the grid scales them.
 
     ``rows_px`` (B, n) are the rows to take in each of the ``columns`` (n,); the result is
-    (B, n, features).
+    (features, B, n) float32: one plane per feature, the layout the densities read (so
+    written in place, not stacked and transposed).
     """
     height, width = features.shape
     g_rows, g_cols = features.grid_shape
-    r = (((rows_px + 0.5) * g_rows / height - 0.5) / (g_rows - 1) * position_weight
-         ).astype(np.float32)
-    c = (((columns + 0.5) * g_cols / width - 0.5) / (g_cols - 1) * position_weight
-         ).astype(np.float32)
-    c = np.broadcast_to(c[None, :], rows_px.shape)
-    pix = features.colour_in_band(rows_px, columns).astype(np.float32)
-    pix /= np.float32(255.0)
-    return np.concatenate([r[..., None], c[..., None], pix], axis=-1)
+    pix = features.colour_in_band(rows_px, columns)
+    x = np.empty((2 + pix.shape[-1],) + rows_px.shape, np.float32)
+    x[0] = (((rows_px + 0.5) * g_rows / height - 0.5) / (g_rows - 1) * position_weight)
+    x[1] = (((columns + 0.5) * g_cols / width - 0.5) / (g_cols - 1) * position_weight
+            ).astype(np.float32)[None, :]
+    np.divide(np.moveaxis(pix, -1, 0), np.float32(255.0), out=x[2:])
+    return x
 
 
 def water_log_ratio(x, state, features, log_outlier, conditional=False, shore='other'):
     """log p(x | water) - log sum over the other parts, from the colour and row marginals.
 
-    With ``conditional`` the densities are those of the colour given the position (as the
-    EM scored the cells).  ``shore``: 'other' (a part that is not water), 'water' (the
-    far water of an open sea) or 'none' (a two-region fit: left out).
+    ``x``: (features, ...) planes (``pixel_features``).  With ``conditional`` the
+    densities are those of the colour given the position (as the EM scored the cells).
+    ``shore``: 'other' (a part that is not water), 'water' (the far water of an open sea)
+    or 'none' (a two-region fit: left out).
     """
     index = features.colour_index
     with_position = state.means.shape[1] == len(features.names)
     if with_position:
         index = [0, 1] + index
     else:
-        x = x[..., 2:]
+        x = x[2:]
         index = [i - 2 for i in index]
     index = np.asarray(index)
     # float32 is ample here (the ratio is clipped to +-10) and halves the memory traffic.
-    columns = np.ascontiguousarray(x.reshape(-1, x.shape[-1]).T, dtype=np.float32)
+    columns = np.ascontiguousarray(x.reshape(len(x), -1), dtype=np.float32)
     means = state.means[:3][:, index]
     covs = state.covariances[:3][:, index[:, None], index[None, :]]
     logs = log_densities(columns, means, covs)
@@ -178,7 +179,7 @@ def water_log_ratio(x, state, features, log_outlier, conditional=False, shore='o
         water, others = logs[WATER], log_sum_exp(logs[0], outlier)
     else:
         water, others = logs[WATER], log_sum_exp(logs[0], logs[1], outlier)
-    return (water - others).reshape(x.shape[:-1])
+    return (water - others).reshape(x.shape[1:])
 
 
 def log_sum_exp(*logs):
@@ -251,7 +252,7 @@ def refine(edge_px, has_water, features, state, params, shore='other', highest=N
     prefix = np.vstack([np.zeros((1, len(columns)), np.float32), np.cumsum(ratio, axis=0)])
     cost = 2.0 * prefix
     if params.refine_gradient_weight > 0:
-        luma = x[..., 2] * np.float32(255.0)
+        luma = x[2] * np.float32(255.0)
         above = np.vstack([luma[:1], luma[:1], luma[:-2]])
         below = luma
         step = cv2.blur(np.abs(below - above), (3, 1), borderType=cv2.BORDER_REPLICATE)

@@ -158,10 +158,12 @@ class WaterModel:
         top = h if water_rows is None else np.minimum(h, water_rows[centres][None, :])
         y = (np.arange(rows)[:, None] + 0.5) * height / rows
         margin = self.params.horizon_margin * height
-        factor = np.ones((rows, cols, 4), np.float32)
-        factor[:, :, WATER] = np.where(y < top - margin, STRUCTURE_FLOOR, 1.0)
-        factor[:, :, SKY] = np.where(y > h + margin, STRUCTURE_FLOOR, 1.0)
-        return factor
+        # Written as (part, row, col) planes, EM's own layout, and handed over as their
+        # (row, col, part) view: EM then takes the planes as they are, without a copy.
+        planes = np.ones((4, rows, cols), np.float32)
+        planes[WATER] = np.where(y < top - margin, STRUCTURE_FLOOR, 1.0)
+        planes[SKY] = np.where(y > h + margin, STRUCTURE_FLOOR, 1.0)
+        return np.moveaxis(planes, 0, -1)
 
     def segment(self, image, *, encoding=None, psi=None, horizon=None):
         """Find the free water in the next frame.
