@@ -332,3 +332,22 @@ def test_is_faint_asks_for_a_step_of_about_twice_the_floor():
         grad = sobel_magnitude(img)
         assert is_faint((25, 15, 30, 30, 0), grad, region, 25.0) is faint
     assert not is_faint((25, 15, 30, 30, 0), grad, np.zeros((60, 80), bool), 25.0)
+
+
+def test_is_faint_decides_as_the_quantile_of_the_box_does():
+    # Counting the values below the floor decides as np.quantile would, floors on and
+    # between the values themselves included (the interpolated case falls back to it).
+    from watercraft_vision.core.obstacles import is_faint
+    rng = np.random.default_rng(5)
+    for trial in range(200):
+        h, w = rng.integers(1, 12, size=2)
+        grad = np.round(rng.gamma(1.5, 8.0, (h, w)), int(trial % 3)).astype(np.float32)
+        region = rng.random((h, w)) < 0.8
+        if trial % 7 == 0:
+            grad[rng.random((h, w)) < 0.1] = np.nan
+        values = grad[region]
+        floors = [15.0, 0.0, 1e9] + ([float(rng.choice(values))] if values.size else [])
+        for floor in floors:
+            for q in (0.95, 0.5, 1.0, 0.0):
+                expected = bool(values.size) and float(np.quantile(values, q)) < floor
+                assert is_faint((0, 0, w, h, 0), grad, region, floor, q) is expected

@@ -1,8 +1,9 @@
 """Connected components of binary masks: labels, boxes and areas, and grouped edge boxes.
 
 The obstacle detector, the horizon's Algorithm 2 and the overlay all label masks of sparse
-edge pixels; ``component_stats`` gives OpenCV's statistics from the foreground pixels only,
-which on those masks is several times faster than ``cv2.connectedComponentsWithStats``.
+edge pixels; ``component_stats`` gives OpenCV's statistics from the foreground's bounding box
+only, which on those masks is several times faster than ``cv2.connectedComponentsWithStats``
+of the whole image.
 """
 
 from __future__ import annotations
@@ -45,27 +46,17 @@ def component_stats(binary: ArrayLike,
     cols = np.flatnonzero(src[rows[0]:rows[-1] + 1].any(axis=0))
     # Label only the foreground's bounding box, started on an even row and column: OpenCV
     # scans in 2 x 2 blocks, so that crop numbers the components exactly as the whole
-    # image would, at a fraction of the cost on sparse edge masks.
+    # image would, at a fraction of the cost on sparse edge masks; its statistics are
+    # those of the whole image but for the offset and the background's.
     r0, c0 = int(rows[0]) & ~1, int(cols[0]) & ~1
     r1, c1 = int(rows[-1]) + 1, int(cols[-1]) + 1
-    count, crop = cv2.connectedComponents(np.ascontiguousarray(src[r0:r1, c0:c1]),
-                                          connectivity=connectivity)
+    count, crop, crop_stats, _ = cv2.connectedComponentsWithStats(
+        np.ascontiguousarray(src[r0:r1, c0:c1]), connectivity=connectivity)
     labels[r0:r1, c0:c1] = crop
-    stats = np.zeros((count, 5), np.int64)
-    ys, xs = np.nonzero(crop)
-    lab = crop[ys, xs]
-    ys += r0
-    xs += c0
-    order = np.argsort(lab, kind='stable')
-    lab, ys, xs = lab[order], ys[order], xs[order]
-    starts = np.flatnonzero(np.r_[True, lab[1:] != lab[:-1]])
-    ids = lab[starts]
-    x0, x1 = np.minimum.reduceat(xs, starts), np.maximum.reduceat(xs, starts)
-    y0, y1 = np.minimum.reduceat(ys, starts), np.maximum.reduceat(ys, starts)
-    stats[ids, 0], stats[ids, 1] = x0, y0
-    stats[ids, 2], stats[ids, 3] = x1 - x0 + 1, y1 - y0 + 1
-    stats[ids, 4] = np.diff(np.r_[starts, lab.size])
-    stats[0] = (0, 0, w, h, src.size - lab.size)
+    stats = crop_stats.astype(np.int64)
+    stats[1:, cv2.CC_STAT_LEFT] += c0
+    stats[1:, cv2.CC_STAT_TOP] += r0
+    stats[0] = (0, 0, w, h, src.size - int(stats[1:, cv2.CC_STAT_AREA].sum()))
     return count, labels, stats
 
 

@@ -64,7 +64,7 @@ def otsu_split_rows(hist: np.ndarray) -> np.ndarray:
     Parameters
     ----------
     hist : (T, B) ndarray
-        One histogram (counts) per row.
+        One histogram (non-negative counts) per row.
 
     Returns
     -------
@@ -77,24 +77,26 @@ def otsu_split_rows(hist: np.ndarray) -> np.ndarray:
     the cost is in the two cumulative sums, which run bin by bin over a transposed copy
     (``cumulative_columns``) and only up to the last bin any row occupies (beyond a row's
     last occupied bin its sums, and so its between-class variances, stop changing, and the
-    first maximum never lies there).
+    first maximum never lies there).  The counts are exact in float32 (the tile sweep
+    hands them over as float32 already); a row holds fewer than two occupied bins exactly
+    when its largest count is its total.
     """
     if hist.shape[0] == 0 or hist.shape[1] < 2:
         return np.full(hist.shape[0], -1, np.intp)
-    hf = hist.astype(np.float32)
+    hf = hist.astype(np.float32, copy=False)
     total = hf.sum(axis=1, keepdims=True)
-    occupied = np.count_nonzero(hist, axis=1)
     centres = np.arange(hf.shape[1], dtype=np.float32)
-    used = np.flatnonzero(np.any(hist, axis=0))
+    used = np.flatnonzero(hf.max(axis=0) > 0)
     width = min(int(used[-1]) if used.size else 0, hf.shape[1] - 2) + 1
     with np.errstate(divide='ignore', invalid='ignore'):
+        p = hf / total
         # Each row's mean from the rows themselves: numpy's pairwise sum along a row.
-        mu_t = (hf / total * centres).sum(axis=1)
-        omega, mu = cumulative_columns(hf[:, :width], total[:, 0], centres[:width])
+        mu_t = (p * centres).sum(axis=1)
+        omega, mu = cumulative_columns(p[:, :width], centres[:width])
         between = between_variance(mu_t, omega, mu)
     between[~np.isfinite(between)] = -1.0
     k = np.argmax(cv2.transpose(between), axis=1)
-    k[(occupied < 2) | (total[:, 0] <= 0)] = -1
+    k[(hf.max(axis=1) >= total[:, 0]) | (total[:, 0] <= 0)] = -1
     return k
 
 
@@ -112,21 +114,26 @@ def between_variance(mu_t: np.ndarray, omega: np.ndarray, mu: np.ndarray) -> np.
     return np.divide(num, den, out=num)
 
 
-def cumulative_columns(counts: np.ndarray, total: np.ndarray,
+def cumulative_columns(p: np.ndarray,
                        centres: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-    """Cumulative sums of p = counts / total and of p * centres along each row, transposed.
+    """Cumulative sums of p and of p * centres along each row, transposed.
 
     The values of ``np.cumsum(p, axis=1).T`` and ``np.cumsum(p * centres, axis=1).T`` (the
     same float32 sums, bin after bin), as (B, T) arrays: one vector addition over all rows
     per bin, where numpy's accumulate along rows does not vectorise across them and costs
-    several times more on the tile sweep's (thousand, hundred) arrays.
+    several times more on the tile sweep's (thousand, hundred) arrays.  Both sums of a bin
+    lie side by side in one contiguous row of a (B, 2 T) buffer, so that each bin is one
+    addition of contiguous vectors, on views made once.
     """
-    acc = np.empty((2,) + counts.shape[::-1], np.float32)
-    np.divide(cv2.transpose(np.ascontiguousarray(counts)), total, out=acc[0])
-    np.multiply(acc[0], centres[:, None], out=acc[1])
-    for j in range(1, acc.shape[1]):
-        np.add(acc[:, j - 1], acc[:, j], out=acc[:, j])
-    return acc[0], acc[1]
+    rows, bins = p.shape
+    acc = np.empty((bins, 2, rows), np.float32)
+    acc[:, 0] = cv2.transpose(np.ascontiguousarray(p))
+    np.multiply(acc[:, 0], centres[:, None], out=acc[:, 1])
+    per_bin = list(acc.reshape(bins, 2 * rows))
+    add = np.add
+    for before, here in zip(per_bin, per_bin[1:]):
+        add(before, here, here)
+    return acc[:, 0], acc[:, 1]
 
 
 def threshold_otsu(image: Optional[ArrayLike] = None, nbins: int = 256, *,

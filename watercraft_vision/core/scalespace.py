@@ -202,14 +202,20 @@ def upper_inflection(thresholds: ArrayLike, min_rise: float = 0.0) -> Optional[i
 
 
 def prepare_gradient(gradient, mask):
+    """The gradient as float32 with non-finite values zeroed, and the mask as bool.
+
+    Both may be the caller's own arrays (the sweeps only read them).  A finite sum proves
+    every value finite at the cost of one reduction; a non-finite one (or an overflow)
+    leads to ``nan_to_num``, which leaves finite values as they are.
+    """
     gradient = require_grey(gradient, user='the scale-space sweep', dtype=None)
     grad = gradient.astype(np.float32, copy=False)
-    if not np.all(np.isfinite(grad)):
+    if not np.isfinite(grad.sum()):
         grad = np.nan_to_num(grad, nan=0.0, posinf=0.0, neginf=0.0)
     if mask is None:
         m = np.ones(grad.shape, bool)
     else:
-        m = np.asarray(mask).astype(bool)
+        m = np.asarray(mask).astype(bool, copy=False)
         if m.shape != grad.shape:
             raise ValueError(f'mask shape {m.shape} != gradient shape {grad.shape}')
     return grad, m

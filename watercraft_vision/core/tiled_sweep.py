@@ -161,7 +161,8 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
     # image then has no detail at that stride, and its histogram hardly changes.
     samples = {}
     n_act = active_ids.size
-    hists = np.empty((scales.size * n_act, bins), np.int64)
+    # Float32, the type Otsu's sums take the counts in (exact: a tile has < 2^24 pixels).
+    hists = np.empty((scales.size * n_act, bins), np.float32)
     blurred = []
     current = crop
     t_prev = 0.0
@@ -172,9 +173,9 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
         stride = 4 if t >= 8.0 else 2 if t >= 1.0 else 1
         if stride not in samples:
             samples[stride] = histogram_samples(grid, cm, active, inv_w, stride, bins)
-        flat, offsets, scale_px = samples[stride]
-        hists[j * n_act:(j + 1) * n_act] = tile_histograms(current, flat, offsets, scale_px,
-                                                           n_act, bins)
+        window, offsets, scale_px = samples[stride]
+        hists[j * n_act:(j + 1) * n_act] = tile_histograms(current, window, offsets,
+                                                           scale_px, n_act, bins)
     # All tiles at all scales in one pass: its cost is in its cumulative sums.
     k_act = otsu_split_rows(hists).reshape(scales.size, n_act)
     k_all = np.full((ntiles, scales.size), -1)
@@ -186,7 +187,7 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
         # decision (every share is <= 1, so max_share >= 1 never rejects a tile).
         upper_share = np.ones((ntiles, scales.size))
         for j, k_scale in enumerate(k_act):
-            cum = np.cumsum(hists[j * n_act:(j + 1) * n_act], axis=1)
+            cum = np.cumsum(hists[j * n_act:(j + 1) * n_act], axis=1, dtype=np.int64)
             total = np.maximum(cum[:, -1], 1)
             upper_share[active_ids, j] = np.where(
                 k_scale >= 0,
@@ -204,11 +205,14 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
             background[:] = overall
             if background_rows is not None and background_rows >= 0:
                 # Only rows holding active tiles: the others' background is never read.
+                # Tiles are numbered row by row, so a band of tile rows is a range of ids.
+                band = int(background_rows)
                 for row in np.unique(tile_rows[active]):
-                    near = ok & (np.abs(tile_rows - row) <= background_rows)
-                    if near.sum() >= 3:
-                        background[tile_rows == row] = column_quantile(traces[near],
-                                                                       background_quantile)
+                    lo, hi = max(row - band, 0) * ntx, (row + band + 1) * ntx
+                    near = traces[lo:hi][ok[lo:hi]]
+                    if near.shape[0] >= 3:
+                        background[row * ntx:(row + 1) * ntx] = column_quantile(
+                            near, background_quantile)
             ratio = traces / np.maximum(background, 1e-12)
             ratio[~ok] = 0.0
             persists = ratio[:, -1] >= (contrast_large if contrast_large else 0.0)
@@ -321,36 +325,46 @@ def histogram_samples(grid: TileGrid, cm: np.ndarray, active: np.ndarray, inv_w:
                       stride: int, bins: int):
     """The pixels one scale's tile histograms count: every ``stride``-th row and column.
 
-    Returns the pixels' flat indices into the crop (row-major, as a boolean mask of the
-    strided crop would take them), the first histogram cell of each pixel's tile (tiles
-    numbered among the active ones) and the tile's bins per gradient unit (float32).
+    Returns the sampled window of the crop (a pair of slices, the strided rows holding a
+    counted pixel), and per pixel of that window the first histogram cell of its tile
+    (tiles numbered among the active ones) and the tile's bins per gradient unit (float32).
+    Pixels not counted (outside the region or in an inactive tile) get the scale 0 and the
+    cells of one spare histogram after the active tiles' (``tile_histograms`` drops it), so
+    that a scale's values are read straight off the strided window, without a gather.
     Computed once per stride and reused by every scale of that stride.
     """
-    rows = np.arange(0, grid.r1 - grid.r0, stride)
-    cols = np.arange(0, grid.w, stride)
-    tile_of = ((rows + grid.r0) // grid.tile_px)[:, None] * grid.ntx + \
-        (cols // grid.tile_px)[None, :]
-    picked = np.flatnonzero(cm[::stride, ::stride] & active[tile_of])
-    t_of = np.take(tile_of, picked)
-    flat = np.take(rows[:, None] * grid.w + cols[None, :], picked)
-    first_cell = (np.cumsum(active) - 1) * bins
-    return flat, np.take(first_cell, t_of), np.take(inv_w.astype(np.float32), t_of)
+    n_act = int(np.count_nonzero(active))
+    spare = n_act * bins
+    tile_row = (np.arange(0, grid.r1 - grid.r0, stride) + grid.r0) // grid.tile_px
+    tile_col = np.arange(0, grid.w, stride) // grid.tile_px
+    keep = cm[::stride, ::stride] & active.reshape(grid.nty, grid.ntx)[tile_row][:, tile_col]
+    held = np.flatnonzero(keep.any(axis=1))
+    i0, i1 = (int(held[0]), int(held[-1]) + 1) if held.size else (0, 0)
+    keep = keep[i0:i1]
+    tile_row = tile_row[i0:i1]
+    first_cell = ((np.cumsum(active) - 1) * bins).reshape(grid.nty, grid.ntx)
+    offsets = np.where(keep, first_cell[tile_row][:, tile_col], spare)
+    per_tile = inv_w.astype(np.float32).reshape(grid.nty, grid.ntx)
+    scale_px = np.where(keep, per_tile[tile_row][:, tile_col], np.float32(0.0))
+    window = (slice(i0 * stride, i1 * stride, stride), slice(None, None, stride))
+    return window, offsets, scale_px
 
 
-def tile_histograms(image: np.ndarray, flat: np.ndarray, offsets: np.ndarray,
-                    scale_px: np.ndarray, n_tiles: int, bins: int) -> np.ndarray:
+def tile_histograms(image: np.ndarray, window, offsets: np.ndarray, scale_px: np.ndarray,
+                    n_tiles: int, bins: int) -> np.ndarray:
     """(n_tiles, bins) histograms of the sampled pixels of ``image``, one ``bincount``.
 
     The bin is clipped before truncation to an integer: for the non-negative values of a
     blurred gradient, min(trunc(v), bins - 1) and trunc(min(v, bins - 1)) agree, and the
-    clip then runs on the float32 values in place.
+    clip then runs on the float32 values in place.  Uncounted pixels (scale 0, and the
+    blurred gradient is finite) fall into the spare histogram, cut off here.
     """
-    values = np.take(np.ravel(image), flat)
-    values *= scale_px
+    values = np.multiply(image[window], scale_px)
     np.minimum(values, bins - 1, out=values)
     cells = values.astype(np.intp)
     cells += offsets
-    return np.bincount(cells, minlength=n_tiles * bins).reshape(n_tiles, bins)
+    counts = np.bincount(cells.ravel(), minlength=(n_tiles + 1) * bins)
+    return counts[:n_tiles * bins].reshape(n_tiles, bins)
 
 
 def grow_from(sub: np.ndarray, image: np.ndarray, cm: np.ndarray, grid: TileGrid,

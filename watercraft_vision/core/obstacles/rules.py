@@ -7,6 +7,8 @@ obstacles (``dark_bodies``); a candidate whose bright class is a field of specks
 dominant, is sun glitter or foam (``is_glint_field``).
 """
 
+import math
+
 import cv2
 import numpy as np
 
@@ -279,7 +281,35 @@ def is_faint(box, gradient, region, min_grey, quantile=0.95):
     """
     x, y, bw, bh = (int(v) for v in box[:4])
     inside = region[y:y + bh, x:x + bw]
-    if not inside.any():
+    n = int(np.count_nonzero(inside))
+    if n == 0:
         return False
-    values = gradient[y:y + bh, x:x + bw][inside]
-    return float(np.quantile(values, quantile)) < float(min_grey)
+    patch = gradient[y:y + bh, x:x + bw]
+    # The quantile is never computed when counts decide: ``np.quantile`` partitions the
+    # whole box, a count of the values below the floor is one comparison per pixel.
+    floor = np.float64(min_grey)
+    below = int(np.count_nonzero((patch < floor) & inside))
+    not_below = int(np.count_nonzero((patch >= floor) & inside))
+    verdict = None if below + not_below != n else quantile_below(below, n, quantile)
+    if verdict is None:
+        return float(np.quantile(patch[inside], quantile)) < float(min_grey)
+    return verdict
+
+
+def quantile_below(below, n, quantile):
+    """Whether the (linear) quantile of n values is below a floor that ``below`` are under.
+
+    That quantile interpolates between the sorted values at floor(q (n - 1)) and the next
+    one and never leaves them: it is below the floor when both are (more than the upper
+    index's count of values below it), not below when neither is.  None when the floor
+    lies between the two (the interpolation decides); the indices are taken with a margin
+    for the rounding of q (n - 1).
+    """
+    position = float(quantile) * (n - 1)
+    lower = math.floor(position - 1e-6)
+    upper = math.floor(position + 1e-6) + 1
+    if below >= upper + 1:
+        return True
+    if below <= lower:
+        return False
+    return None
