@@ -132,10 +132,13 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
     ids = np.arange(ntiles)
     bx, by = (ids % ntx) * tile_px, (ids // ntx) * tile_px
     boxes = np.stack([bx, by, np.minimum(tile_px, w - bx), np.minimum(tile_px, h - by)], 1)
-    empty = TiledSweep(scales, np.full((ntiles, scales.size), np.nan), np.full(ntiles, -1),
-                       boxes, np.full(ntiles, np.nan), np.zeros((h, w), bool))
+
+    def empty():
+        return TiledSweep(scales, np.full((ntiles, scales.size), np.nan), np.full(ntiles, -1),
+                          boxes, np.full(ntiles, np.nan), np.zeros((h, w), bool))
+
     if not m.any() or scales.size == 0:
-        return empty
+        return empty()
     # Work on the tile rows that hold the region (plus a margin for the blur).
     rows = np.flatnonzero(m.any(axis=1))
     tr0, tr1 = rows[0] // tile_px, rows[-1] // tile_px + 1
@@ -153,7 +156,7 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
     size = boxes[:, 2] * boxes[:, 3]
     active = (fill >= min_fill * size) & (tile_hi > 0)
     if not active.any():
-        return empty
+        return empty()
     inv_w = np.where(active, bins / np.maximum(tile_hi, 1e-12), 0.0)
     active_ids = np.flatnonzero(active)
     # Pixel sets for the histograms: every pixel at small scales, every other row and
@@ -311,10 +314,21 @@ class TileGrid:
         columns = reduce(self.tile_view(aligned), axis=1)
         return reduce(columns.reshape(-1, self.ntx, t), axis=2).ravel()
 
-    def tile_values(self, per_tile: ArrayLike) -> np.ndarray:
-        """Per-tile values of the aligned frame's tiles, shaped (tile rows, ntx)."""
-        grid = np.asarray(per_tile).reshape(self.nty, self.ntx)
-        return grid[self.a0 // self.tile_px:self.a1 // self.tile_px]
+    def strided_values(self, per_tile: ArrayLike, tile_row: np.ndarray,
+                       stride: int) -> np.ndarray:
+        """Per-tile values at every ``stride``-th column of the rows whose tile rows are given.
+
+        Column c lies in tile c // (tile_px / stride) when the stride divides the tile
+        side, so each tile's value is broadcast over its run of columns (one copy) rather
+        than gathered per pixel; otherwise per pixel.
+        """
+        rows = np.asarray(per_tile).reshape(self.nty, self.ntx)[tile_row]
+        columns = -(-self.w // stride)
+        if self.tile_px % stride:
+            return rows[:, np.arange(0, self.w, stride) // self.tile_px]
+        run = self.tile_px // stride
+        spread = np.broadcast_to(rows[:, :, None], rows.shape + (run,))
+        return spread.reshape(rows.shape[0], -1)[:, :columns]
 
     def crop_of(self, aligned: np.ndarray) -> np.ndarray:
         """The crop's pixels of an aligned frame (a view)."""
@@ -336,16 +350,15 @@ def histogram_samples(grid: TileGrid, cm: np.ndarray, active: np.ndarray, inv_w:
     n_act = int(np.count_nonzero(active))
     spare = n_act * bins
     tile_row = (np.arange(0, grid.r1 - grid.r0, stride) + grid.r0) // grid.tile_px
-    tile_col = np.arange(0, grid.w, stride) // grid.tile_px
-    keep = cm[::stride, ::stride] & active.reshape(grid.nty, grid.ntx)[tile_row][:, tile_col]
+    keep = cm[::stride, ::stride] & grid.strided_values(active, tile_row, stride)
     held = np.flatnonzero(keep.any(axis=1))
     i0, i1 = (int(held[0]), int(held[-1]) + 1) if held.size else (0, 0)
     keep = keep[i0:i1]
     tile_row = tile_row[i0:i1]
-    first_cell = ((np.cumsum(active) - 1) * bins).reshape(grid.nty, grid.ntx)
-    offsets = np.where(keep, first_cell[tile_row][:, tile_col], spare)
-    per_tile = inv_w.astype(np.float32).reshape(grid.nty, grid.ntx)
-    scale_px = np.where(keep, per_tile[tile_row][:, tile_col], np.float32(0.0))
+    first_cell = (np.cumsum(active) - 1) * bins
+    offsets = np.where(keep, grid.strided_values(first_cell, tile_row, stride), spare)
+    scale_px = np.where(keep, grid.strided_values(inv_w.astype(np.float32), tile_row, stride),
+                        np.float32(0.0))
     window = (slice(i0 * stride, i1 * stride, stride), slice(None, None, stride))
     return window, offsets, scale_px
 
@@ -372,13 +385,18 @@ def grow_from(sub: np.ndarray, image: np.ndarray, cm: np.ndarray, grid: TileGrid
     """Hysteresis in space: add to ``sub`` (in place) the components it touches.
 
     The components are those of the pixels of active tiles where ``image`` exceeds their
-    tile's ``threshold`` (8-connected); a tile threshold reaches its pixels by broadcasting
-    over the aligned frame's blocks, and only those (sparse) pixels are looked up.
+    tile's ``threshold`` (8-connected).  A tile row's thresholds are spread over its
+    columns once and compared with its pixel rows; an inactive tile's threshold is
+    infinite, which no (finite) blurred value exceeds.
     """
-    above = grid.tile_view(grid.aligned(image)) > \
-        grid.tile_values(float32_below(threshold))[:, None, :, None]
-    above &= grid.tile_values(active)[:, None, :, None]
-    low = grid.crop_of(above.reshape(-1, grid.ntx * grid.tile_px)) & cm
+    t = grid.tile_px
+    limit = np.where(active, float32_below(threshold), np.float32(np.inf)).astype(np.float32)
+    limit = limit.reshape(grid.nty, grid.ntx)
+    low = np.empty(image.shape, bool)
+    for tile_row in range(grid.a0 // t, grid.a1 // t):
+        y0, y1 = max(tile_row * t - grid.r0, 0), min((tile_row + 1) * t - grid.r0, low.shape[0])
+        np.greater(image[y0:y1], np.repeat(limit[tile_row], t)[:grid.w], out=low[y0:y1])
+    low &= cm
     count, labels = cv2.connectedComponents(low.view(np.uint8), connectivity=8)
     if count > 1:
         touched = np.zeros(count, bool)
