@@ -240,3 +240,24 @@ def test_column_quantile_matches_numpy():
         for q in (0.0, 0.25, 0.5, 0.9, 1.0):
             np.testing.assert_allclose(column_quantile(values, q),
                                        np.quantile(values, q, axis=0), rtol=0, atol=1e-12)
+
+
+def test_sobel_of_grey_levels_equals_that_of_their_float_copy():
+    # uint8 is filtered as it is: the Sobel sums of grey levels are exact in float32.
+    # (The magnitude itself may differ by one float32 step: OpenCV's rounds with the
+    # alignment of its output, which the allocator decides.)
+    rng = np.random.default_rng(11)
+    grey = rng.integers(0, 256, (67, 91)).astype(np.uint8)
+    grey[10:30, 20:50] = 255
+    grey[40:, :7] = 0
+    for image in (grey, grey[3:, 1:], grey[::2]):
+        for dx, dy in ((1, 0), (0, 1)):
+            as_is = cv2.Sobel(image, cv2.CV_32F, dx, dy, ksize=3,
+                              borderType=cv2.BORDER_REPLICATE)
+            copied = cv2.Sobel(image.astype(np.float32), cv2.CV_32F, dx, dy, ksize=3,
+                               borderType=cv2.BORDER_REPLICATE)
+            assert np.array_equal(as_is.view(np.uint32), copied.view(np.uint32))
+        gx = ss.sobel_magnitude(image)
+        gf = ss.sobel_magnitude(image.astype(np.float32))
+        assert gx.dtype == np.float32
+        assert np.max(np.abs(gx.view(np.int32) - gf.view(np.int32))) <= 1

@@ -108,9 +108,14 @@ def sobel_magnitude(grey: ArrayLike) -> np.ndarray:
         When ``grey`` is not (H, W) (or (H, W, 1)) and numeric.
     """
     grey = require_grey(grey, user='sobel_magnitude', dtype=None)
-    img = grey.astype(np.float32, copy=False)
-    if not np.all(np.isfinite(img)):
-        img = np.nan_to_num(img, nan=0.0, posinf=0.0, neginf=0.0)
+    if grey.dtype == np.uint8:
+        # Filtered as it is: the 3x3 Sobel sums of grey levels are small integers, exact in
+        # float32 in any order, so its float32 responses equal those of a float32 copy.
+        img = grey
+    else:
+        img = grey.astype(np.float32, copy=False)
+        if not np.all(np.isfinite(img)):
+            img = np.nan_to_num(img, nan=0.0, posinf=0.0, neginf=0.0)
     gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3, borderType=cv2.BORDER_REPLICATE)
     gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3, borderType=cv2.BORDER_REPLICATE)
     return cv2.magnitude(gx, gy) * np.float32(0.125)

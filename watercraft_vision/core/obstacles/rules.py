@@ -150,8 +150,9 @@ def dark_bodies(grey, region, lo, hi, open_px=5, min_area_px=25, ring_px=4, ring
     if held.size == 0:
         return [], outline
     r0, r1 = int(held[0]), int(held[-1]) + 1
-    dark[r0:r1] = (grey[r0:r1] < lo[r0:r1, None]) & region[r0:r1]
-    rows = np.flatnonzero(dark.any(axis=1))
+    in_rows = (grey[r0:r1] < lo[r0:r1, None]) & region[r0:r1]
+    dark[r0:r1] = in_rows
+    rows = r0 + np.flatnonzero(in_rows.any(axis=1))
     if rows.size == 0:
         return [], outline
     if open_px > 1:
