@@ -68,3 +68,22 @@ def test_traces_and_mask_match_the_tile_by_tile_sweep():
             mask[y:y + bh, x:x + bw] = blurred[k][y:y + bh, x:x + bw] > traces[tile, k]
         np.testing.assert_array_equal(ts.mask, mask & region)
         assert ts.mask[60:64, 70:110].mean() > 0.9
+
+
+def test_touched_components_are_those_the_labelling_finds():
+    # Flood fills (few touched components) and the labelling (many) add the same pixels.
+    import cv2
+
+    from watercraft_vision.core.tiled_sweep import add_touched
+    rng = np.random.default_rng(9)
+    for trial in range(120):
+        h, w = rng.integers(1, 90, size=2)
+        low = (rng.random((h, w)) < rng.uniform(0.05, 0.7)).astype(np.uint8)
+        sub = rng.random((h, w)) < (0.0 if trial % 6 == 0 else rng.uniform(0, 0.03))
+        count, labels = cv2.connectedComponents(low, connectivity=8)
+        touched = np.zeros(count, bool)
+        touched[labels[sub & (low > 0)]] = True
+        touched[0] = False
+        expected = sub | touched[labels]
+        add_touched(sub, low)
+        assert np.array_equal(sub, expected)

@@ -397,12 +397,36 @@ def grow_from(sub: np.ndarray, image: np.ndarray, cm: np.ndarray, grid: TileGrid
         y0, y1 = max(tile_row * t - grid.r0, 0), min((tile_row + 1) * t - grid.r0, low.shape[0])
         np.greater(image[y0:y1], np.repeat(limit[tile_row], t)[:grid.w], out=low[y0:y1])
     low &= cm
-    count, labels = cv2.connectedComponents(low.view(np.uint8), connectivity=8)
-    if count > 1:
-        touched = np.zeros(count, bool)
-        touched[labels[sub & low]] = True
-        touched[0] = False
-        sub |= np.take(touched, labels)
+    add_touched(sub, low.view(np.uint8))
+
+
+# Components flood-filled one by one before the whole crop is labelled instead.
+MAX_FILLS = 32
+
+
+def add_touched(sub: np.ndarray, low: np.ndarray) -> None:
+    """``sub`` |= the 8-connected components of ``low`` it touches.
+
+    ``low``: contiguous uint8 of 0 and 1, overwritten (filled components become 2).
+
+    The touched components are usually few: each is flood-filled (to 2) from one of the
+    touching pixels not yet filled, which visits only its own pixels; past ``MAX_FILLS``
+    the crop is labelled once and the touched labels looked up, as many components need.
+    """
+    seeds = np.flatnonzero(sub & (low != 0))
+    flat = low.reshape(-1)
+    for _ in range(MAX_FILLS):
+        if seeds.size == 0:
+            np.logical_or(sub, low == 2, out=sub)
+            return
+        y, x = divmod(int(seeds[0]), low.shape[1])
+        cv2.floodFill(low, None, (x, y), 2, flags=8)
+        seeds = seeds[flat[seeds] == 1]
+    count, labels = cv2.connectedComponents(low, connectivity=8)
+    touched = np.zeros(count, bool)
+    touched[labels[sub & (low != 0)]] = True
+    touched[0] = False
+    sub |= np.take(touched, labels)
 
 
 def float32_below(values: np.ndarray) -> np.ndarray:
