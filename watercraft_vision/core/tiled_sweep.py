@@ -319,16 +319,13 @@ class TileGrid:
         """Per-tile values at every ``stride``-th column of the rows whose tile rows are given.
 
         Column c lies in tile c // (tile_px / stride) when the stride divides the tile
-        side, so each tile's value is broadcast over its run of columns (one copy) rather
-        than gathered per pixel; otherwise per pixel.
+        side, so each tile's value is repeated over its run of columns rather than
+        gathered per pixel; otherwise per pixel.
         """
         rows = np.asarray(per_tile).reshape(self.nty, self.ntx)[tile_row]
-        columns = -(-self.w // stride)
         if self.tile_px % stride:
             return rows[:, np.arange(0, self.w, stride) // self.tile_px]
-        run = self.tile_px // stride
-        spread = np.broadcast_to(rows[:, :, None], rows.shape + (run,))
-        return spread.reshape(rows.shape[0], -1)[:, :columns]
+        return np.repeat(rows, self.tile_px // stride, axis=1)[:, :-(-self.w // stride)]
 
     def crop_of(self, aligned: np.ndarray) -> np.ndarray:
         """The crop's pixels of an aligned frame (a view)."""
