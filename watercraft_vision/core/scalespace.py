@@ -108,9 +108,14 @@ def sobel_magnitude(grey: ArrayLike) -> np.ndarray:
         When ``grey`` is not (H, W) (or (H, W, 1)) and numeric.
     """
     grey = require_grey(grey, user='sobel_magnitude', dtype=None)
-    img = grey.astype(np.float32, copy=False)
-    if not np.all(np.isfinite(img)):
-        img = np.nan_to_num(img, nan=0.0, posinf=0.0, neginf=0.0)
+    if grey.dtype == np.uint8:
+        # Filtered as it is: the 3x3 Sobel sums of grey levels are small integers, exact in
+        # float32 in any order, so its float32 responses equal those of a float32 copy.
+        img = grey
+    else:
+        img = grey.astype(np.float32, copy=False)
+        if not np.all(np.isfinite(img)):
+            img = np.nan_to_num(img, nan=0.0, posinf=0.0, neginf=0.0)
     gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3, borderType=cv2.BORDER_REPLICATE)
     gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3, borderType=cv2.BORDER_REPLICATE)
     return cv2.magnitude(gx, gy) * np.float32(0.125)
@@ -202,14 +207,20 @@ def upper_inflection(thresholds: ArrayLike, min_rise: float = 0.0) -> Optional[i
 
 
 def prepare_gradient(gradient, mask):
+    """The gradient as float32 with non-finite values zeroed, and the mask as bool.
+
+    Both may be the caller's own arrays (the sweeps only read them).  A finite sum proves
+    every value finite at the cost of one reduction; a non-finite one (or an overflow)
+    leads to ``nan_to_num``, which leaves finite values as they are.
+    """
     gradient = require_grey(gradient, user='the scale-space sweep', dtype=None)
     grad = gradient.astype(np.float32, copy=False)
-    if not np.all(np.isfinite(grad)):
+    if not np.isfinite(grad.sum()):
         grad = np.nan_to_num(grad, nan=0.0, posinf=0.0, neginf=0.0)
     if mask is None:
         m = np.ones(grad.shape, bool)
     else:
-        m = np.asarray(mask).astype(bool)
+        m = np.asarray(mask).astype(bool, copy=False)
         if m.shape != grad.shape:
             raise ValueError(f'mask shape {m.shape} != gradient shape {grad.shape}')
     return grad, m

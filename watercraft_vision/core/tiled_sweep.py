@@ -132,10 +132,13 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
     ids = np.arange(ntiles)
     bx, by = (ids % ntx) * tile_px, (ids // ntx) * tile_px
     boxes = np.stack([bx, by, np.minimum(tile_px, w - bx), np.minimum(tile_px, h - by)], 1)
-    empty = TiledSweep(scales, np.full((ntiles, scales.size), np.nan), np.full(ntiles, -1),
-                       boxes, np.full(ntiles, np.nan), np.zeros((h, w), bool))
+
+    def empty():
+        return TiledSweep(scales, np.full((ntiles, scales.size), np.nan), np.full(ntiles, -1),
+                          boxes, np.full(ntiles, np.nan), np.zeros((h, w), bool))
+
     if not m.any() or scales.size == 0:
-        return empty
+        return empty()
     # Work on the tile rows that hold the region (plus a margin for the blur).
     rows = np.flatnonzero(m.any(axis=1))
     tr0, tr1 = rows[0] // tile_px, rows[-1] // tile_px + 1
@@ -153,7 +156,7 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
     size = boxes[:, 2] * boxes[:, 3]
     active = (fill >= min_fill * size) & (tile_hi > 0)
     if not active.any():
-        return empty
+        return empty()
     inv_w = np.where(active, bins / np.maximum(tile_hi, 1e-12), 0.0)
     active_ids = np.flatnonzero(active)
     # Pixel sets for the histograms: every pixel at small scales, every other row and
@@ -161,7 +164,8 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
     # image then has no detail at that stride, and its histogram hardly changes.
     samples = {}
     n_act = active_ids.size
-    hists = np.empty((scales.size * n_act, bins), np.int64)
+    # Float32, the type Otsu's sums take the counts in (exact: a tile has < 2^24 pixels).
+    hists = np.empty((scales.size * n_act, bins), np.float32)
     blurred = []
     current = crop
     t_prev = 0.0
@@ -172,9 +176,9 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
         stride = 4 if t >= 8.0 else 2 if t >= 1.0 else 1
         if stride not in samples:
             samples[stride] = histogram_samples(grid, cm, active, inv_w, stride, bins)
-        flat, offsets, scale_px = samples[stride]
-        hists[j * n_act:(j + 1) * n_act] = tile_histograms(current, flat, offsets, scale_px,
-                                                           n_act, bins)
+        window, offsets, scale_px = samples[stride]
+        hists[j * n_act:(j + 1) * n_act] = tile_histograms(current, window, offsets,
+                                                           scale_px, n_act, bins)
     # All tiles at all scales in one pass: its cost is in its cumulative sums.
     k_act = otsu_split_rows(hists).reshape(scales.size, n_act)
     k_all = np.full((ntiles, scales.size), -1)
@@ -186,7 +190,7 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
         # decision (every share is <= 1, so max_share >= 1 never rejects a tile).
         upper_share = np.ones((ntiles, scales.size))
         for j, k_scale in enumerate(k_act):
-            cum = np.cumsum(hists[j * n_act:(j + 1) * n_act], axis=1)
+            cum = np.cumsum(hists[j * n_act:(j + 1) * n_act], axis=1, dtype=np.int64)
             total = np.maximum(cum[:, -1], 1)
             upper_share[active_ids, j] = np.where(
                 k_scale >= 0,
@@ -204,11 +208,14 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
             background[:] = overall
             if background_rows is not None and background_rows >= 0:
                 # Only rows holding active tiles: the others' background is never read.
+                # Tiles are numbered row by row, so a band of tile rows is a range of ids.
+                band = int(background_rows)
                 for row in np.unique(tile_rows[active]):
-                    near = ok & (np.abs(tile_rows - row) <= background_rows)
-                    if near.sum() >= 3:
-                        background[tile_rows == row] = column_quantile(traces[near],
-                                                                       background_quantile)
+                    lo, hi = max(row - band, 0) * ntx, (row + band + 1) * ntx
+                    near = traces[lo:hi][ok[lo:hi]]
+                    if near.shape[0] >= 3:
+                        background[row * ntx:(row + 1) * ntx] = column_quantile(
+                            near, background_quantile)
             ratio = traces / np.maximum(background, 1e-12)
             ratio[~ok] = 0.0
             persists = ratio[:, -1] >= (contrast_large if contrast_large else 0.0)
@@ -307,10 +314,18 @@ class TileGrid:
         columns = reduce(self.tile_view(aligned), axis=1)
         return reduce(columns.reshape(-1, self.ntx, t), axis=2).ravel()
 
-    def tile_values(self, per_tile: ArrayLike) -> np.ndarray:
-        """Per-tile values of the aligned frame's tiles, shaped (tile rows, ntx)."""
-        grid = np.asarray(per_tile).reshape(self.nty, self.ntx)
-        return grid[self.a0 // self.tile_px:self.a1 // self.tile_px]
+    def strided_values(self, per_tile: ArrayLike, tile_row: np.ndarray,
+                       stride: int) -> np.ndarray:
+        """Per-tile values at every ``stride``-th column of the rows whose tile rows are given.
+
+        Column c lies in tile c // (tile_px / stride) when the stride divides the tile
+        side, so each tile's value is repeated over its run of columns rather than
+        gathered per pixel; otherwise per pixel.
+        """
+        rows = np.asarray(per_tile).reshape(self.nty, self.ntx)[tile_row]
+        if self.tile_px % stride:
+            return rows[:, np.arange(0, self.w, stride) // self.tile_px]
+        return np.repeat(rows, self.tile_px // stride, axis=1)[:, :-(-self.w // stride)]
 
     def crop_of(self, aligned: np.ndarray) -> np.ndarray:
         """The crop's pixels of an aligned frame (a view)."""
@@ -321,36 +336,45 @@ def histogram_samples(grid: TileGrid, cm: np.ndarray, active: np.ndarray, inv_w:
                       stride: int, bins: int):
     """The pixels one scale's tile histograms count: every ``stride``-th row and column.
 
-    Returns the pixels' flat indices into the crop (row-major, as a boolean mask of the
-    strided crop would take them), the first histogram cell of each pixel's tile (tiles
-    numbered among the active ones) and the tile's bins per gradient unit (float32).
+    Returns the sampled window of the crop (a pair of slices, the strided rows holding a
+    counted pixel), and per pixel of that window the first histogram cell of its tile
+    (tiles numbered among the active ones) and the tile's bins per gradient unit (float32).
+    Pixels not counted (outside the region or in an inactive tile) get the scale 0 and the
+    cells of one spare histogram after the active tiles' (``tile_histograms`` drops it), so
+    that a scale's values are read straight off the strided window, without a gather.
     Computed once per stride and reused by every scale of that stride.
     """
-    rows = np.arange(0, grid.r1 - grid.r0, stride)
-    cols = np.arange(0, grid.w, stride)
-    tile_of = ((rows + grid.r0) // grid.tile_px)[:, None] * grid.ntx + \
-        (cols // grid.tile_px)[None, :]
-    picked = np.flatnonzero(cm[::stride, ::stride] & active[tile_of])
-    t_of = np.take(tile_of, picked)
-    flat = np.take(rows[:, None] * grid.w + cols[None, :], picked)
+    n_act = int(np.count_nonzero(active))
+    spare = n_act * bins
+    tile_row = (np.arange(0, grid.r1 - grid.r0, stride) + grid.r0) // grid.tile_px
+    keep = cm[::stride, ::stride] & grid.strided_values(active, tile_row, stride)
+    held = np.flatnonzero(keep.any(axis=1))
+    i0, i1 = (int(held[0]), int(held[-1]) + 1) if held.size else (0, 0)
+    keep = keep[i0:i1]
+    tile_row = tile_row[i0:i1]
     first_cell = (np.cumsum(active) - 1) * bins
-    return flat, np.take(first_cell, t_of), np.take(inv_w.astype(np.float32), t_of)
+    offsets = np.where(keep, grid.strided_values(first_cell, tile_row, stride), spare)
+    scale_px = np.where(keep, grid.strided_values(inv_w.astype(np.float32), tile_row, stride),
+                        np.float32(0.0))
+    window = (slice(i0 * stride, i1 * stride, stride), slice(None, None, stride))
+    return window, offsets, scale_px
 
 
-def tile_histograms(image: np.ndarray, flat: np.ndarray, offsets: np.ndarray,
-                    scale_px: np.ndarray, n_tiles: int, bins: int) -> np.ndarray:
+def tile_histograms(image: np.ndarray, window, offsets: np.ndarray, scale_px: np.ndarray,
+                    n_tiles: int, bins: int) -> np.ndarray:
     """(n_tiles, bins) histograms of the sampled pixels of ``image``, one ``bincount``.
 
     The bin is clipped before truncation to an integer: for the non-negative values of a
     blurred gradient, min(trunc(v), bins - 1) and trunc(min(v, bins - 1)) agree, and the
-    clip then runs on the float32 values in place.
+    clip then runs on the float32 values in place.  Uncounted pixels (scale 0, and the
+    blurred gradient is finite) fall into the spare histogram, cut off here.
     """
-    values = np.take(np.ravel(image), flat)
-    values *= scale_px
+    values = np.multiply(image[window], scale_px)
     np.minimum(values, bins - 1, out=values)
     cells = values.astype(np.intp)
     cells += offsets
-    return np.bincount(cells, minlength=n_tiles * bins).reshape(n_tiles, bins)
+    counts = np.bincount(cells.ravel(), minlength=(n_tiles + 1) * bins)
+    return counts[:n_tiles * bins].reshape(n_tiles, bins)
 
 
 def grow_from(sub: np.ndarray, image: np.ndarray, cm: np.ndarray, grid: TileGrid,
@@ -358,19 +382,48 @@ def grow_from(sub: np.ndarray, image: np.ndarray, cm: np.ndarray, grid: TileGrid
     """Hysteresis in space: add to ``sub`` (in place) the components it touches.
 
     The components are those of the pixels of active tiles where ``image`` exceeds their
-    tile's ``threshold`` (8-connected); a tile threshold reaches its pixels by broadcasting
-    over the aligned frame's blocks, and only those (sparse) pixels are looked up.
+    tile's ``threshold`` (8-connected).  A tile row's thresholds are spread over its
+    columns once and compared with its pixel rows; an inactive tile's threshold is
+    infinite, which no (finite) blurred value exceeds.
     """
-    above = grid.tile_view(grid.aligned(image)) > \
-        grid.tile_values(float32_below(threshold))[:, None, :, None]
-    above &= grid.tile_values(active)[:, None, :, None]
-    low = grid.crop_of(above.reshape(-1, grid.ntx * grid.tile_px)) & cm
-    count, labels = cv2.connectedComponents(low.view(np.uint8), connectivity=8)
-    if count > 1:
-        touched = np.zeros(count, bool)
-        touched[labels[sub & low]] = True
-        touched[0] = False
-        sub |= np.take(touched, labels)
+    t = grid.tile_px
+    limit = np.where(active, float32_below(threshold), np.float32(np.inf)).astype(np.float32)
+    limit = limit.reshape(grid.nty, grid.ntx)
+    low = np.empty(image.shape, bool)
+    for tile_row in range(grid.a0 // t, grid.a1 // t):
+        y0, y1 = max(tile_row * t - grid.r0, 0), min((tile_row + 1) * t - grid.r0, low.shape[0])
+        np.greater(image[y0:y1], np.repeat(limit[tile_row], t)[:grid.w], out=low[y0:y1])
+    low &= cm
+    add_touched(sub, low.view(np.uint8))
+
+
+# Components flood-filled one by one before the whole crop is labelled instead.
+MAX_FILLS = 32
+
+
+def add_touched(sub: np.ndarray, low: np.ndarray) -> None:
+    """``sub`` |= the 8-connected components of ``low`` it touches.
+
+    ``low``: contiguous uint8 of 0 and 1, overwritten (filled components become 2).
+
+    The touched components are usually few: each is flood-filled (to 2) from one of the
+    touching pixels not yet filled, which visits only its own pixels; past ``MAX_FILLS``
+    the crop is labelled once and the touched labels looked up, as many components need.
+    """
+    seeds = np.flatnonzero(sub & (low != 0))
+    flat = low.reshape(-1)
+    for _ in range(MAX_FILLS):
+        if seeds.size == 0:
+            np.logical_or(sub, low == 2, out=sub)
+            return
+        y, x = divmod(int(seeds[0]), low.shape[1])
+        cv2.floodFill(low, None, (x, y), 2, flags=8)
+        seeds = seeds[flat[seeds] == 1]
+    count, labels = cv2.connectedComponents(low, connectivity=8)
+    touched = np.zeros(count, bool)
+    touched[labels[sub & (low != 0)]] = True
+    touched[0] = False
+    sub |= np.take(touched, labels)
 
 
 def float32_below(values: np.ndarray) -> np.ndarray:
