@@ -261,3 +261,19 @@ def test_sobel_of_grey_levels_equals_that_of_their_float_copy():
         gf = ss.sobel_magnitude(image.astype(np.float32))
         assert gx.dtype == np.float32
         assert np.max(np.abs(gx.view(np.int32) - gf.view(np.int32))) <= 1
+
+
+def test_sobel_magnitude_is_correctly_rounded_whatever_the_buffers_alignment():
+    # cv2.magnitude is a float32 step off on about a third of the pixels, and on which ones
+    # depends on its buffers' alignment: the same frame gave other thresholds in other runs.
+    grey = np.random.default_rng(3).integers(0, 256, (61, 83), dtype=np.uint8)
+    gx = cv2.Sobel(grey, cv2.CV_64F, 1, 0, ksize=3, borderType=cv2.BORDER_REPLICATE)
+    gy = cv2.Sobel(grey, cv2.CV_64F, 0, 1, ksize=3, borderType=cv2.BORDER_REPLICATE)
+    exact = (np.sqrt(gx * gx + gy * gy).astype(np.float32) * np.float32(0.125))
+    assert np.array_equal(ss.sobel_magnitude(grey), exact)
+    for offset in (1, 3, 7):
+        # The same pixels at another offset in memory (a row-padded, shifted copy).
+        buffer = np.zeros((61, 83 + offset), np.uint8)
+        shifted = buffer[:, offset:]
+        shifted[:] = grey
+        assert np.array_equal(ss.sobel_magnitude(shifted), exact)

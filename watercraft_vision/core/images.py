@@ -51,3 +51,18 @@ def require_grey(image: ArrayLike, *, user: str = 'the vision core', min_size: i
     if dtype is None and not (np.issubdtype(grey.dtype, np.number) or grey.dtype == bool):
         raise ValueError(f'{user} needs a numeric image, got {grey.dtype}')
     return grey
+
+
+def magnitude(gx: np.ndarray, gy: np.ndarray) -> np.ndarray:
+    """sqrt(gx^2 + gy^2) of two float32 gradient images, the same in every run.
+
+    OpenCV's ``cv2.magnitude`` is not correctly rounded (about a third of its values are one
+    float32 step off), and which values depends on the alignment of its buffers, which the
+    heap decides: the same frame could give another threshold in another run.  Here the
+    squares and their sum are float32 operations in a fixed order and the square root is
+    correctly rounded; for Sobel responses of uint8 grey levels (integers below 2^11) the
+    sum is exact, so the result is the correctly rounded magnitude.
+    """
+    out = np.multiply(gx, gx, dtype=np.float32)
+    out += np.multiply(gy, gy, dtype=np.float32)
+    return np.sqrt(out, out=out)

@@ -38,6 +38,7 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike
 
+from watercraft_vision.core.images import magnitude
 from watercraft_vision.core.images import require_grey
 from watercraft_vision.core.otsu import otsu_split
 
@@ -118,7 +119,9 @@ def sobel_magnitude(grey: ArrayLike) -> np.ndarray:
             img = np.nan_to_num(img, nan=0.0, posinf=0.0, neginf=0.0)
     gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3, borderType=cv2.BORDER_REPLICATE)
     gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3, borderType=cv2.BORDER_REPLICATE)
-    return cv2.magnitude(gx, gy) * np.float32(0.125)
+    mag = magnitude(gx, gy)
+    mag *= np.float32(0.125)
+    return mag
 
 
 _kernel_cache = {}

@@ -23,6 +23,7 @@ from watercraft_vision.core.horizon.moments import component_moments
 from watercraft_vision.core.horizon.params import HorizonParams
 from watercraft_vision.core.horizon.result import HorizonResult
 from watercraft_vision.core.horizon.result import line_points
+from watercraft_vision.core.images import magnitude
 from watercraft_vision.core.images import require_grey
 from watercraft_vision.core.otsu import threshold_otsu
 
@@ -103,7 +104,7 @@ def detect_faithful(grey: ArrayLike, params: HorizonParams = FAITHFUL) -> Horizo
     grey = require_grey(grey, user='the horizon detector', min_size=MIN_SIZE_PX)
     h, w = grey.shape
     _, gx, gy = gradient(grey, params.blur_sigma)
-    mag = cv2.magnitude(gx, gy)
+    mag = magnitude(gx, gy)
     t = threshold_otsu(mag, 256)
     if t is None:                 # a flat image: no edge at all
         return HorizonResult.none(w, h, 'faithful')
