@@ -11,14 +11,12 @@ machine slows both alike; the boxes of both are compared.
 """
 
 import argparse
-import importlib
 import json
-from pathlib import Path
-import subprocess
 import sys
 import tempfile
 import time
 
+from commit_package import package_at
 import cv2
 import numpy as np
 from water_study import setting
@@ -28,7 +26,6 @@ from watercraft_vision.core.obstacles import ObstacleDetector
 from watercraft_vision.core.pipeline import Pipeline
 
 SETS = ('udlm_sea', 'shore_livecams')
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def frames(folder, size=(640, 480)):
@@ -43,20 +40,6 @@ def frames(folder, size=(640, 480)):
         analysis = pipe.process(bgr, 'bgr8')
         out.append((row['image'], analysis.grey, analysis.horizon))
     return out
-
-
-def package_at(commit, where):
-    """The ``ObstacleDetector`` class of ``watercraft_vision`` at ``commit``."""
-    name = 'watercraft_vision_' + commit[:10].replace('/', '_').replace('.', '_')
-    archive = subprocess.run(['git', '-C', str(ROOT), 'archive', commit, 'watercraft_vision'],
-                             check=True, capture_output=True).stdout
-    subprocess.run(['tar', '-x', '-C', str(where)], input=archive, check=True)
-    target = Path(where) / name
-    (Path(where) / 'watercraft_vision').rename(target)
-    for path in target.rglob('*.py'):
-        path.write_text(path.read_text().replace('watercraft_vision', name))
-    sys.path.insert(0, str(where))
-    return importlib.import_module(name + '.core.obstacles').ObstacleDetector
 
 
 def main(argv=None):
@@ -75,7 +58,8 @@ def main(argv=None):
     cv2.setNumThreads(1)
     params = dict(args.set_param)
     with tempfile.TemporaryDirectory(prefix='obstacle_speed_') as tmp:
-        other = package_at(args.against, tmp) if args.against else None
+        other = package_at(args.against, tmp, 'core.obstacles').ObstacleDetector \
+            if args.against else None
         for name in SETS:
             data = frames(base / 'obstacles' / name)
             steps = {'this tree': ObstacleDetector(**params)}
