@@ -201,7 +201,9 @@ class ObstacleDetector:
         if p.variant == 'improved':
             grad = row_normalised(grad, region, p.row_band_px)
         bins = int(p.bins)
-        hi = float(grad[region].max()) if region.any() else 0.0
+        # The gradient is zero outside the region and never negative: its maximum over
+        # the frame is the region's, without gathering the region's pixels.
+        hi = float(grad.max()) if region.any() else 0.0
         if not hi > 0:
             return np.zeros(grey.shape, bool), _empty_sweep(bins)
         if p.variant == 'improved':
