@@ -12,7 +12,6 @@ is printed.
 """
 
 import argparse
-import json
 import sys
 import tempfile
 import time
@@ -21,22 +20,8 @@ from commit_package import package_at
 import cv2
 import numpy as np
 
-from watercraft_msgs_py.paths import shared_data_dir
 from watercraft_vision.core.pipeline import Pipeline
-from watercraft_vision.tools.bench.real_frames import WATER_SETS
-
-
-def frames(base, per_set=4, size=(640, 480)):
-    out = []
-    for name in WATER_SETS:
-        folder = base / 'water' / name
-        labels = [json.loads(line) for line in
-                  (folder / 'labels.jsonl').read_text().splitlines() if line.strip()]
-        for i in np.unique(np.linspace(0, len(labels) - 1, per_set).round().astype(int)):
-            bgr = cv2.imread(str(folder / labels[i]['image']), cv2.IMREAD_COLOR)
-            if bgr is not None:
-                out.append(cv2.resize(bgr, size, interpolation=cv2.INTER_AREA))
-    return out
+from watercraft_vision.tools.bench.real_frames import real_frames
 
 
 def main(argv=None):
@@ -45,12 +30,11 @@ def main(argv=None):
                         help='also time the pipeline of this commit (e.g. main)')
     parser.add_argument('--repeats', type=int, default=6)
     args = parser.parse_args(argv)
-    base = shared_data_dir()
-    if base is None or not (base / 'water').is_dir():
+    images = [bgr for _, frames in real_frames() for bgr in frames]
+    if not images:
         print('vision_speed: no water sets under ../shared/data', file=sys.stderr)
         return 1
     cv2.setNumThreads(1)
-    images = frames(base)
     with tempfile.TemporaryDirectory(prefix='vision_speed_') as tmp:
         pipelines = {'this tree': Pipeline()}
         if args.against:

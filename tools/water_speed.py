@@ -8,7 +8,6 @@ detector and of each water preset, in the same run, one OpenCV thread.
 """
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -21,22 +20,10 @@ from watercraft_vision.core.horizon import HorizonDetector
 from watercraft_vision.core.psi import grey_for_vision
 from watercraft_vision.core.water import WaterModel
 from watercraft_vision.core.water import WaterParams
+from watercraft_vision.tools.bench.real_frames import real_frames
 
-WATER_SETS = ('intcatch_lake', 'usvinland_river', 'oasis_onboard')
 PRESETS = (('improved', {}), ('improved', {'line_start': False, 'line_weight': 0.0}),
            ('faithful', {}))
-
-
-def frames(data, per_set=4, size=(640, 480)):
-    out = []
-    for name in WATER_SETS:
-        folder = os.path.join(data, 'water', name)
-        with open(os.path.join(folder, 'labels.jsonl'), encoding='utf-8') as f:
-            labels = [json.loads(line) for line in f if line.strip()]
-        for i in np.linspace(0, len(labels) - 1, per_set).round().astype(int):
-            bgr = cv2.imread(os.path.join(folder, labels[i]['image']), cv2.IMREAD_COLOR)
-            out.append(cv2.resize(bgr, size, interpolation=cv2.INTER_AREA))
-    return out
 
 
 def main(argv=None):
@@ -49,7 +36,8 @@ def main(argv=None):
         print(f'water_speed: no water sets under {data}', file=sys.stderr)
         return 1
     cv2.setNumThreads(1)
-    images = [(f, grey_for_vision(f, 'bgr8')) for f in frames(data)]
+    images = [(f, grey_for_vision(f, 'bgr8')) for _, frames in real_frames(data_dir=data)
+              for f in frames]
     for preset, overrides in PRESETS:
         model = WaterModel(WaterParams.preset(preset, **overrides))
         horizon_detector = HorizonDetector()
