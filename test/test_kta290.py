@@ -410,6 +410,127 @@ def test_a_controller_reset_without_the_relay_is_detected_and_never_driven_from(
     assert 'untrusted' in states
 
 
+def _untrusted_after_a_reset(drive, sim):
+    """The controller alone power-cycled at 3 / 2: the drive distrusts its count."""
+    drive_to_3_2(drive, sim)
+    sim.power_off()
+    wait_for(lambda: drive.state == 'failed', 3.0, description='lost')
+    sim.power_on()
+    wait_for(lambda: drive.state == 'untrusted', 10.0, description='reset detected')
+
+
+def test_a_controller_back_before_the_relay_closes_is_set_up_when_it_closes():
+    """The relay cycle's race: the controller answers again (count reset) before the
+    relay's closing reaches the drive, which first distrusts the count.  That distrust is
+    the cut's: the reestablish that follows defines the positions and the drive moves."""
+    with StepperSimulator(seed=2) as sim:
+        cal = sim.truth
+        drive = reconnecting_drive(sim)
+        try:
+            drive_to_3_2(drive, sim)
+            drive.stop_now()                        # the kill, then the relay opens
+            wait_for(lambda: engaged(sim) == (0, 0) and not sim.moving(), 5.0,
+                     description='at off')
+            drive.power_cut()
+            sim.power_off()
+            wait_for(lambda: drive.state == 'failed', 3.0, description='lost')
+            sim.power_on()                          # back, counting from 0
+            wait_for(lambda: drive.state == 'untrusted', 10.0, description='count seen')
+            assert 'relay is open' in drive.message
+            since = time.monotonic()
+            drive.reestablish()                     # the relay's closing arrives
+            wait_for(lambda: drive.ready and not sim.moving(), 5.0, description='ready')
+            assert any('POSN' in line for line in sim.received_lines(since))
+            assert sim.counter('port') == wire(cal.port.target(0))
+            drive.command(2, 5)
+            wait_for(lambda: engaged(sim) == (2, 5) and not sim.moving(), 5.0,
+                     description='at 2 / 5')
+        finally:
+            drive.close()
+
+
+def test_a_count_distrusted_before_the_relay_opened_still_needs_the_switches_at_off():
+    with StepperSimulator(seed=2) as sim:
+        cal = sim.truth
+        drive = reconnecting_drive(sim)
+        try:
+            _untrusted_after_a_reset(drive, sim)
+            since = time.monotonic()
+            drive.power_cut()                       # a relay cycle does not explain it
+            sim.power_off()
+            sim.power_on()
+            drive.reestablish()
+            drive.command(1, 1)
+            time.sleep(0.5)
+            assert drive.state == 'untrusted'
+            assert not any('AMOV' in line or 'POSN' in line
+                           for line in sim.received_lines(since))
+            assert engaged(sim) == (3, 2)
+            drive.switches_at_off()                 # not at off really: the test only
+            wait_for(lambda: drive.ready, 5.0, description='ready')  # checks the way out
+            assert any('POSN' in line for line in sim.received_lines(since))
+            assert sim.counter('port') == wire(cal.port.target(0))
+        finally:
+            drive.close()
+
+
+def test_a_link_lost_while_the_count_is_distrusted_never_moves_from_it():
+    """The reconnection after a lost link (seen by a kill's STOP: a distrusted drive does not
+    poll) would read the count again; from a distrusted one, with no range left to check it
+    against, it must not set up and move to off."""
+    states = []
+    with StepperSimulator(seed=2) as sim:
+        drive = reconnecting_drive(sim, lambda state, message: states.append(state))
+        try:
+            _untrusted_after_a_reset(drive, sim)
+            message = drive.message
+            since = time.monotonic()
+            sim.unplug()
+            drive.stop_now()                        # a kill: its STOP finds the link gone
+            wait_for(lambda: drive.state == 'failed', 3.0, description='unplug seen')
+            del states[:]
+            sim.plug()
+            wait_for(lambda: drive.state == 'untrusted', 5.0, description='untrusted again')
+            drive.command(1, 1)
+            time.sleep(0.5)
+            assert drive.state == 'untrusted' and drive.message == message
+            assert 'ready' not in states
+            assert not any('AMOV' in line or 'POSN' in line
+                           for line in sim.received_lines(since))
+            assert engaged(sim) == (3, 2)
+        finally:
+            drive.close()
+
+
+def test_a_reestablish_while_the_set_up_reads_the_count_defines_the_positions():
+    """The relay's closing lands while a reconnection's set-up reads the (reset) count:
+    it is not lost, and the count it explains is not distrusted."""
+    with StepperSimulator(seed=2) as sim:
+        drive = reconnecting_drive(sim)
+        try:
+            drive_to_3_2(drive, sim)
+            sim.power_off()
+            wait_for(lambda: drive.state == 'failed', 3.0, description='lost')
+            read = []
+
+            def on_line(line, t):
+                if line.endswith('PSTT') and not read:
+                    read.append(t)
+                    drive.reestablish()
+            sim.on_line = on_line
+            since = time.monotonic()
+            sim.power_on()
+            wait_for(lambda: read, 10.0, description='count read')
+            wait_for(lambda: drive.ready and not sim.moving(), 5.0, description='ready')
+            assert any('POSN' in line for line in sim.received_lines(since))
+            drive.command(2, 5)
+            wait_for(lambda: engaged(sim) == (2, 5) and not sim.moving(), 5.0,
+                     description='at 2 / 5')
+        finally:
+            sim.on_line = None
+            drive.close()
+
+
 def test_a_reply_from_before_a_reset_answering_late_is_not_trusted():
     """A position reply worked out before the power cut reaches the drive after it.
 

@@ -17,13 +17,18 @@ told it stands.  At the first connection both switches must be at **off**; the d
 defines each axis's position as the off target (``POSN``).  After a power cycle of the
 controller together with the shore relay (``reestablish``) the drive defines each axis at
 the last position it knew (the switches are spring-loaded and stay in their detent when
-unpowered).  After a lost link the powered controller kept its count: the drive reads it
-(``PSTT``), since a move cut short by the set-up's STOP ends where the count says.
+unpowered).  The relay's opening comes first (``power_cut``): a reset count the drive meets
+before the closing reaches it (the controller can answer first) is the cut's, and the
+closing sets up as usual.  After a lost link the powered controller kept its count: the
+drive reads it (``PSTT``), since a move cut short by the set-up's STOP ends where the count
+says.
 
 A count that cannot be where the drive left it (a power cycle of the controller alone
 resets it to 0; a jump between two polls) is never driven from: the drive stops the axes,
 reports state ``'untrusted'`` and waits for :meth:`SwitchDrive.switches_at_off`, called once
-someone has made sure that both switches are at off (README, "Stepper controller reset").
+someone has made sure that both switches are at off (README, "Stepper controller reset"); a
+lost link meanwhile does not set up again (a count read then has nothing to be checked
+against), and a relay cycle does not clear it.
 
 Counts on the wire: every step value the drive writes (``POSN``, ``AMOV``) is the calibrated
 value plus ``count_offset_steps`` (10000 by default), and every count it reads (``PSTT``)
@@ -179,6 +184,13 @@ class SwitchDrive:
         # the set-up ended where PSTT says.
         self._define_pending = True
         self._untrusted = False
+        self._untrusted_message = ''
+        # The relay is open (power_cut .. reestablish): the controller's power is cut, and a
+        # reset count seen meanwhile is the cut's, not a fault's.  ``_cut_while_trusted``:
+        # the count was trusted when the cut began (a distrust from before it still needs
+        # switches_at_off).
+        self._power_cut = False
+        self._cut_while_trusted = False
         self._port = None
         self._driver = None
         self._next_poll_s = 0.0
@@ -233,9 +245,33 @@ class SwitchDrive:
             self._stop_pending = True
             self._cond.notify_all()
 
-    def reestablish(self):
-        """Positions lost (controller power-cycled): define them again, then go to off."""
+    def power_cut(self):
+        """The shore relay opened: the controller loses its power (and its count) until
+        :meth:`reestablish`.
+
+        The controller can be back, answering with a reset count, before the relay's closing
+        reaches :meth:`reestablish`; that count is then the cut's, and the reestablish that
+        follows defines the positions as after any relay cycle instead of leaving the drive
+        'untrusted'.
+        """
         with self._cond:
+            if not self._power_cut:
+                self._power_cut = True
+                self._cut_while_trusted = not self._untrusted
+
+    def reestablish(self):
+        """Positions lost (controller power-cycled with the relay): define them again, then
+        go to off.
+
+        A count distrusted before the relay opened stays distrusted (it needs
+        :meth:`switches_at_off`); one distrusted while it was open is cleared.
+        """
+        with self._cond:
+            explained = self._power_cut and self._cut_while_trusted
+            self._power_cut = False
+            if self._untrusted and not explained:
+                return
+            self._untrusted = False
             self._desired = {side: OFF for side in SIDES}
             self._setup_pending = True
             self._define_pending = True
@@ -252,6 +288,7 @@ class SwitchDrive:
                                     for side in SIDES}
             self._desired = {side: OFF for side in SIDES}
             self._untrusted = False
+            self._power_cut = False
             self._setup_pending = True
             self._define_pending = True
             self._cond.notify_all()
@@ -320,8 +357,10 @@ class SwitchDrive:
                 self.known_positions[side] = counts[side]
                 self._bounds[side] = (counts[side],) * 2
         with self._cond:
-            self._define_pending = False
-            self._setup_pending = False
+            if define:
+                self._define_pending = False
+            # a reestablish that came during this set-up (it read no POSN) sets up again
+            self._setup_pending = self._define_pending
         for side in SIDES:
             self._move(driver, side, OFF)
 
@@ -388,7 +427,8 @@ class SwitchDrive:
         self.failures += 1
         self._safe_close()
         with self._cond:
-            self._setup_pending = True
+            # no set-up from a distrusted count: it waits for switches_at_off (or the relay)
+            self._setup_pending = not self._untrusted
             self._sent = {side: None for side in SIDES}
             # the drive's own stop: a target from before the failure is not resumed
             self._desired = {side: OFF for side in SIDES}
@@ -396,7 +436,16 @@ class SwitchDrive:
 
     def _distrust(self, driver, message):
         with self._cond:
+            if self._define_pending:
+                # a reestablish or switches_at_off came while the count was read: it
+                # explains the count; set up again, defining the positions
+                self._setup_pending = True
+                return
             self._untrusted = True
+            if self._power_cut and self._cut_while_trusted:
+                message = ('controller count reset while the shore relay is open: positions '
+                           'defined again when it closes')
+            self._untrusted_message = message
             self._setup_pending = False
             self._desired = {side: OFF for side in SIDES}
         self._bounds = {side: None for side in SIDES}
@@ -423,9 +472,12 @@ class SwitchDrive:
                     continue
                 self._driver = self.make_driver(self._port)
                 with self._cond:
-                    if not self._untrusted:
+                    untrusted = self._untrusted
+                    if not untrusted:
                         self._setup_pending = True
                 self.connects += 1
+                if untrusted:
+                    self._set_state('untrusted', self._untrusted_message)
             try:
                 with self._cond:
                     untrusted = self._untrusted and not self._setup_pending

@@ -336,6 +336,10 @@ class ThrustNode(Node):
 
     def _relay_callback(self, msg):
         closed = bool(msg.data)
+        if not closed and self._relay_closed is not False and self.drive is not None:
+            # the controller's power goes with the relay: a reset count until it closes
+            # again is the cut's
+            self.drive.power_cut()
         if closed and self._relay_closed is False:
             self.get_logger().warn('relay closed again: re-establishing switch positions')
             self.controller.on_power_restored(self._now())
