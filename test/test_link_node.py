@@ -20,6 +20,7 @@ from watercraft_control.sim.world import free_udp_port
 from watercraft_msgs_py import topics
 from watercraft_msgs_py.qos import COMMAND_QOS
 from watercraft_msgs_py.qos import LATCHED_QOS
+from watercraft_msgs_py.spin_thread import start_spin_thread
 from watercraft_msgs_py.testing import wait_for
 
 pytestmark = pytest.mark.graph
@@ -29,7 +30,6 @@ class Boat:
     """safety_node + link_node + a probe of cmd_vel and safety/kill, spun in a thread."""
 
     def __init__(self, context, key_file, port, patient_s=2.0):
-        import threading
 
         from geometry_msgs.msg import Twist
         import rclpy
@@ -65,8 +65,7 @@ class Boat:
         self.executor = MultiThreadedExecutor(context=context)
         for node in (self.safety, self.link, self.probe):
             self.executor.add_node(node)
-        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
-        self.thread.start()
+        self.thread = start_spin_thread(self.executor, context, 'link_test')
 
     def killed(self):
         return bool(self.kill) and self.kill[-1]

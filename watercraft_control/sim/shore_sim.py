@@ -18,6 +18,7 @@ import threading
 import time
 
 from watercraft_control.tools.terminal_keys import terminal_keys
+from watercraft_msgs_py.spin_thread import start_spin_thread
 
 DEFAULT_RATE_HZ = 10.0
 
@@ -178,19 +179,8 @@ class ShoreSimulator:
             self.set_relay(self._relay_closed)
         if self._heartbeat_on:
             self._send_heartbeat()
-        self._thread = threading.Thread(target=self._spin, name='shore-sim', daemon=True)
-        self._thread.start()
+        self._thread = start_spin_thread(self._executor, self._context, 'shore_sim')
         return self
-
-    def _spin(self):
-        from rclpy.executors import ExternalShutdownException
-        try:
-            self._executor.spin()
-        except (ExternalShutdownException, KeyboardInterrupt):
-            pass
-        except Exception as exc:  # noqa: BLE001 - the context went away under us
-            if self._context is not None and self._context.ok():
-                print(f'shore_sim: executor stopped: {exc}', file=sys.stderr)
 
     def stop(self):
         """Stop publishing (the boat then loses the heartbeat) and destroy the node."""

@@ -15,6 +15,8 @@ import sys
 import threading
 import time
 
+from watercraft_msgs_py.spin_thread import start_spin_thread
+
 
 def main(argv=None):
     parser = argparse.ArgumentParser(prog='python -m watercraft_control.tools.cmd_flood',
@@ -52,8 +54,7 @@ def main(argv=None):
                              COMMAND_QOS)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
-    spinner.start()
+    start_spin_thread(executor, name='cmd_flood')
     sent = 0
     start = time.monotonic()
     msg = Twist()

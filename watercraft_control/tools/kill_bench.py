@@ -117,6 +117,7 @@ class KillChain:
         from watercraft_msgs_py.paths import find_share_file
         from watercraft_msgs_py.qos import COMMAND_QOS
         from watercraft_msgs_py.ros_env import isolated_ros_env
+        from watercraft_msgs_py.spin_thread import start_spin_thread
 
         calibration_file = str(find_share_file('config', 'rotary_switches.yaml'))
         calibration = load_calibration(calibration_file)
@@ -181,15 +182,8 @@ class KillChain:
         self._node = node
         self._executor = SingleThreadedExecutor(context=self.context)
         self._executor.add_node(node)
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
+        self._thread = start_spin_thread(self._executor, self.context, 'kill_bench')
         return self
-
-    def _spin(self):
-        try:
-            self._executor.spin()
-        except Exception:  # noqa: BLE001 - shutdown races end the spin
-            pass
 
     def _spawn(self, name, args, script=True):
         log = open(os.path.join(self.log_dir, f'{name}.log'), 'w')

@@ -18,6 +18,7 @@ import threading
 import time
 
 from watercraft_control.tools.teleop import TeleopState
+from watercraft_msgs_py.spin_thread import start_spin_thread
 
 # (seconds into a cycle, teleop action) after the re-arm; the kill comes at CYCLE_S.
 DRIVE = ((1.0, 'faster'), (1.5, 'faster'), (2.0, 'faster'), (5.0, 'left'), (8.0, 'right'),
@@ -70,14 +71,7 @@ class SoakOperator:
                                       COMMAND_QOS)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self):
-        try:
-            self.executor.spin()
-        except Exception:  # noqa: BLE001 - shutting down
-            pass
+        self._thread = start_spin_thread(self.executor, self.context, 'sim_soak')
 
     def _kill(self, msg):
         now = time.monotonic()

@@ -19,6 +19,7 @@ import time
 from watercraft_control.tools.terminal_keys import terminal_keys
 from watercraft_msgs_py import topics as T
 from watercraft_msgs_py.cli import plain_text
+from watercraft_msgs_py.spin_thread import start_spin_thread
 
 KEYS = {'w': 'faster', 's': 'slower', 'a': 'left', 'd': 'right', ' ': 'stop', 'x': 'stop',
         'q': 'quit'}
@@ -133,14 +134,7 @@ class TeleopPublisher:
         self.node.create_timer(1.0 / rate_hz, self._publish)
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
-        self._thread = threading.Thread(target=self._spin, daemon=True, name='teleop')
-        self._thread.start()
-
-    def _spin(self):
-        try:
-            self.executor.spin()
-        except Exception:  # noqa: BLE001 - shutting down
-            pass
+        self._thread = start_spin_thread(self.executor, context, 'teleop')
 
     def _kill(self, msg):
         with self._lock:
