@@ -49,8 +49,8 @@ def parse_value(text):
             return cast(text)
         except ValueError:
             pass
-    if text in ('true', 'false'):
-        return text == 'true'
+    if text.lower() in ('true', 'false'):
+        return text.lower() == 'true'
     if ',' in text or text.endswith(','):
         return tuple(parse_value(t) for t in text.split(',') if t)
     return text

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 from typing import Literal
 from typing import Tuple
 
+from watercraft_vision.core.typed_fields import check_field_types
+
 Variant = Literal['improved', 'faithful']
 VARIANTS: Tuple[str, ...] = ('improved', 'faithful')
 
@@ -85,6 +87,7 @@ class HorizonParams:
         if self.variant not in VARIANTS:
             raise ValueError(f'unknown horizon variant {self.variant!r} (one of '
                              f'{", ".join(VARIANTS)})')
+        check_field_types(self)
         if not self.blur_sigma >= 0:
             raise ValueError(f'blur_sigma must be >= 0, got {self.blur_sigma}')
         if int(self.candidates) < 1:

@@ -6,6 +6,8 @@ from dataclasses import replace
 
 import numpy as np
 
+from watercraft_vision.core.typed_fields import check_field_types
+
 VARIANTS = ('improved', 'faithful')
 PERSISTENCE_OF = ('mask', 'candidates')
 
@@ -157,6 +159,7 @@ class ObstacleParams:
     danger_range_m: float = 30.0
 
     def __post_init__(self):
+        check_field_types(self)
         object.__setattr__(self, 'scales', tuple(float(t) for t in self.scales))
         object.__setattr__(self, 'hull_polygon', _polygon(self.hull_polygon))
         if self.variant not in VARIANTS:

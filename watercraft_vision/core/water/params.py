@@ -13,6 +13,8 @@ from dataclasses import dataclass
 from dataclasses import fields
 from dataclasses import replace
 
+from watercraft_vision.core.typed_fields import check_field_types
+
 COMPONENTS = ('sky', 'shore', 'water')
 
 
@@ -203,6 +205,7 @@ class WaterParams:
     min_blob_cells: int = 2
 
     def __post_init__(self):
+        check_field_types(self)
         if self.grid_cols < 8 or self.grid_rows < 8:
             raise ValueError(f'the grid must be at least 8 x 8 cells, got '
                              f'{self.grid_cols} x {self.grid_rows}')
