@@ -305,7 +305,10 @@ def test_lost_controller_is_reported_and_the_node_recovers(rig):
     r.drive_to(-1.0, 1.0, (-2, 5), timeout_s=8.0)
 
 
-def test_power_restored_re_establishes_positions_before_motion(rig):
+@pytest.mark.parametrize('count_seen_first', [False, True], ids=['relay_first', 'count_first'])
+def test_power_restored_re_establishes_positions_before_motion(rig, count_seen_first):
+    # count_first: the race of a relay cycle, power back (and the reset count answered)
+    # before the relay's closing reaches the node; the relay's opening explains the count.
     r = rig(cmd_timeout_s=5.0)
     r.arm()
     r.relay_pub.publish(Bool(data=True))
@@ -315,28 +318,12 @@ def test_power_restored_re_establishes_positions_before_motion(rig):
     r.sim.power_off()
     r.spin_until(lambda: r.last_diag_level() == 2, 5.0, 'controller silent')
     r.sim.power_on()                         # counts reset to 0 at the shafts' positions
+    if count_seen_first:
+        r.spin_until(lambda: r.node.drive.state == 'untrusted', 10.0, 'reset count seen')
     r.relay_pub.publish(Bool(data=True))
     r.spin_until(lambda: r.node.drive.ready and not r.sim.moving(), 5.0, 're-established')
     assert r.engaged() == (0, 0)             # defined at the last known place, moved to off
     assert r.sim.counter('port') == wire(r.sim.truth.port.target(0))
-    r.drive_to(-1.0, 1.0, (-2, 5))
-
-
-def test_a_controller_answering_before_the_relay_closes_is_set_up_when_it_closes(rig):
-    # The race of a relay cycle: power is back (and the reset count answered) before the
-    # relay's closing reaches the node.  The relay's opening explains the count.
-    r = rig(cmd_timeout_s=5.0)
-    r.arm()
-    r.relay_pub.publish(Bool(data=True))
-    r.drive_to(0.6, 0.4, (3, 2))
-    r.relay_pub.publish(Bool(data=False))
-    r.sim.power_off()
-    r.spin_until(lambda: r.node.drive.state == 'failed', 5.0, 'controller silent')
-    r.sim.power_on()
-    r.spin_until(lambda: r.node.drive.state == 'untrusted', 10.0, 'reset count seen')
-    r.relay_pub.publish(Bool(data=True))
-    r.spin_until(lambda: r.node.drive.ready and not r.sim.moving(), 5.0, 're-established')
-    assert r.engaged() == (0, 0)
     r.drive_to(-1.0, 1.0, (-2, 5))
 
 
