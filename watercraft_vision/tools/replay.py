@@ -37,6 +37,12 @@ from watercraft_vision.tools.replay_summary import write_pictures
 # With pacing, how long the overlay waits for a frame's obstacles (within the pacer's 10 s)
 PACED_OVERLAY_WAIT_S = 5.0
 VISION_PROCESSES = ('psi_node', 'horizon_node', 'water_node', 'obstacle_node', 'overlay_node')
+# The vision nodes that read each topic a bag can play.
+PLAYED_TOPIC_READERS = {
+    T.CAMERA_IMAGE: ('psi_node', 'water_node', 'overlay_node'),
+    T.CAMERA_INFO: ('obstacle_node', 'overlay_node'),
+    T.HEADING_DEG: ('obstacle_node', 'overlay_node'),
+}
 SUMMARY_FILE = 'replay_summary.json'
 
 
@@ -297,10 +303,14 @@ def run_replay(bag, out, namespace, rate=1.0, params_file=None, timeout_s=60.0,
         # nodes, before the first message; outputs must be subscribed by the recorder.
         wait_for(lambda: set(inputs + outputs) <= set(recorder.subscribed), timeout_s,
                  description='the recorder subscribed to every topic')
-        image_readers = 1 + sum(n in node_names
-                                for n in ('psi_node', 'water_node', 'overlay_node'))
-        wait_for_subscribers(node, join_topic(namespace, T.CAMERA_IMAGE), count=image_readers,
-                             timeout_s=timeout_s, processes=processes)
+        # Every node reading a played topic must be subscribed before the first message
+        # (the recorder is one more): the compass's few best-effort messages of a short
+        # bag are gone before a subscription discovered late on a loaded machine.
+        for topic, readers in PLAYED_TOPIC_READERS.items():
+            topic = join_topic(namespace, topic)
+            if topic in inputs:
+                wait_for_subscribers(node, topic, timeout_s=timeout_s, processes=processes,
+                                     count=1 + sum(n in node_names for n in readers))
         if pacer is not None:
             pacer.wait_for_publisher(timeout_s)
         log(f'replay: playing {frames} camera frames into {out}')
