@@ -200,13 +200,7 @@ class WaterModel:
         two_regions = h_rows is not None and p.grey_two_regions and features.code is None
         line_rows = None
         if p.line_start or (p.line_weight > 0 and not two_regions):
-            grey = luminance_float(features)
-            halvings = Halvings(grey)
-            line_rows = strongest_line(grey, halvings=halvings)
-            if p.reflection_min_score > 0 and not two_regions:
-                mirror_rows, score = reflection_axis(grey, halvings=halvings)
-                if mirror_rows is not None and score >= p.reflection_min_score:
-                    line_rows = mirror_rows
+            line_rows = start_line(luminance_float(features), p, two_regions)
         line_cells = None if line_rows is None else \
             edge_ops.columns_to_grid(line_rows, grid_shape, height)
         structure = None
@@ -286,6 +280,22 @@ class WaterModel:
         return WaterResult(mask, edge_px, _confidence(probability, water, edge_cells),
                            find_blobs(holes, width, height, p.min_blob_cells),
                            probability, p.variant, state.iterations, warm)
+
+
+def start_line(grey, params, two_regions=False):
+    """Rows per column of the line the water edge starts from and is pulled toward.
+
+    A clear mirror axis (``reflection_axis``, score at least ``reflection_min_score``)
+    wins over the strongest Hough line, so the mirror is measured first and the line is
+    searched only when no mirror takes its place (a third of the frames skip the Hough
+    transform).  Both share the halvings of ``grey``.
+    """
+    halvings = Halvings(grey)
+    if params.reflection_min_score > 0 and not two_regions:
+        mirror_rows, score = reflection_axis(grey, halvings=halvings)
+        if mirror_rows is not None and score >= params.reflection_min_score:
+            return mirror_rows
+    return strongest_line(grey, halvings=halvings)
 
 
 def line_inside_water(water, line_cells, horizon_cells, margin_cells, horizon_margin_cells):
