@@ -63,6 +63,22 @@ def _column_sums(img: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     return s1, s2
 
 
+def _median(values: np.ndarray) -> float:
+    """``np.median`` of a 1-D float array, the same number: the middle order statistic, or
+    the mean of the two middle ones, NaN when there is a NaN.
+
+    numpy's median is a partition plus a mean and a NaN check behind several layers of
+    generic dispatch that cost more than the partition of the few hundred residuals of
+    the line fits; the partition and the (a + b) / 2 of its mean are the same here.
+    """
+    n = len(values)
+    half = n // 2
+    part = np.partition(values, [half - 1, half, n - 1] if n % 2 == 0 else [half, n - 1])
+    if np.isnan(part[-1]):
+        return np.nan
+    return part[half] if n % 2 else (part[half - 1] + part[half]) / 2.0
+
+
 def _tukey_line(xs: np.ndarray, ys: np.ndarray, c: float = 4.685, iterations: int = 4,
                 scale_floor: float = 0.5) -> Optional[Tuple[float, float, np.ndarray]]:
     """Robust line y = a + b x by iteratively reweighted least squares (Tukey biweight).
@@ -90,7 +106,7 @@ def _tukey_line(xs: np.ndarray, ys: np.ndarray, c: float = 4.685, iterations: in
         b = (w @ (dx * (ys - ym))) / denom
         a = ym - b * xm
         res = ys - (a + b * xs)
-        scale = max(1.4826 * np.median(np.abs(res)), scale_floor)
+        scale = max(1.4826 * _median(np.abs(res)), scale_floor)
         u = res / (c * scale)
         w = np.where(np.abs(u) < 1, (1 - u * u) ** 2, 0.0)
     inliers = w > 0
@@ -350,7 +366,6 @@ def detect_improved(grey: ArrayLike, params: HorizonParams = IMPROVED, *,
     window, column_step = params.window, params.column_step
     grey = require_grey(grey, user='the horizon detector', min_size=MIN_SIZE_PX)
     H, W = grey.shape
-    none = HorizonResult.none(W, H, 'improved')
     f = max(1, int(W // params.region_width))
     # Area averaging over f x f pixels low-passes the small image already; the Gaussian of
     # step 2 is needed only where the edge is refined (below), and only there it is paid.
@@ -360,7 +375,7 @@ def detect_improved(grey: ArrayLike, params: HorizonParams = IMPROVED, *,
         small = cv2.resize(grey, (W // f, H // f), interpolation=cv2.INTER_AREA)
     hs, ws = small.shape
     if hs < 8 or float(small.std()) < 0.5:
-        return none
+        return HorizonResult.none(W, H, 'improved')
     s1, s2 = _column_sums(small)
     sy, sx = H / float(hs), W / float(ws)
     tilt = math.tan(math.radians(params.max_tilt_deg))
@@ -378,7 +393,7 @@ def detect_improved(grey: ArrayLike, params: HorizonParams = IMPROVED, *,
     row_score = score[np.arange(len(rows)), best_slope]
     keep = _nms_rows(row_score, rows, max(1.0, window * hc), max(1, int(candidates)))
     if not keep:
-        return none
+        return HorizonResult.none(W, H, 'improved')
     # Candidates in the fine image's rows (slopes are rows per column, the same at any scale
     # when both axes shrink alike).
     rc = hs / float(hc)
@@ -387,7 +402,7 @@ def detect_improved(grey: ArrayLike, params: HorizonParams = IMPROVED, *,
     cand_scores = row_score[keep].copy()
     if prior is not None:
         p_row, p_conf = prior
-        c = PRIOR_WEIGHT * float(np.clip(p_conf, 0.0, 1.0))
+        c = PRIOR_WEIGHT * float(min(max(p_conf, 0.0), 1.0))
         # Candidate rows in full-resolution pixels at the centre column.
         d = (cand_rows * sy - 0.5 - p_row) / (params.prior_sigma * H)
         cand_scores = cand_scores * ((1.0 - c) + c * np.exp(-0.5 * d * d))
@@ -407,7 +422,7 @@ def detect_improved(grey: ArrayLike, params: HorizonParams = IMPROVED, *,
         k = int(np.argmax(sc))
         r, slope, step = float(rr[k]), float(ss[k]), float(st[k])
     if step == 0.0:
-        return none
+        return HorizonResult.none(W, H, 'improved')
     # Back to full-resolution pixels: small row r is the boundary between full rows.
     centre_row = r * sy - 0.5
     full_slope = slope * sy / sx
@@ -418,9 +433,9 @@ def detect_improved(grey: ArrayLike, params: HorizonParams = IMPROVED, *,
     band0 = band_px
     # Blur and gradient only in the rows the refinement can reach: the band around the
     # line, which moves by less than the band itself.
-    ends = intercept + full_slope * np.array([0.0, W - 1.0])
-    top = int(max(0, math.floor(ends.min() - 2 * band0) - 3))
-    bottom = int(min(H, math.ceil(ends.max() + 2 * band0) + 4))
+    ends = (intercept + full_slope * 0.0, intercept + full_slope * (W - 1.0))
+    top = int(max(0, math.floor(min(ends) - 2 * band0) - 3))
+    bottom = int(min(H, math.ceil(max(ends) + 2 * band0) + 4))
     pad = int(math.ceil(3 * blur_sigma)) + 1
     top_p, bottom_p = max(0, top - pad), min(H, bottom + pad)
     crop = grey[top_p:bottom_p].astype(np.float32)
@@ -451,7 +466,7 @@ def detect_improved(grey: ArrayLike, params: HorizonParams = IMPROVED, *,
             intercept, full_slope, inl = fit
             xs, ys = bx[inl], by[inl]
     if inliers_share < params.min_inliers:
-        return none
+        return HorizonResult.none(W, H, 'improved')
     m = moment_ellipse(xs, ys, 'principal')
     result = HorizonResult(
         True, line_points(intercept, full_slope, W), float(math.atan(full_slope)),
