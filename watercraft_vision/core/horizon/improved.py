@@ -261,6 +261,40 @@ def band_scores(s1: np.ndarray, s2: np.ndarray, bands: LineBands,
     for flat in bands.flat:
         g1.append(np.take(f1, flat).sum(axis=1))
         g2.append(np.take(f2, flat).sum(axis=1))
+    return _scores_of_sums(g1, g2, (s1[bands.height].sum(), s2[bands.height].sum()), bands,
+                           global_weight)
+
+
+def _packed_sums(s1: np.ndarray, s2: np.ndarray) -> np.ndarray:
+    """The column sums of an integer image and of its square as one complex array (s1 the
+    real, s2 the imaginary part), for ``_integer_band_scores``."""
+    packed = np.empty(s1.shape, np.complex128)
+    packed.real = s1
+    packed.imag = s2
+    return packed
+
+
+def _integer_band_scores(packed: np.ndarray, bands: LineBands,
+                         global_weight: float = 0.0) -> Tuple[np.ndarray, np.ndarray]:
+    """``band_scores`` of the column sums of an integer image (a uint8 frame), packed by
+    ``_packed_sums``: one gather per band end reads both sums.
+
+    Every sum of such column sums is an integer far below 2^53, so float64 adds it
+    exactly in any order: summing the real and imaginary parts of the complex gathers
+    gives the very numbers of ``band_scores``' six real gathers, for half of its index
+    reads.
+    """
+    flat_sums = packed.ravel()
+    g = [np.take(flat_sums, flat).sum(axis=1) for flat in bands.flat]
+    total = packed[bands.height].sum()
+    return _scores_of_sums([x.real for x in g], [x.imag for x in g],
+                           (total.real, total.imag), bands, global_weight)
+
+
+def _scores_of_sums(g1: list, g2: list, totals: Tuple[float, float], bands: LineBands,
+                    global_weight: float) -> Tuple[np.ndarray, np.ndarray]:
+    """The scores of ``band_scores`` from the column sums of s1 (``g1``) and s2 (``g2``)
+    at the lines' rows r - d, r and r + d, and the whole image's sums (``totals``)."""
     na, nb = bands.above, bands.below
     ma, va = _mean_var(na, g1[1] - g1[0], g2[1] - g2[0])
     mb, vb = _mean_var(nb, g1[2] - g1[1], g2[2] - g2[1])
@@ -269,7 +303,7 @@ def band_scores(s1: np.ndarray, s2: np.ndarray, bands: LineBands,
         h, width = bands.height, bands.width
         n_above = bands.region_above
         n_below = h * width - n_above
-        t1, t2 = s1[h].sum(), s2[h].sum()
+        t1, t2 = totals
         v_above = _mean_var(n_above, g1[1], g2[1])[1]
         v_below = _mean_var(n_below, t1 - g1[1], t2 - g2[1])[1]
         den = den + global_weight * (v_above + v_below)
@@ -376,7 +410,7 @@ def detect_improved(grey: ArrayLike, params: HorizonParams = IMPROVED, *,
     hs, ws = small.shape
     if hs < 8 or float(small.std()) < 0.5:
         return HorizonResult.none(W, H, 'improved')
-    s1, s2 = _column_sums(small)
+    packed = _packed_sums(*_column_sums(small))
     sy, sx = H / float(hs), W / float(ws)
     tilt = math.tan(math.radians(params.max_tilt_deg))
     # Step 1: coarse search on a smaller image, one tilt step = one row across its width.
@@ -384,10 +418,10 @@ def detect_improved(grey: ArrayLike, params: HorizonParams = IMPROVED, *,
     coarse = small if fc == 1 else cv2.resize(small, (ws // fc, hs // fc),
                                               interpolation=cv2.INTER_AREA)
     hc, wc = coarse.shape
-    c1, c2 = _column_sums(coarse)
+    coarse_sums = _packed_sums(*_column_sums(coarse))
     n_slopes = max(1, int(round(tilt * wc)))
     rows, slopes, bands = _coarse_search(hc, wc, n_slopes, params.coarse_band * hc)
-    score, _ = band_scores(c1, c2, bands, params.global_weight)
+    score, _ = _integer_band_scores(coarse_sums, bands, params.global_weight)
     score = score.reshape(len(rows), len(slopes))
     best_slope = score.argmax(axis=1)
     row_score = score[np.arange(len(rows)), best_slope]
@@ -418,7 +452,7 @@ def detect_improved(grey: ArrayLike, params: HorizonParams = IMPROVED, *,
         slopes2 = slope + np.arange(-3, 4) / (2.0 * ws)   # half-row steps across the width
         slopes2 = np.unique(np.clip(slopes2, -tilt, tilt))
         rr, ss = _grid(rows2, slopes2)
-        sc, st = interface_score(s1, s2, _line_rows(rr, ss, ws), band * hs)
+        sc, st = _integer_band_scores(packed, line_bands(_line_rows(rr, ss, ws), hs, band * hs))
         k = int(np.argmax(sc))
         r, slope, step = float(rr[k]), float(ss[k]), float(st[k])
     if step == 0.0:
