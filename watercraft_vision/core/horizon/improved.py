@@ -43,6 +43,7 @@ from watercraft_vision.core.horizon.params import HorizonParams
 from watercraft_vision.core.horizon.result import HorizonResult
 from watercraft_vision.core.horizon.result import line_points
 from watercraft_vision.core.images import require_grey
+from watercraft_vision.core.stats import median
 
 IMPROVED = HorizonParams.improved()
 MIN_SIZE_PX = 8
@@ -61,22 +62,6 @@ def _column_sums(img: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     np.cumsum(f, axis=0, out=s1[1:])
     np.cumsum(f * f, axis=0, out=s2[1:])
     return s1, s2
-
-
-def _median(values: np.ndarray) -> float:
-    """``np.median`` of a 1-D float array, the same number: the middle order statistic, or
-    the mean of the two middle ones, NaN when there is a NaN.
-
-    numpy's median is a partition plus a mean and a NaN check behind several layers of
-    generic dispatch that cost more than the partition of the few hundred residuals of
-    the line fits; the partition and the (a + b) / 2 of its mean are the same here.
-    """
-    n = len(values)
-    half = n // 2
-    part = np.partition(values, [half - 1, half, n - 1] if n % 2 == 0 else [half, n - 1])
-    if np.isnan(part[-1]):
-        return np.nan
-    return part[half] if n % 2 else (part[half - 1] + part[half]) / 2.0
 
 
 def _tukey_line(xs: np.ndarray, ys: np.ndarray, c: float = 4.685, iterations: int = 4,
@@ -106,7 +91,7 @@ def _tukey_line(xs: np.ndarray, ys: np.ndarray, c: float = 4.685, iterations: in
         b = (w @ (dx * (ys - ym))) / denom
         a = ym - b * xm
         res = ys - (a + b * xs)
-        scale = max(1.4826 * _median(np.abs(res)), scale_floor)
+        scale = max(1.4826 * median(np.abs(res)), scale_floor)
         u = res / (c * scale)
         w = np.where(np.abs(u) < 1, (1 - u * u) ** 2, 0.0)
     inliers = w > 0
@@ -152,8 +137,9 @@ def refine_edge(gy: np.ndarray, intercept: float, slope: float, sign: float, ban
     up = sign * gy[r0 - 1, xs]
     down = sign * gy[r0 + 1, xs]
     denom = up - 2 * peak + down
-    with np.errstate(invalid='ignore', divide='ignore'):
-        delta = np.where(denom < 0, 0.5 * (up - down) / denom, 0.0)
+    # Divided only where the parabola opens downward (0 elsewhere): no division by zero
+    # to silence, so no error-state context per call.
+    delta = np.divide(0.5 * (up - down), denom, out=np.zeros_like(denom), where=denom < 0)
     delta = np.clip(np.nan_to_num(delta), -0.5, 0.5)
     keep = np.isfinite(peak) & (peak > 0.0)
     return xs[keep].astype(float), (r0 + delta)[keep].astype(float), peak[keep]
@@ -587,11 +573,11 @@ def refine_two_phase(image: np.ndarray, intercept: float, slope: float, band_px:
     jm, jp = np.clip(j - 1, 0, len(ks) - 1), np.clip(j + 1, 0, len(ks) - 1)
     cm, cp = cost[np.arange(len(xs)), jm], cost[np.arange(len(xs)), jp]
     denom = cm - 2 * best + cp
-    with np.errstate(invalid='ignore', divide='ignore'):
-        delta = np.where((denom > 0) & (jm != j) & (jp != j), 0.5 * (cm - cp) / denom, 0.0)
+    delta = np.divide(0.5 * (cm - cp), denom, out=np.zeros_like(denom),
+                      where=(denom > 0) & (jm != j) & (jp != j))
     delta = np.clip(np.nan_to_num(delta), -0.5, 0.5)
     # Break k lies between band rows k - 1 and k: image row r0 + k - 0.5.
     ys = r0 + ks[j] + delta - 0.5
-    with np.errstate(invalid='ignore', divide='ignore'):
-        gains = np.where(total > 0, 1.0 - best / total, 0.0)
+    explained = np.divide(best, total, out=np.zeros_like(total), where=total > 0)
+    gains = np.where(total > 0, 1.0 - explained, 0.0)
     return xs.astype(float), ys.astype(float), gains
