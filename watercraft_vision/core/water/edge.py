@@ -104,8 +104,7 @@ def split_edge(probability, smoothness, allowed=None, line=None, line_weight=0.0
     row_starts = np.arange(n) * n
     for c in range(1, cols):
         np.add(jump, total, out=cand)         # [to, from]
-        best = cand.argmin(axis=1)
-        back[c] = best
+        best = cand.argmin(axis=1, out=back[c])
         # Each row's minimum read through the flat view: a third cheaper than a 2-D gather.
         total = flat[row_starts + best]
         total += unary_t[c]

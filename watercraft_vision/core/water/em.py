@@ -261,6 +261,12 @@ def density_coefficients(d, means, covariances, dims=None):
     if key is None:
         # All features: the arrays as they are (a gather of every index would copy them).
         means, covariances = np.ascontiguousarray(means), np.ascontiguousarray(covariances)
+    elif m and key == tuple(range(key[0], key[0] + m)):
+        # A run of features (the position, (0, 1)): the same numbers, contiguous, as the
+        # gather below makes them, sliced for a third of its cost.
+        run = slice(key[0], key[0] + m)
+        means = np.ascontiguousarray(means[:, run])
+        covariances = np.ascontiguousarray(covariances[:, run, run])
     else:
         means = means[:, dims]
         covariances = covariances[:, dims[:, None], dims[None, :]]
@@ -274,17 +280,19 @@ def density_coefficients(d, means, covariances, dims=None):
     return coef
 
 
-def table_log_densities(table, d, means, covariances, dims=None, given=None):
+def table_log_densities(table, d, means, covariances, dims=None, given=None, out=None):
     """(K, N) log densities of the cells of a ``quadratic_table`` under K Gaussians.
 
     ``dims``: the densities of those features only (the marginal), default all ``d``.
     ``given``: the densities conditional on these features, log p(x) - log p(x_given),
     in one product (both are linear in the table, so their coefficients subtract).
+    ``out``: a C-contiguous (K, N) float64 array the product is written to (the same
+    product, without a copy of it into the caller's array).
     """
     coef = density_coefficients(d, means, covariances, dims)
     if given is not None:
         coef -= density_coefficients(d, means, covariances, given)
-    return coef @ table
+    return np.matmul(coef, table, out=out)
 
 
 def weighted_moments(values, weights, table=None):
@@ -368,8 +376,8 @@ def fit(features, priors, params, structure=None, iterations=None, start=None):
     done = 0
     evidence = top = None
     for done in range(1, iterations + 1):
-        log_like[:3] = table_log_densities(table, d, means, covs,
-                                           given=(0, 1) if conditional else None)
+        table_log_densities(table, d, means, covs, given=(0, 1) if conditional else None,
+                            out=log_like[:3])
         top = log_like.max(axis=0)
         # Parts more than e^-60 below the best are left at that share: it changes no
         # posterior that float32 can tell apart, and keeps denormal numbers (each costing

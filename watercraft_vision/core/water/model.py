@@ -12,19 +12,20 @@ from dataclasses import field
 
 import numpy as np
 
+from watercraft_vision.core.stats import median
 from watercraft_vision.core.water import edge as edge_ops
 from watercraft_vision.core.water.blobs import find_blobs
 from watercraft_vision.core.water.blobs import holes_below_edge
 from watercraft_vision.core.water.em import band_priors
 from watercraft_vision.core.water.em import fit
+from watercraft_vision.core.water.em import model_dims
 from watercraft_vision.core.water.em import model_table
-from watercraft_vision.core.water.em import model_values
 from watercraft_vision.core.water.em import normalise
 from watercraft_vision.core.water.em import SHORE
 from watercraft_vision.core.water.em import shore_is_water
 from watercraft_vision.core.water.em import SKY
+from watercraft_vision.core.water.em import table_moments
 from watercraft_vision.core.water.em import WATER
-from watercraft_vision.core.water.em import weighted_moments
 from watercraft_vision.core.water.features import grid_features
 from watercraft_vision.core.water.features import luminance_float
 from watercraft_vision.core.water.grow import grow_water
@@ -141,7 +142,7 @@ class WaterModel:
             line = np.clip(line_cells, 0.0, rows)
             # A line above the sky/shore boundary is a cloud or the horizon itself: then
             # the shore band starts where it did and the line lowers only the sky.
-            below = float(np.median(line - h))
+            below = float(median(line - h))
             p = self.params
             pull = (p.line_weight, p.line_cap_cells) if below >= 1.0 else \
                 (p.horizon_line_weight, p.horizon_line_cap_cells)
@@ -207,7 +208,7 @@ class WaterModel:
         if h_rows is not None:
             lift = None
             if p.line_lifts_horizon and line_rows is not None and not two_regions and \
-                    np.median(line_rows - h_rows) <= -height / grid_shape[0]:
+                    median(line_rows - h_rows) <= -height / grid_shape[0]:
                 lift = line_rows
             structure = self._structure(grid_shape, height, h_rows, lift)
         if two_regions:
@@ -222,8 +223,9 @@ class WaterModel:
         start = None
         if warm:
             priors = normalise(p.warm_blend * previous.priors + (1 - p.warm_blend) * priors)
-            fresh = weighted_moments(model_values(features, p), priors.reshape(-1, 4)[:, :3],
-                                     model_table(features, p))
+            fresh = table_moments(model_table(features, p),
+                                  np.ascontiguousarray(priors.reshape(-1, 4)[:, :3].T),
+                                  model_dims(features, p))
             start = (0.5 * (previous.means + fresh[0]),
                      0.5 * (previous.covariances + fresh[1]))
         state = fit(features, priors.astype(np.float32, copy=False), p, structure,
