@@ -271,7 +271,10 @@ def _integer_band_scores(packed: np.ndarray, bands: LineBands,
     reads.
     """
     flat_sums = packed.ravel()
-    g = [np.take(flat_sums, flat).sum(axis=1) for flat in bands.flat]
+    # Summed by a product with ones (a BLAS matrix-vector product, twice as fast as
+    # numpy's complex sum along rows): the same integers, added exactly in any order.
+    ones = np.ones(bands.width, np.complex128)
+    g = [np.take(flat_sums, flat) @ ones for flat in bands.flat]
     total = packed[bands.height].sum()
     return _scores_of_sums([x.real for x in g], [x.imag for x in g],
                            (total.real, total.imag), bands, global_weight)
