@@ -201,6 +201,9 @@ class LineBands(NamedTuple):
         Lines whose bands lie more than half inside the image.
     height, width : int
         H and W of the image.
+    distinct : ((U, W) intp ndarray, (3, K) intp ndarray) or None
+        The different rows of ``flat`` and the place of each of its rows among them
+        (``with_distinct_rows``), or None.
     """
 
     flat: tuple
@@ -210,6 +213,7 @@ class LineBands(NamedTuple):
     ok: np.ndarray
     height: int
     width: int
+    distinct: Optional[tuple] = None
 
 
 def line_bands(rows: np.ndarray, height: int, band_px: float) -> LineBands:
@@ -237,6 +241,18 @@ def line_bands(rows: np.ndarray, height: int, band_px: float) -> LineBands:
     ok = (na > 0.5 * d * width) & (nb > 0.5 * d * width)
     return LineBands(tuple(x * width + cols for x in (lo, mid, hi)), na, nb,
                      mid.sum(axis=1).astype(np.float64), ok, h, width)
+
+
+def with_distinct_rows(bands: LineBands) -> LineBands:
+    """``bands`` with the different rows of its flat indices (``LineBands.distinct``).
+
+    On a fixed grid of lines a band's end row is often another line's: the row r + d of
+    the line at row r is the row r of the line d rows lower, and the image's edges clip
+    many alike.  The coarse grid (every row, every slope) has fewer than half as many
+    different index rows as band ends, so its sums gather each once.
+    """
+    unique, inverse = np.unique(np.concatenate(bands.flat), axis=0, return_inverse=True)
+    return bands._replace(distinct=(unique, inverse.reshape(len(bands.flat), -1)))
 
 
 def band_scores(s1: np.ndarray, s2: np.ndarray, bands: LineBands,
@@ -274,7 +290,12 @@ def _integer_band_scores(packed: np.ndarray, bands: LineBands,
     # Summed by a product with ones (a BLAS matrix-vector product, twice as fast as
     # numpy's complex sum along rows): the same integers, added exactly in any order.
     ones = np.ones(bands.width, np.complex128)
-    g = [np.take(flat_sums, flat) @ ones for flat in bands.flat]
+    if bands.distinct is None:
+        g = [np.take(flat_sums, flat) @ ones for flat in bands.flat]
+    else:
+        # The same index rows give the same sums: each distinct row is summed once.
+        unique, place = bands.distinct
+        g = list((np.take(flat_sums, unique) @ ones)[place])
     total = packed[bands.height].sum()
     return _scores_of_sums([x.real for x in g], [x.imag for x in g],
                            (total.real, total.imag), bands, global_weight)
@@ -309,9 +330,9 @@ def _coarse_search(height: int, width: int, n_slopes: int, band_px: float):
     slopes = np.arange(-n_slopes, n_slopes + 1) / float(width)
     rows = np.arange(1.0, height)
     rr, ss = _grid(rows, slopes)
-    bands = line_bands(_line_rows(rr, ss, width), height, band_px)
+    bands = with_distinct_rows(line_bands(_line_rows(rr, ss, width), height, band_px))
     for a in (rows, slopes, bands.above, bands.below, bands.region_above, bands.ok,
-              *bands.flat):
+              *bands.flat, *bands.distinct):
         a.setflags(write=False)
     return rows, slopes, bands
 
