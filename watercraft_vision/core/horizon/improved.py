@@ -98,6 +98,17 @@ def _tukey_line(xs: np.ndarray, ys: np.ndarray, c: float = 4.685, iterations: in
     return float(a), float(b), inliers
 
 
+def _at(image: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """``image[rows, cols]`` for integer indices inside the image (broadcast together).
+
+    From a contiguous image, one gather at the flat indices rows * W + cols: the same
+    values, for about a quarter of the cost of numpy's two-index fancy indexing.
+    """
+    if not image.flags.c_contiguous:
+        return image[rows, cols]
+    return np.take(image.ravel(), rows * image.shape[1] + cols)
+
+
 def refine_edge(gy: np.ndarray, intercept: float, slope: float, sign: float, band_px: float,
                 column_step: int = 4) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Sub-pixel edge points along a line: the signed vertical-gradient peak per column.
@@ -129,13 +140,13 @@ def refine_edge(gy: np.ndarray, intercept: float, slope: float, sign: float, ban
     rows = np.rint(centre)[:, None].astype(np.intp) + offsets[None, :]
     valid = (rows >= 1) & (rows < h - 1)
     rows_c = np.clip(rows, 1, h - 2)
-    vals = sign * gy[rows_c, xs[:, None]]
+    vals = sign * _at(gy, rows_c, xs[:, None])
     vals = np.where(valid, vals, -np.inf)
     k = np.argmax(vals, axis=1)
     peak = vals[np.arange(len(xs)), k]
     r0 = rows_c[np.arange(len(xs)), k]
-    up = sign * gy[r0 - 1, xs]
-    down = sign * gy[r0 + 1, xs]
+    up = sign * _at(gy, r0 - 1, xs)
+    down = sign * _at(gy, r0 + 1, xs)
     denom = up - 2 * peak + down
     # Divided only where the parabola opens downward (0 elsewhere): no division by zero
     # to silence, so no error-state context per call.
@@ -565,8 +576,8 @@ def refine_two_phase(image: np.ndarray, intercept: float, slope: float, band_px:
     xs, rows, r0 = xs[valid], rows[valid], r0[valid]
     if len(xs) == 0:
         return np.zeros(0), np.zeros(0), np.zeros(0)
-    prof = (image[rows, xs[:, None] - 1] + image[rows, xs[:, None]]
-            + image[rows, xs[:, None] + 1]) / 3.0
+    prof = (_at(image, rows, xs[:, None] - 1) + _at(image, rows, xs[:, None])
+            + _at(image, rows, xs[:, None] + 1)) / 3.0
     n_rows = prof.shape[1]
     t = offsets.astype(np.float64)
     zero = np.zeros((len(xs), 1))

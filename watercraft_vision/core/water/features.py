@@ -71,9 +71,17 @@ class GridFeatures:
         band's own pixels are gathered, then converted as one small image (each pixel's
         conversion is its own): copying every row the band spans instead costs about
         three times as much, those rows being several times the band's height wherever
-        the edge tilts or bends.
+        the edge tilts or bends.  A contiguous image is read at the flat pixel indices
+        rows * W + column, in one gather (a quarter of the cost of two-index fancy
+        indexing, the same pixels).
         """
-        pixels = self.image[rows, np.asarray(columns)[None, :]]
+        image = self.image
+        columns = np.asarray(columns)[None, :]
+        if image.flags.c_contiguous:
+            pixels = np.take(image.reshape(-1, image.shape[2]), rows * image.shape[1] + columns,
+                             axis=0)
+        else:
+            pixels = image[rows, columns]
         if self.code is not None:
             pixels = cv2.cvtColor(pixels, self.code)
         return pixels.reshape(rows.shape + (-1,))
