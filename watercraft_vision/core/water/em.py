@@ -138,12 +138,14 @@ def band_priors(grid_shape, boundaries, sharpness_cells=1.5, outlier=0.05):
 
     below_1, below_2 = step(boundaries[0]), step(boundaries[1])
     # Written into one array and floored in place (stacking, then appending the outlier,
-    # would copy it twice).
+    # would copy it twice).  Each band is scaled by 1 - outlier on its own contiguous
+    # plane as it is written (the same products as scaling the interleaved parts in
+    # place afterwards, for a fraction of the cost of that strided update).
+    keep = 1.0 - outlier
     parts = np.empty((rows, cols, PARTS))
-    np.subtract(1.0, below_1, out=parts[:, :, SKY])
-    np.clip(below_1 - below_2, 0.0, 1.0, out=parts[:, :, SHORE])
-    parts[:, :, WATER] = below_2
-    parts[:, :, :OUTLIER] *= 1.0 - outlier
+    np.multiply(np.subtract(1.0, below_1), keep, out=parts[:, :, SKY])
+    np.multiply(np.clip(below_1 - below_2, 0.0, 1.0), keep, out=parts[:, :, SHORE])
+    np.multiply(below_2, keep, out=parts[:, :, WATER])
     parts[:, :, OUTLIER] = outlier
     np.maximum(parts, PRIOR_FLOOR, out=parts)
     return normalise(parts).astype(np.float32)
