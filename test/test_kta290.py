@@ -303,6 +303,13 @@ def reconnecting_drive(sim, on_state=None):
                        on_state=on_state)
 
 
+def drives_to(drive, sim, port, starboard):
+    """Command these detents and wait until both switches rest engaged in them."""
+    drive.command(port, starboard)
+    wait_for(lambda: engaged(sim) == (port, starboard) and not sim.moving(), 5.0,
+             description=f'at {port} / {starboard}')
+
+
 def drive_to_3_2(drive, sim):
     """Start ``drive`` and bring both switches to detents 3 / 2."""
     drive.start()
@@ -402,12 +409,25 @@ def test_a_controller_reset_without_the_relay_is_detected_and_never_driven_from(
             drive.switches_at_off()
             wait_for(lambda: drive.ready and not sim.moving(), 5.0, description='ready')
             assert sim.counter('port') == wire(cal.port.target(0))
-            drive.command(2, 5)
-            wait_for(lambda: engaged(sim) == (2, 5) and not sim.moving(), 5.0,
-                     description='at 2 / 5: the detents engage where they should')
+            drives_to(drive, sim, 2, 5)            # the detents engage where they should
         finally:
             drive.close()
     assert 'untrusted' in states
+
+
+def on_first_poll(sim, action):
+    """Call ``action()`` when the simulator receives its first PSTT from now on.
+
+    Returns the list that then holds that line's arrival time (empty until then).
+    """
+    seen = []
+
+    def on_line(line, t):
+        if line.endswith('PSTT') and not seen:
+            seen.append(t)
+            action()
+    sim.on_line = on_line
+    return seen
 
 
 def _untrusted_after_a_reset(drive, sim):
@@ -442,9 +462,7 @@ def test_a_controller_back_before_the_relay_closes_is_set_up_when_it_closes():
             wait_for(lambda: drive.ready and not sim.moving(), 5.0, description='ready')
             assert any('POSN' in line for line in sim.received_lines(since))
             assert sim.counter('port') == wire(cal.port.target(0))
-            drive.command(2, 5)
-            wait_for(lambda: engaged(sim) == (2, 5) and not sim.moving(), 5.0,
-                     description='at 2 / 5')
+            drives_to(drive, sim, 2, 5)
         finally:
             drive.close()
 
@@ -511,21 +529,13 @@ def test_a_reestablish_while_the_set_up_reads_the_count_defines_the_positions():
             drive_to_3_2(drive, sim)
             sim.power_off()
             wait_for(lambda: drive.state == 'failed', 3.0, description='lost')
-            read = []
-
-            def on_line(line, t):
-                if line.endswith('PSTT') and not read:
-                    read.append(t)
-                    drive.reestablish()
-            sim.on_line = on_line
+            read = on_first_poll(sim, drive.reestablish)
             since = time.monotonic()
             sim.power_on()
             wait_for(lambda: read, 10.0, description='count read')
             wait_for(lambda: drive.ready and not sim.moving(), 5.0, description='ready')
             assert any('POSN' in line for line in sim.received_lines(since))
-            drive.command(2, 5)
-            wait_for(lambda: engaged(sim) == (2, 5) and not sim.moving(), 5.0,
-                     description='at 2 / 5')
+            drives_to(drive, sim, 2, 5)
         finally:
             sim.on_line = None
             drive.close()
@@ -546,13 +556,7 @@ def test_a_reply_from_before_a_reset_answering_late_is_not_trusted():
             before = sim.handle_line('@1 PSTT')           # the reply it gives at 3 / 2
             sim.power_off()
             wait_for(lambda: drive.state == 'failed', 3.0, description='lost')
-            late = []
-
-            def answer_late(line, t):
-                if line.endswith('PSTT') and not late:
-                    late.append(line)
-                    sim.device.write_paced(before.encode() + b'\r\n')
-            sim.on_line = answer_late
+            late = on_first_poll(sim, lambda: sim.device.write_paced(before.encode() + b'\r\n'))
             since = time.monotonic()
             sim.power_on()                          # the count restarts at 0 at 3 / 2
             wait_for(lambda: drive.state in ('untrusted', 'ready'), 10.0,
