@@ -225,8 +225,10 @@ class ObstacleDetector:
         scales = np.asarray(ts.scales)
         rising = np.flatnonzero(ts.index >= 0)
         if rising.size == 0:
+            # The finite traces hold no NaN: their plain median is the NaN-aware one's, at
+            # a tenth of its cost (``nanmedian`` goes through masked arrays on small input).
             finite = np.isfinite(ts.thresholds).all(axis=1)
-            trace = np.nanmedian(ts.thresholds[finite], axis=0) if finite.any() else \
+            trace = np.median(ts.thresholds[finite], axis=0) if finite.any() else \
                 np.zeros(scales.size)
             return np.zeros(grad.shape, bool), ss.SweepResult(
                 scales, trace, False, None, None, None, float('nan'), (0.0, 0.0))
