@@ -81,6 +81,22 @@ def row_residual(band, valid, window_px, column_step=4):
     return residual.astype(np.float32), sigma.astype(np.float32)
 
 
+def judged_components(stats, width, min_area_px, min_height_px, max_width_px, lowest_allowed):
+    """Labels (1 ..) of the components worth the clutter test, in label order.
+
+    The size and place tests of ``horizon_objects`` on all components at once: a band
+    holds dozens of specks of haze and compression noise, and only a few pass.  A
+    component cut by the image's side is not judged: its row background is one-sided
+    there, and a camera's border columns (a dark or bright strip) look exactly like a
+    mast.  One floating above ``lowest_allowed`` (its lowest band row) is a bird or a cloud.
+    """
+    x, y, bw, bh, area = (stats[1:, i] for i in range(5))
+    keep = (area >= min_area_px) & (bh >= min_height_px) & (bw <= max_width_px)
+    keep &= (x != 0) & (x + bw != width)
+    keep &= y + bh - 1 >= lowest_allowed
+    return (np.flatnonzero(keep) + 1).tolist()
+
+
 def horizon_objects(grey, horizon_rows, up=0.12, down=0.02, k_sigma=4.0, min_contrast=5.0,
                     window=0.08, foot_above=0.05, max_width=0.3, min_area_px=60,
                     min_height_px=5, clutter_window=0.1, clutter_max=0.05, merge_px=6,
@@ -148,16 +164,9 @@ def horizon_objects(grey, horizon_rows, up=0.12, down=0.02, k_sigma=4.0, min_con
     reach = int(clutter_window * w)
     lowest_allowed = up_px - foot_above * h       # band row of the highest allowed foot
     boxes = []
-    for k in range(1, count):
+    for k in judged_components(stats, w, min_area_px, min_height_px, max_width * w,
+                               lowest_allowed):
         x, y, bw, bh, area = (int(v) for v in stats[k])
-        if area < min_area_px or bh < min_height_px or bw > max_width * w:
-            continue
-        if x == 0 or x + bw == w:
-            # Cut by the image's side: its row background is one-sided there, and a
-            # camera's border columns (a dark or bright strip) look exactly like a mast.
-            continue
-        if y + bh - 1 < lowest_allowed:
-            continue
         x0, x1 = max(x - reach, 0), min(x + bw + reach, w)
         others = per_column[x1] - per_column[x0] - area
         if others > clutter_max * max((x1 - x0 - bw) * off.shape[0], 1):
