@@ -15,6 +15,7 @@ from watercraft_vision.core.obstacles import ObstacleDetector
 from watercraft_vision.core.obstacles import ObstacleParams
 from watercraft_vision.core.obstacles import polygon_mask
 from watercraft_vision.core.obstacles.horizon_band import rectified_band
+from watercraft_vision.core.obstacles.horizon_band import row_median
 
 W, H, HORIZON_ROW = 640, 480, 200
 CAMERA = CameraModel.from_fov(W, H, 60.0)
@@ -194,3 +195,14 @@ def test_rectified_band_samples_as_the_whole_image_does():
                          (rows[None, :] + offsets[:, None]).astype(np.float32),
                          cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         np.testing.assert_array_equal(band, want)
+
+
+@pytest.mark.parametrize('columns', [1, 2, 3, 159, 160])
+def test_row_median_is_numpys_to_the_bit(columns):
+    rng = np.random.default_rng(columns)
+    values = (rng.random((20, columns)) * 255).astype(np.float32)
+    values[:, ::3] = np.round(values[:, ::3])       # ties, as grey levels give
+    expected = np.median(values, axis=1, keepdims=True)
+    got = row_median(values)
+    assert got.dtype == expected.dtype and got.shape == expected.shape
+    assert got.tobytes() == expected.tobytes()

@@ -68,17 +68,33 @@ def row_residual(band, valid, window_px, column_step=4):
     sigma : (rows, 1) float32 ndarray
     """
     sub = band[:, ::column_step]
-    med = np.median(sub, axis=1, keepdims=True)
-    spread = MAD_TO_SIGMA * np.median(np.abs(sub - med), axis=1, keepdims=True) + 0.5
+    med = row_median(sub)
+    spread = MAD_TO_SIGMA * row_median(np.abs(sub - med)) + 0.5
     inliers = ((np.abs(band - med) < 3.0 * spread + 2.0) & valid).astype(np.float32)
     k = max(int(window_px) | 1, 3)
     num = cv2.blur(band * inliers, (k, 1), borderType=cv2.BORDER_REFLECT)
     den = cv2.blur(inliers, (k, 1), borderType=cv2.BORDER_REFLECT)
     background = np.where(den > 0.05, num / np.maximum(den, 1e-6), med)
     residual = band - background
-    sigma = MAD_TO_SIGMA * np.median(np.abs(residual[:, ::column_step]), axis=1,
-                                     keepdims=True)
+    sigma = MAD_TO_SIGMA * row_median(np.abs(residual[:, ::column_step]))
     return residual.astype(np.float32), sigma.astype(np.float32)
+
+
+def row_median(values):
+    """``np.median(values, axis=1, keepdims=True)`` of a 2-D float array without NaN.
+
+    One partition at the upper middle: the lower middle of an even row is the largest
+    value before it, and the two are averaged as ``np.median`` does (their sum halved, in
+    the array's type).  The same values at about half the cost on the band's short rows,
+    where ``np.median``'s own checks (NaN, its general reduction) outweigh the partition.
+    """
+    n = values.shape[1]
+    half = n // 2
+    part = np.partition(values, half, axis=1)
+    upper = part[:, half:half + 1]
+    if n % 2:
+        return upper
+    return (part[:, :half].max(axis=1, keepdims=True) + upper) / 2
 
 
 def judged_components(stats, width, min_area_px, min_height_px, max_width_px, lowest_allowed):
