@@ -261,6 +261,29 @@ def test_water_mask_below_follows_a_tilted_horizon():
     assert water_mask_below(None, W, H).all()
 
 
+class _RowsHorizon:
+    found = True
+
+    def __init__(self, rows):
+        self.rows = np.asarray(rows, float)
+
+    def row_at(self, x):
+        return self.rows[np.asarray(x, int)]
+
+
+@pytest.mark.parametrize('margin', [0.0, 2.0, 2.5, -1.0, np.inf, np.nan])
+def test_water_mask_below_is_the_float_comparison(margin):
+    cols = np.arange(W)
+    rows = np.where(cols % 7 == 0, np.round(150 + 0.3 * cols), 150.25 + 0.3 * cols)
+    rows[::50] = [np.nan, np.inf, -np.inf, -40.0, H + 10.0, H - 1.0, 0.0, 3.5, 7.0, 9.0,
+                  1e12, -1e12, 60.0][:rows[::50].size]
+    hz = _RowsHorizon(rows)
+    finite = np.where(np.isfinite(rows), rows, H)
+    expected = np.arange(H, dtype=float)[:, None] > finite[None, :] + margin
+    got = water_mask_below(hz, W, H, margin)
+    assert got.dtype == bool and np.array_equal(got, expected)
+
+
 def test_presets_are_frozen_and_the_faithful_one_is_the_thesis_sweep():
     faithful = ObstacleParams.faithful()
     assert faithful.variant == 'faithful' and faithful.bins == 255

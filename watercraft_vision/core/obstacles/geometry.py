@@ -42,7 +42,13 @@ def water_mask_below(horizon, width, height, margin_px=2.0):
         return np.ones((height, width), bool)
     rows = np.asarray(horizon.row_at(np.arange(width, dtype=float)), dtype=float)
     rows = np.where(np.isfinite(rows), rows, height)
-    return np.arange(height, dtype=float)[:, None] > rows[None, :] + margin_px
+    # An integer row y lies below the limit exactly when y >= floor(limit) + 1: one small
+    # integer comparison per pixel instead of a float64 one (a few times cheaper on a
+    # frame).  A NaN limit (no pixel is below it) starts past the last row.
+    first = np.floor(rows + margin_px) + 1.0
+    first = np.clip(np.where(np.isnan(first), height, first), 0, height)
+    index = np.int16 if height < np.iinfo(np.int16).max else np.int64
+    return np.arange(height, dtype=index)[:, None] >= first.astype(index)[None, :]
 
 
 def locate_box(bbox, horizon, camera, camera_height_m):
