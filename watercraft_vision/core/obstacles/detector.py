@@ -69,7 +69,7 @@ def row_normalised(gradient, region, band_px=16, floor=1e-3):
         mean = np.where(counts_s > 0, sums_s / np.maximum(counts_s, 1e-9), 1.0)
     mean = np.maximum(mean, floor).astype(np.float32)
     out = np.zeros(gradient.shape, np.float32)
-    out[r0:r1] = gradient[r0:r1] / mean[r0:r1, None]
+    np.divide(gradient[r0:r1], mean[r0:r1, None], out=out[r0:r1])
     return out
 
 
@@ -93,7 +93,8 @@ def region_gradient(grey, region):
         return grad
     a0, a1 = max(r0 - 1, 0), min(r1 + 1, h)
     part = ss.sobel_magnitude(grey[a0:a1])
-    grad[r0:r1] = np.where(region[r0:r1], part[r0 - a0:r1 - a0], np.float32(0.0))
+    # Copied where the region holds into the zeroed frame: no temporary of the rows.
+    np.copyto(grad[r0:r1], part[r0 - a0:r1 - a0], where=region[r0:r1])
     return grad
 
 
