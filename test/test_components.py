@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from watercraft_vision.core.components import boxes_from_mask
+from watercraft_vision.core.components import component_labels
 from watercraft_vision.core.components import component_stats
 
 
@@ -52,3 +53,16 @@ def test_stats_match_opencv_when_the_foreground_starts_anywhere(connectivity):
         assert count == ref_count > 5
         np.testing.assert_array_equal(labels, ref_labels)
         np.testing.assert_array_equal(stats[1:], ref_stats[1:])
+
+
+@pytest.mark.parametrize('connectivity', [4, 8])
+@pytest.mark.parametrize('density', [0.0, 0.02, 0.3, 0.6])
+def test_labels_alone_are_those_of_the_stats(connectivity, density):
+    rng = np.random.default_rng(int(density * 100) + connectivity)
+    mask = np.zeros((90, 120), np.uint8)
+    mask[7:83, 5:111] = rng.random((76, 106)) < density
+    count, labels = component_labels(mask, connectivity)
+    ref_count, ref_labels, _ = component_stats(mask, connectivity)
+    assert count == ref_count
+    assert labels.dtype == ref_labels.dtype
+    np.testing.assert_array_equal(labels, ref_labels)

@@ -9,6 +9,8 @@ import pytest
 from watercraft_vision.core.camera import CameraModel
 from watercraft_vision.core.camera import horizon_distance_m
 from watercraft_vision.core.horizon import horizon_from_points
+from watercraft_vision.core.obstacles import boxes_of_mask
+from watercraft_vision.core.obstacles import component_stats
 from watercraft_vision.core.obstacles import locate_box
 from watercraft_vision.core.obstacles import Obstacle
 from watercraft_vision.core.obstacles import obstacle_position
@@ -374,3 +376,29 @@ def test_is_faint_decides_as_the_quantile_of_the_box_does():
             for q in (0.95, 0.5, 1.0, 0.0):
                 expected = bool(values.size) and float(np.quantile(values, q)) < floor
                 assert is_faint((0, 0, w, h, 0), grad, region, floor, q) is expected
+
+
+def _boxes_by_stats(mask, merge_px, min_area_px):
+    """boxes_of_mask spelled out: each group's box cut to the edge pixels inside it."""
+    src = mask.astype(np.uint8)
+    if merge_px:
+        src = cv2.dilate(src, np.ones((2 * merge_px + 1,) * 2, np.uint8))
+    count, labels, stats = component_stats(src)
+    boxes = []
+    for k in range(1, count):
+        x, y, bw, bh = (int(v) for v in stats[k, :4])
+        ys, xs = np.nonzero((labels[y:y + bh, x:x + bw] == k) & mask[y:y + bh, x:x + bw])
+        if ys.size >= min_area_px:
+            boxes.append((x + int(xs.min()), y + int(ys.min()), int(np.ptp(xs)) + 1,
+                          int(np.ptp(ys)) + 1, int(ys.size)))
+    return boxes
+
+
+@pytest.mark.parametrize('merge_px, min_area_px', [(0, 1), (3, 5), (8, 40)])
+def test_boxes_of_mask_are_the_groups_cut_to_their_edge_pixels(merge_px, min_area_px):
+    rng = np.random.default_rng(merge_px)
+    mask = rng.random((120, 160)) < 0.01
+    mask[30:60, 40:44] = True
+    mask[80, 10:150] = True
+    assert boxes_of_mask(mask, merge_px, min_area_px) == \
+        _boxes_by_stats(mask, merge_px, min_area_px)

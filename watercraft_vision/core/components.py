@@ -60,6 +60,43 @@ def component_stats(binary: ArrayLike,
     return count, labels, stats
 
 
+def component_labels(binary: ArrayLike, connectivity: int = 8) -> Tuple[int, np.ndarray]:
+    """Connected components of a binary image, labels only.
+
+    Parameters
+    ----------
+    binary : (H, W) array_like
+        Non-zero = foreground.
+    connectivity : {4, 8}
+
+    Returns
+    -------
+    (count, labels)
+        As ``component_stats``: the same labels, numbered the same way.
+
+    Notes
+    -----
+    OpenCV's labelling without statistics is several times faster than with them (its
+    default algorithm gathers the statistics in a costly extra pass), and the same
+    algorithm numbers the components the same way; where only the components' areas or
+    the boxes of a few of them are needed, they are cheaper from the labels.  The
+    foreground's bounding box is labelled as in ``component_stats``.
+    """
+    src = np.ascontiguousarray(binary, dtype=np.uint8)
+    h, w = src.shape
+    labels = np.zeros((h, w), np.int32)
+    rows = np.flatnonzero(src.any(axis=1))
+    if rows.size == 0:
+        return 1, labels
+    cols = np.flatnonzero(src[rows[0]:rows[-1] + 1].any(axis=0))
+    r0, c0 = int(rows[0]) & ~1, int(cols[0]) & ~1
+    r1, c1 = int(rows[-1]) + 1, int(cols[-1]) + 1
+    count, crop = cv2.connectedComponents(np.ascontiguousarray(src[r0:r1, c0:c1]),
+                                          connectivity=connectivity)
+    labels[r0:r1, c0:c1] = crop
+    return count, labels
+
+
 def boxes_from_mask(mask: ArrayLike, merge_px: int = 3, min_area_px: int = 3) -> List[Box]:
     """Pixel boxes of the connected groups of edge pixels in ``mask``.
 

@@ -3,7 +3,7 @@
 import cv2
 import numpy as np
 
-from watercraft_vision.core.components import component_stats
+from watercraft_vision.core.components import component_labels
 
 
 def merge_boxes(boxes, extra, gap_px=0):
@@ -52,14 +52,19 @@ def boxes_of_mask(mask, merge_px=0, min_area_px=1):
     if grow > 0:
         src = cv2.dilate(src, cv2.getStructuringElement(
             cv2.MORPH_RECT, (2 * grow + 1, 2 * grow + 1)))
-    count, labels, stats = component_stats(src, connectivity=8)
-    areas = np.bincount(labels[mask], minlength=count)
-    boxes = []
-    for k in range(1, count):
-        if areas[k] < min_area_px:
-            continue
-        x, y, bw, bh = (int(v) for v in stats[k, :4])
-        ys, xs = np.nonzero((labels[y:y + bh, x:x + bw] == k) & mask[y:y + bh, x:x + bw])
-        boxes.append((x + int(xs.min()), y + int(ys.min()), int(np.ptp(xs)) + 1,
-                      int(np.ptp(ys)) + 1, int(areas[k])))
-    return boxes
+    count, labels = component_labels(src, connectivity=8)
+    # Each group's box from its own edge pixels (every group holds one: the dilation's
+    # squares are centred on them), in one pass over those pixels; found in the flat
+    # mask (numpy's 2-D nonzero is ten times slower on a frame).
+    edge = np.flatnonzero(mask)
+    ys, xs = np.divmod(edge, mask.shape[1])
+    owner = labels.ravel()[edge]
+    areas = np.bincount(owner, minlength=count)
+    x0, y0 = np.full(count, np.iinfo(np.int64).max), np.full(count, np.iinfo(np.int64).max)
+    x1, y1 = np.full(count, -1), np.full(count, -1)
+    np.minimum.at(x0, owner, xs)
+    np.minimum.at(y0, owner, ys)
+    np.maximum.at(x1, owner, xs)
+    np.maximum.at(y1, owner, ys)
+    return [(int(x0[k]), int(y0[k]), int(x1[k] - x0[k]) + 1, int(y1[k] - y0[k]) + 1,
+             int(areas[k])) for k in range(1, count) if areas[k] >= min_area_px]
