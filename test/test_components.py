@@ -5,8 +5,10 @@ import numpy as np
 import pytest
 
 from watercraft_vision.core.components import boxes_from_mask
+from watercraft_vision.core.components import component_boxes
 from watercraft_vision.core.components import component_labels
 from watercraft_vision.core.components import component_stats
+from watercraft_vision.core.components import foreground_pixels
 
 
 @pytest.mark.parametrize('connectivity', [4, 8])
@@ -66,3 +68,16 @@ def test_labels_alone_are_those_of_the_stats(connectivity, density):
     assert count == ref_count
     assert labels.dtype == ref_labels.dtype
     np.testing.assert_array_equal(labels, ref_labels)
+
+
+@pytest.mark.parametrize('density', [0.02, 0.3])
+def test_boxes_of_chosen_components_are_their_stats(density):
+    rng = np.random.default_rng(int(density * 100))
+    mask = (rng.random((70, 90)) < density).astype(np.uint8)
+    count, labels, stats = component_stats(mask)
+    pixels, owner = foreground_pixels(mask, labels)
+    np.testing.assert_array_equal(np.bincount(owner, minlength=count)[1:], stats[1:, 4])
+    wanted = np.arange(count - 1, 0, -3)
+    np.testing.assert_array_equal(component_boxes(pixels, owner, wanted, count, 90),
+                                  stats[wanted])
+    assert component_boxes(pixels, owner, [], count, 90).shape == (0, 5)

@@ -97,6 +97,59 @@ def component_labels(binary: ArrayLike, connectivity: int = 8) -> Tuple[int, np.
     return count, labels
 
 
+def foreground_pixels(binary: ArrayLike, labels: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """Flat indices (raster order) of the foreground pixels and their labels.
+
+    Found in a boolean copy: numpy's ``flatnonzero`` of a uint8 or int32 image is several
+    times slower than that of a boolean one.
+    """
+    pixels = np.flatnonzero(np.asarray(binary) != 0)
+    return pixels, labels.ravel()[pixels]
+
+
+def component_boxes(pixels: np.ndarray, owner: np.ndarray, wanted: ArrayLike, count: int,
+                    width: int) -> np.ndarray:
+    """Statistics (x, y, width, height, area) of some components, from their pixels.
+
+    Parameters
+    ----------
+    pixels, owner : (N,) int ndarrays
+        ``foreground_pixels`` of the labelled image.
+    wanted : (K,) int array_like
+        Labels (1 .. count - 1) whose statistics are wanted, in the order wanted.
+    count : int
+        The number of labels, background included.
+    width : int
+        The labelled image's width.
+
+    Returns
+    -------
+    (K, 5) int64 ndarray
+        The rows of ``component_stats`` for those labels.
+
+    Notes
+    -----
+    When a few components of many are worth a closer look (the others fail on their
+    area, a ``bincount`` of ``owner``), their boxes cost a pass over the foreground's
+    pixels instead of OpenCV's statistics of every component.
+    """
+    wanted = np.asarray(wanted, dtype=np.intp)
+    out = np.zeros((wanted.size, 5), np.int64)
+    if wanted.size == 0:
+        return out
+    table = np.zeros(int(count), bool)
+    table[wanted] = True
+    keep = table[owner]
+    owner = owner[keep]
+    ys, xs = np.divmod(pixels[keep], int(width))
+    for i, k in enumerate(wanted.tolist()):
+        mine = owner == k
+        ky, kx = ys[mine], xs[mine]
+        x0, y0 = int(kx.min()), int(ky.min())
+        out[i] = (x0, y0, int(kx.max()) - x0 + 1, int(ky.max()) - y0 + 1, ky.size)
+    return out
+
+
 def boxes_from_mask(mask: ArrayLike, merge_px: int = 3, min_area_px: int = 3) -> List[Box]:
     """Pixel boxes of the connected groups of edge pixels in ``mask``.
 

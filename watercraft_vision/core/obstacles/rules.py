@@ -12,7 +12,9 @@ import math
 import cv2
 import numpy as np
 
-from watercraft_vision.core.components import component_stats
+from watercraft_vision.core.components import component_boxes
+from watercraft_vision.core.components import component_labels
+from watercraft_vision.core.components import foreground_pixels
 
 
 def water_range(grey, region, band_px=16, tail=0.05, margin=0.7, min_pixels=32,
@@ -160,17 +162,19 @@ def dark_bodies(grey, region, lo, hi, open_px=5, min_area_px=25, ring_px=4, ring
         k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (int(open_px), int(open_px)))
         r0, r1 = max(rows[0] - open_px, 0), min(rows[-1] + open_px + 1, h)
         dark[r0:r1] = cv2.morphologyEx(dark[r0:r1], cv2.MORPH_OPEN, k)
-    count, labels, stats = component_stats(dark, connectivity=8)
+    count, labels = component_labels(dark, connectivity=8)
+    # Statistics only of the bodies large enough (the opening leaves crumbs).
+    pixels, owner = foreground_pixels(dark, labels)
+    areas = np.bincount(owner, minlength=count)
+    big = np.flatnonzero(areas[1:] >= min_area_px) + 1
     boxes = []
     need_size = bool(min_size_m > 0 and camera_height_m and camera_height_m > 0
                      and horizon_rows is not None)
     r = max(int(ring_px), 1)
     ring_k = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * r + 1, 2 * r + 1))
     edge_k = np.ones((3, 3), np.uint8)
-    for k in range(1, count):
-        x, y, bw, bh, area = (int(v) for v in stats[k])
-        if area < min_area_px:
-            continue
+    for k, stats in zip(big.tolist(), component_boxes(pixels, owner, big, count, w).tolist()):
+        x, y, bw, bh, area = stats
         if need_size:
             depression = y + bh - 1 - float(horizon_rows[min(x + bw // 2, w - 1)])
             if max(bw, bh) < min_size_m * depression / camera_height_m:
@@ -247,8 +251,10 @@ def is_glint_field(box, grey, region, hi, max_share=0.7, min_px=50, context_px=0
     total = int(bright.sum())
     if total < min_px:
         return False
-    _, _, stats = component_stats(bright, connectivity=8)
-    return float(stats[1:, cv2.CC_STAT_AREA].max()) < max_share * total
+    # Only the specks' areas are needed: counted off the labels.
+    count, labels = component_labels(bright, connectivity=8)
+    areas = np.bincount(foreground_pixels(bright, labels)[1], minlength=count)
+    return float(areas[1:].max()) < max_share * total
 
 
 def is_faint(box, gradient, region, min_grey, quantile=0.95):
