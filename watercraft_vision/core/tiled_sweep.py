@@ -352,8 +352,11 @@ def histogram_samples(grid: TileGrid, cm: np.ndarray, active: np.ndarray, inv_w:
     i0, i1 = (int(held[0]), int(held[-1]) + 1) if held.size else (0, 0)
     keep = keep[i0:i1]
     tile_row = tile_row[i0:i1]
+    # Int32 cells (a frame's tiles hold far fewer than 2^31 cells): the per-scale
+    # conversion of the bins from float32 is then a vector instruction, not a loop.
     first_cell = (np.cumsum(active) - 1) * bins
-    offsets = np.where(keep, grid.strided_values(first_cell, tile_row, stride), spare)
+    offsets = np.where(keep, grid.strided_values(first_cell, tile_row, stride),
+                       spare).astype(np.int32)
     scale_px = np.where(keep, grid.strided_values(inv_w.astype(np.float32), tile_row, stride),
                         np.float32(0.0))
     window = (slice(i0 * stride, i1 * stride, stride), slice(None, None, stride))
@@ -367,11 +370,12 @@ def tile_histograms(image: np.ndarray, window, offsets: np.ndarray, scale_px: np
     The bin is clipped before truncation to an integer: for the non-negative values of a
     blurred gradient, min(trunc(v), bins - 1) and trunc(min(v, bins - 1)) agree, and the
     clip then runs on the float32 values in place.  Uncounted pixels (scale 0, and the
-    blurred gradient is finite) fall into the spare histogram, cut off here.
+    blurred gradient is finite) fall into the spare histogram, cut off here.  The bins are
+    truncated to the integer type of ``offsets``.
     """
     values = np.multiply(image[window], scale_px)
     np.minimum(values, bins - 1, out=values)
-    cells = values.astype(np.intp)
+    cells = values.astype(offsets.dtype)
     cells += offsets
     counts = np.bincount(cells.ravel(), minlength=(n_tiles + 1) * bins)
     return counts[:n_tiles * bins].reshape(n_tiles, bins)
