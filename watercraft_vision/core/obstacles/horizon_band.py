@@ -46,8 +46,9 @@ def rectified_band(grey, horizon_rows, up_px, down_px):
     # Only the rows the band reaches are converted and sampled.  Shifting the float32 rows
     # by a whole row is exact, and so is OpenCV's fixed-point position (row * 32), so the
     # samples are those of the whole image; the replicated border is the image's own.
-    lo = float(np.nanmin(rows)) if np.isfinite(rows).any() else 0.0
-    hi = float(np.nanmax(rows)) if np.isfinite(rows).any() else h - 1.0
+    finite = bool(np.isfinite(rows).any())
+    lo = float(np.nanmin(rows)) if finite else 0.0
+    hi = float(np.nanmax(rows)) if finite else h - 1.0
     a0 = int(min(max(math.floor(lo) - 1, 0), h - 1))
     a1 = int(max(min(math.ceil(hi) + 2, h), a0 + 1))
     band = cv2.remap(grey[a0:a1].astype(np.float32), np.ascontiguousarray(cols),
@@ -79,7 +80,7 @@ def row_residual(band, valid, window_px, column_step=4):
     background = np.where(den > 0.05, num / np.maximum(den, 1e-6), med)
     residual = band - background
     sigma = MAD_TO_SIGMA * row_median(np.abs(residual[:, ::column_step]))
-    return residual.astype(np.float32), sigma.astype(np.float32)
+    return residual.astype(np.float32, copy=False), sigma.astype(np.float32, copy=False)
 
 
 def row_median(values):

@@ -163,8 +163,10 @@ def dark_bodies(grey, region, lo, hi, open_px=5, min_area_px=25, ring_px=4, ring
         r0, r1 = max(rows[0] - open_px, 0), min(rows[-1] + open_px + 1, h)
         dark[r0:r1] = cv2.morphologyEx(dark[r0:r1], cv2.MORPH_OPEN, k)
     count, labels = component_labels(dark, connectivity=8)
+    # The bodies lie in the opened rows: their pixels are looked for there only.
+    pixels, owner = foreground_pixels(dark[r0:r1], labels[r0:r1])
+    pixels += r0 * w
     # Statistics only of the bodies large enough (the opening leaves crumbs).
-    pixels, owner = foreground_pixels(dark, labels)
     areas = np.bincount(owner, minlength=count)
     big = np.flatnonzero(areas[1:] >= min_area_px) + 1
     boxes = []
