@@ -10,6 +10,7 @@ be compared with its row band's (``contrast``).  Pure core (numpy and OpenCV).
 from __future__ import annotations
 
 from dataclasses import dataclass
+import functools
 import math
 
 import cv2
@@ -151,7 +152,7 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
     # Per-tile pixel counts and maxima by reshaping a tile-aligned copy (no scatter).
     fill = np.zeros(ntiles)
     tile_hi = np.zeros(ntiles)
-    fill[grid.tiles] = grid.per_tile(np.sum, grid.aligned(cm, np.float32))
+    fill[grid.tiles] = grid.per_tile(pixel_count(tile_px), grid.aligned(cm).view(np.uint8))
     tile_hi[grid.tiles] = grid.per_tile(np.max, grid.aligned(crop, where=cm))
     size = boxes[:, 2] * boxes[:, 3]
     active = (fill >= min_fill * size) & (tile_hi > 0)
@@ -330,6 +331,16 @@ class TileGrid:
     def crop_of(self, aligned: np.ndarray) -> np.ndarray:
         """The crop's pixels of an aligned frame (a view)."""
         return aligned[self.r0 - self.a0:self.r1 - self.a0, :self.w]
+
+
+def pixel_count(tile_px: int):
+    """The reduction counting a tile's pixels (0 / 1 bytes) along an axis, exactly.
+
+    In uint16 while a tile holds fewer than 2^16 pixels: the narrow type keeps the
+    reduction's vectors wide (float32 counts were exact too, at twice the width).
+    """
+    dtype = np.uint16 if tile_px * tile_px <= np.iinfo(np.uint16).max else np.int64
+    return functools.partial(np.add.reduce, dtype=dtype)
 
 
 def histogram_samples(grid: TileGrid, cm: np.ndarray, active: np.ndarray, inv_w: np.ndarray,

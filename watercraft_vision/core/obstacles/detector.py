@@ -347,7 +347,7 @@ class ObstacleDetector:
         kept = np.zeros(mask.shape, bool)
         for x, y, bw, bh, _ in boxes:
             kept[y:y + bh, x:x + bw] |= mask[y:y + bh, x:x + bw]
-        full = kept.astype(np.uint8) * 255
+        full = kept.view(np.uint8) * np.uint8(255)
         if f != 1.0:
             full = cv2.resize(full, (w, h), interpolation=cv2.INTER_NEAREST)
         return ObstacleResult(obstacles, full, sweep.scale, sweep.threshold,

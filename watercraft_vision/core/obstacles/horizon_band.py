@@ -77,8 +77,11 @@ def row_residual(band, valid, window_px, column_step=4):
     k = max(int(window_px) | 1, 3)
     num = cv2.blur(band * inliers, (k, 1), borderType=cv2.BORDER_REFLECT)
     den = cv2.blur(inliers, (k, 1), borderType=cv2.BORDER_REFLECT)
-    background = np.where(den > 0.05, num / np.maximum(den, 1e-6), med)
-    residual = band - background
+    # num / max(den, 1e-6) where den > 0.05, the median elsewhere, in num's buffer.
+    filled = den > 0.05
+    np.divide(num, np.maximum(den, 1e-6, out=den), out=num)
+    np.copyto(num, med, where=~filled)
+    residual = band - num
     sigma = MAD_TO_SIGMA * row_median(np.abs(residual[:, ::column_step]))
     return residual.astype(np.float32, copy=False), sigma.astype(np.float32, copy=False)
 
