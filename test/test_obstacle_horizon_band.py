@@ -15,7 +15,7 @@ from watercraft_vision.core.obstacles import ObstacleDetector
 from watercraft_vision.core.obstacles import ObstacleParams
 from watercraft_vision.core.obstacles import polygon_mask
 from watercraft_vision.core.obstacles.horizon_band import rectified_band
-from watercraft_vision.core.obstacles.horizon_band import row_median
+from watercraft_vision.core.stats import row_median
 
 W, H, HORIZON_ROW = 640, 480, 200
 CAMERA = CameraModel.from_fov(W, H, 60.0)

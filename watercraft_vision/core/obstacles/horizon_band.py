@@ -18,6 +18,7 @@ from watercraft_vision.core.components import component_boxes
 from watercraft_vision.core.components import component_labels
 from watercraft_vision.core.components import foreground_pixels
 from watercraft_vision.core.obstacles.boxes import merge_boxes
+from watercraft_vision.core.stats import row_median
 
 MAD_TO_SIGMA = 1.4826
 
@@ -84,23 +85,6 @@ def row_residual(band, valid, window_px, column_step=4):
     residual = band - num
     sigma = MAD_TO_SIGMA * row_median(np.abs(residual[:, ::column_step]))
     return residual.astype(np.float32, copy=False), sigma.astype(np.float32, copy=False)
-
-
-def row_median(values):
-    """``np.median(values, axis=1, keepdims=True)`` of a 2-D float array without NaN.
-
-    One partition at the upper middle: the lower middle of an even row is the largest
-    value before it, and the two are averaged as ``np.median`` does (their sum halved, in
-    the array's type).  The same values at about half the cost on the band's short rows,
-    where ``np.median``'s own checks (NaN, its general reduction) outweigh the partition.
-    """
-    n = values.shape[1]
-    half = n // 2
-    part = np.partition(values, half, axis=1)
-    upper = part[:, half:half + 1]
-    if n % 2:
-        return upper
-    return (part[:, :half].max(axis=1, keepdims=True) + upper) / 2
 
 
 def judged_components(stats, width, min_area_px, min_height_px, max_width_px, lowest_allowed):
