@@ -298,15 +298,16 @@ def _integer_band_scores(packed: np.ndarray, bands: LineBands,
     reads.
     """
     flat_sums = packed.ravel()
-    # Summed by a product with ones (a BLAS matrix-vector product, twice as fast as
-    # numpy's complex sum along rows): the same integers, added exactly in any order.
-    ones = np.ones(bands.width, np.complex128)
+    # Summed along rows by numpy, not by a product with ones: a BLAS product runs on
+    # OpenBLAS's pool of threads, which in a process that has not been given one thread
+    # spin between calls and cost other processes their CPU (the integers add exactly
+    # either way).
     if bands.distinct is None:
-        g = [np.take(flat_sums, flat) @ ones for flat in bands.flat]
+        g = [np.take(flat_sums, flat).sum(axis=1) for flat in bands.flat]
     else:
         # The same index rows give the same sums: each distinct row is summed once.
         unique, place = bands.distinct
-        g = list((np.take(flat_sums, unique) @ ones)[place])
+        g = list(np.take(flat_sums, unique).sum(axis=1)[place])
     total = packed[bands.height].sum()
     return _scores_of_sums([x.real for x in g], [x.imag for x in g],
                            (total.real, total.imag), bands, global_weight)
