@@ -18,6 +18,20 @@ from numpy.typing import ArrayLike
 Box = Tuple[int, int, int, int, int]
 
 
+def _labelling_box(src: np.ndarray):
+    """(r0, r1, c0, c1): the foreground's bounding box, started on an even row and column,
+    or None for an empty image.
+
+    OpenCV scans in 2 x 2 blocks, so labelling only that crop numbers the components
+    exactly as the whole image would, at a fraction of the cost on sparse edge masks.
+    """
+    rows = np.flatnonzero(src.any(axis=1))
+    if rows.size == 0:
+        return None
+    cols = np.flatnonzero(src[rows[0]:rows[-1] + 1].any(axis=0))
+    return (int(rows[0]) & ~1, int(rows[-1]) + 1, int(cols[0]) & ~1, int(cols[-1]) + 1)
+
+
 def component_stats(binary: ArrayLike,
                     connectivity: int = 8) -> Tuple[int, np.ndarray, np.ndarray]:
     """Connected components of a binary image with their boxes and areas.
@@ -39,17 +53,12 @@ def component_stats(binary: ArrayLike,
     h, w = src.shape
     stats = np.zeros((1, 5), np.int64)
     labels = np.zeros((h, w), np.int32)
-    rows = np.flatnonzero(src.any(axis=1))
-    if rows.size == 0:
+    box = _labelling_box(src)
+    if box is None:
         stats[0] = (0, 0, w, h, src.size)
         return 1, labels, stats
-    cols = np.flatnonzero(src[rows[0]:rows[-1] + 1].any(axis=0))
-    # Label only the foreground's bounding box, started on an even row and column: OpenCV
-    # scans in 2 x 2 blocks, so that crop numbers the components exactly as the whole
-    # image would, at a fraction of the cost on sparse edge masks; its statistics are
-    # those of the whole image but for the offset and the background's.
-    r0, c0 = int(rows[0]) & ~1, int(cols[0]) & ~1
-    r1, c1 = int(rows[-1]) + 1, int(cols[-1]) + 1
+    r0, r1, c0, c1 = box
+    # Its statistics are those of the whole image but for the offset and the background's.
     count, crop, crop_stats, _ = cv2.connectedComponentsWithStats(
         np.ascontiguousarray(src[r0:r1, c0:c1]), connectivity=connectivity)
     labels[r0:r1, c0:c1] = crop
@@ -61,18 +70,8 @@ def component_stats(binary: ArrayLike,
 
 
 def component_labels(binary: ArrayLike, connectivity: int = 8) -> Tuple[int, np.ndarray]:
-    """Connected components of a binary image, labels only.
-
-    Parameters
-    ----------
-    binary : (H, W) array_like
-        Non-zero = foreground.
-    connectivity : {4, 8}
-
-    Returns
-    -------
-    (count, labels)
-        As ``component_stats``: the same labels, numbered the same way.
+    """Connected components of a binary image, labels only: ``(count, labels)`` of
+    ``component_stats(binary, connectivity)``, the same labels numbered the same way.
 
     Notes
     -----
@@ -83,14 +82,11 @@ def component_labels(binary: ArrayLike, connectivity: int = 8) -> Tuple[int, np.
     foreground's bounding box is labelled as in ``component_stats``.
     """
     src = np.ascontiguousarray(binary, dtype=np.uint8)
-    h, w = src.shape
-    labels = np.zeros((h, w), np.int32)
-    rows = np.flatnonzero(src.any(axis=1))
-    if rows.size == 0:
+    labels = np.zeros(src.shape, np.int32)
+    box = _labelling_box(src)
+    if box is None:
         return 1, labels
-    cols = np.flatnonzero(src[rows[0]:rows[-1] + 1].any(axis=0))
-    r0, c0 = int(rows[0]) & ~1, int(cols[0]) & ~1
-    r1, c1 = int(rows[-1]) + 1, int(cols[-1]) + 1
+    r0, r1, c0, c1 = box
     count, crop = cv2.connectedComponents(np.ascontiguousarray(src[r0:r1, c0:c1]),
                                           connectivity=connectivity)
     labels[r0:r1, c0:c1] = crop
