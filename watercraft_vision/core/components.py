@@ -146,40 +146,40 @@ def component_boxes(pixels: np.ndarray, owner: np.ndarray, wanted: ArrayLike, co
     return out
 
 
-def boxes_from_mask(mask: ArrayLike, merge_px: int = 3, min_area_px: int = 3) -> List[Box]:
-    """Pixel boxes of the connected groups of edge pixels in ``mask``.
+def edge_group_boxes(edge: np.ndarray, merge_px: int = 0, min_area_px: int = 1) -> List[Box]:
+    """One box per group of edge pixels, in label order (raster order of each group's first
+    pixel of the grown mask).
 
     Parameters
     ----------
-    mask : (H, W) ndarray
-        Non-zero = edge pixel.
+    edge : (H, W) bool ndarray
+        Edge pixels.
     merge_px : int
-        Edge pixels closer than this are one group (a dilation before labelling), px.
+        Edge pixels closer than this are one group (a dilation by a square of side
+        2 merge_px + 1 before labelling), px.
     min_area_px : int
-        Groups with fewer edge pixels are ignored.
+        Groups with fewer edge pixels are dropped.
 
     Returns
     -------
     list of (x, y, w, h, area)
-        Boxes of the edge pixels themselves (not of the dilation), left to right.
+        Boxes of the edge pixels themselves (not of the dilation); ``area`` counts them.
 
-    Raises
-    ------
-    ValueError
-        A mask that is not two-dimensional.
+    Notes
+    -----
+    Each group's box comes from its own edge pixels (every group holds one: the dilation's
+    squares are centred on them) in one pass over those pixels, found in the flat mask
+    (numpy's 2-D nonzero is ten times slower on a frame).
     """
-    mask = np.asarray(mask)
-    if mask.ndim != 2:
-        raise ValueError(f'mask must be (H, W), got shape {mask.shape}')
-    binary = (mask > 0).astype(np.uint8)
-    if not binary.any():
+    if not edge.any():
         return []
-    grouped = cv2.dilate(binary, np.ones((2 * merge_px + 1,) * 2, np.uint8)) if merge_px \
-        else binary
-    count, labels, _ = component_stats(grouped, connectivity=8)
-    ys, xs = np.nonzero(binary)
-    owner = labels[ys, xs]
-    # One pass over the edge pixels: per group the count and extremes of its edge pixels.
+    grouped = edge.astype(np.uint8)
+    if merge_px > 0:
+        grouped = cv2.dilate(grouped, np.ones((2 * int(merge_px) + 1,) * 2, np.uint8))
+    count, labels = component_labels(grouped, connectivity=8)
+    pixels = np.flatnonzero(edge)
+    ys, xs = np.divmod(pixels, edge.shape[1])
+    owner = labels.ravel()[pixels]
     area = np.bincount(owner, minlength=count)
     x0 = np.full(count, np.iinfo(np.int64).max)
     y0 = np.full(count, np.iinfo(np.int64).max)
@@ -189,6 +189,31 @@ def boxes_from_mask(mask: ArrayLike, merge_px: int = 3, min_area_px: int = 3) ->
     np.minimum.at(y0, owner, ys)
     np.maximum.at(x1, owner, xs)
     np.maximum.at(y1, owner, ys)
-    boxes = [(int(x0[k]), int(y0[k]), int(x1[k] - x0[k] + 1), int(y1[k] - y0[k] + 1),
-              int(area[k])) for k in range(1, count) if area[k] >= min_area_px]
-    return sorted(boxes)
+    return [(int(x0[k]), int(y0[k]), int(x1[k] - x0[k] + 1), int(y1[k] - y0[k] + 1),
+             int(area[k])) for k in range(1, count) if area[k] >= min_area_px]
+
+
+def boxes_from_mask(mask: ArrayLike, merge_px: int = 3, min_area_px: int = 3) -> List[Box]:
+    """Pixel boxes of the connected groups of edge pixels in ``mask``, left to right.
+
+    Parameters
+    ----------
+    mask : (H, W) ndarray
+        Non-zero = edge pixel.
+    merge_px, min_area_px : int
+        As ``edge_group_boxes``.
+
+    Returns
+    -------
+    list of (x, y, w, h, area)
+        Boxes of the edge pixels themselves (not of the dilation), sorted.
+
+    Raises
+    ------
+    ValueError
+        A mask that is not two-dimensional.
+    """
+    mask = np.asarray(mask)
+    if mask.ndim != 2:
+        raise ValueError(f'mask must be (H, W), got shape {mask.shape}')
+    return sorted(edge_group_boxes(mask > 0, merge_px, min_area_px))

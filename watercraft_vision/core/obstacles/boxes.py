@@ -1,9 +1,8 @@
 """Boxes from masks: connected components with their boxes, and merging boxes that overlap."""
 
-import cv2
 import numpy as np
 
-from watercraft_vision.core.components import component_labels
+from watercraft_vision.core.components import edge_group_boxes
 
 
 def merge_boxes(boxes, extra, gap_px=0):
@@ -45,26 +44,4 @@ def boxes_of_mask(mask, merge_px=0, min_area_px=1):
     list of (x, y, w, h, area)
         Each box is shrunk back to the edge pixels it was grown from; ``area`` counts them.
     """
-    if not mask.any():
-        return []
-    grow = int(merge_px)
-    src = mask.astype(np.uint8)
-    if grow > 0:
-        src = cv2.dilate(src, cv2.getStructuringElement(
-            cv2.MORPH_RECT, (2 * grow + 1, 2 * grow + 1)))
-    count, labels = component_labels(src, connectivity=8)
-    # Each group's box from its own edge pixels (every group holds one: the dilation's
-    # squares are centred on them), in one pass over those pixels; found in the flat
-    # mask (numpy's 2-D nonzero is ten times slower on a frame).
-    edge = np.flatnonzero(mask)
-    ys, xs = np.divmod(edge, mask.shape[1])
-    owner = labels.ravel()[edge]
-    areas = np.bincount(owner, minlength=count)
-    x0, y0 = np.full(count, np.iinfo(np.int64).max), np.full(count, np.iinfo(np.int64).max)
-    x1, y1 = np.full(count, -1), np.full(count, -1)
-    np.minimum.at(x0, owner, xs)
-    np.minimum.at(y0, owner, ys)
-    np.maximum.at(x1, owner, xs)
-    np.maximum.at(y1, owner, ys)
-    return [(int(x0[k]), int(y0[k]), int(x1[k] - x0[k]) + 1, int(y1[k] - y0[k]) + 1,
-             int(areas[k])) for k in range(1, count) if areas[k] >= min_area_px]
+    return edge_group_boxes(np.asarray(mask, bool), merge_px, min_area_px)
