@@ -146,6 +146,42 @@ def component_boxes(pixels: np.ndarray, owner: np.ndarray, wanted: ArrayLike, co
     return out
 
 
+def large_components(binary: np.ndarray, min_area_px: int, rows=None):
+    """Labels of a binary image and the statistics of its components of at least
+    ``min_area_px`` pixels only.
+
+    Parameters
+    ----------
+    binary : (H, W) uint8 or bool ndarray
+    min_area_px : int
+    rows : (r0, r1), optional
+        The rows that hold all of the foreground (its pixels are looked for there only).
+
+    Returns
+    -------
+    count : int
+        Labels, background included (as ``component_stats``).
+    labels : (H, W) int32 ndarray
+    big : (K,) int ndarray
+        The labels of the components of at least ``min_area_px`` pixels, ascending.
+    stats : (K, 5) int64 ndarray
+        Their rows of ``component_stats`` (x, y, width, height, area).
+
+    Notes
+    -----
+    Where most components are specks that fail on their area (a band of haze, the crumbs
+    an opening leaves), OpenCV's statistics of every component cost more than the labels,
+    one count of the foreground's labels and the boxes of the few that are left.
+    """
+    count, labels = component_labels(binary, connectivity=8)
+    r0, r1 = (0, binary.shape[0]) if rows is None else rows
+    pixels, owner = foreground_pixels(binary[r0:r1], labels[r0:r1])
+    pixels += r0 * binary.shape[1]
+    areas = np.bincount(owner, minlength=count)
+    big = np.flatnonzero(areas[1:] >= min_area_px) + 1
+    return count, labels, big, component_boxes(pixels, owner, big, count, binary.shape[1])
+
+
 def edge_group_boxes(edge: np.ndarray, merge_px: int = 0, min_area_px: int = 1) -> List[Box]:
     """One box per group of edge pixels, in label order (raster order of each group's first
     pixel of the grown mask).

@@ -14,9 +14,7 @@ import math
 import cv2
 import numpy as np
 
-from watercraft_vision.core.components import component_boxes
-from watercraft_vision.core.components import component_labels
-from watercraft_vision.core.components import foreground_pixels
+from watercraft_vision.core.components import large_components
 from watercraft_vision.core.obstacles.boxes import merge_boxes
 from watercraft_vision.core.stats import row_median
 
@@ -163,16 +161,13 @@ def horizon_objects(grey, horizon_rows, up=0.12, down=0.02, k_sigma=4.0, min_con
     level = np.maximum(k_sigma * sigma, min_contrast)
     off = ((np.abs(residual) > level) & valid).astype(np.uint8)
     off = cv2.morphologyEx(off, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
-    count, labels = component_labels(off, connectivity=8)
+    count, labels, big, big_stats = large_components(off, min_area_px)
     if count <= 1:
         return [], mask
     # Statistics only of the components large enough to be judged (the band's specks
     # fail on their area): the others keep a zero row, which no test passes.
-    pixels, owner = foreground_pixels(off, labels)
-    areas = np.bincount(owner, minlength=count)
-    big = np.flatnonzero(areas[1:] >= min_area_px) + 1
     stats = np.zeros((count, 5), np.int64)
-    stats[big] = component_boxes(pixels, owner, big, count, w)
+    stats[big] = big_stats
     per_column = np.concatenate([[0], np.cumsum(off.sum(axis=0, dtype=np.int64))])
     reach = int(clutter_window * w)
     lowest_allowed = up_px - foot_above * h       # band row of the highest allowed foot

@@ -12,9 +12,9 @@ import math
 import cv2
 import numpy as np
 
-from watercraft_vision.core.components import component_boxes
 from watercraft_vision.core.components import component_labels
 from watercraft_vision.core.components import foreground_pixels
+from watercraft_vision.core.components import large_components
 
 
 def water_range(grey, region, band_px=16, tail=0.05, margin=0.7, min_pixels=32,
@@ -162,20 +162,16 @@ def dark_bodies(grey, region, lo, hi, open_px=5, min_area_px=25, ring_px=4, ring
         k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (int(open_px), int(open_px)))
         r0, r1 = max(rows[0] - open_px, 0), min(rows[-1] + open_px + 1, h)
         dark[r0:r1] = cv2.morphologyEx(dark[r0:r1], cv2.MORPH_OPEN, k)
-    count, labels = component_labels(dark, connectivity=8)
-    # The bodies lie in the opened rows: their pixels are looked for there only.
-    pixels, owner = foreground_pixels(dark[r0:r1], labels[r0:r1])
-    pixels += r0 * w
-    # Statistics only of the bodies large enough (the opening leaves crumbs).
-    areas = np.bincount(owner, minlength=count)
-    big = np.flatnonzero(areas[1:] >= min_area_px) + 1
+    # Statistics only of the bodies large enough (the opening leaves crumbs); they lie in
+    # the opened rows, where their pixels are looked for.
+    _, labels, big, big_stats = large_components(dark, min_area_px, (r0, r1))
     boxes = []
     need_size = bool(min_size_m > 0 and camera_height_m and camera_height_m > 0
                      and horizon_rows is not None)
     r = max(int(ring_px), 1)
     ring_k = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * r + 1, 2 * r + 1))
     edge_k = np.ones((3, 3), np.uint8)
-    for k, stats in zip(big.tolist(), component_boxes(pixels, owner, big, count, w).tolist()):
+    for k, stats in zip(big.tolist(), big_stats.tolist()):
         x, y, bw, bh, area = stats
         if need_size:
             depression = y + bh - 1 - float(horizon_rows[min(x + bw // 2, w - 1)])
