@@ -3,7 +3,6 @@
 Thin ROS glue around ``watercraft_vision.core.obstacles.ObstacleDetector``.
 """
 
-from collections import OrderedDict
 import math
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -36,6 +35,7 @@ from watercraft_msgs_py.qos import CAMERA_INFO_SUB_QOS
 from watercraft_msgs_py.qos import IMAGE_QOS
 from watercraft_msgs_py.qos import TOLERANT_SUB_QOS
 from watercraft_msgs_py.qos import VISION_OUTPUT_QOS
+from watercraft_msgs_py.stamp_match import StampMatcher
 from watercraft_vision.core.camera import CameraModel
 from watercraft_vision.core.camera import horizon_distance_m
 
@@ -85,10 +85,6 @@ PARAMETERS = NodeParameters('obstacle_node', (
     Param('heading_timeout_s', 2.0, 'Heading older than this is not used (s)',
           low=0.0, high=3600.0, low_open=True, change=GUARDED),
 ), check=detector_for)
-
-
-def _stamp_key(header):
-    return (int(header.stamp.sec), int(header.stamp.nanosec))
 
 
 class ObstacleNode(Node):
@@ -143,9 +139,13 @@ class ObstacleNode(Node):
         self._buffer = self.params['frame_buffer']
 
         self._use_water = self.params['use_water_mask']
-        self._frames = OrderedDict()     # stamp -> Image waiting for its horizon
-        self._horizons = OrderedDict()   # stamp -> PolygonStamped waiting for its frame
-        self._masks = OrderedDict()      # stamp -> water mask Image waiting for its frame
+        # A PSI frame waits for its horizon (and water mask), they for their frame.
+        limits = {'frame': self._buffer, 'horizon': 4 * self._buffer}
+        if self._use_water:
+            limits['mask'] = 4 * self._buffer
+        self._matcher = StampMatcher(limits)
+        self._frames = self._matcher.stores['frame']
+        self._horizons = self._matcher.stores['horizon']
         self._masks_used = 0
         self._camera_info = None
         self._heading = None             # (degrees, receive time in ns)
@@ -202,40 +202,20 @@ class ObstacleNode(Node):
         self._heading = (frames.wrap_deg_360(value), self.get_clock().now().nanoseconds)
 
     def psi_callback(self, msg):
-        self._unmatched += self._keep(self._frames, msg, self._buffer)
+        self._put('frame', msg)
 
     def horizon_callback(self, msg):
-        self._keep(self._horizons, msg, 4 * self._buffer)
+        self._put('horizon', msg)
 
     def water_mask_callback(self, msg):
-        self._keep(self._masks, msg, 4 * self._buffer)
+        self._put('mask', msg)
 
-    def _keep(self, store, msg, limit):
-        """Store an input by its stamp (the oldest beyond ``limit`` dropped), then release
-        its frame if that completed it; returns how many were dropped."""
-        key = _stamp_key(msg.header)
-        store[key] = msg
-        dropped = 0
-        while len(store) > limit:
-            store.popitem(last=False)
-            dropped += 1
-        self._release(key)
-        return dropped
-
-    def _release(self, key):
-        """Process the frame of ``key`` once every input of that stamp has arrived."""
-        if key not in self._frames or key not in self._horizons:
-            return
-        if self._use_water and key not in self._masks:
-            return
-        frame = self._frames.pop(key)
-        horizon = self._horizons.pop(key)
-        mask = self._masks.pop(key, None)
-        # Inputs come in stamp order: older frames will not be completed any more.
-        for old in [k for k in self._frames if k < key]:
-            del self._frames[old]
-            self._unmatched += 1
-        self._process(frame, horizon, mask)
+    def _put(self, kind, msg):
+        """Keep an input by its stamp; process its frame once every input of it has come."""
+        inputs, dropped = self._matcher.put(kind, msg)
+        self._unmatched += dropped
+        if inputs is not None:
+            self._process(inputs['frame'], inputs['horizon'], inputs.get('mask'))
 
     # -- processing ------------------------------------------------------------------------
 

@@ -1,6 +1,5 @@
 """water_node: the free water in every camera frame (thin ROS glue over ``core.water``)."""
 
-from collections import OrderedDict
 import math
 import time
 
@@ -29,6 +28,7 @@ from watercraft_msgs_py.params import STARTUP
 from watercraft_msgs_py.qos import IMAGE_QOS
 from watercraft_msgs_py.qos import TOLERANT_SUB_QOS
 from watercraft_msgs_py.qos import VISION_OUTPUT_QOS
+from watercraft_msgs_py.stamp_match import StampMatcher
 from watercraft_vision.core.horizon import horizon_from_points
 from watercraft_vision.core.water import WaterModel
 from watercraft_vision.core.water import WaterParams
@@ -51,10 +51,6 @@ PARAMETERS = NodeParameters('water_node', (
     Param('stale_after_s', 2.0, 'no camera frame for this long: WARN, s',
           low=0.0, high=3600.0, low_open=True, change=LIVE),
 ))
-
-
-def _stamp_key(header):
-    return (int(header.stamp.sec), int(header.stamp.nanosec))
 
 
 def edge_to_polygon(result, header, step):
@@ -116,8 +112,10 @@ class WaterNode(Node):
         self._apply_parameters(self.params, frozenset(self.params))
         self._buffer = self.params['frame_buffer']
 
-        self._frames = OrderedDict()       # stamp -> Image waiting for its horizon
-        self._horizons = OrderedDict()     # stamp -> PolygonStamped waiting for its frame
+        # A camera frame waits for its horizon, a horizon for its frame.
+        self._matcher = StampMatcher({'frame': self._buffer, 'horizon': 4 * self._buffer})
+        self._frames = self._matcher.stores['frame']
+        self._horizons = self._matcher.stores['horizon']
         self._last_horizon_s = None
         self.frames = 0
         self.processed = 0
@@ -172,32 +170,20 @@ class WaterNode(Node):
         if not self._use_horizon or not self._horizon_alive():
             self._process(msg, None)
             return
-        key = _stamp_key(msg.header)
-        horizon = self._horizons.pop(key, None)
-        if horizon is not None:
-            self._process(msg, horizon)
-            return
-        self._frames[key] = msg
-        while len(self._frames) > self._buffer:
-            self._frames.popitem(last=False)
-            self.unmatched += 1
+        self._put('frame', msg)
 
     def horizon_callback(self, msg):
         """A horizon: the prior of the frame of the same stamp."""
         self._last_horizon_s = self._now_s()
         if not self._use_horizon:
             return
-        key = _stamp_key(msg.header)
-        frame = self._frames.pop(key, None)
-        if frame is not None:
-            for old in [k for k in self._frames if k < key]:
-                del self._frames[old]
-                self.unmatched += 1
-            self._process(frame, msg)
-            return
-        self._horizons[key] = msg
-        while len(self._horizons) > 4 * self._buffer:
-            self._horizons.popitem(last=False)
+        self._put('horizon', msg)
+
+    def _put(self, kind, msg):
+        inputs, dropped = self._matcher.put(kind, msg)
+        self.unmatched += dropped
+        if inputs is not None:
+            self._process(inputs['frame'], inputs['horizon'])
 
     def _process(self, msg, horizon_msg):
         try:
