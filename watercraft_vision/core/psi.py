@@ -18,7 +18,6 @@ the top.
 from __future__ import annotations
 
 from functools import lru_cache
-import math
 import os
 from typing import Optional
 from typing import Sequence
@@ -27,6 +26,8 @@ from typing import Tuple
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike
+
+from watercraft_vision.core.stats import percentiles
 
 # RGB to XYZ (OpenCV's matrix, transposed for X = R M; thesis 4.12).
 M_RGB_TO_XYZ = np.array([
@@ -288,37 +289,6 @@ def psi_to_mono8(psi: np.ndarray, lo: Optional[float] = None, hi: Optional[float
     return np.rint(out).astype(np.uint8)
 
 
-def _percentiles(values: np.ndarray, percentiles: Sequence[float]) -> Tuple[float, ...]:
-    """``np.percentile(values, percentiles)`` of a 1-D float array, the same numbers.
-
-    numpy's default ('linear', Hyndman and Fan's 7th method): the order statistics at
-    floor(v) and floor(v) + 1 of the virtual index v = (n - 1) q / 100, interpolated as
-    numpy's ``_lerp`` does (a + (b - a) g, or b - (b - a) (1 - g) from g = 0.5 on, the
-    difference taken in the array's own type); NaN when the array holds a NaN.  Written
-    out for the two stretch percentiles of a frame: numpy's general path (a copy of the
-    sample, index arrays, a partition at the first element too) costs more than the
-    partition itself.  ``values`` is partitioned in place.
-    """
-    n = len(values)
-    places = []
-    for q in percentiles:
-        virtual = (n - 1) * (q / 100)
-        previous = -1 if virtual >= n - 1 else math.floor(virtual)
-        places.append((virtual, previous, previous if previous == -1 else previous + 1))
-    kth = sorted({i % n for _, a, b in places for i in (a, b)} | {n - 1})
-    values.partition(kth)
-    if np.isnan(values[-1]):
-        return tuple(np.nan for _ in places)
-    out = []
-    for virtual, previous, following in places:
-        a, b = values[previous], values[following]
-        gamma = virtual - previous
-        difference = float(b - a)
-        out.append(float(b) - difference * (1 - gamma) if gamma >= 0.5
-                   else float(a) + difference * gamma)
-    return tuple(out)
-
-
 def grey_for_vision(image: ArrayLike, encoding: str,
                     wavelength_nm: float = DEFAULT_WAVELENGTH_NM) -> np.ndarray:
     """The mono8 PSI that psi_node publishes and every later stage consumes.
@@ -350,7 +320,7 @@ def grey_for_vision(image: ArrayLike, encoding: str,
     # into the weights (P is linear) to save passes over the image.
     # Converted as it is gathered (one copy of the subsample, not two), the same values.
     sample = image[::4, ::4].astype(np.float32).reshape(-1, 3).dot(weights.astype(np.float32))
-    lo, hi = _percentiles(sample, MONO8_PERCENTILES)
+    lo, hi = percentiles(sample, MONO8_PERCENTILES)
     if not hi > lo:
         return psi_to_mono8(pseudo_spectra_image(image, encoding, wavelength_nm))
     scale = 255.0 / (hi - lo)

@@ -1,5 +1,7 @@
-"""Order statistics of small arrays (a 1-D median, row medians), the same numbers as numpy's, for
+"""Order statistics (a 1-D median, row medians, percentiles), the same numbers as numpy's, for
 less overhead."""
+
+import math
 
 import numpy as np
 
@@ -39,3 +41,34 @@ def row_median(values):
     if n % 2:
         return upper
     return (part[:, :half].max(axis=1, keepdims=True) + upper) / 2
+
+
+def percentiles(values: np.ndarray, qs) -> tuple:
+    """``np.percentile(values, qs)`` of a 1-D float array, the same numbers.
+
+    numpy's default ('linear', Hyndman and Fan's 7th method): the order statistics at
+    floor(v) and floor(v) + 1 of the virtual index v = (n - 1) q / 100, interpolated as
+    numpy's ``_lerp`` does (a + (b - a) g, or b - (b - a) (1 - g) from g = 0.5 on, the
+    difference taken in the array's own type); NaN when the array holds a NaN.  Written
+    out for the PSI's two stretch percentiles of a frame: numpy's general path (a copy of the
+    sample, index arrays, a partition at the first element too) costs more than the
+    partition itself.  ``values`` is partitioned in place.
+    """
+    n = len(values)
+    places = []
+    for q in qs:
+        virtual = (n - 1) * (q / 100)
+        previous = -1 if virtual >= n - 1 else math.floor(virtual)
+        places.append((virtual, previous, previous if previous == -1 else previous + 1))
+    kth = sorted({i % n for _, a, b in places for i in (a, b)} | {n - 1})
+    values.partition(kth)
+    if np.isnan(values[-1]):
+        return tuple(np.nan for _ in places)
+    out = []
+    for virtual, previous, following in places:
+        a, b = values[previous], values[following]
+        gamma = virtual - previous
+        difference = float(b - a)
+        out.append(float(b) - difference * (1 - gamma) if gamma >= 0.5
+                   else float(a) + difference * gamma)
+    return tuple(out)
