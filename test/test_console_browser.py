@@ -147,10 +147,46 @@ def _rearm(driver, timeout_s=40.0):
     wait_for(lambda: _text(driver, 'state') == 'ARMED', 10, 'ARMED')
 
 
-def test_console_shows_the_boat_and_kills_it(boat_and_shore):
+def _page_view(driver):
+    return {name: _text(driver, name) for name in (
+        'state', 'causes', 'drive-state', 'cmd-surge', 'sent-surge', 'detents', 'heartbeat')}
+
+
+def _drive_ahead(driver, boat_log, attempts=3):
+    """Arrow up three times; both switches must come ahead.
+
+    As the page tells an operator: when the boat stopped while the keys were held (a
+    command timeout on a starved machine closes thrust_node's neutral-first gate; the page
+    then says 'waiting for neutral: release the keys (x)'), release them (x), wait for
+    'ready' and press again.  Every attempt's page, and what the boat's thrust and safety
+    nodes logged, go into the failure message.
+    """
     from selenium.webdriver.common.action_chains import ActionChains
-    from selenium.webdriver.common.by import By
     from selenium.webdriver.common.keys import Keys
+
+    seen = []
+    for _ in range(attempts):
+        for _ in range(3):
+            ActionChains(driver).send_keys(Keys.ARROW_UP).perform()
+        assert _text(driver, 'cmd-surge') == '0.3'
+        try:
+            wait_for(lambda: all(int(d) > 0 for d in _text(driver, 'detents').split(' / ')),
+                     15, 'both switches ahead')
+            return seen
+        except AssertionError:
+            seen.append(_page_view(driver))
+            if not seen[-1]['drive-state'].startswith('waiting for neutral'):
+                break
+        ActionChains(driver).send_keys('x').perform()
+        wait_for(lambda: _text(driver, 'drive-state') == 'ready', 15, 'ready after neutral')
+    said = ''.join(line for line in boat_log.read_text().splitlines(keepends=True)
+                   if 'thrust_node]' in line or 'safety_node]' in line)
+    raise AssertionError(f'both switches never came ahead; the page each time: {seen}; '
+                         f'the boat said:\n{said}')
+
+
+def test_console_shows_the_boat_and_kills_it(boat_and_shore):
+    from selenium.webdriver.common.by import By
 
     pair, tmp_path = boat_and_shore
     with pair.enter(pair.shore):
@@ -175,11 +211,7 @@ def test_console_shows_the_boat_and_kills_it(boat_and_shore):
             wait_for(lambda: _text(driver, 'drive-state') == 'ready', 30, 'drive ready',
                      describe=lambda: (_text(driver, 'state'), _text(driver, 'drive-state'),
                                        _text(driver, 'causes')))
-            for _ in range(3):
-                ActionChains(driver).send_keys(Keys.ARROW_UP).perform()
-            assert _text(driver, 'cmd-surge') == '0.3'
-            wait_for(lambda: all(int(d) > 0 for d in _text(driver, 'detents').split(' / ')),
-                     15, 'both switches ahead')
+            _drive_ahead(driver, tmp_path / 'boat.log')
             # KILL: both switches off
             driver.find_element(By.ID, 'kill').click()
             wait_for(lambda: _text(driver, 'state') == 'KILLED', 3, 'KILLED after KILL')

@@ -76,7 +76,6 @@ def model_detents(commands, t_end_s, step_s=0.01):
 def test_bag_headings_and_commands_through_the_control_nodes(ros_context, executor, tmp_path):
     from geometry_msgs.msg import Twist
     import rclpy
-    from rclpy.context import Context
     from std_msgs.msg import Float64
     from std_msgs.msg import Int8MultiArray
 
@@ -114,32 +113,31 @@ def test_bag_headings_and_commands_through_the_control_nodes(ros_context, execut
                 assert time.monotonic() < deadline, 'the boat could not be re-armed'
                 executor.spin_once(timeout_sec=0.2)
 
-            context = Context()
-            rclpy.init(context=context)
-            try:
-                # two subscribers: this probe's and thrust_node's.  Waiting for one let the
-                # player start as soon as the probe matched, and the bag's first second went
-                # unheard by a thrust_node still discovering the player (volatile topic).
-                player = BagPlayer(context, BAG, topics=[f'{NS}/cmd_vel'], wait_for_subscribers=2)
-                thread = threading.Thread(target=player.play, daemon=True)
-                # neutral first: zero until thrust_node reports that it may move, and on
-                # until the bag's first command is out (no command timeout in between)
-                operator = NeutralFirst(node)
-                neutral = node.create_publisher(Twist, 'cmd_vel', 10)
-                bag_started = []
-                node.create_subscription(Twist, 'cmd_vel', lambda m: m.linear.x and
-                                         bag_started.append(True), 10)
-                node.create_timer(0.1, lambda: bag_started or neutral.publish(Twist()))
-                spin_until(executor, lambda: operator.may_move, 20, 'thrust_node may move')
-                bag_started.append(True)         # the operator's hand off the stick
-                detents.clear()
-                thread.start()
-                spin_until(executor, lambda: not thread.is_alive(), 30, 'bag played')
-                spin_until(executor, lambda: detents and detents[-1][1] == (0, 0),
-                           CMD_TIMEOUT_S + 5, 'off after the commands stopped')
-                player.close()
-            finally:
-                rclpy.try_shutdown(context=context)
+            # The player publishes from this probe, whose participant thrust_node has known
+            # since the start.  A player in a context of its own is a new participant, which
+            # each side discovers on its own: the player seeing thrust_node's subscription
+            # says nothing of when thrust_node hears the player, and the bag lasts 2 s.
+            # Two subscribers: this probe's and thrust_node's.  Waiting for one let the
+            # player start as soon as the probe matched, and the bag's first second went
+            # unheard by a thrust_node still discovering the player (volatile topic).
+            player = BagPlayer(node, BAG, topics=[f'{NS}/cmd_vel'], wait_for_subscribers=2)
+            thread = threading.Thread(target=player.play, daemon=True)
+            # neutral first: zero until thrust_node reports that it may move, and on
+            # until the bag's first command is out (no command timeout in between)
+            operator = NeutralFirst(node)
+            neutral = node.create_publisher(Twist, 'cmd_vel', 10)
+            bag_started = []
+            node.create_subscription(Twist, 'cmd_vel', lambda m: m.linear.x and
+                                     bag_started.append(True), 10)
+            node.create_timer(0.1, lambda: bag_started or neutral.publish(Twist()))
+            spin_until(executor, lambda: operator.may_move, 20, 'thrust_node may move')
+            bag_started.append(True)         # the operator's hand off the stick
+            detents.clear()
+            thread.start()
+            spin_until(executor, lambda: not thread.is_alive(), 30, 'bag played')
+            spin_until(executor, lambda: detents and detents[-1][1] == (0, 0),
+                       CMD_TIMEOUT_S + 5, 'off after the commands stopped')
+            player.close()
         finally:
             codes = {proc.name: proc.stop() for proc in procs}
         sent = list(world.compass.sent)
@@ -161,13 +159,16 @@ def test_bag_headings_and_commands_through_the_control_nodes(ros_context, execut
 
     # detents: the same states as the pure controller, held the same way; off at the end
     expected = model_detents(commands, commands[-1][0] + 1.0)
-    assert detents, 'no thrust/detents during the bag'
+    # why thrust_node held the switches, if it did (one line per change of its reason)
+    thrust_log = ''.join(line for line in (tmp_path / 'thrust_node.stderr.log').read_text()
+                         .splitlines(keepends=True) if 'thrust_node' in line)
+    assert detents, f'no thrust/detents during the bag; thrust_node said:\n{thrust_log}'
     seen = [d for _, d in detents]
     moving = [d for d in expected if d != (0, 0)]
     assert moving, 'the bag commands motion'
     expected_held = Counter(moving).most_common(1)[0][0]
     held = Counter(d for d in seen if d != (0, 0)).most_common(2)
-    assert expected_held in [state for state, _ in held], (held, expected_held)
+    assert expected_held in [state for state, _ in held], (held, expected_held, thrust_log)
     extremes = lambda states, i, f: f(s[i] for s in states)  # noqa: E731
     for i in (0, 1):
         assert extremes(seen, i, max) <= extremes(expected, i, max)

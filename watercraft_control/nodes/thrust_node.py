@@ -183,6 +183,7 @@ class ThrustNode(Node):
         self._drive_epoch = None     # the drive's epoch at the last 'ready' handled here
         self._relay_closed = None
         self._last_detents_pub_s = -math.inf
+        self._logged_reason = None
 
         path = p['calibration_file']
         try:
@@ -376,6 +377,7 @@ class ThrustNode(Node):
 
     # --- outputs -------------------------------------------------------------------------
     def _apply(self, detents):
+        self._log_stop_reason()
         detents = tuple(int(d) for d in detents)
         if detents != self._sent:
             if self.drive is not None:
@@ -385,6 +387,14 @@ class ThrustNode(Node):
                     self.drive.command(*detents, epoch=self._drive_epoch)
             self._sent = detents
             self._publish_detents(detents)
+
+    def _log_stop_reason(self):
+        # One line per change of why the switches are held (or that they may move): the
+        # boat's log then tells why it did not move when an operator expected it to.
+        reason = self.controller.stopped_reason
+        if reason != self._logged_reason:
+            self._logged_reason = reason
+            self.get_logger().info(f'held at off: {reason}' if reason else 'free to move')
 
     def _publish_detents(self, detents):
         self._last_detents_pub_s = self._now()
