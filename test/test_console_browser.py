@@ -14,6 +14,7 @@ import shutil
 import subprocess
 import sys
 import time
+import warnings
 
 import pytest
 import yaml
@@ -158,7 +159,8 @@ def _drive_ahead(driver, boat_log, attempts=3):
     As the page tells an operator: when the boat stopped while the keys were held (a
     command timeout on a starved machine closes thrust_node's neutral-first gate; the page
     then says 'waiting for neutral: release the keys (x)'), release them (x), wait for
-    'ready' and press again.  Every attempt's page, and what the boat's thrust and safety
+    'ready' and press again; when the page's own silence stopped the shore heartbeat and the
+    boat killed itself, re-arm first.  Every attempt's page, and what the boat's thrust and safety
     nodes logged, go into the failure message.
     """
     from selenium.webdriver.common.action_chains import ActionChains
@@ -174,11 +176,17 @@ def _drive_ahead(driver, boat_log, attempts=3):
                      15, 'both switches ahead')
             return seen
         except AssertionError:
-            seen.append(_page_view(driver))
-            if not seen[-1]['drive-state'].startswith('waiting for neutral'):
+            seen.append(view := _page_view(driver))
+            if view['state'] == 'KILLED' and 'heartbeat' in view['causes']:
+                # the page itself went silent (its pings stopped the shore heartbeat)
+                warnings.warn(f'the boat was killed while driving: {view}')
+                _rearm(driver)
+            elif view['drive-state'].startswith('waiting for neutral'):
+                warnings.warn(f'the boat stopped while driving: {view}')
+            else:
                 break
         ActionChains(driver).send_keys('x').perform()
-        wait_for(lambda: _text(driver, 'drive-state') == 'ready', 15, 'ready after neutral')
+        wait_for(lambda: _text(driver, 'drive-state') == 'ready', 30, 'ready after neutral')
     said = ''.join(line for line in boat_log.read_text().splitlines(keepends=True)
                    if 'thrust_node]' in line or 'safety_node]' in line)
     raise AssertionError(f'both switches never came ahead; the page each time: {seen}; '

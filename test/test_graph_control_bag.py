@@ -11,8 +11,9 @@ from collections import Counter
 import json
 import math
 from pathlib import Path
-import threading
+import re
 import time
+import warnings
 
 import pytest
 from thrust_operator import NeutralFirst
@@ -72,6 +73,13 @@ def model_detents(commands, t_end_s, step_s=0.01):
     return out
 
 
+# A stall of the machine long enough for a watchdog to stop the boat voids an attempt
+# (the bag is 2 s long); what thrust_node logs then, one line per change of its reason.
+ATTEMPTS = 3
+STALL_CAUSES = ('killed', 'stepper controller lost', 'command older than',
+                'positions not established')
+
+
 @pytest.mark.graph
 def test_bag_headings_and_commands_through_the_control_nodes(ros_context, executor, tmp_path):
     from geometry_msgs.msg import Twist
@@ -88,6 +96,22 @@ def test_bag_headings_and_commands_through_the_control_nodes(ros_context, execut
                                     for c in truth['compass']))
     commands = [((c['stamp_ns'] - truth['cmd_vel'][0]['stamp_ns']) / 1e9, c['linear_x'],
                  c['angular_z']) for c in truth['cmd_vel']]
+
+    def thrust_said():
+        # thrust_node's lines: one per change of why it holds the switches, and its errors
+        log = tmp_path / 'thrust_node.stderr.log'
+        return [line for line in (log.read_text() if log.exists() else '').splitlines(
+            keepends=True) if 'thrust_node]' in line]
+
+    def cmd_vel_readers(node):
+        # every subscription on cmd_vel (0 until thrust_node's is among them)
+        infos = node.get_subscriptions_info_by_topic(f'{NS}/cmd_vel')
+        return len(infos) if any(i.node_name == 'thrust_node' for i in infos) else 0
+
+    def logged_at(line):
+        # a ROS log line's wall-clock stamp: [INFO] [1798080200.157048951] [name]: ...
+        stamp = re.search(r'\[(\d+\.\d+)\]', line)
+        return float(stamp.group(1)) if stamp else math.inf
 
     # the shore station arms over the link but does not drive: the bag's cmd_vel does
     with SimWorld(camera=False, compass_profile=RecordedProfile(profile_file, loop=True),
@@ -108,36 +132,52 @@ def test_bag_headings_and_commands_through_the_control_nodes(ros_context, execut
             for proc in procs:
                 wait_for_node(node, proc.name, namespace=NS, timeout_s=30, processes=procs)
             spin_until(executor, lambda: len(headings) >= 5, 20, 'headings')
-            deadline = time.monotonic() + 20
-            while not world.shore.rearm()[0]:
-                assert time.monotonic() < deadline, 'the boat could not be re-armed'
-                executor.spin_once(timeout_sec=0.2)
-
-            # The player publishes from this probe, whose participant thrust_node has known
-            # since the start.  A player in a context of its own is a new participant, which
-            # each side discovers on its own: the player seeing thrust_node's subscription
-            # says nothing of when thrust_node hears the player, and the bag lasts 2 s.
-            # Two subscribers: this probe's and thrust_node's.  Waiting for one let the
-            # player start as soon as the probe matched, and the bag's first second went
-            # unheard by a thrust_node still discovering the player (volatile topic).
-            player = BagPlayer(node, BAG, topics=[f'{NS}/cmd_vel'], wait_for_subscribers=2)
-            thread = threading.Thread(target=player.play, daemon=True)
             # neutral first: zero until thrust_node reports that it may move, and on
             # until the bag's first command is out (no command timeout in between)
             operator = NeutralFirst(node)
             neutral = node.create_publisher(Twist, 'cmd_vel', 10)
-            bag_started = []
-            node.create_subscription(Twist, 'cmd_vel', lambda m: m.linear.x and
-                                     bag_started.append(True), 10)
-            node.create_timer(0.1, lambda: bag_started or neutral.publish(Twist()))
-            spin_until(executor, lambda: operator.may_move, 20, 'thrust_node may move')
-            bag_started.append(True)         # the operator's hand off the stick
-            detents.clear()
-            thread.start()
-            spin_until(executor, lambda: not thread.is_alive(), 30, 'bag played')
-            spin_until(executor, lambda: detents and detents[-1][1] == (0, 0),
-                       CMD_TIMEOUT_S + 5, 'off after the commands stopped')
-            player.close()
+            hand_off = [False]                    # the operator's hand off the stick
+            node.create_timer(0.1, lambda: hand_off[0] or neutral.publish(Twist()))
+            for attempt in range(1, ATTEMPTS + 1):
+                deadline = time.monotonic() + 20
+                while not world.shore.rearm()[0]:
+                    assert time.monotonic() < deadline, 'the boat could not be re-armed'
+                    executor.spin_once(timeout_sec=0.2)
+                hand_off[0], operator.reason = False, None
+                spin_until(executor, lambda: operator.may_move, 20, 'thrust_node may move')
+                # The player publishes from this probe, whose participant thrust_node has
+                # known since the start.  A player in a context of its own is a new
+                # participant, which each side discovers on its own: the player seeing
+                # thrust_node's subscription says nothing of when thrust_node hears the
+                # player, and the bag lasts 2 s.  It waits for every subscription on
+                # cmd_vel, thrust_node's among them: waiting for fewer let it start as soon
+                # as another matched, and the bag's first second went unheard by a
+                # thrust_node still discovering the player (volatile topic).
+                spin_until(executor, lambda: cmd_vel_readers(node), 20,
+                           "thrust_node's cmd_vel subscription")
+                readers = cmd_vel_readers(node)
+                player = BagPlayer(node, BAG, topics=[f'{NS}/cmd_vel'],
+                                   wait_for_subscribers=readers)
+                hand_off[0] = True
+                said_before = len(thrust_said())
+                detents.clear()
+                player.start()
+                spin_until(executor, player.done.is_set, 30, 'bag played')
+                assert player.wait(0), 'the player did not end'      # raises its error
+                bag_end_s = time.time()
+                spin_until(executor, lambda: detents and detents[-1][1] == (0, 0),
+                           CMD_TIMEOUT_S + 5, 'off after the commands stopped')
+                player.close()
+                if any(d != (0, 0) for _, d in detents):
+                    break
+                # nothing moved: void only when thrust_node says a watchdog stopped it while
+                # the bag played (its command timeout after the bag is no such stop)
+                said = [line for line in thrust_said()[said_before:]
+                        if logged_at(line) <= bag_end_s]
+                stops = [line for line in said if any(cause in line for cause in STALL_CAUSES)]
+                assert stops, f'the bag moved nothing, and thrust_node said only: {said}'
+                warnings.warn(f'attempt {attempt} of the bag moved nothing, stopped by a '
+                              f'watchdog on this starved machine: {stops}')
         finally:
             codes = {proc.name: proc.stop() for proc in procs}
         sent = list(world.compass.sent)
@@ -159,9 +199,7 @@ def test_bag_headings_and_commands_through_the_control_nodes(ros_context, execut
 
     # detents: the same states as the pure controller, held the same way; off at the end
     expected = model_detents(commands, commands[-1][0] + 1.0)
-    # why thrust_node held the switches, if it did (one line per change of its reason)
-    thrust_log = ''.join(line for line in (tmp_path / 'thrust_node.stderr.log').read_text()
-                         .splitlines(keepends=True) if 'thrust_node' in line)
+    thrust_log = ''.join(thrust_said())
     assert detents, f'no thrust/detents during the bag; thrust_node said:\n{thrust_log}'
     seen = [d for _, d in detents]
     moving = [d for d in expected if d != (0, 0)]
