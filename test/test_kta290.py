@@ -541,6 +541,51 @@ def test_a_reestablish_while_the_set_up_reads_the_count_defines_the_positions():
             drive.close()
 
 
+def test_a_second_relay_cycle_during_the_defining_set_up_defines_the_positions_again():
+    """Two relay cycles in a row: the second lands while the set-up of the first defines
+    the positions, after the port axis's POSN.  The port count is then reset again: the
+    set-up must define it again before moving, not move "to off" from the reset count
+    (25 turns away on the wire) nor end distrusted."""
+    states = []
+    with StepperSimulator(seed=2) as sim:
+        cal = sim.truth
+        drive = reconnecting_drive(sim, lambda state, message: states.append(state))
+        try:
+            drive_to_3_2(drive, sim)
+            drive.stop_now()                        # the kill, then the relay opens
+            wait_for(lambda: engaged(sim) == (0, 0) and not sim.moving(), 5.0,
+                     description='at off')
+            cycled = []
+
+            def second_cycle(line, t):
+                # the starboard POSN arrives: the power goes and comes back before it is
+                # answered (lost with the power), the port axis's count with it
+                if ' POSN ' in line and line.startswith('@2') and not cycled:
+                    cycled.append(t)
+                    drive.power_cut()
+                    sim.power_off()
+                    sim.power_on()
+                    drive.reestablish()
+            drive.power_cut()
+            sim.power_off()
+            sim.power_on()
+            since = time.monotonic()
+            sim.on_line = second_cycle
+            drive.reestablish()
+            wait_for(lambda: cycled, 5.0, description='the second cycle')
+            wait_for(lambda: drive.ready and not sim.moving(), 5.0, description='ready')
+            time.sleep(0.3)                         # polls: a reset count would show
+            assert drive.state == 'ready', (drive.state, drive.message)
+            assert sim.counter('port') == wire(cal.port.target(0))
+            assert engaged(sim) == (0, 0)
+            posn = [line for line in sim.received_lines(since) if 'POSN' in line]
+            assert len(posn) >= 3, posn             # both axes defined again after the cut
+            drives_to(drive, sim, 2, 5)
+        finally:
+            sim.on_line = None
+            drive.close()
+
+
 def test_a_reply_from_before_a_reset_answering_late_is_not_trusted():
     """A position reply worked out before the power cut reaches the drive after it.
 

@@ -183,6 +183,9 @@ class SwitchDrive:
         # link the powered controller kept its count, and a move cut short by the STOP of
         # the set-up ended where PSTT says.
         self._define_pending = True
+        # Counts the requests to define the positions: a set-up whose request was followed
+        # by another while it ran (a second relay cycle) defines them again before moving.
+        self._define_requests = 0
         self._untrusted = False
         self._untrusted_message = ''
         # The relay is open (power_cut .. reestablish): the controller's power is cut, and a
@@ -275,6 +278,7 @@ class SwitchDrive:
             self._desired = {side: OFF for side in SIDES}
             self._setup_pending = True
             self._define_pending = True
+            self._define_requests += 1
             self._cond.notify_all()
 
     def switches_at_off(self):
@@ -291,6 +295,7 @@ class SwitchDrive:
             self._power_cut = False
             self._setup_pending = True
             self._define_pending = True
+            self._define_requests += 1
             self._cond.notify_all()
 
     @property
@@ -334,12 +339,19 @@ class SwitchDrive:
                                 self.count_offset_steps) for side in SIDES}
 
     def _setup(self, driver):
+        """Stop, set the ramps, define or read the positions, then move both to off.
+
+        Returns False, before any move, when a reestablish or switches_at_off came while it
+        ran: the counts it defined or read may be gone with a second power cycle, and the
+        set-up runs again (defining them) before anything moves.
+        """
         # STOP first: POSN is only accepted while idle.
         driver.stop()
         for side in SIDES:
             driver.set_ramp(self.calibration.switch(side).axis, self.calibration.ramp)
         with self._cond:
             define = self._define_pending
+            requests = self._define_requests
         if define:
             for side in SIDES:
                 driver.define_position(self.calibration.switch(side).axis,
@@ -357,12 +369,16 @@ class SwitchDrive:
                 self.known_positions[side] = counts[side]
                 self._bounds[side] = (counts[side],) * 2
         with self._cond:
+            if self._define_requests != requests:
+                # asked again meanwhile: set up again, defining, before any move
+                self._define_pending = self._setup_pending = True
+                return False
             if define:
                 self._define_pending = False
-            # a reestablish that came during this set-up (it read no POSN) sets up again
-            self._setup_pending = self._define_pending
+            self._setup_pending = False
         for side in SIDES:
             self._move(driver, side, OFF)
+        return True
 
     def _move(self, driver, side, detent):
         switch = self.calibration.switch(side)
@@ -390,7 +406,8 @@ class SwitchDrive:
             stop_pending, self._stop_pending = self._stop_pending, False
             setup_pending = self._setup_pending
         if setup_pending:
-            self._setup(driver)
+            if not self._setup(driver):
+                return
             with self._cond:
                 self.epoch += 1
             self._set_state('ready', 'connected; positions defined; switches at off')
