@@ -439,6 +439,13 @@ def _untrusted_after_a_reset(drive, sim):
     wait_for(lambda: drive.state == 'untrusted', 10.0, description='reset detected')
 
 
+def _killed_at_off(drive, sim):
+    """Bring the switches to 3 / 2, then kill: both back at off (the relay may open)."""
+    drive_to_3_2(drive, sim)
+    drive.stop_now()
+    wait_for(lambda: engaged(sim) == (0, 0) and not sim.moving(), 5.0, description='at off')
+
+
 def test_a_controller_back_before_the_relay_closes_is_set_up_when_it_closes():
     """The relay cycle's race: the controller answers again (count reset) before the
     relay's closing reaches the drive, which first distrusts the count.  That distrust is
@@ -447,10 +454,7 @@ def test_a_controller_back_before_the_relay_closes_is_set_up_when_it_closes():
         cal = sim.truth
         drive = reconnecting_drive(sim)
         try:
-            drive_to_3_2(drive, sim)
-            drive.stop_now()                        # the kill, then the relay opens
-            wait_for(lambda: engaged(sim) == (0, 0) and not sim.moving(), 5.0,
-                     description='at off')
+            _killed_at_off(drive, sim)
             drive.power_cut()
             sim.power_off()
             wait_for(lambda: drive.state == 'failed', 3.0, description='lost')
@@ -546,15 +550,11 @@ def test_a_second_relay_cycle_during_the_defining_set_up_defines_the_positions_a
     the positions, after the port axis's POSN.  The port count is then reset again: the
     set-up must define it again before moving, not move "to off" from the reset count
     (25 turns away on the wire) nor end distrusted."""
-    states = []
     with StepperSimulator(seed=2) as sim:
         cal = sim.truth
-        drive = reconnecting_drive(sim, lambda state, message: states.append(state))
+        drive = reconnecting_drive(sim)
         try:
-            drive_to_3_2(drive, sim)
-            drive.stop_now()                        # the kill, then the relay opens
-            wait_for(lambda: engaged(sim) == (0, 0) and not sim.moving(), 5.0,
-                     description='at off')
+            _killed_at_off(drive, sim)
             cycled = []
 
             def second_cycle(line, t):
