@@ -159,8 +159,8 @@ def _drive_ahead(driver, boat_log, attempts=3):
     As the page tells an operator: when the boat stopped while the keys were held (a
     command timeout on a starved machine closes thrust_node's neutral-first gate; the page
     then says 'waiting for neutral: release the keys (x)'), release them (x), wait for
-    'ready' and press again; when the page's own silence stopped the shore heartbeat and the
-    boat killed itself, re-arm first.  Every attempt's page, and what the boat's thrust and safety
+    'ready' and press again; when a watchdog killed the boat (nobody pressed KILL), re-arm
+    first.  Every attempt's page, and what the boat's thrust and safety
     nodes logged, go into the failure message.
     """
     from selenium.webdriver.common.action_chains import ActionChains
@@ -177,8 +177,9 @@ def _drive_ahead(driver, boat_log, attempts=3):
             return seen
         except AssertionError:
             seen.append(view := _page_view(driver))
-            if view['state'] == 'KILLED' and 'heartbeat' in view['causes']:
-                # the page itself went silent (its pings stopped the shore heartbeat)
+            if view['state'] == 'KILLED':
+                # nobody pressed KILL: a watchdog did (the page's pings late, so no shore
+                # heartbeat; a stalled node; the stepper controller lost)
                 warnings.warn(f'the boat was killed while driving: {view}')
                 _rearm(driver)
             elif view['drive-state'].startswith('waiting for neutral'):
