@@ -154,12 +154,26 @@ def run_bench(trials=20, loss_pct=5.0, delay_ms=50.0, jitter_ms=20.0, cpu_window
                         start = time.monotonic()
                         # as an operator: keys only once the page says they would move it
                         # (both neutral-first rules past)
-                        driver.execute_script('neutral();')
-                        _wait(lambda: driver.find_element(By.ID, 'drive-state').text
-                              .startswith('ready'), 15, 'drive ready')
-                        for _ in range(5):          # surge 0.5
-                            ActionChains(driver).send_keys(Keys.ARROW_UP).perform()
-                        rig.wait(lambda: rig.motion_since(start), 5, 'motion')
+                        for attempt in range(3):
+                            # 'ready', not 'ready (thrust_node not heard)': a thrust_node
+                            # diagnostic lost on the impaired link says nothing of its
+                            # neutral hold, and keys pressed inside it move nothing
+                            driver.execute_script('neutral();')
+                            _wait(lambda: driver.find_element(By.ID, 'drive-state').text
+                                  == 'ready', 15, 'drive ready')
+                            for _ in range(5):          # surge 0.5
+                                ActionChains(driver).send_keys(Keys.ARROW_UP).perform()
+                            try:
+                                rig.wait(lambda: rig.motion_since(start), 5, 'motion')
+                                break
+                            except TimeoutError:
+                                # the boat stopped while the keys were held (a command
+                                # timeout on a starved machine): release them, again
+                                state = driver.find_element(By.ID, 'drive-state').text
+                                if attempt == 2 or not state.startswith('waiting for neutral'):
+                                    raise TimeoutError(f'motion not seen within 5 s after '
+                                                       f'the keys; the page says {state!r}')
+                                out(f'  trial {trial + 1}: {state}; keys again', flush=True)
                         driver.find_element(By.ID, 'kill').click()
                         pressed = driver.execute_script('return window.lastKillAt') / 1000.0
                         pressed_mono = pressed - offset
