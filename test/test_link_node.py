@@ -140,7 +140,7 @@ def test_refused_rearm_names_the_blockers(boat, key_file):
     station = station_for(boat, key_file, relay_closed=False)
     try:
         assert station.wait_for(lambda s: s.armed is False, 10.0)
-        ok, message = station.rearm()
+        ok, message = rearm(station)        # refused, once the boat answers at all
         assert not ok
         assert 'relay open' in message
         assert any('relay open' in b for b in station.state().rearm_blockers)
