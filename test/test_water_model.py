@@ -12,6 +12,8 @@ from watercraft_vision.core.water import WaterParams
 from watercraft_vision.core.water import WaterResult
 from watercraft_vision.core.water.em import band_priors
 from watercraft_vision.core.water.em import fit
+from watercraft_vision.core.water.features import area_resize
+from watercraft_vision.core.water.features import exact_area_mean
 from watercraft_vision.core.water.features import grid_features
 
 WIDTH, HEIGHT = 320, 240
@@ -216,3 +218,28 @@ def test_colour_in_band_is_the_pixels_converted():
     got = features.colour_in_band(rows, columns)
     expected = cv2.cvtColor(image, cv2.COLOR_RGB2YCrCb)[rows, columns[None, :]]
     assert np.array_equal(got, expected)
+
+
+@pytest.mark.parametrize('shape', [(480, 640), (480, 640, 3), (720, 1280, 4), (384, 512, 3),
+                                   (96, 128, 3), (144, 128), (320, 640, 3), (1080, 1920)])
+def test_area_means_are_opencvs_to_the_bit(shape):
+    # Whole blocks of 3 x 2 px and more by block sums, the others (a 2 x 2 block, a
+    # fractional factor) by OpenCV itself: either way OpenCV's numbers.
+    rng = np.random.default_rng(7)
+    for image in (rng.integers(0, 256, shape, dtype=np.uint8),
+                  np.where(rng.random(shape) < 0.5, 0, 255).astype(np.uint8)):
+        expected = cv2.resize(image, (64, 48), interpolation=cv2.INTER_AREA)
+        got = area_resize(image, (64, 48))
+        assert got.dtype == np.uint8 and np.array_equal(got, expected)
+        if image.ndim == 2:
+            grey = image.astype(np.float32)
+            mean = exact_area_mean(grey, (64, 48), 255)
+            if mean is not None:
+                assert np.array_equal(mean, cv2.resize(grey, (64, 48),
+                                                       interpolation=cv2.INTER_AREA))
+                squares = image.astype(np.uint16) ** 2
+                mean_sq = exact_area_mean(np.square(grey), (64, 48), 255 ** 2)
+                assert np.array_equal(np.rint(mean_sq), cv2.resize(
+                    squares, (64, 48), interpolation=cv2.INTER_AREA))
+    assert (exact_area_mean(image, (64, 48), 255) is None) == \
+        (shape[0] % 48 != 0 or shape[1] % 64 != 0 or shape[:2] == (96, 128))

@@ -162,6 +162,53 @@ def _positions(rows, cols, weight):
     return weight * r / (rows - 1), weight * c / (cols - 1)
 
 
+@functools.lru_cache(maxsize=8)
+def _column_summer(block, channels):
+    """(block * channels, channels) float32 matrix adding ``block`` interleaved pixels."""
+    summer = np.zeros((block * channels, channels), np.float32)
+    summer[np.arange(block * channels), np.arange(block * channels) % channels] = 1.0
+    return summer
+
+
+def exact_area_mean(image, size, largest):
+    """``cv2.resize(image, size, interpolation=cv2.INTER_AREA)`` before its rounding, as
+    float32, for a frame made of whole blocks larger than 2 x 2 pixels; else None.
+
+    ``image``: (H, W) or (H, W, C) uint8, or float32 holding whole numbers; ``largest``: the
+    largest value a pixel may hold.  For such blocks OpenCV adds each block's pixels one
+    output pixel at a time, then multiplies by its float 1 / area (a 2 x 2 block has its
+    own rounded formula, hence left out): a third of a millisecond for a 640 x 480 colour
+    frame to 64 x 48.  The same sums are taken here as whole rows added down each block
+    and each block's columns added by one float32 product: all whole numbers under 2^24,
+    exact in any order (None where a block's sum could reach 2^24), so the mean is
+    OpenCV's to the bit.  uint8 callers round it with ``np.rint`` as OpenCV rounds.
+    """
+    cols, rows = size
+    height, width = image.shape[:2]
+    fy, fx = height // rows, width // cols
+    if fy * rows != height or fx * cols != width or min(fx, fy) < 2 or fx * fy <= 4 or \
+            float(largest) * fx * fy >= 2.0 ** 24 or \
+            (image.dtype == np.uint8 and float(largest) * fy >= 2.0 ** 16):
+        return None
+    channels = image.shape[2] if image.ndim == 3 else 1
+    # Row sums in uint16 for uint8 (exact: the bound above), in float32 otherwise.
+    down = np.ascontiguousarray(image).reshape(rows, fy, -1).sum(
+        axis=1, dtype=np.uint16 if image.dtype == np.uint8 else np.float32)
+    sums = down.astype(np.float32, copy=False).reshape(rows * cols, fx * channels) @ \
+        _column_summer(fx, channels)
+    sums *= np.float32(1.0) / np.float32(fx * fy)
+    return sums.reshape((rows, cols) + image.shape[2:])
+
+
+def area_resize(image, size):
+    """``cv2.resize(image, size, interpolation=cv2.INTER_AREA)`` of a uint8 image, to the
+    bit, by ``exact_area_mean`` where it applies."""
+    mean = exact_area_mean(image, size, 255)
+    if mean is None:
+        return cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+    return np.rint(mean, out=mean).astype(np.uint8)
+
+
 def grid_features(image, params, encoding=None, psi=None):
     """The cell features of ``image`` (see the module docstring).
 
@@ -184,8 +231,7 @@ def grid_features(image, params, encoding=None, psi=None):
     size = (cols, rows)
     # YCrCb is affine in RGB: the area average of the colours converted is the conversion
     # of the area average, so the full frame is never converted.
-    small = cv2.resize(image if code is not None else image[:, :, 0], size,
-                       interpolation=cv2.INTER_AREA)
+    small = area_resize(image if code is not None else image[:, :, 0], size)
     if code is not None:
         small = cv2.cvtColor(small, code)
     small = small.reshape(rows, cols, -1).astype(np.float32) / 255.0
@@ -195,12 +241,20 @@ def grid_features(image, params, encoding=None, psi=None):
     if params.use_texture:
         grey = grey_of(image, code)
         grey_float = grey.astype(np.float32)
-        mean = cv2.resize(grey_float, size, interpolation=cv2.INTER_AREA)
-        # The squares exactly in uint16 (255^2 < 2^16), their cell means rounded to a grey
-        # level squared: a variance error below 0.5 for half the cost of float32 squares.
-        # (Squared in place: a second full-frame array would cost as much as the product.)
-        y16 = grey.astype(np.uint16)
-        mean_sq = cv2.resize(np.multiply(y16, y16, out=y16), size, interpolation=cv2.INTER_AREA)
+        # The squares' cell means rounded to a grey level squared (a variance error below
+        # 0.5), as OpenCV's area resampling of the exact uint16 squares rounds them.
+        mean = exact_area_mean(grey_float, size, 255)
+        mean_sq = None if mean is None else \
+            exact_area_mean(np.square(grey_float), size, 255 ** 2)
+        if mean_sq is None:
+            mean = cv2.resize(grey_float, size, interpolation=cv2.INTER_AREA)
+            # (Squared in place: a second full-frame array would cost as much as the
+            # product.)
+            y16 = grey.astype(np.uint16)
+            mean_sq = cv2.resize(np.multiply(y16, y16, out=y16), size,
+                                 interpolation=cv2.INTER_AREA)
+        else:
+            np.rint(mean_sq, out=mean_sq)
         std = np.sqrt(np.maximum(mean_sq - mean * mean, 0.0))
         channels.append(np.minimum(std / TEXTURE_SCALE, 2.0))
         names.append('texture')
