@@ -243,3 +243,22 @@ def test_area_means_are_opencvs_to_the_bit(shape):
                     squares, (64, 48), interpolation=cv2.INTER_AREA))
     assert (exact_area_mean(image, (64, 48), 255) is None) == \
         (shape[0] % 48 != 0 or shape[1] % 64 != 0 or shape[:2] == (96, 128))
+
+
+@pytest.mark.parametrize('height, width', [(480, 640), (720, 1280), (384, 512), (96, 128),
+                                           (320, 640)])
+def test_full_mask_holes_are_the_whole_frames_upsampling(height, width):
+    # The holes upsampled over their own box (whole blocks per cell) or the whole frame
+    # (other sizes) leave the mask as the whole frame's bilinear upsampling does.
+    rng = np.random.default_rng(8)
+    for trial in range(200):
+        holes = np.zeros((48, 64), bool)
+        for _ in range(rng.integers(1, 5)):
+            r, c = rng.integers(0, 48), rng.integers(0, 64)
+            holes[r:r + rng.integers(1, 5), c:c + rng.integers(1, 6)] = True
+        edge = rng.random(width) * height * 0.5
+        up = cv2.resize(holes.astype(np.uint8) * np.uint8(255), (width, height),
+                        interpolation=cv2.INTER_LINEAR)
+        expected = (np.arange(height)[:, None] >= np.ceil(edge - 1e-6)[None, :]) & (up < 128)
+        got = edge_ops.full_mask(edge, holes, height, width)
+        assert np.array_equal(got, expected.astype(np.uint8) * 255)

@@ -281,12 +281,37 @@ def full_mask(edge_px, holes, height, width):
     first = np.ceil(edge_px - 1e-6).astype(row_index.dtype)
     mask = row_index >= first[None, :]
     if holes.any():
-        # Upsampled as uint8 (a quarter of float32's memory traffic): 128 of 255 is 0.5.
-        up = cv2.resize(holes.astype(np.uint8) * np.uint8(255), (width, height),
-                        interpolation=cv2.INTER_LINEAR)
-        mask &= up < 128
+        up, region = upsampled_holes(holes, height, width)
+        mask[region] &= up < 128
     values = mask.view(np.uint8)
     return np.multiply(values, np.uint8(255), out=values)
+
+
+def upsampled_holes(holes, height, width):
+    """The holes bilinearly upsampled to full resolution, as uint8 (255 = hole; a quarter
+    of float32's memory traffic: 128 of 255 is 0.5), and the region they cover (a row and
+    a column slice).
+
+    Where the frame is whole blocks of pixels per cell, the region is the holes' box and a
+    cell around it (a third of the full frame's upsampling cost or less): bilinear
+    upsampling by a whole factor gives every pixel there the same cells with the same
+    weights as in the whole frame, and a pixel further out has only cells of no hole
+    around it (0).  Elsewhere the region is the whole frame.
+    """
+    rows, cols = holes.shape
+    fy, fx = height // rows, width // cols
+    if fy * rows != height or fx * cols != width:
+        r0, r1, c0, c1, fy, fx = 0, rows, 0, cols, height / rows, width / cols
+    else:
+        r = np.flatnonzero(holes.any(axis=1))
+        c = np.flatnonzero(holes.any(axis=0))
+        r0, r1 = max(int(r[0]) - 1, 0), min(int(r[-1]) + 2, rows)
+        c0, c1 = max(int(c[0]) - 1, 0), min(int(c[-1]) + 2, cols)
+    ys = slice(round(r0 * fy), round(r1 * fy))
+    xs = slice(round(c0 * fx), round(c1 * fx))
+    up = cv2.resize(holes[r0:r1, c0:c1].astype(np.uint8) * np.uint8(255),
+                    (xs.stop - xs.start, ys.stop - ys.start), interpolation=cv2.INTER_LINEAR)
+    return up, (ys, xs)
 
 
 @functools.lru_cache(maxsize=8)
