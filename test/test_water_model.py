@@ -238,7 +238,7 @@ def test_area_means_are_opencvs_to_the_bit(shape):
                 assert np.array_equal(mean, cv2.resize(grey, (64, 48),
                                                        interpolation=cv2.INTER_AREA))
                 squares = image.astype(np.uint16) ** 2
-                mean_sq = exact_area_mean(np.square(grey), (64, 48), 255 ** 2)
+                mean_sq = exact_area_mean(grey, (64, 48), 255 ** 2, squares=True)
                 assert np.array_equal(np.rint(mean_sq), cv2.resize(
                     squares, (64, 48), interpolation=cv2.INTER_AREA))
     assert (exact_area_mean(image, (64, 48), 255) is None) == \

@@ -170,12 +170,14 @@ def _column_summer(block, channels):
     return summer
 
 
-def exact_area_mean(image, size, largest):
+def exact_area_mean(image, size, largest, squares=False):
     """``cv2.resize(image, size, interpolation=cv2.INTER_AREA)`` before its rounding, as
     float32, for a frame made of whole blocks larger than 2 x 2 pixels; else None.
 
     ``image``: (H, W) or (H, W, C) uint8, or float32 holding whole numbers; ``largest``: the
-    largest value a pixel may hold.  For such blocks OpenCV adds each block's pixels one
+    largest value a pixel may hold.  ``squares``: the mean of the squares of a float32
+    ``image`` instead (``largest`` then bounds the squares), without a full-frame array of
+    them.  For such blocks OpenCV adds each block's pixels one
     output pixel at a time, then multiplies by its float 1 / area (a 2 x 2 block has its
     own rounded formula, hence left out): a third of a millisecond for a 640 x 480 colour
     frame to 64 x 48.  The same sums are taken here as whole rows added down each block
@@ -192,8 +194,11 @@ def exact_area_mean(image, size, largest):
         return None
     channels = image.shape[2] if image.ndim == 3 else 1
     # Row sums in uint16 for uint8 (exact: the bound above), in float32 otherwise.
-    down = np.ascontiguousarray(image).reshape(rows, fy, -1).sum(
-        axis=1, dtype=np.uint16 if image.dtype == np.uint8 else np.float32)
+    blocks = np.ascontiguousarray(image).reshape(rows, fy, -1)
+    if squares:
+        down = np.einsum('ijk,ijk->ik', blocks, blocks)
+    else:
+        down = blocks.sum(axis=1, dtype=np.uint16 if image.dtype == np.uint8 else np.float32)
     sums = down.astype(np.float32, copy=False).reshape(rows * cols, fx * channels) @ \
         _column_summer(fx, channels)
     sums *= np.float32(1.0) / np.float32(fx * fy)
@@ -245,7 +250,7 @@ def grid_features(image, params, encoding=None, psi=None):
         # 0.5), as OpenCV's area resampling of the exact uint16 squares rounds them.
         mean = exact_area_mean(grey_float, size, 255)
         mean_sq = None if mean is None else \
-            exact_area_mean(np.square(grey_float), size, 255 ** 2)
+            exact_area_mean(grey_float, size, 255 ** 2, squares=True)
         if mean_sq is None:
             mean = cv2.resize(grey_float, size, interpolation=cv2.INTER_AREA)
             # (Squared in place: a second full-frame array would cost as much as the
