@@ -246,9 +246,11 @@ def grid_features(image, params, encoding=None, psi=None):
     if params.use_texture:
         grey = grey_of(image, code)
         grey_float = grey.astype(np.float32)
-        # The squares' cell means rounded to a grey level squared (a variance error below
-        # 0.5), as OpenCV's area resampling of the exact uint16 squares rounds them.
-        mean = exact_area_mean(grey_float, size, 255)
+        # The cell means summed from the uint8 frame (a quarter of the float32 copy's
+        # bytes, the same sums); the squares' cell means rounded to a grey level squared
+        # (a variance error below 0.5), as OpenCV's area resampling of the exact uint16
+        # squares rounds them.
+        mean = exact_area_mean(grey, size, 255)
         mean_sq = None if mean is None else \
             exact_area_mean(grey_float, size, 255 ** 2, squares=True)
         if mean_sq is None:
