@@ -176,8 +176,12 @@ def tiled_sweep(gradient, mask, tile_px=64, scales=THESIS_SCALES, bins=THESIS_BI
         blurred.append(current)
         stride = 4 if t >= 8.0 else 2 if t >= 1.0 else 1
         if stride not in samples:
-            samples[stride] = histogram_samples(grid, cm, active, inv_w, stride, bins)
-        window, offsets, scale_px = samples[stride]
+            # A coarser stride's pixels are every other one of the finer stride's (both
+            # sample from the crop's first row and column): read off its maps.
+            finer = [s for s in samples if stride % s == 0]
+            samples[stride] = histogram_samples(grid, cm, active, inv_w, stride, bins) \
+                if not finer else coarser_samples(samples[max(finer)], stride // max(finer))
+        window, offsets, scale_px = samples[stride][:3]
         hists[j * n_act:(j + 1) * n_act] = tile_histograms(current, window, offsets,
                                                            scale_px, n_act, bins)
     # All tiles at all scales in one pass: its cost is in its cumulative sums.
@@ -353,7 +357,9 @@ def histogram_samples(grid: TileGrid, cm: np.ndarray, active: np.ndarray, inv_w:
     Pixels not counted (outside the region or in an inactive tile) get the scale 0 and the
     cells of one spare histogram after the active tiles' (``tile_histograms`` drops it), so
     that a scale's values are read straight off the strided window, without a gather.
-    Computed once per stride and reused by every scale of that stride.
+    Computed once per stride and reused by every scale of that stride.  Then the window's
+    mask of counted pixels and the stride, from which ``coarser_samples`` takes a coarser
+    stride's.
     """
     n_act = int(np.count_nonzero(active))
     spare = n_act * bins
@@ -371,7 +377,32 @@ def histogram_samples(grid: TileGrid, cm: np.ndarray, active: np.ndarray, inv_w:
     scale_px = np.where(keep, grid.strided_values(inv_w.astype(np.float32), tile_row, stride),
                         np.float32(0.0))
     window = (slice(i0 * stride, i1 * stride, stride), slice(None, None, stride))
-    return window, offsets, scale_px
+    return window, offsets, scale_px, keep, stride
+
+
+def coarser_samples(finer, factor: int):
+    """``histogram_samples`` at ``factor`` times the stride of ``finer`` (its result).
+
+    The coarser stride's pixels are every ``factor``-th row and column of the finer one's
+    (both start at the crop's first row and column), and so are their tiles' cells and
+    scales: sliced out of the finer maps instead of spread over the tiles again.  The
+    finer window may start at a row the coarser grid skips; the slices start at the first
+    finer row that is also a coarser one.
+    """
+    window, offsets, scale_px, keep, stride = finer
+    coarse = stride * factor
+    start = window[0].start
+    # The first kept finer row on the coarser grid (a multiple of the coarser stride).
+    skip = (-(start // stride)) % factor
+    rows = slice(skip, None, factor)
+    keep = keep[rows, ::factor]
+    held = np.flatnonzero(keep.any(axis=1))
+    i0, i1 = (int(held[0]), int(held[-1]) + 1) if held.size else (0, 0)
+    rows = slice(skip + i0 * factor, skip + i1 * factor, factor)
+    first = start + (skip + i0 * factor) * stride
+    window = (slice(first, first + (i1 - i0) * coarse, coarse), slice(None, None, coarse))
+    return (window, np.ascontiguousarray(offsets[rows, ::factor]),
+            np.ascontiguousarray(scale_px[rows, ::factor]), keep[i0:i1], coarse)
 
 
 def tile_histograms(image: np.ndarray, window, offsets: np.ndarray, scale_px: np.ndarray,
