@@ -110,16 +110,31 @@ def sobel_magnitude(grey: ArrayLike) -> np.ndarray:
     """
     grey = require_grey(grey, user='sobel_magnitude', dtype=None)
     if grey.dtype == np.uint8:
-        # Filtered as it is: the 3x3 Sobel sums of grey levels are small integers, exact in
-        # float32 in any order, so its float32 responses equal those of a float32 copy.
-        img = grey
-    else:
-        img = grey.astype(np.float32, copy=False)
-        if not np.all(np.isfinite(img)):
-            img = np.nan_to_num(img, nan=0.0, posinf=0.0, neginf=0.0)
+        return _sobel_magnitude_u8(grey)
+    img = grey.astype(np.float32, copy=False)
+    if not np.all(np.isfinite(img)):
+        img = np.nan_to_num(img, nan=0.0, posinf=0.0, neginf=0.0)
     gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3, borderType=cv2.BORDER_REPLICATE)
     gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3, borderType=cv2.BORDER_REPLICATE)
     mag = magnitude(gx, gy)
+    mag *= np.float32(0.125)
+    return mag
+
+
+def _sobel_magnitude_u8(grey):
+    """``sobel_magnitude`` of a uint8 image, the same float32 values at less cost.
+
+    The 3x3 Sobel responses of grey levels are integers below 2^11: OpenCV's joint
+    derivative pass gives them exactly in int16 (one pass over the image for both), and
+    their squares and the squares' sum (below 2^22) are exact in float32, so the sum is the
+    one ``magnitude`` forms from float32 responses; its correctly rounded square root
+    scaled by 1/8 (exact) is then the same to the bit.
+    """
+    grey = np.ascontiguousarray(grey)
+    gx, gy = cv2.spatialGradient(grey, ksize=3, borderType=cv2.BORDER_REPLICATE)
+    mag = cv2.multiply(gx, gx, dtype=cv2.CV_32F)
+    cv2.add(mag, cv2.multiply(gy, gy, dtype=cv2.CV_32F), dst=mag)
+    np.sqrt(mag, out=mag)
     mag *= np.float32(0.125)
     return mag
 
