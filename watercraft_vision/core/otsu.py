@@ -94,7 +94,11 @@ def otsu_split_rows(hist: np.ndarray) -> np.ndarray:
         mu_t = (p * centres).sum(axis=1)
         omega, mu = cumulative_columns(p[:, :width], centres[:width])
         between = between_variance(mu_t, omega, mu)
-    between[~np.isfinite(between)] = -1.0
+    # The 0 / 0 of the bins outside a histogram's occupied ones (about half of all) are
+    # NaN: OpenCV patches them in one pass, where a boolean mask and its scatter cost
+    # about three times as much; the few infinities (an empty upper class) then go too.
+    cv2.patchNaNs(between, -1.0)
+    between[np.isinf(between)] = -1.0
     k = np.argmax(cv2.transpose(between), axis=1)
     k[(hf.max(axis=1) >= total[:, 0]) | (total[:, 0] <= 0)] = -1
     return k
