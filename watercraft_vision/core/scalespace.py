@@ -227,13 +227,14 @@ def upper_inflection(thresholds: ArrayLike, min_rise: float = 0.0) -> Optional[i
 def prepare_gradient(gradient, mask):
     """The gradient as float32 with non-finite values zeroed, and the mask as bool.
 
-    Both may be the caller's own arrays (the sweeps only read them).  A finite sum proves
-    every value finite at the cost of one reduction; a non-finite one (or an overflow)
-    leads to ``nan_to_num``, which leaves finite values as they are.
+    Both may be the caller's own arrays (the sweeps only read them).  Only an image with
+    a non-finite value goes through ``nan_to_num`` (which leaves finite values as they
+    are); the test is numpy's vectorised ``isfinite``, about half the cost of the float32
+    sum whose finiteness proved the same.
     """
     gradient = require_grey(gradient, user='the scale-space sweep', dtype=None)
     grad = gradient.astype(np.float32, copy=False)
-    if not np.isfinite(grad.sum()):
+    if not np.isfinite(grad).all():
         grad = np.nan_to_num(grad, nan=0.0, posinf=0.0, neginf=0.0)
     if mask is None:
         m = np.ones(grad.shape, bool)
