@@ -206,16 +206,28 @@ def edge_group_boxes(edge: np.ndarray, merge_px: int = 0, min_area_px: int = 1) 
     Each group's box comes from its own edge pixels (every group holds one: the dilation's
     squares are centred on them) in one pass over those pixels, found in the flat mask
     (numpy's 2-D nonzero is ten times slower on a frame).
+
+    Only the edge pixels' bounding box, grown by the dilation's reach, is dilated and
+    labelled: the dilation is zero beyond that reach and the same within it (what lies
+    outside the crop is zero or off the image, where the dilation's border ignores it
+    alike), and the crop starts on an even row and column, as ``component_labels``'
+    own box does, so the groups are numbered as in the whole frame.
     """
-    if not edge.any():
+    h, w = edge.shape
+    rows = np.flatnonzero(edge.any(axis=1))
+    if rows.size == 0:
         return []
-    grouped = edge.astype(np.uint8)
+    cols = np.flatnonzero(edge[rows[0]:rows[-1] + 1].any(axis=0))
+    reach = int(merge_px) if merge_px > 0 else 0
+    y0, y1 = max(int(rows[0]) - reach, 0) & ~1, min(int(rows[-1]) + 1 + reach, h)
+    x0, x1 = max(int(cols[0]) - reach, 0) & ~1, min(int(cols[-1]) + 1 + reach, w)
+    grouped = edge[y0:y1, x0:x1].astype(np.uint8)
     if merge_px > 0:
-        grouped = cv2.dilate(grouped, np.ones((2 * int(merge_px) + 1,) * 2, np.uint8))
+        grouped = cv2.dilate(grouped, np.ones((2 * reach + 1,) * 2, np.uint8))
     count, labels = component_labels(grouped, connectivity=8)
     pixels = np.flatnonzero(edge)
-    ys, xs = np.divmod(pixels, edge.shape[1])
-    owner = labels.ravel()[pixels]
+    ys, xs = np.divmod(pixels, w)
+    owner = labels[ys - y0, xs - x0]
     area = np.bincount(owner, minlength=count)
     x0 = np.full(count, np.iinfo(np.int64).max)
     y0 = np.full(count, np.iinfo(np.int64).max)
