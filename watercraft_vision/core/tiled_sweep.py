@@ -428,17 +428,27 @@ def grow_from(sub: np.ndarray, image: np.ndarray, cm: np.ndarray, grid: TileGrid
     """Hysteresis in space: add to ``sub`` (in place) the components it touches.
 
     The components are those of the pixels of active tiles where ``image`` exceeds their
-    tile's ``threshold`` (8-connected).  A tile row's thresholds are spread over its
-    columns once and compared with its pixel rows; an inactive tile's threshold is
+    tile's ``threshold`` (8-connected).  The thresholds are spread over their tiles'
+    columns once; the crop's whole tile rows are compared in one broadcast (as blocks of
+    tile rows), its cut first and last tile rows apart.  An inactive tile's threshold is
     infinite, which no (finite) blurred value exceeds.
     """
     t = grid.tile_px
     limit = np.where(active, float32_below(threshold), np.float32(np.inf)).astype(np.float32)
-    limit = limit.reshape(grid.nty, grid.ntx)
+    spread = np.repeat(limit.reshape(grid.nty, grid.ntx), t, axis=1)[:, :grid.w]
     low = np.empty(image.shape, bool)
-    for tile_row in range(grid.a0 // t, grid.a1 // t):
-        y0, y1 = max(tile_row * t - grid.r0, 0), min((tile_row + 1) * t - grid.r0, low.shape[0])
-        np.greater(image[y0:y1], np.repeat(limit[tile_row], t)[:grid.w], out=low[y0:y1])
+    ch, w = low.shape
+    # Crop rows fa .. fb are whole tile rows; the rows before and after them are parts.
+    fa = min(-grid.r0 % t, ch)
+    fb = fa + (ch - fa) // t * t
+    if fa > 0:
+        np.greater(image[:fa], spread[grid.r0 // t], out=low[:fa])
+    if fb > fa:
+        n, first = (fb - fa) // t, (grid.r0 + fa) // t
+        np.greater(image[fa:fb].reshape(n, t, w), spread[first:first + n, None, :],
+                   out=low[fa:fb].reshape(n, t, w))
+    if ch > fb:
+        np.greater(image[fb:], spread[(grid.r0 + fb) // t], out=low[fb:])
     low &= cm
     add_touched(sub, low.view(np.uint8))
 
