@@ -200,6 +200,11 @@ def test_bag_headings_and_commands_through_the_control_nodes(ros_context, execut
     # detents: the same states as the pure controller, held the same way; off at the end
     expected = model_detents(commands, commands[-1][0] + 1.0)
     thrust_log = ''.join(thrust_said())
+    # its log says why it held the switches, a line per change: killed at the start, the
+    # re-arm's neutral first, free to move, and the command timeout after the bag
+    for said in ('held at off: killed', 'held at off: waiting for a neutral command',
+                 'free to move', f'held at off: command older than {CMD_TIMEOUT_S:g} s'):
+        assert said in thrust_log, (said, thrust_log)
     assert detents, f'no thrust/detents during the bag; thrust_node said:\n{thrust_log}'
     seen = [d for _, d in detents]
     moving = [d for d in expected if d != (0, 0)]
