@@ -18,9 +18,9 @@ from numpy.typing import ArrayLike
 Box = Tuple[int, int, int, int, int]
 
 
-def _labelling_box(src: np.ndarray):
-    """(r0, r1, c0, c1): the foreground's bounding box, started on an even row and column,
-    or None for an empty image.
+def _labelling_box(src: np.ndarray, reach: int = 0):
+    """(r0, r1, c0, c1): the foreground's bounding box grown by ``reach`` pixels (within
+    the image), started on an even row and column, or None for an empty image.
 
     OpenCV scans in 2 x 2 blocks, so labelling only that crop numbers the components
     exactly as the whole image would, at a fraction of the cost on sparse edge masks.
@@ -29,7 +29,9 @@ def _labelling_box(src: np.ndarray):
     if rows.size == 0:
         return None
     cols = np.flatnonzero(src[rows[0]:rows[-1] + 1].any(axis=0))
-    return (int(rows[0]) & ~1, int(rows[-1]) + 1, int(cols[0]) & ~1, int(cols[-1]) + 1)
+    h, w = src.shape
+    return (max(int(rows[0]) - reach, 0) & ~1, min(int(rows[-1]) + 1 + reach, h),
+            max(int(cols[0]) - reach, 0) & ~1, min(int(cols[-1]) + 1 + reach, w))
 
 
 def component_stats(binary: ArrayLike,
@@ -210,17 +212,15 @@ def edge_group_boxes(edge: np.ndarray, merge_px: int = 0, min_area_px: int = 1) 
     Only the edge pixels' bounding box, grown by the dilation's reach, is dilated and
     labelled: the dilation is zero beyond that reach and the same within it (what lies
     outside the crop is zero or off the image, where the dilation's border ignores it
-    alike), and the crop starts on an even row and column, as ``component_labels``'
-    own box does, so the groups are numbered as in the whole frame.
+    alike), and the crop starts on an even row and column (``_labelling_box``, as for
+    ``component_labels``), so the groups are numbered as in the whole frame.
     """
-    h, w = edge.shape
-    rows = np.flatnonzero(edge.any(axis=1))
-    if rows.size == 0:
-        return []
-    cols = np.flatnonzero(edge[rows[0]:rows[-1] + 1].any(axis=0))
+    w = edge.shape[1]
     reach = int(merge_px) if merge_px > 0 else 0
-    y0, y1 = max(int(rows[0]) - reach, 0) & ~1, min(int(rows[-1]) + 1 + reach, h)
-    x0, x1 = max(int(cols[0]) - reach, 0) & ~1, min(int(cols[-1]) + 1 + reach, w)
+    box = _labelling_box(edge, reach)
+    if box is None:
+        return []
+    y0, y1, x0, x1 = box
     grouped = edge[y0:y1, x0:x1].astype(np.uint8)
     if merge_px > 0:
         grouped = cv2.dilate(grouped, np.ones((2 * reach + 1,) * 2, np.uint8))
