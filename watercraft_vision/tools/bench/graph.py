@@ -28,7 +28,7 @@ from watercraft_msgs_py.image import array_to_image
 from watercraft_msgs_py.paths import find_share_file
 from watercraft_msgs_py.procs import NodeProcess
 from watercraft_msgs_py.procs import wait_for_matched
-from watercraft_msgs_py.spin_thread import spin_quietly
+from watercraft_msgs_py.spin_thread import start_spin_thread
 from watercraft_vision.scenes import make_scene
 from watercraft_vision.tools.bench.memory import peak_rss_mb
 from watercraft_vision.tools.bench.memory import proc_cpu_s
@@ -125,14 +125,12 @@ def graph_benchmark(n_frames=300, rate_hz=30.0, width=640, height=480, nodes=GRA
     context = Context()
     rclpy.init(context=context)
     executor = SingleThreadedExecutor(context=context)
-    driver = None
-    spinner = threading.Thread(target=spin_quietly, args=(executor, context, 'bench'),
-                               daemon=True)
+    driver = spinner = None
     result = {'available': True, 'width': width, 'height': height, 'rate_hz': rate_hz}
     try:
         driver = _GraphDriver(context, [absolute[t] for t in outputs], width, height, frames)
         executor.add_node(driver.node)
-        spinner.start()
+        spinner = start_spin_thread(executor, context, 'bench')
         for proc in procs:
             proc.start()
         if progress:
@@ -231,7 +229,7 @@ def graph_benchmark(n_frames=300, rate_hz=30.0, width=640, height=480, nodes=GRA
         if driver is not None:
             driver.node.destroy_node()
         rclpy.try_shutdown(context=context)
-        if spinner.is_alive():
+        if spinner is not None and spinner.is_alive():
             spinner.join(timeout=2.0)
         if stop_errors:
             result['stop_errors'] = stop_errors
